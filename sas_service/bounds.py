@@ -1,0 +1,295 @@
+"""Equivalent Bounds Evaluator (EBE): eqs. (15)-(22) and the LP (28)-(32) of the paper.
+
+At the modified frame T̃ (configuration q̃ from the IK of ⁰_T R · R(Φ)), the joint bounds
+(1)-(2) become bounds on the deviation's derivatives, with ``A := J̄_ω ⁰_TR T(Φ)``:
+
+    q̇⁻ - J⁻¹v̄_T  <=  A Φ̇  <=  q̇⁺ - J⁻¹v̄_T                                       (17)-(19)
+    q̈⁻ - b  <=  A Φ̈  <=  q̈⁺ - b,                                                 (22)
+    b := J⁻¹(ā_T - J̇ q̇) + J̄_ω (ω_T × ⁰_TR T Φ̇ + ⁰_TR Ṫ Φ̇),  q̇ = J⁻¹ v̄_T̃.
+
+The LP picks a box [Φ̇⁻, Φ̇⁺] × [Φ̈⁻, Φ̈⁺] (containing 0) whose every point satisfies them.
+Its constraints (31)-(32) are the 8 vertices of each box; for joint j the binding vertex is
+the one that takes, for each component i, the side matching the sign of A_ji, so the 8·2
+vertex rows per joint reduce *exactly* to two rows with non-negative coefficients:
+
+    Σ_i (A⁺_ji Φ̇⁺_i + A⁻_ji (-Φ̇⁻_i)) <= q̇⁺_j - (J⁻¹v̄_T)_j,
+    Σ_i (A⁻_ji Φ̇⁺_i + A⁺_ji (-Φ̇⁻_i)) <= (J⁻¹v̄_T)_j - q̇⁻_j,    A⁺ = max(A, 0), A⁻ = max(-A, 0)
+
+(and likewise for Φ̈). ``build_lp(..., vertex_form=True)`` builds the paper's 192 vertex rows
+instead; the tests check that both have the same optimum.
+
+Objective. The paper's (28) maximises the smallest *width* k(Φ̇⁺_i - Φ̇⁻_i), Φ̈⁺_i - Φ̈⁻_i; it
+leaves the split of each width between its + and - side free, and a solver may return a box
+with zero room on exactly the side the OM needs. The default objective maximises the smallest
+of the twelve *half-widths* k Φ̇⁺_i, -k Φ̇⁻_i, Φ̈⁺_i, -Φ̈⁻_i. Either way every feasible point
+satisfies (31)-(32), so (3)-(4) imply (1)-(2): the objective only chooses among safe boxes.
+
+Infeasibility. If the nominal motion alone breaks a bound at q̃ (a right-hand side is
+negative), no box satisfies (31)-(32). The EBE then reports ``RELAXED``: those right-hand sides
+are raised to 0, so the returned box never lets the deviation push a violated joint further
+the wrong way, and the other joints keep their guarantee.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+
+from sas_service.errors import ParameterError
+from sas_service.lp import LinearProgram, LpResult, LpStatus, solve
+from sas_service.rotations import cross3, rpy_rate_matrix, rpy_rate_matrix_dot
+
+N_VARIABLES = 13  # λ, Φ̇⁺ (3), -Φ̇⁻ (3), Φ̈⁺ (3), -Φ̈⁻ (3)
+
+
+class Objective(enum.Enum):
+    """Objective of the LP."""
+
+    HALF_WIDTHS = "half_widths"
+    PAPER_WIDTHS = "paper_widths"
+
+
+@dataclass(frozen=True)
+class JointBounds:
+    """Bounds (1)-(2) on joint velocity [rad/s] and acceleration [rad/s²], each (6,).
+
+    Lower bounds must be < 0 and upper bounds > 0, as in the paper.
+    """
+
+    qd_lower: np.ndarray
+    qd_upper: np.ndarray
+    qdd_lower: np.ndarray
+    qdd_upper: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name in ("qd_lower", "qd_upper", "qdd_lower", "qdd_upper"):
+            value = np.asarray(getattr(self, name), dtype=float)
+            if value.shape != (6,) or not np.all(np.isfinite(value)):
+                raise ParameterError(f"bounds.{name}: need 6 finite values, got {value.tolist()}")
+            sign = -1.0 if name.endswith("lower") else 1.0
+            if not np.all(sign * value > 0):
+                raise ParameterError(
+                    f"bounds.{name}: must be {'< 0' if sign < 0 else '> 0'}, got {value.tolist()}"
+                )
+            object.__setattr__(self, name, value)
+
+    @classmethod
+    def symmetric(cls, velocity: float, acceleration: float) -> JointBounds:
+        """±velocity [rad/s] and ±acceleration [rad/s²] on every joint."""
+        v = np.full(6, float(velocity))
+        a = np.full(6, float(acceleration))
+        return cls(-v, v, -a, a)
+
+
+@dataclass(frozen=True)
+class EquivalentBounds:
+    """Bounds (3)-(4) on the deviation: Φ̇ in [velocity_lower, velocity_upper] [rad/s] and
+    Φ̈ in [acceleration_lower, acceleration_upper] [rad/s²], each (3,)."""
+
+    velocity_lower: np.ndarray
+    velocity_upper: np.ndarray
+    acceleration_lower: np.ndarray
+    acceleration_upper: np.ndarray
+
+    @classmethod
+    def zero(cls) -> EquivalentBounds:
+        """No room at all (the deviation's derivatives must stay zero)."""
+        z = np.zeros(3)
+        return cls(z, z, z, z)
+
+    @classmethod
+    def from_solution(cls, x: np.ndarray) -> EquivalentBounds:
+        """Bounds from the LP variables ``x`` (13,) of :func:`build_lp`."""
+        x = np.maximum(x, 0.0)
+        return cls(-x[4:7], x[1:4].copy(), -x[10:13], x[7:10].copy())
+
+
+@dataclass(frozen=True)
+class BoundTerms:
+    """The known terms of (17) and (22) at one cycle.
+
+    Attributes:
+        A: ``J̄_ω ⁰_TR T(Φ)``, (6, 3).
+        qd_lower: Left side of (17), q̇⁻ - J⁻¹v̄_T [rad/s], (6,).
+        qd_upper: Right side of (17) [rad/s], (6,).
+        qdd_lower: Left side of (22), q̈⁻ - b [rad/s²], (6,).
+        qdd_upper: Right side of (22) [rad/s²], (6,).
+        qd: Joint velocity of the modified trajectory, J⁻¹ v̄_T̃ [rad/s], (6,).
+        qdd_bias: ``b``: joint acceleration of the modified trajectory at Φ̈ = 0 [rad/s²], (6,).
+    """
+
+    A: np.ndarray
+    qd_lower: np.ndarray
+    qd_upper: np.ndarray
+    qdd_lower: np.ndarray
+    qdd_upper: np.ndarray
+    qd: np.ndarray
+    qdd_bias: np.ndarray
+
+    @property
+    def nominal_feasible(self) -> bool:
+        """Whether Φ̇ = 0 and Φ̈ = 0 satisfy (17) and (22)."""
+        return bool(
+            np.all(self.qd_lower <= 0.0)
+            and np.all(self.qd_upper >= 0.0)
+            and np.all(self.qdd_lower <= 0.0)
+            and np.all(self.qdd_upper >= 0.0)
+        )
+
+
+def joint_velocity_terms(
+    jacobian_inverse: np.ndarray,
+    oRtool: np.ndarray,
+    velocity: np.ndarray,
+    angular_velocity: np.ndarray,
+    phi: np.ndarray,
+    phi_dot: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``A``, ``J⁻¹ v̄_T`` and ``q̇ = J⁻¹ v̄_T̃`` (eqs. 15-19) at the modified configuration."""
+    a_matrix = jacobian_inverse[:, 3:] @ (oRtool @ rpy_rate_matrix(phi))
+    qd_nominal = jacobian_inverse @ np.concatenate([velocity, angular_velocity])
+    return a_matrix, qd_nominal, qd_nominal + a_matrix @ phi_dot
+
+
+def bound_terms(
+    jacobian_inverse: np.ndarray,
+    jacobian_dot_qd: np.ndarray,
+    oRtool: np.ndarray,
+    acceleration: np.ndarray,
+    angular_velocity: np.ndarray,
+    angular_acceleration: np.ndarray,
+    phi: np.ndarray,
+    phi_dot: np.ndarray,
+    a_matrix: np.ndarray,
+    qd_nominal: np.ndarray,
+    qd: np.ndarray,
+    joint_bounds: JointBounds,
+) -> BoundTerms:
+    """Terms of (17)-(22). ``oRtool`` and the velocities are the *nominal* frame T's;
+    ``jacobian_dot_qd`` is J̇ q̇ at the modified configuration and velocity ``qd``."""
+    rel_velocity = oRtool @ (rpy_rate_matrix(phi) @ phi_dot)
+    bias = jacobian_inverse @ (
+        np.concatenate([acceleration, angular_acceleration]) - jacobian_dot_qd
+    ) + jacobian_inverse[:, 3:] @ (
+        cross3(angular_velocity, rel_velocity)
+        + oRtool @ (rpy_rate_matrix_dot(phi, phi_dot) @ phi_dot)
+    )
+    return BoundTerms(
+        A=a_matrix,
+        qd_lower=joint_bounds.qd_lower - qd_nominal,
+        qd_upper=joint_bounds.qd_upper - qd_nominal,
+        qdd_lower=joint_bounds.qdd_lower - bias,
+        qdd_upper=joint_bounds.qdd_upper - bias,
+        qd=qd,
+        qdd_bias=bias,
+    )
+
+
+def build_lp(
+    terms: BoundTerms,
+    k: float = 10.0,
+    objective: Objective = Objective.HALF_WIDTHS,
+    vertex_form: bool = False,
+    relax: bool = False,
+) -> LinearProgram:
+    """The LP (28)-(32) in the form ``max cᵀx, G x <= h, x >= 0`` (see module docstring).
+
+    Variables: ``x = [λ, Φ̇⁺, -Φ̇⁻, Φ̈⁺, -Φ̈⁻]``. With ``relax``, negative right-hand sides
+    are raised to 0 (the ``RELAXED`` case).
+    """
+    if not k > 0:
+        raise ParameterError(f"bounds_evaluator.k: must be > 0, got {k}")
+    a_pos = np.maximum(terms.A, 0.0)
+    a_neg = np.maximum(-terms.A, 0.0)
+    if objective is Objective.HALF_WIDTHS:
+        objective_rows = np.zeros((12, N_VARIABLES))
+        objective_rows[:, 0] = 1.0
+        objective_rows[0:6, 1:7] = -k * np.eye(6)
+        objective_rows[6:12, 7:13] = -np.eye(6)
+    else:
+        objective_rows = np.zeros((6, N_VARIABLES))
+        objective_rows[:, 0] = 1.0
+        for i in range(3):
+            objective_rows[i, 1 + i] = objective_rows[i, 4 + i] = -k
+            objective_rows[3 + i, 7 + i] = objective_rows[3 + i, 10 + i] = -1.0
+    rhs = [
+        terms.qd_upper,
+        -terms.qd_lower,
+        terms.qdd_upper,
+        -terms.qdd_lower,
+    ]
+    if vertex_form:
+        blocks, rhs_rows = _vertex_rows(terms.A, rhs)
+    else:
+        blocks = np.zeros((24, N_VARIABLES))
+        blocks[0:6, 1:4], blocks[0:6, 4:7] = a_pos, a_neg
+        blocks[6:12, 1:4], blocks[6:12, 4:7] = a_neg, a_pos
+        blocks[12:18, 7:10], blocks[12:18, 10:13] = a_pos, a_neg
+        blocks[18:24, 7:10], blocks[18:24, 10:13] = a_neg, a_pos
+        rhs_rows = np.concatenate(rhs)
+    if relax:
+        rhs_rows = np.maximum(rhs_rows, 0.0)
+    c = np.zeros(N_VARIABLES)
+    c[0] = 1.0
+    G = np.vstack([objective_rows, blocks])
+    h = np.concatenate([np.zeros(objective_rows.shape[0]), rhs_rows])
+    return LinearProgram(c=c, G=G, h=h)
+
+
+def _vertex_rows(a_matrix: np.ndarray, rhs: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's (31)-(32): one row per vertex, joint and side (192 rows)."""
+    rows, values = [], []
+    for level, offset in ((0, 1), (2, 7)):  # velocities use x[1:7], accelerations x[7:13]
+        for vertex in range(8):
+            upper_side = [(vertex >> (2 - i)) & 1 for i in range(3)]
+            for sign, bound in ((1.0, rhs[level]), (-1.0, rhs[level + 1])):
+                for j in range(6):
+                    row = np.zeros(N_VARIABLES)
+                    for i in range(3):
+                        if upper_side[i]:
+                            row[offset + i] = sign * a_matrix[j, i]
+                        else:
+                            row[offset + 3 + i] = -sign * a_matrix[j, i]
+                    rows.append(row)
+                    values.append(bound[j])
+    return np.array(rows), np.array(values)
+
+
+class EbeStatus(enum.Enum):
+    """Outcome of :func:`evaluate_bounds`."""
+
+    OK = "ok"
+    RELAXED = "relaxed"  # nominal motion alone breaks a bound: alarm, safest box returned
+    FAILED = "failed"  # the LP solver failed: zero box returned, alarm
+
+
+@dataclass(frozen=True)
+class EbeResult:
+    """Output of :func:`evaluate_bounds`.
+
+    Attributes:
+        status: Outcome.
+        bounds: Equivalent bounds (3)-(4).
+        lp: The LP solver's result.
+    """
+
+    status: EbeStatus
+    bounds: EquivalentBounds
+    lp: LpResult
+
+
+def evaluate_bounds(
+    terms: BoundTerms,
+    k: float,
+    objective: Objective,
+    basis: tuple[int, ...] | None,
+) -> EbeResult:
+    """Solve the LP for ``terms``, warm-started from ``basis``; never raises."""
+    relax = not terms.nominal_feasible
+    result = solve(build_lp(terms, k, objective, relax=relax), basis)
+    if result.status is not LpStatus.OPTIMAL:
+        return EbeResult(EbeStatus.FAILED, EquivalentBounds.zero(), result)
+    status = EbeStatus.RELAXED if relax else EbeStatus.OK
+    return EbeResult(status, EquivalentBounds.from_solution(result.x), result)

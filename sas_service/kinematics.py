@@ -1,0 +1,299 @@
+"""Kinematics of the Smart SiX on pinocchio, and its closed-form inverse kinematics.
+
+Forward kinematics, the geometric Jacobian and the bias acceleration ``J̇ q̇`` are pinocchio's
+(``LOCAL_WORLD_ALIGNED``: linear velocity of the tool point and angular velocity, both in the
+base frame). The inverse kinematics is closed form for the spherical wrist; it reads every
+length it needs from the loaded model, and checks at start-up that it reproduces pinocchio's
+forward kinematics, so a URDF with another structure is rejected instead of mis-solved.
+
+Notation: ``oMtool`` is the pose of the tool frame in the base frame, ``oRtool`` its rotation.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from sas_service.errors import ModelError
+
+JOINT_NAMES = tuple(f"joint_{i}" for i in range(1, 7))
+TWO_PI = 2.0 * math.pi
+
+
+class IkStatus(enum.Enum):
+    """Outcome of an inverse-kinematics request."""
+
+    OK = "ok"
+    UNREACHABLE = "unreachable"  # the wrist centre is outside the arm's reach
+    JOINT_LIMIT = "joint_limit"  # reachable, but every solution breaks a joint range
+
+
+@dataclass(frozen=True)
+class IkResult:
+    """Result of :meth:`RobotModel.inverse`.
+
+    Attributes:
+        status: Outcome.
+        q: Joint positions [rad], shape (6,); the previous configuration when not OK.
+    """
+
+    status: IkStatus
+    q: np.ndarray
+
+    @property
+    def ok(self) -> bool:
+        """Whether a solution was found."""
+        return self.status is IkStatus.OK
+
+
+@dataclass(frozen=True)
+class ArmGeometry:
+    """Lengths of the anthropomorphic arm [m], read from the model (DH names of the paper)."""
+
+    d1: float
+    a1: float
+    a2: float
+    a3: float
+    d4: float
+    d6: float
+
+
+class RobotModel:
+    """The Smart SiX (or any arm of the same structure) loaded from a URDF.
+
+    The object owns a pinocchio ``Data``; it is not thread-safe.
+
+    Args:
+        urdf_path: Path of the URDF; joints must be named ``joint_1``..``joint_6``.
+        tool_frame: Name of the fixed frame of the tool centre point.
+    """
+
+    def __init__(self, urdf_path: str | Path, tool_frame: str = "tool") -> None:
+        urdf_path = Path(urdf_path)
+        if not urdf_path.is_file():
+            raise ModelError(f"robot model: no URDF file at {urdf_path}")
+        try:
+            self.model = pin.buildModelFromUrdf(str(urdf_path))
+        except (RuntimeError, ValueError) as exc:
+            raise ModelError(f"robot model: cannot load {urdf_path}: {exc}") from exc
+        names = tuple(self.model.names[1:])
+        if names != JOINT_NAMES or self.model.nq != 6:
+            raise ModelError(
+                f"robot model {urdf_path}: joints are {list(names)}, expected {list(JOINT_NAMES)}"
+            )
+        if not self.model.existFrame(tool_frame):
+            frames = [f.name for f in self.model.frames]
+            raise ModelError(f"robot model {urdf_path}: no frame '{tool_frame}' (have {frames})")
+        self.data = self.model.createData()
+        self.tool_frame_id = self.model.getFrameId(tool_frame)
+        self.lower = np.array(self.model.lowerPositionLimit, dtype=float)
+        self.upper = np.array(self.model.upperPositionLimit, dtype=float)
+        self._read_geometry(urdf_path)
+
+    # ------------------------------------------------------------------ set-up
+    def _read_geometry(self, urdf_path: Path) -> None:
+        jp = self.model.jointPlacements
+        base = np.array(jp[1].translation)
+        self.geometry = ArmGeometry(
+            d1=float(base[2] + jp[2].translation[2]),
+            a1=float(jp[2].translation[0]),
+            a2=float(jp[3].translation[2]),
+            a3=float(jp[4].translation[2]),
+            d4=float(jp[5].translation[0]),
+            d6=float(jp[6].translation[0]),
+        )
+        g = self.geometry
+        tool = self.model.frames[self.tool_frame_id].placement  # pose of tool in joint_6 frame
+        self.sixRtool = np.array(tool.rotation)
+        # wrist centre (joint_5 origin) in tool coordinates
+        self._wc_in_tool = self.sixRtool.T @ (np.array([-g.d6, 0.0, 0.0]) - tool.translation)
+        # flange axis (x of joint_6 frame) in tool coordinates
+        self.flange_axis_in_tool = self.sixRtool.T @ np.array([1.0, 0.0, 0.0])
+        self._l3 = math.hypot(g.a3, g.d4)
+        self._delta = math.atan2(g.a3, g.d4)
+        rng = np.random.default_rng(0)
+        for _ in range(5):
+            q = rng.uniform(self.lower, self.upper)
+            p, rot = self.forward(q)
+            p_arm, rot_arm = self._forward_closed_form(q)
+            if not (np.allclose(p, p_arm, atol=1e-9) and np.allclose(rot, rot_arm, atol=1e-9)):
+                raise ModelError(
+                    f"robot model {urdf_path}: not the anthropomorphic spherical-wrist structure"
+                    " the closed-form IK expects (docs/robot-model.md)"
+                )
+
+    def _forward_closed_form(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The geometry the IK inverts (used once, to check it against pinocchio)."""
+        g = self.geometry
+        theta = q[1] - q[2]
+        r03 = _rz(q[0]) @ _ry(theta)
+        c1, s1 = math.cos(q[0]), math.sin(q[0])
+        elbow = np.array([c1 * g.a1, s1 * g.a1, g.d1]) + g.a2 * np.array(
+            [c1 * math.sin(q[1]), s1 * math.sin(q[1]), math.cos(q[1])]
+        )
+        wc = elbow + r03 @ np.array([g.d4, 0.0, g.a3])
+        r6 = r03 @ _rx(q[3]) @ _ry(q[4]) @ _rx(q[5])
+        rot = r6 @ self.sixRtool
+        return wc - rot @ self._wc_in_tool, rot
+
+    # ------------------------------------------------------------------ pinocchio
+    def forward(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Tool position [m] (3,) and orientation (3, 3) at joints ``q`` [rad]."""
+        pin.framesForwardKinematics(self.model, self.data, q)
+        o_m_tool = self.data.oMf[self.tool_frame_id]
+        return np.array(o_m_tool.translation), np.array(o_m_tool.rotation)
+
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        """Geometric Jacobian (6, 6) of the tool frame, [v; ω] in base axes."""
+        return np.array(
+            pin.computeFrameJacobian(
+                self.model, self.data, q, self.tool_frame_id, pin.LOCAL_WORLD_ALIGNED
+            )
+        )
+
+    def jacobian_dot_qd(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """``J̇ q̇`` (6,) of the tool frame at (``q`` [rad], ``qd`` [rad/s]), [a; α] in base axes.
+
+        It is the classical acceleration of the tool frame when q̈ = 0.
+        """
+        model, data = self.model, self.data
+        pin.forwardKinematics(model, data, q, qd, np.zeros(6))
+        bias = pin.getFrameClassicalAcceleration(
+            model, data, self.tool_frame_id, pin.LOCAL_WORLD_ALIGNED
+        )
+        return np.array(bias.vector)
+
+    # ------------------------------------------------------------------ inverse
+    def wrist_center(self, position_tool_in_base: np.ndarray, oRtool: np.ndarray) -> np.ndarray:
+        """Wrist centre [m] for a tool pose; ``oRtool`` may be (3, 3) or (n, 3, 3)."""
+        return position_tool_in_base + oRtool @ self._wc_in_tool
+
+    def _arm_candidates(self, wc: np.ndarray) -> list[tuple[float, float, float]]:
+        g = self.geometry
+        out = []
+        base_angle = math.atan2(wc[1], wc[0])
+        for q1 in (base_angle, _wrap(base_angle + math.pi)):
+            rho = math.cos(q1) * wc[0] + math.sin(q1) * wc[1]
+            u, w = rho - g.a1, wc[2] - g.d1
+            s = (u * u + w * w - g.a2 * g.a2 - self._l3 * self._l3) / (2.0 * g.a2 * self._l3)
+            if abs(s) > 1.0:
+                continue
+            asin_s = math.asin(s)
+            for beta in (asin_s, math.pi - asin_s):
+                p_ = g.a2 + self._l3 * math.sin(beta)
+                q_ = self._l3 * math.cos(beta)
+                q2 = math.atan2(p_ * u - q_ * w, p_ * w + q_ * u)
+                q3 = _wrap(beta - self._delta)
+                out.append((q1, q2, q3))
+        return out
+
+    def inverse(
+        self, position_tool_in_base: np.ndarray, oRtool: np.ndarray, q_near: np.ndarray
+    ) -> IkResult:
+        """Closed-form IK: the solution within the joint ranges nearest to ``q_near`` [rad].
+
+        Joints 4 and 6 are unwrapped to the turn nearest ``q_near``; at the wrist singularity
+        (q5 = 0) joint 4 keeps its value from ``q_near``.
+        """
+        wc = self.wrist_center(position_tool_in_base, oRtool)
+        arms = self._arm_candidates(wc)
+        if not arms:
+            return IkResult(IkStatus.UNREACHABLE, np.array(q_near, dtype=float))
+        o_r_6 = oRtool @ self.sixRtool.T
+        best, best_cost = None, math.inf
+        lo, hi = self.lower, self.upper
+        for q1, q2, q3 in arms:
+            if not (lo[0] <= q1 <= hi[0] and lo[1] <= q2 <= hi[1] and lo[2] <= q3 <= hi[2]):
+                continue
+            arm_cost = (q1 - q_near[0]) ** 2 + (q2 - q_near[1]) ** 2 + (q3 - q_near[2]) ** 2
+            if arm_cost >= best_cost:
+                continue
+            w = (_rz(q1) @ _ry(q2 - q3)).T @ o_r_6
+            for wrist in _wrist_solutions(w, q_near[3]):
+                q4 = _nearest_turn(wrist[0], q_near[3], lo[3], hi[3])
+                q6 = _nearest_turn(wrist[2], q_near[5], lo[5], hi[5])
+                q5 = wrist[1]
+                if q4 is None or q6 is None or not (lo[4] <= q5 <= hi[4]):
+                    continue
+                cost = arm_cost + (q4 - q_near[3]) ** 2 + (q5 - q_near[4]) ** 2
+                cost += (q6 - q_near[5]) ** 2
+                if cost < best_cost:
+                    best, best_cost = (q1, q2, q3, q4, q5, q6), cost
+        if best is None:
+            return IkResult(IkStatus.JOINT_LIMIT, np.array(q_near, dtype=float))
+        return IkResult(IkStatus.OK, np.array(best))
+
+    def wrist_bend(
+        self, position_tool_in_base: np.ndarray, oRtool_batch: np.ndarray, q_near: np.ndarray
+    ) -> np.ndarray:
+        """|q5| [rad] for many tool orientations (n, 3, 3) at one tool position.
+
+        Uses the arm branch (shoulder and elbow) nearest ``q_near``, so it is the |q5| that
+        :meth:`inverse` would return for small changes of orientation. Vectorised: it is the
+        inner loop of the orientation modifier's 26-candidate search.
+        """
+        g = self.geometry
+        wc = position_tool_in_base + oRtool_batch @ self._wc_in_tool  # (n, 3)
+        back = abs(_wrap(math.atan2(wc[0, 1], wc[0, 0]) - q_near[0])) > math.pi / 2
+        q1 = np.arctan2(wc[:, 1], wc[:, 0]) + (math.pi if back else 0.0)
+        c1, s1 = np.cos(q1), np.sin(q1)
+        u = c1 * wc[:, 0] + s1 * wc[:, 1] - g.a1
+        w = wc[:, 2] - g.d1
+        s = np.clip((u * u + w * w - g.a2**2 - self._l3**2) / (2.0 * g.a2 * self._l3), -1, 1)
+        beta = np.arcsin(s)
+        if abs(_wrap(q_near[2] + self._delta - (math.pi - beta[0]))) < abs(
+            _wrap(q_near[2] + self._delta - beta[0])
+        ):
+            beta = math.pi - beta
+        p_ = g.a2 + self._l3 * np.sin(beta)
+        q_ = self._l3 * np.cos(beta)
+        q2 = np.arctan2(p_ * u - q_ * w, p_ * w + q_ * u)
+        theta = q2 - (beta - self._delta)
+        forearm = np.stack([c1 * np.cos(theta), s1 * np.cos(theta), -np.sin(theta)], axis=1)
+        flange = oRtool_batch @ self.flange_axis_in_tool
+        return np.arccos(np.clip(np.einsum("ij,ij->i", forearm, flange), -1.0, 1.0))
+
+
+def _wrist_solutions(w: np.ndarray, q4_near: float) -> list[tuple[float, float, float]]:
+    """Both solutions of ``w = Rx(q4) Ry(q5) Rx(q6)``; one when q5 = 0."""
+    sb = math.hypot(w[1, 0], w[2, 0])
+    if sb < 1e-12:
+        total = math.atan2(w[2, 1], w[1, 1])
+        return [(q4_near, 0.0, total - q4_near)]
+    q5 = math.atan2(sb, w[0, 0])
+    q4 = math.atan2(w[1, 0], -w[2, 0])
+    q6 = math.atan2(w[0, 1], w[0, 2])
+    return [(q4, q5, q6), (_wrap(q4 + math.pi), -q5, _wrap(q6 + math.pi))]
+
+
+def _nearest_turn(angle: float, near: float, lo: float, hi: float) -> float | None:
+    """``angle + 2πk`` nearest ``near`` within [lo, hi], or None."""
+    k = round((near - angle) / TWO_PI)
+    for cand in (angle + k * TWO_PI, angle + (k - 1) * TWO_PI, angle + (k + 1) * TWO_PI):
+        if lo <= cand <= hi:
+            return cand
+    return None
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % TWO_PI - math.pi
+
+
+def _rx(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def _ry(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def _rz(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])

@@ -1,0 +1,104 @@
+"""Orientation Modifier (OM), eqs. (6)-(10) of the paper.
+
+A local search around the nominal orientation (Φ0 = 0) tries the 26 displacements
+``r σ / ‖σ‖``, σ ∈ {-1, 0, 1}³ \\ {0}, eq. (6), and keeps the one, σ*, that increases |q5| most.
+The candidate deviation is then eq. (7) read as the gain times the *unit* direction:
+
+    Φ̂ = c(q) σ*/‖σ*‖,     c(q) = (c1 ‖v_T‖ + c2) / (c3 + |q5|),   eq. (8).
+
+(With Φ̂* of norm r, as eq. (7) literally reads, the deviation would stay below 0.03°, far
+from the ±10° the paper reports; with the unit direction, c(q) is the deviation in radians.)
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+
+from sas_service.errors import ParameterError
+from sas_service.kinematics import RobotModel
+from sas_service.rotations import rpy_to_matrix_batch
+
+
+def search_directions() -> np.ndarray:
+    """The 26 unit directions σ/‖σ‖ of eq. (6), shape (26, 3)."""
+    sigma = np.array([s for s in itertools.product((-1, 0, 1), repeat=3) if any(s)], dtype=float)
+    return sigma / np.linalg.norm(sigma, axis=1, keepdims=True)
+
+
+@dataclass(frozen=True)
+class ModifierParams:
+    """Parameters of eqs. (6) and (8).
+
+    Attributes:
+        radius: Search radius r [rad].
+        c1: Speed gain [rad²·s/m]; c_max = (c1 ‖v_max‖ + c2)/c3, eq. (9).
+        c2: Minimum-deviation gain [rad²]; c_min = c2/c3, eq. (10).
+        c3: Softening of 1/|q5| [rad]. With these units c(q) is a deviation in [rad].
+    """
+
+    radius: float = 1e-3
+    c1: float = 7.0 / 450.0
+    c2: float = 2.0 / 4500.0
+    c3: float = 17.0 / 1000.0
+
+    def __post_init__(self) -> None:
+        for name in ("radius", "c3"):
+            if not getattr(self, name) > 0.0:
+                raise ParameterError(f"modifier.{name}: must be > 0, got {getattr(self, name)}")
+        for name in ("c1", "c2"):
+            if not getattr(self, name) >= 0.0:
+                raise ParameterError(f"modifier.{name}: must be >= 0, got {getattr(self, name)}")
+
+    def gain(self, speed: float, q5: float) -> float:
+        """c(q) of eq. (8) for tool speed ‖v_T‖ [m/s] and q5 [rad]; a deviation [rad]."""
+        return (self.c1 * speed + self.c2) / (self.c3 + abs(q5))
+
+
+@dataclass(frozen=True)
+class ModifierResult:
+    """Output of :func:`modify_orientation`.
+
+    Attributes:
+        phi_hat: Candidate deviation Φ̂ [rad], (3,); zero when no candidate increases |q5|.
+        direction: Index into :func:`search_directions` of σ*, or -1.
+        gain: c(q) [rad].
+    """
+
+    phi_hat: np.ndarray
+    direction: int
+    gain: float
+
+
+class OrientationModifier:
+    """The OM of eqs. (6)-(8); holds the 27 search displacements (Φ0 first).
+
+    Args:
+        model: Robot model (its vectorised |q5| is the search's inner loop).
+        params: Parameters.
+    """
+
+    def __init__(self, model: RobotModel, params: ModifierParams) -> None:
+        self.model = model
+        self.params = params
+        self.directions = search_directions()
+        displacements = np.vstack([np.zeros(3), params.radius * self.directions])
+        self._candidate_rotations = rpy_to_matrix_batch(displacements)  # (27, 3, 3)
+
+    def __call__(
+        self,
+        position_tool_in_base: np.ndarray,
+        oRtool: np.ndarray,
+        q_nominal: np.ndarray,
+        speed: float,
+    ) -> ModifierResult:
+        """Candidate deviation for the nominal pose and its IK solution ``q_nominal``."""
+        rotations = oRtool @ self._candidate_rotations  # ⁰_T R · R(Φ̂_i)
+        bend = self.model.wrist_bend(position_tool_in_base, rotations, q_nominal)
+        best = int(np.argmax(bend[1:]))
+        gain = self.params.gain(speed, q_nominal[4])
+        if bend[1 + best] <= bend[0]:
+            return ModifierResult(np.zeros(3), -1, gain)
+        return ModifierResult(gain * self.directions[best], best, gain)

@@ -1,0 +1,1 @@
+"""What every process of the stack shares: messages, configuration, the runner and the CLI."""
