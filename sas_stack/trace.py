@@ -1,0 +1,87 @@
+"""Trace CSV of a run: one row per tick (columns in :data:`COLUMNS`)."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+from typing import TextIO
+
+import numpy as np
+import pinocchio as pin
+
+from sas_stack.messages import CartesianReference
+from sas_service.sas import SasOutput
+
+_AXES = ("alpha", "beta", "gamma")
+COLUMNS = (
+    ["tick", "t"]
+    + [f"q{i}" for i in range(1, 7)]
+    + [f"qd{i}" for i in range(1, 7)]
+    + [f"qdd{i}" for i in range(1, 7)]
+    + ["px", "py", "pz", "ref_qw", "ref_qx", "ref_qy", "ref_qz"]
+    + list(_AXES)
+    + [f"d{a}" for a in _AXES]
+    + [f"dd{a}" for a in _AXES]
+    + [f"{a}_hat" for a in _AXES]
+    + [f"d{a}_min" for a in _AXES]
+    + [f"d{a}_max" for a in _AXES]
+    + [f"dd{a}_min" for a in _AXES]
+    + [f"dd{a}_max" for a in _AXES]
+    + ["q5_nominal", "sd_alarm", "sas_status", "lp_status", "lp_case", "lp_iterations"]
+)
+
+
+def _f(x: float) -> str:
+    return repr(float(x))  # shortest exact round-trip representation
+
+
+class TraceWriter:
+    """Writes trace rows to ``path`` (commanded columns are exact float round-trips)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        self._stream: TextIO = open(self.path, "w", newline="")  # noqa: SIM115
+        self._writer = csv.writer(self._stream)
+        self._writer.writerow(COLUMNS)
+
+    def write(self, ref: CartesianReference, out: SasOutput) -> None:
+        """Append the row of one tick."""
+        quat = pin.Quaternion(ref.oRtool)
+        cmd = out.command
+        b = out.bounds
+        row = [str(ref.tick), _f(ref.t)]
+        for values in (
+            cmd.q, cmd.qd, cmd.qdd, ref.position_tool_in_base,
+            (quat.w, quat.x, quat.y, quat.z),
+            out.phi, out.phi_dot, out.phi_ddot, out.phi_hat,
+            b.velocity_lower, b.velocity_upper, b.acceleration_lower, b.acceleration_upper,
+        ):
+            row.extend(_f(v) for v in values)
+        row += [
+            _f(out.q5_nominal),
+            str(int(out.sd_alarm)),
+            out.status.value,
+            out.lp_status.value if out.lp_status else "off",
+            out.lp_case.value if out.lp_case else "off",
+            str(out.lp_iterations),
+        ]
+        self._writer.writerow(row)
+
+    def close(self) -> None:
+        """Flush and close the file."""
+        self._stream.close()
+
+
+def read_trace(path: Path) -> dict[str, np.ndarray]:
+    """Read a trace CSV back: numeric columns as float arrays, the others as str arrays."""
+    with open(path, newline="") as stream:
+        rows = list(csv.reader(stream))
+    header, body = rows[0], rows[1:]
+    columns: dict[str, np.ndarray] = {}
+    for i, name in enumerate(header):
+        values = [r[i] for r in body]
+        try:
+            columns[name] = np.array([float(v) for v in values])
+        except ValueError:
+            columns[name] = np.array(values)
+    return columns
