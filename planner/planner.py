@@ -51,6 +51,8 @@ class CartesianPlanner:
         self.duration = self.motion_duration + 2.0 * spec.dwell
         self.n_ticks = int(np.ceil(self.duration / spec.dt)) + 1
         self._delta_local = pin.log3(spec.oRstart.T @ spec.oRend)  # in the start frame [rad]
+        if np.linalg.norm(self._delta_local) < 1e-12:
+            self._delta_local = np.zeros(3)  # constant orientation: exactly, not almost
         self._delta_world = spec.oRstart @ self._delta_local
 
     def reference(self, tick: int) -> CartesianReference:

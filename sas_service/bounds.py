@@ -192,50 +192,63 @@ def build_lp(
     k: float = 10.0,
     objective: Objective = Objective.HALF_WIDTHS,
     vertex_form: bool = False,
-    relax: bool = False,
 ) -> LinearProgram:
     """The LP (28)-(32) in the form ``max cᵀx, G x <= h, x >= 0`` (see module docstring).
 
-    Variables: ``x = [λ, Φ̇⁺, -Φ̇⁻, Φ̈⁺, -Φ̈⁻]``. With ``relax``, negative right-hand sides
-    are raised to 0 (the ``RELAXED`` case).
+    Variables: ``x = [λ, Φ̇⁺, -Φ̇⁻, Φ̈⁺, -Φ̈⁻]``.
     """
     if not k > 0:
         raise ParameterError(f"bounds_evaluator.k: must be > 0, got {k}")
-    a_pos = np.maximum(terms.A, 0.0)
-    a_neg = np.maximum(-terms.A, 0.0)
-    if objective is Objective.HALF_WIDTHS:
-        objective_rows = np.zeros((12, N_VARIABLES))
-        objective_rows[:, 0] = 1.0
-        objective_rows[0:6, 1:7] = -k * np.eye(6)
-        objective_rows[6:12, 7:13] = -np.eye(6)
-    else:
-        objective_rows = np.zeros((6, N_VARIABLES))
-        objective_rows[:, 0] = 1.0
-        for i in range(3):
-            objective_rows[i, 1 + i] = objective_rows[i, 4 + i] = -k
-            objective_rows[3 + i, 7 + i] = objective_rows[3 + i, 10 + i] = -1.0
-    rhs = [
-        terms.qd_upper,
-        -terms.qd_lower,
-        terms.qdd_upper,
-        -terms.qdd_lower,
-    ]
+    template = _objective_rows(objective, float(k))
+    n_obj = template.shape[0] - 24  # the template ends with 24 zero rows for the bounds
+    rhs = (terms.qd_upper, -terms.qd_lower, terms.qdd_upper, -terms.qdd_lower)
     if vertex_form:
-        blocks, rhs_rows = _vertex_rows(terms.A, rhs)
-    else:
-        blocks = np.zeros((24, N_VARIABLES))
-        blocks[0:6, 1:4], blocks[0:6, 4:7] = a_pos, a_neg
-        blocks[6:12, 1:4], blocks[6:12, 4:7] = a_neg, a_pos
-        blocks[12:18, 7:10], blocks[12:18, 10:13] = a_pos, a_neg
-        blocks[18:24, 7:10], blocks[18:24, 10:13] = a_neg, a_pos
-        rhs_rows = np.concatenate(rhs)
-    if relax:
-        rhs_rows = np.maximum(rhs_rows, 0.0)
-    c = np.zeros(N_VARIABLES)
-    c[0] = 1.0
-    G = np.vstack([objective_rows, blocks])
-    h = np.concatenate([np.zeros(objective_rows.shape[0]), rhs_rows])
-    return LinearProgram(c=c, G=G, h=h)
+        blocks, rhs_rows = _vertex_rows(terms.A, list(rhs))
+        G = np.vstack([template[:n_obj], blocks])
+        h = np.concatenate([np.zeros(n_obj), rhs_rows])
+        return LinearProgram(c=_OBJECTIVE_C, G=G, h=h)
+    a_pos = np.maximum(terms.A, 0.0)
+    a_neg = a_pos - terms.A
+    G = template.copy()
+    r = n_obj
+    G[r : r + 6, 1:4] = a_pos
+    G[r : r + 6, 4:7] = a_neg
+    G[r + 6 : r + 12, 1:4] = a_neg
+    G[r + 6 : r + 12, 4:7] = a_pos
+    G[r + 12 : r + 18, 7:10] = a_pos
+    G[r + 12 : r + 18, 10:13] = a_neg
+    G[r + 18 : r + 24, 7:10] = a_neg
+    G[r + 18 : r + 24, 10:13] = a_pos
+    h = np.concatenate((_ZEROS[n_obj], *rhs))
+    return LinearProgram(c=_OBJECTIVE_C, G=G, h=h)
+
+
+_OBJECTIVE_C = np.zeros(N_VARIABLES)
+_OBJECTIVE_C[0] = 1.0
+_OBJECTIVE_C.setflags(write=False)
+_ZEROS = {6: np.zeros(6), 12: np.zeros(12)}
+_TEMPLATES: dict[tuple[Objective, float], np.ndarray] = {}
+
+
+def _objective_rows(objective: Objective, k: float) -> np.ndarray:
+    """Rows (28) followed by 24 zero rows for the bounds: the constant part of G (cached)."""
+    key = (objective, k)
+    if key not in _TEMPLATES:
+        if objective is Objective.HALF_WIDTHS:
+            rows = np.zeros((12, N_VARIABLES))
+            rows[:, 0] = 1.0
+            rows[0:6, 1:7] = -k * np.eye(6)
+            rows[6:12, 7:13] = -np.eye(6)
+        else:
+            rows = np.zeros((6, N_VARIABLES))
+            rows[:, 0] = 1.0
+            for i in range(3):
+                rows[i, 1 + i] = rows[i, 4 + i] = -k
+                rows[3 + i, 7 + i] = rows[3 + i, 10 + i] = -1.0
+        template = np.vstack([rows, np.zeros((24, N_VARIABLES))])
+        template.setflags(write=False)
+        _TEMPLATES[key] = template
+    return _TEMPLATES[key]
 
 
 def _vertex_rows(a_matrix: np.ndarray, rhs: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -284,11 +297,14 @@ def evaluate_bounds(
     terms: BoundTerms,
     k: float,
     objective: Objective,
-    basis: tuple[int, ...] | None,
+    basis: np.ndarray | None,
 ) -> EbeResult:
     """Solve the LP for ``terms``, warm-started from ``basis``; never raises."""
-    relax = not terms.nominal_feasible
-    result = solve(build_lp(terms, k, objective, relax=relax), basis)
+    lp = build_lp(terms, k, objective)
+    relax = bool(lp.h.min() < 0.0)
+    if relax:  # raise the negative right-hand sides to 0 (module docstring)
+        lp = LinearProgram(lp.c, lp.G, np.maximum(lp.h, 0.0))
+    result = solve(lp, basis)
     if result.status is not LpStatus.OPTIMAL:
         return EbeResult(EbeStatus.FAILED, EquivalentBounds.zero(), result)
     status = EbeStatus.RELAXED if relax else EbeStatus.OK

@@ -15,14 +15,16 @@ Each step, with e = x - r:
    state exactly to (r, 0) in two samples. If both lie within [a⁻, a⁺] and v + u₁dt within
    [v⁻, v⁺], apply u₁. Near the target this is the whole filter: no overshoot, no
    chattering, and at rest on a constant reference u = 0 exactly.
-2. Otherwise, bang-bang with a braking curve. In a frame where the target lies ahead
-   (distance d > 0) and braking uses D = -a⁻ (the bound on the braking side), the largest
-   next velocity w from which braking at D still stops before the target satisfies
-   w² + D dt w + D v dt - 2 D d <= 0 (exact for held accelerations). Apply the largest
-   acceleration that keeps the next velocity below that w and below v⁺, above v⁻, and within
-   [a⁻, a⁺]. Since the integration is exact, a state on the braking curve stays on it under
-   u = -D, and it reaches the landing region of step 1: the motion is the discrete
-   minimum-time one (accelerate, cruise at the velocity bound, brake) up to the final sample.
+   (Accepted only if the sample in between does not pass r.)
+2. Otherwise, bang-bang below a *discrete* braking curve. In a frame where the target lies
+   ahead (distance d > 0) and braking uses D = -a⁻ (the bound on the braking side), the
+   largest next velocity w from which held decelerations within D can still stop on the
+   sampling grid without passing r is computed exactly (:func:`_max_next_velocity`; the
+   continuous curve w²/2D would allow stops shorter than a sample, which a sampled system
+   cannot make, and overshoot). Apply the largest acceleration that keeps the next velocity
+   below that w and below v⁺, above v⁻, and within [a⁻, a⁺]. The motion is the discrete
+   minimum-time one: accelerate, cruise at the velocity bound, brake along the curve, whose
+   last sample lands exactly on (r, 0).
 
 The acceleration bounds are never left. The velocity bounds are kept whenever the velocity
 starts inside them; if a new cycle's bounds exclude the current velocity, the filter returns
@@ -67,13 +69,21 @@ def track(
     """Acceleration [units/s²] to hold over the next sample to track ``r`` (module docstring)."""
     e = x - r
     dt2 = dt * dt
+    # 1. two-step landing, accepted only if the intermediate sample does not pass r
     u1 = -(e + 1.5 * v * dt) / dt2
     u2 = -v / dt - u1
     tol_lo = a_lo - 1e-9 * (1.0 + abs(a_lo))
     tol_hi = a_hi + 1e-9 * (1.0 + abs(a_hi))
     v1 = v + u1 * dt
-    if tol_lo <= u1 <= tol_hi and tol_lo <= u2 <= tol_hi and v_lo - _EPS <= v1 <= v_hi + _EPS:
+    e1 = e + v * dt + 0.5 * u1 * dt2
+    if (
+        tol_lo <= u1 <= tol_hi
+        and tol_lo <= u2 <= tol_hi
+        and v_lo - _EPS <= v1 <= v_hi + _EPS
+        and e1 * e >= 0.0
+    ):
         return min(max(u1, a_lo), a_hi)
+    # 2. bang-bang below the discrete braking curve, in a frame where r lies ahead
     d = -e
     if d < 0.0 or (d == 0.0 and v > 0.0):
         d, v = -d, -v
@@ -82,16 +92,31 @@ def track(
         sign = -1.0
     else:
         sign = 1.0
-    brake = -a_lo
-    disc = brake * brake * dt2 + 8.0 * brake * d - 4.0 * brake * v * dt
-    if disc < 0.0:
-        u = a_lo  # overshoot cannot be avoided: brake as hard as allowed
-    else:
-        w_max = 0.5 * (-brake * dt + math.sqrt(disc))
-        u = min((w_max - v) / dt, (v_hi - v) / dt)
-        u = max(u, (v_lo - v) / dt)
-        u = min(max(u, a_lo), a_hi)
-    return sign * u
+    w_max = _max_next_velocity(d, v, -a_lo, dt)
+    u = min((w_max - v) / dt, (v_hi - v) / dt)
+    u = max(u, (v_lo - v) / dt)
+    return sign * min(max(u, a_lo), a_hi)
+
+
+def _max_next_velocity(d: float, v: float, brake: float, dt: float) -> float:
+    """Largest next velocity w from which held decelerations <= ``brake`` stop within ``d``.
+
+    The next sample covers (v + w) dt / 2. Stopping from w = ν D dt on the sampling grid
+    takes at least S(w) = D dt² (j² + (2j + 1)(ν - j)) / 2 with j = ⌊ν⌋ (j full samples at -D,
+    then one at -(ν - j) D): the continuous w²/2D plus a sampling term. Solving
+    d - (v + w) dt/2 = S(w) gives, with K = (d - v dt/2) / (D dt²) and j the integer with
+    j(j+1)/2 <= K < (j+1)(j+2)/2, ν = j/2 + K/(j + 1).
+    """
+    reach = d - 0.5 * v * dt  # distance left if w = 0
+    if brake <= _EPS or reach < 0.0:
+        return min(0.0, 2.0 * d / dt - v)  # cannot brake (or must already): stop at r at best
+    k_ratio = reach / (brake * dt * dt)
+    j = math.floor(0.5 * (math.sqrt(1.0 + 8.0 * k_ratio) - 1.0))
+    while j * (j + 1) > 2.0 * k_ratio:  # guard the floor against rounding
+        j -= 1
+    while (j + 1) * (j + 2) <= 2.0 * k_ratio:
+        j += 1
+    return (0.5 * j + k_ratio / (j + 1)) * brake * dt
 
 
 def filter_step(

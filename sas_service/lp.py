@@ -82,8 +82,8 @@ class LpResult:
         objective: ``cᵀx`` when OPTIMAL, else NaN.
         case: How the solve started.
         iterations: Simplex pivots made.
-        basis: Optimal basis of D (column indices: ``j < m`` is ``y_j``, ``m + i`` is ``t_i``),
-            to pass as ``basis`` to the next solve; None when not OPTIMAL.
+        basis: Optimal basis of D, (n,) read-only (column indices: ``j < m`` is ``y_j``,
+            ``m + i`` is ``t_i``), to pass as ``basis`` to the next solve; None unless OPTIMAL.
     """
 
     status: LpStatus
@@ -91,37 +91,48 @@ class LpResult:
     objective: float
     case: WarmStartCase
     iterations: int
-    basis: tuple[int, ...] | None
+    basis: np.ndarray | None
 
 
 class _Dual:
-    """Problem D in the form ``min dᵀz  s.t.  M z = c,  z >= 0``."""
+    """Problem D in the form ``min dᵀz  s.t.  M z = c,  z >= 0`` (``Mt`` is Mᵀ = [G; -I])."""
 
     def __init__(self, lp: LinearProgram) -> None:
         self.m, self.n = lp.G.shape
-        self.M = np.hstack([lp.G.T, -np.eye(self.n)])
-        self.d = np.concatenate([lp.h, np.zeros(self.n)])
+        self.Mt = np.concatenate((lp.G, _neg_eye(self.n)))
+        self.M = self.Mt.T
+        self.d = np.concatenate((lp.h, np.zeros(self.n)))
         self.c = lp.c
 
 
+_NEG_EYE: dict[int, np.ndarray] = {}
+
+
+def _neg_eye(n: int) -> np.ndarray:
+    if n not in _NEG_EYE:
+        _NEG_EYE[n] = -np.eye(n)
+    return _NEG_EYE[n]
+
+
 def solve(
-    lp: LinearProgram, basis: tuple[int, ...] | None = None, max_iterations: int = 500
+    lp: LinearProgram, basis: np.ndarray | None = None, max_iterations: int = 500
 ) -> LpResult:
     """Solve ``lp``, warm-started from ``basis`` (an earlier :attr:`LpResult.basis`)."""
     dual = _Dual(lp)
-    n = dual.n
+    n, m = dual.n, dual.m
     binv = None
-    if basis is not None and len(basis) == n and max(basis) < dual.m + n:
-        binv = _invert(dual.M[:, basis])
+    if basis is not None and basis.shape == (n,) and basis.max() < m + n:
+        binv_t = _invert(dual.Mt[basis])  # (B⁻¹)ᵀ, from the rows of Mᵀ
+        if binv_t is not None:
+            binv = binv_t.T
     if binv is not None:
-        basis_list = list(basis)
-        z_b = binv @ dual.c
-        pi = binv.T @ dual.d[basis_list]
-        reduced = dual.d - dual.M.T @ pi
-        primal_ok = bool(np.all(z_b >= -TOLERANCE))
-        dual_ok = bool(np.all(reduced >= -TOLERANCE))
+        z_b = dual.c @ binv_t
+        pi = binv_t @ dual.d[basis]
+        primal_ok = bool((z_b >= -TOLERANCE).all())
+        dual_ok = bool((dual.d - dual.Mt @ pi >= -TOLERANCE).all())
         if primal_ok and dual_ok:
-            return _result(lp, dual, basis_list, binv, WarmStartCase.OPTIMAL, 0)
+            return _result(lp, pi, basis, WarmStartCase.OPTIMAL, 0)
+        basis_list = basis.tolist()
         if primal_ok:
             status, basis_list, binv, its = _primal_simplex(
                 dual.M, dual.d, dual.c, basis_list, binv, max_iterations
@@ -265,7 +276,7 @@ def _invert(matrix: np.ndarray) -> np.ndarray | None:
         inverse = np.linalg.inv(matrix)
     except np.linalg.LinAlgError:
         return None
-    if not np.all(np.isfinite(inverse)) or np.abs(inverse).max() > 1e12:
+    if not np.abs(inverse).max() < 1e12:  # also catches NaN
         return None
     return inverse
 
@@ -273,18 +284,19 @@ def _invert(matrix: np.ndarray) -> np.ndarray | None:
 def _finish(lp, dual, status, basis, binv, case, iterations) -> LpResult:
     if status is not LpStatus.OPTIMAL:
         return _failed(lp, status, iterations, case)
-    return _result(lp, dual, basis, binv, case, iterations)
+    basis_array = np.array(basis, dtype=np.intp)
+    basis_array.flags.writeable = False
+    return _result(lp, binv.T @ dual.d[basis_array], basis_array, case, iterations)
 
 
-def _result(lp, dual, basis, binv, case, iterations) -> LpResult:
-    x = binv.T @ dual.d[basis]
+def _result(lp, x, basis, case, iterations) -> LpResult:
     return LpResult(
         status=LpStatus.OPTIMAL,
         x=x,
         objective=float(lp.c @ x),
         case=case,
         iterations=iterations,
-        basis=tuple(int(b) for b in basis),
+        basis=basis,
     )
 
 

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sas_service.bounds import (
+    BoundTerms,
     EbeStatus,
     EquivalentBounds,
     JointBounds,
@@ -36,7 +37,7 @@ from sas_service.bounds import (
 from sas_service.detector import DetectorParams, singularity_alarm
 from sas_service.errors import ParameterError
 from sas_service.filters import FilterState, filter_step
-from sas_service.kinematics import IkStatus, RobotModel
+from sas_service.kinematics import RobotModel
 from sas_service.lp import LpStatus, WarmStartCase
 from sas_service.modifier import ModifierParams, OrientationModifier
 from sas_service.rotations import rpy_to_matrix
@@ -95,7 +96,7 @@ class SasState:
     filter: FilterState
     q_nominal: np.ndarray
     q_command: np.ndarray
-    basis: tuple[int, ...] | None = None
+    basis: np.ndarray | None = None
     first: bool = True
 
     @classmethod
@@ -122,7 +123,9 @@ class SasOutput:
         lp_status: LP solver status (None when the SAS is off).
         lp_case: Warm-start case (None when the SAS is off).
         lp_iterations: Simplex pivots.
-        lp_ns: LP solve time [ns] (a duration, for telemetry only).
+        lp_ns: LP build and solve time [ns] (a duration, for telemetry only).
+        lp_objective: Optimal λ of the LP (NaN when not solved).
+        terms: The terms of (17)-(22) the LP was built from (None when the SAS is off).
         oRtool: Orientation of the modified tool frame T̃, (3, 3).
     """
 
@@ -139,6 +142,8 @@ class SasOutput:
     lp_case: WarmStartCase | None
     lp_iterations: int
     lp_ns: int
+    lp_objective: float
+    terms: BoundTerms | None
     oRtool: np.ndarray
 
     @property
@@ -205,6 +210,8 @@ class SasCycle:
         lp_iterations = lp_ns = 0
         basis = state.basis
         bounds = EquivalentBounds.zero()
+        terms = None
+        lp_objective = float("nan")
         if self.enabled:
             terms = bound_terms(
                 j_inv, j_dot_qd, o_r_t, ref.acceleration_tool_in_base, ref.angular_velocity,
@@ -216,6 +223,7 @@ class SasCycle:
             lp_ns = time.perf_counter_ns() - start
             bounds = ebe.bounds
             lp_status, lp_case, lp_iterations = ebe.lp.status, ebe.lp.case, ebe.lp.iterations
+            lp_objective = ebe.lp.objective
             basis = ebe.lp.basis if ebe.lp.basis is not None else state.basis
             if ebe.status is EbeStatus.RELAXED:
                 status = SasStatus.LP_RELAXED
@@ -236,7 +244,7 @@ class SasCycle:
             status=status, command=command, sd_alarm=bool(sd), q5_nominal=float(q_nom[4]),
             phi_hat=phi_hat, phi=phi, phi_dot=phi_dot, phi_ddot=phi_ddot, bounds=bounds,
             lp_status=lp_status, lp_case=lp_case, lp_iterations=lp_iterations, lp_ns=lp_ns,
-            oRtool=o_r_mod,
+            lp_objective=lp_objective, terms=terms, oRtool=o_r_mod,
         )
         return output, SasState(next_filter, q_nom, q, basis, False)
 
@@ -250,7 +258,7 @@ class SasCycle:
             status=SasStatus.IK_FAILED, command=command, sd_alarm=sd,
             q5_nominal=float(q_nom[4]), phi_hat=phi_hat, phi=filt.position,
             phi_dot=filt.velocity, phi_ddot=np.zeros(3), bounds=EquivalentBounds.zero(),
-            lp_status=None, lp_case=None, lp_iterations=0, lp_ns=0,
-            oRtool=ref.oRtool @ rpy_to_matrix(filt.position),
+            lp_status=None, lp_case=None, lp_iterations=0, lp_ns=0, lp_objective=float("nan"),
+            terms=None, oRtool=ref.oRtool @ rpy_to_matrix(filt.position),
         )
         return output, SasState(frozen, state.q_nominal, state.q_command, state.basis, False)

@@ -12,13 +12,12 @@ import numpy as np
 
 
 def _vector(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
-    array = np.asarray(value, dtype=float)
+    array = np.array(value, dtype=float)  # a private, read-only copy
     if array.shape != shape:
         raise ValueError(f"{name}: expected shape {shape}, got {array.shape}")
-    if not np.all(np.isfinite(array)):
+    if not np.isfinite(array).all():
         raise ValueError(f"{name}: non-finite value in {array.tolist()}")
-    array = array.copy()
-    array.setflags(write=False)
+    array.flags.writeable = False
     return array
 
 

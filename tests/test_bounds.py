@@ -1,0 +1,88 @@
+"""EBE: any deviation inside the equivalent box keeps every joint inside its bounds."""
+
+import math
+
+import numpy as np
+import pytest
+
+from sas_service.bounds import (
+    EbeStatus,
+    JointBounds,
+    Objective,
+    bound_terms,
+    evaluate_bounds,
+    joint_velocity_terms,
+)
+from sas_service.errors import ParameterError
+from sas_service.rotations import rpy_rate_matrix, rpy_to_matrix
+
+NOMINAL = rpy_to_matrix(np.array([math.pi / 2, 0.0, math.pi / 2]))
+BOUNDS = JointBounds.symmetric(10.0, 100.0)
+
+
+def terms_at(model, position, velocity, phi, phi_dot, bounds=BOUNDS):
+    seed = np.radians([70.0, -25.0, -25.0, 80.0, 20.0, -80.0])
+    q = model.inverse(position, NOMINAL @ rpy_to_matrix(phi), seed).q
+    j_inv = np.linalg.inv(model.jacobian(q))
+    a, qd_nom, qd = joint_velocity_terms(j_inv, NOMINAL, velocity, np.zeros(3), phi, phi_dot)
+    terms = bound_terms(
+        j_inv, model.jacobian_dot_qd(q, qd), NOMINAL, np.zeros(3), np.zeros(3), np.zeros(3),
+        phi, phi_dot, a, qd_nom, qd, bounds,
+    )
+    return q, j_inv, terms
+
+
+@pytest.mark.parametrize("objective", list(Objective))
+def test_box_guarantees_joint_bounds(model, rng, objective):
+    """Eqs. (3)-(4) imply (1)-(2): sample deviations in the box, compute joints directly."""
+    position = np.array([0.1, 0.83, 1.12])
+    velocity = np.array([-0.4, 0.0, 0.0])
+    phi = np.array([0.02, 0.03, 0.0])
+    phi_dot = np.array([0.1, -0.1, 0.0])
+    q, j_inv, terms = terms_at(model, position, velocity, phi, phi_dot)
+    result = evaluate_bounds(terms, 10.0, objective, None)
+    assert result.status is EbeStatus.OK
+    b = result.bounds
+    assert np.all(b.velocity_lower <= 0) and np.all(b.velocity_upper >= 0)
+    assert np.all(b.acceleration_lower <= 0) and np.all(b.acceleration_upper >= 0)
+    t_matrix = rpy_rate_matrix(phi)
+    for _ in range(500):
+        phi_dot_s = rng.uniform(b.velocity_lower, b.velocity_upper)
+        phi_ddot_s = rng.uniform(b.acceleration_lower, b.acceleration_upper)
+        omega = NOMINAL @ t_matrix @ phi_dot_s
+        qd = j_inv @ np.concatenate([velocity, omega])
+        assert np.all(np.abs(qd) <= 10.0 + 1e-9)
+        qdd = terms.qdd_bias + terms.A @ phi_ddot_s
+        assert np.all(np.abs(qdd) <= 100.0 + 1e-9)
+
+
+def test_half_widths_leave_room_on_both_sides(model):
+    position = np.array([0.1, 0.83, 1.12])
+    _, _, terms = terms_at(model, position, np.array([-0.4, 0, 0]), np.zeros(3), np.zeros(3))
+    b = evaluate_bounds(terms, 10.0, Objective.HALF_WIDTHS, None).bounds
+    room = np.concatenate([-b.velocity_lower[:2], b.velocity_upper[:2]])
+    assert np.all(room > 0)
+
+
+def test_nominal_infeasible_is_relaxed_not_raised(model):
+    """The nominal motion alone breaks a bound: typed status and the safest box."""
+    tight = JointBounds.symmetric(0.05, 100.0)  # the nominal needs more than 0.05 rad/s
+    position = np.array([0.1, 0.83, 1.12])
+    _, _, terms = terms_at(model, position, np.array([-0.4, 0, 0]), np.zeros(3), np.zeros(3),
+                           tight)
+    assert not terms.nominal_feasible
+    result = evaluate_bounds(terms, 10.0, Objective.HALF_WIDTHS, None)
+    assert result.status is EbeStatus.RELAXED
+    # the box never lets the deviation push a violated joint further the wrong way
+    over = terms.qd_upper < 0
+    for corner in np.array(np.meshgrid(*[[0, 1]] * 3)).T.reshape(-1, 3):
+        phi_dot = np.where(corner, result.bounds.velocity_upper, result.bounds.velocity_lower)
+        push = terms.A @ phi_dot
+        assert np.all(push[over] <= 1e-9)
+
+
+def test_joint_bounds_validation():
+    with pytest.raises(ParameterError, match="qd_lower"):
+        JointBounds(np.ones(6), np.ones(6), -np.ones(6), np.ones(6))
+    with pytest.raises(ParameterError, match="6 finite"):
+        JointBounds(-np.ones(5), np.ones(6), -np.ones(6), np.ones(6))

@@ -1,0 +1,106 @@
+"""Kinematics: pinocchio's Jacobian and J̇q̇ against finite differences; IK round trips."""
+
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from sas_service.errors import ModelError
+from sas_service.kinematics import IkStatus, RobotModel
+from sas_service.rotations import rpy_to_matrix
+
+
+def random_q(model, rng, n):
+    return rng.uniform(model.lower, model.upper, size=(n, 6))
+
+
+def test_jacobian_matches_finite_differences(model, rng):
+    h = 1e-6
+    for q in random_q(model, rng, 1000):
+        jac = model.jacobian(q)
+        fd = np.empty((6, 6))
+        for i in range(6):
+            dq = np.zeros(6)
+            dq[i] = h
+            p1, r1 = model.forward(q + dq)
+            p0, r0 = model.forward(q - dq)
+            fd[:3, i] = (p1 - p0) / (2 * h)
+            fd[3:, i] = pin.log3(r1 @ r0.T) / (2 * h)
+        np.testing.assert_allclose(jac, fd, atol=1e-6)
+
+
+def test_jacobian_dot_qd_matches_finite_differences(model, rng):
+    h = 1e-6
+    for q in random_q(model, rng, 300):
+        qd = rng.uniform(-3, 3, 6)
+        fd = (model.jacobian(q + h * qd) - model.jacobian(q - h * qd)) @ qd / (2 * h)
+        np.testing.assert_allclose(model.jacobian_dot_qd(q, qd), fd, atol=1e-5)
+
+
+def test_ik_round_trip(model, rng):
+    for q in random_q(model, rng, 1500):
+        if abs(q[4]) < 1e-3:
+            continue
+        position, rotation = model.forward(q)
+        result = model.inverse(position, rotation, q)
+        assert result.ok
+        np.testing.assert_allclose(result.q, q, atol=1e-7)
+
+
+def test_ik_picks_the_branch_nearest_the_previous_configuration(model, rng):
+    """From a nearby seed the IK returns the continuation, including multi-turn joint 6."""
+    for q in random_q(model, rng, 300):
+        if abs(q[4]) < 0.05:
+            continue
+        q_next = q + rng.uniform(-0.01, 0.01, 6)
+        q_next = np.clip(q_next, model.lower, model.upper)
+        position, rotation = model.forward(q_next)
+        result = model.inverse(position, rotation, q)
+        assert result.ok
+        np.testing.assert_allclose(result.q, q_next, atol=1e-7)
+
+
+def test_ik_unreachable_is_a_status(model):
+    result = model.inverse(np.array([3.0, 0.0, 1.0]), np.eye(3), np.zeros(6))
+    assert result.status is IkStatus.UNREACHABLE
+    assert not result.ok
+
+
+def test_ik_joint_limit_is_a_status(model):
+    # a wrist bend of 150 deg is reachable geometrically but beyond J5's ±130 deg
+    q = np.radians([0.0, 10.0, 0.0, 0.0, 150.0, 0.0])
+    position, rotation = model.forward(q)
+    result = model.inverse(position, rotation, np.zeros(6))
+    assert result.status is IkStatus.JOINT_LIMIT
+
+
+def test_wrist_bend_matches_ik(model, rng):
+    q = np.radians([60.0, -20.0, -20.0, 80.0, 20.0, -80.0])
+    position, rotation = model.forward(q)
+    rotations = rotation @ np.array([rpy_to_matrix(rng.uniform(-0.05, 0.05, 3)) for _ in range(27)])
+    bend = model.wrist_bend(position, rotations, q)
+    for r, b in zip(rotations, bend, strict=True):
+        assert abs(abs(model.inverse(position, r, q).q[4]) - b) < 1e-9
+
+
+def test_missing_urdf_is_a_model_error(tmp_path):
+    with pytest.raises(ModelError, match="no URDF"):
+        RobotModel(tmp_path / "nothing.urdf")
+
+
+def test_other_structure_is_rejected(tmp_path):
+    text = Path(__file__).parents[1].joinpath("config", "smart_six.urdf").read_text()
+    text = text.replace('<axis xyz="0 1 0"/>\n    <limit lower="-2.268928"', '<axis xyz="1 0 0"/>\n    <limit lower="-2.268928"')
+    path = tmp_path / "other.urdf"
+    path.write_text(text)
+    with pytest.raises(ModelError, match="spherical-wrist"):
+        RobotModel(path)
+
+
+def test_wrong_joint_names_are_rejected(tmp_path):
+    text = Path(__file__).parents[1].joinpath("config", "smart_six.urdf").read_text()
+    path = tmp_path / "renamed.urdf"
+    path.write_text(text.replace('"joint_6"', '"wrist_roll"'))
+    with pytest.raises(ModelError, match="joint_1"):
+        RobotModel(path)
