@@ -33,7 +33,7 @@ class TimeLawLimits:
         for name in ("speed", "acceleration", "jerk"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and value > 0 and value < 1e6):
-                raise TimeLawError(f"time_law.{name}: must be a positive number, got {value!r}")
+                raise TimeLawError(f"{name}: must be a positive number, got {value!r}")
 
 
 class SegmentTimeLaw:

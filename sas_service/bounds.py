@@ -85,8 +85,11 @@ class JointBounds:
 
 @dataclass(frozen=True)
 class EquivalentBounds:
-    """Bounds (3)-(4) on the deviation: Φ̇ in [velocity_lower, velocity_upper] [rad/s] and
-    Φ̈ in [acceleration_lower, acceleration_upper] [rad/s²], each (3,)."""
+    """Bounds (3)-(4) on the deviation Φ.
+
+    Φ̇ in [velocity_lower, velocity_upper] [rad/s], Φ̈ in [acceleration_lower,
+    acceleration_upper] [rad/s²], each (3,).
+    """
 
     velocity_lower: np.ndarray
     velocity_upper: np.ndarray
@@ -102,8 +105,8 @@ class EquivalentBounds:
     @classmethod
     def from_solution(cls, x: np.ndarray) -> EquivalentBounds:
         """Bounds from the LP variables ``x`` (13,) of :func:`build_lp`."""
-        x = np.maximum(x, 0.0)
-        return cls(-x[4:7], x[1:4].copy(), -x[10:13], x[7:10].copy())
+        x = np.maximum(x, 0.0)  # remove round-off below zero
+        return cls(-x[4:7], x[1:4], -x[10:13], x[7:10])
 
 
 @dataclass(frozen=True)
@@ -167,8 +170,11 @@ def bound_terms(
     qd: np.ndarray,
     joint_bounds: JointBounds,
 ) -> BoundTerms:
-    """Terms of (17)-(22). ``oRtool`` and the velocities are the *nominal* frame T's;
-    ``jacobian_dot_qd`` is J̇ q̇ at the modified configuration and velocity ``qd``."""
+    """Terms of (17)-(22).
+
+    ``oRtool`` and the velocities are the *nominal* frame T's; ``jacobian_dot_qd`` is J̇ q̇ at
+    the modified configuration and velocity ``qd``.
+    """
     rel_velocity = oRtool @ (rpy_rate_matrix(phi) @ phi_dot)
     bias = jacobian_inverse @ (
         np.concatenate([acceleration, angular_acceleration]) - jacobian_dot_qd
@@ -209,16 +215,13 @@ def build_lp(
         return LinearProgram(c=_OBJECTIVE_C, G=G, h=h)
     a_pos = np.maximum(terms.A, 0.0)
     a_neg = a_pos - terms.A
+    # rows "max over the box <= upper" use [A⁺ A⁻], rows "-min <= -lower" use [A⁻ A⁺]
+    split = np.concatenate(
+        (np.concatenate((a_pos, a_neg), axis=1), np.concatenate((a_neg, a_pos), axis=1))
+    )
     G = template.copy()
-    r = n_obj
-    G[r : r + 6, 1:4] = a_pos
-    G[r : r + 6, 4:7] = a_neg
-    G[r + 6 : r + 12, 1:4] = a_neg
-    G[r + 6 : r + 12, 4:7] = a_pos
-    G[r + 12 : r + 18, 7:10] = a_pos
-    G[r + 12 : r + 18, 10:13] = a_neg
-    G[r + 18 : r + 24, 7:10] = a_neg
-    G[r + 18 : r + 24, 10:13] = a_pos
+    G[n_obj : n_obj + 12, 1:7] = split
+    G[n_obj + 12 :, 7:13] = split
     h = np.concatenate((_ZEROS[n_obj], *rhs))
     return LinearProgram(c=_OBJECTIVE_C, G=G, h=h)
 

@@ -126,21 +126,17 @@ def filter_step(
 
     The returned ``acceleration`` is Φ̈ for the current tick (held until the next one).
     """
-    acc = np.array(
-        [
-            track(
-                state.position[i],
-                state.velocity[i],
-                reference[i],
-                bounds.velocity_lower[i],
-                bounds.velocity_upper[i],
-                bounds.acceleration_lower[i],
-                bounds.acceleration_upper[i],
-                dt,
-            )
-            for i in range(3)
-        ]
+    columns = zip(
+        state.position.tolist(),
+        state.velocity.tolist(),
+        np.asarray(reference, dtype=float).tolist(),
+        bounds.velocity_lower.tolist(),
+        bounds.velocity_upper.tolist(),
+        bounds.acceleration_lower.tolist(),
+        bounds.acceleration_upper.tolist(),
+        strict=True,
     )
+    acc = np.array([track(*column, dt) for column in columns])
     return FilterState(
         position=state.position + state.velocity * dt + 0.5 * acc * dt * dt,
         velocity=state.velocity + acc * dt,

@@ -93,6 +93,7 @@ class RobotModel:
         self.tool_frame_id = self.model.getFrameId(tool_frame)
         self.lower = np.array(self.model.lowerPositionLimit, dtype=float)
         self.upper = np.array(self.model.upperPositionLimit, dtype=float)
+        self._lower, self._upper = self.lower.tolist(), self.upper.tolist()
         self._read_geometry(urdf_path)
 
     # ------------------------------------------------------------------ set-up
@@ -173,7 +174,7 @@ class RobotModel:
         """Wrist centre [m] for a tool pose; ``oRtool`` may be (3, 3) or (n, 3, 3)."""
         return position_tool_in_base + oRtool @ self._wc_in_tool
 
-    def _arm_candidates(self, wc: np.ndarray) -> list[tuple[float, float, float]]:
+    def _arm_candidates(self, wc: list[float]) -> list[tuple[float, float, float]]:
         g = self.geometry
         out = []
         base_angle = math.atan2(wc[1], wc[0])
@@ -200,28 +201,28 @@ class RobotModel:
         Joints 4 and 6 are unwrapped to the turn nearest ``q_near``; at the wrist singularity
         (q5 = 0) joint 4 keeps its value from ``q_near``.
         """
-        wc = self.wrist_center(position_tool_in_base, oRtool)
+        wc = self.wrist_center(position_tool_in_base, oRtool).tolist()
         arms = self._arm_candidates(wc)
         if not arms:
             return IkResult(IkStatus.UNREACHABLE, np.array(q_near, dtype=float))
-        o_r_6 = oRtool @ self.sixRtool.T
+        r6 = (oRtool @ self.sixRtool.T).tolist()  # rows of ⁰R₆
+        near = [float(v) for v in q_near]
+        lo, hi = self._lower, self._upper
         best, best_cost = None, math.inf
-        lo, hi = self.lower, self.upper
-        for q1, q2, q3 in arms:
+        arm_costs = [
+            ((a[0] - near[0]) ** 2 + (a[1] - near[1]) ** 2 + (a[2] - near[2]) ** 2, a) for a in arms
+        ]
+        for arm_cost, (q1, q2, q3) in sorted(arm_costs):
             if not (lo[0] <= q1 <= hi[0] and lo[1] <= q2 <= hi[1] and lo[2] <= q3 <= hi[2]):
                 continue
-            arm_cost = (q1 - q_near[0]) ** 2 + (q2 - q_near[1]) ** 2 + (q3 - q_near[2]) ** 2
             if arm_cost >= best_cost:
-                continue
-            w = (_rz(q1) @ _ry(q2 - q3)).T @ o_r_6
-            for wrist in _wrist_solutions(w, q_near[3]):
-                q4 = _nearest_turn(wrist[0], q_near[3], lo[3], hi[3])
-                q6 = _nearest_turn(wrist[2], q_near[5], lo[5], hi[5])
-                q5 = wrist[1]
+                break
+            for q4, q5, q6 in _wrist_solutions(_wrist_matrix(q1, q2 - q3, r6), near[3]):
+                q4 = _nearest_turn(q4, near[3], lo[3], hi[3])
+                q6 = _nearest_turn(q6, near[5], lo[5], hi[5])
                 if q4 is None or q6 is None or not (lo[4] <= q5 <= hi[4]):
                     continue
-                cost = arm_cost + (q4 - q_near[3]) ** 2 + (q5 - q_near[4]) ** 2
-                cost += (q6 - q_near[5]) ** 2
+                cost = arm_cost + (q4 - near[3]) ** 2 + (q5 - near[4]) ** 2 + (q6 - near[5]) ** 2
                 if cost < best_cost:
                     best, best_cost = (q1, q2, q3, q4, q5, q6), cost
         if best is None:
@@ -259,15 +260,28 @@ class RobotModel:
         return np.arccos(np.clip(np.einsum("ij,ij->i", forearm, flange), -1.0, 1.0))
 
 
-def _wrist_solutions(w: np.ndarray, q4_near: float) -> list[tuple[float, float, float]]:
+def _wrist_matrix(q1: float, theta: float, r6: list[list[float]]) -> list[list[float]]:
+    """``W = (Rz(q1) Ry(θ))ᵀ ⁰R₆`` as rows, with θ = q2 - q3 the forearm pitch."""
+    c1, s1, ct, st = math.cos(q1), math.sin(q1), math.cos(theta), math.sin(theta)
+    a0 = [c1 * x + s1 * y for x, y in zip(r6[0], r6[1], strict=True)]
+    a1 = [-s1 * x + c1 * y for x, y in zip(r6[0], r6[1], strict=True)]
+    a2 = r6[2]
+    return [
+        [ct * x - st * z for x, z in zip(a0, a2, strict=True)],
+        a1,
+        [st * x + ct * z for x, z in zip(a0, a2, strict=True)],
+    ]
+
+
+def _wrist_solutions(w: list[list[float]], q4_near: float) -> list[tuple[float, float, float]]:
     """Both solutions of ``w = Rx(q4) Ry(q5) Rx(q6)``; one when q5 = 0."""
-    sb = math.hypot(w[1, 0], w[2, 0])
+    sb = math.hypot(w[1][0], w[2][0])
     if sb < 1e-12:
-        total = math.atan2(w[2, 1], w[1, 1])
+        total = math.atan2(w[2][1], w[1][1])
         return [(q4_near, 0.0, total - q4_near)]
-    q5 = math.atan2(sb, w[0, 0])
-    q4 = math.atan2(w[1, 0], -w[2, 0])
-    q6 = math.atan2(w[0, 1], w[0, 2])
+    q5 = math.atan2(sb, w[0][0])
+    q4 = math.atan2(w[1][0], -w[2][0])
+    q6 = math.atan2(w[0][1], w[0][2])
     return [(q4, q5, q6), (_wrap(q4 + math.pi), -q5, _wrap(q6 + math.pi))]
 
 

@@ -128,8 +128,8 @@ def solve(
     if binv is not None:
         z_b = dual.c @ binv_t
         pi = binv_t @ dual.d[basis]
-        primal_ok = bool((z_b >= -TOLERANCE).all())
-        dual_ok = bool((dual.d - dual.Mt @ pi >= -TOLERANCE).all())
+        primal_ok = z_b.min() >= -TOLERANCE
+        dual_ok = (dual.d - dual.Mt @ pi).min() >= -TOLERANCE
         if primal_ok and dual_ok:
             return _result(lp, pi, basis, WarmStartCase.OPTIMAL, 0)
         basis_list = basis.tolist()

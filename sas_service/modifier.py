@@ -1,7 +1,7 @@
 """Orientation Modifier (OM), eqs. (6)-(10) of the paper.
 
 A local search around the nominal orientation (Φ0 = 0) tries the 26 displacements
-``r σ / ‖σ‖``, σ ∈ {-1, 0, 1}³ \\ {0}, eq. (6), and keeps the one, σ*, that increases |q5| most.
+``r σ / ‖σ‖``, σ ∈ {-1, 0, 1}³ without 0, eq. (6), and keeps the one, σ*, that increases |q5| most.
 The candidate deviation is then eq. (7) read as the gain times the *unit* direction:
 
     Φ̂ = c(q) σ*/‖σ*‖,     c(q) = (c1 ‖v_T‖ + c2) / (c3 + |q5|),   eq. (8).

@@ -19,6 +19,7 @@ inverse kinematics of the nominal trajectory.
 from __future__ import annotations
 
 import enum
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -185,13 +186,13 @@ class SasCycle:
         if self.enabled and nominal.ok:
             sd = singularity_alarm(q_nom[4], q5_dot, params.detector)
             if sd:
-                phi_hat = self.modifier(p, o_r_t, q_nom, float(np.linalg.norm(
-                    ref.velocity_tool_in_base))).phi_hat
+                speed = math.hypot(*ref.velocity_tool_in_base.tolist())
+                phi_hat = self.modifier(p, o_r_t, q_nom, speed).phi_hat
         if phi_hat is None:
             phi_hat = _ZERO3
 
         # modified pose and its IK (step 3)
-        if np.any(phi):
+        if phi.any():
             o_r_mod = o_r_t @ rpy_to_matrix(phi)
             modified = model.inverse(p, o_r_mod, state.q_command)
         else:
@@ -214,8 +215,17 @@ class SasCycle:
         lp_objective = float("nan")
         if self.enabled:
             terms = bound_terms(
-                j_inv, j_dot_qd, o_r_t, ref.acceleration_tool_in_base, ref.angular_velocity,
-                ref.angular_acceleration, phi, phi_dot, a_matrix, qd_nominal, qd,
+                j_inv,
+                j_dot_qd,
+                o_r_t,
+                ref.acceleration_tool_in_base,
+                ref.angular_velocity,
+                ref.angular_acceleration,
+                phi,
+                phi_dot,
+                a_matrix,
+                qd_nominal,
+                qd,
                 params.joint_bounds,
             )
             start = time.perf_counter_ns()
@@ -235,16 +245,29 @@ class SasCycle:
         phi_ddot = next_filter.acceleration
 
         # OS and joint accelerations (step 6)
-        mod = synthesize(o_r_t, ref.angular_velocity, ref.angular_acceleration,
-                         phi, phi_dot, phi_ddot)
+        mod = synthesize(
+            o_r_t, ref.angular_velocity, ref.angular_acceleration, phi, phi_dot, phi_ddot
+        )
         acc = np.concatenate([ref.acceleration_tool_in_base, mod.angular_acceleration])
         qdd = j_inv @ (acc - j_dot_qd)
         command = JointCommand(tick=ref.tick, t=ref.t, q=q, qd=qd, qdd=qdd)
         output = SasOutput(
-            status=status, command=command, sd_alarm=bool(sd), q5_nominal=float(q_nom[4]),
-            phi_hat=phi_hat, phi=phi, phi_dot=phi_dot, phi_ddot=phi_ddot, bounds=bounds,
-            lp_status=lp_status, lp_case=lp_case, lp_iterations=lp_iterations, lp_ns=lp_ns,
-            lp_objective=lp_objective, terms=terms, oRtool=o_r_mod,
+            status=status,
+            command=command,
+            sd_alarm=bool(sd),
+            q5_nominal=float(q_nom[4]),
+            phi_hat=phi_hat,
+            phi=phi,
+            phi_dot=phi_dot,
+            phi_ddot=phi_ddot,
+            bounds=bounds,
+            lp_status=lp_status,
+            lp_case=lp_case,
+            lp_iterations=lp_iterations,
+            lp_ns=lp_ns,
+            lp_objective=lp_objective,
+            terms=terms,
+            oRtool=o_r_mod,
         )
         return output, SasState(next_filter, q_nom, q, basis, False)
 
@@ -255,10 +278,21 @@ class SasCycle:
         filt = state.filter
         frozen = FilterState(filt.position, np.zeros(3), np.zeros(3))
         output = SasOutput(
-            status=SasStatus.IK_FAILED, command=command, sd_alarm=sd,
-            q5_nominal=float(q_nom[4]), phi_hat=phi_hat, phi=filt.position,
-            phi_dot=filt.velocity, phi_ddot=np.zeros(3), bounds=EquivalentBounds.zero(),
-            lp_status=None, lp_case=None, lp_iterations=0, lp_ns=0, lp_objective=float("nan"),
-            terms=None, oRtool=ref.oRtool @ rpy_to_matrix(filt.position),
+            status=SasStatus.IK_FAILED,
+            command=command,
+            sd_alarm=sd,
+            q5_nominal=float(q_nom[4]),
+            phi_hat=phi_hat,
+            phi=filt.position,
+            phi_dot=filt.velocity,
+            phi_ddot=np.zeros(3),
+            bounds=EquivalentBounds.zero(),
+            lp_status=None,
+            lp_case=None,
+            lp_iterations=0,
+            lp_ns=0,
+            lp_objective=float("nan"),
+            terms=None,
+            oRtool=ref.oRtool @ rpy_to_matrix(filt.position),
         )
         return output, SasState(frozen, state.q_nominal, state.q_command, state.basis, False)

@@ -52,8 +52,5 @@ def format_report(report: dict[str, Any]) -> str:
             f"  mean {r['mean']:8.1f}  (n={r['n']})"
         )
     w = report["warm_start"]
-    lines.append(
-        "  warm start: "
-        + ", ".join(f"{name} {100 * w[name]:.2f} %" for name in w)
-    )
+    lines.append("  warm start: " + ", ".join(f"{name} {100 * w[name]:.2f} %" for name in w))
     return "\n".join(lines)

@@ -243,7 +243,7 @@ def load_scenario(name_or_path: str, bounds_name: str | None = None) -> Scenario
     if kind == "line" and len(polyline.points) != 2:
         raise ConfigError(
             f"{where} [path].points: a line has 2 points, got {len(polyline.points)}"
-            " (use kind = \"polyline\")"
+            ' (use kind = "polyline")'
         )
 
     law = table["time_law"]
@@ -256,7 +256,7 @@ def load_scenario(name_or_path: str, bounds_name: str | None = None) -> Scenario
             jerk=_number(law, "jerk", law_where, 20.0),
         )
     except TimeLawError as exc:
-        raise ConfigError(f"{where} [{exc}") from None
+        raise ConfigError(f"{law_where}.{exc}") from None
     dwell = _number(law, "dwell", law_where, 0.1)
     if not 0.0 <= dwell <= 60.0:
         raise ConfigError(f"{law_where}.dwell: must be in [0, 60] s, got {dwell}")

@@ -9,8 +9,8 @@ from typing import TextIO
 import numpy as np
 import pinocchio as pin
 
-from sas_stack.messages import CartesianReference
 from sas_service.sas import SasOutput
+from sas_stack.messages import CartesianReference
 
 _AXES = ("alpha", "beta", "gamma")
 COLUMNS = (
@@ -51,10 +51,19 @@ class TraceWriter:
         b = out.bounds
         row = [str(ref.tick), _f(ref.t)]
         for values in (
-            cmd.q, cmd.qd, cmd.qdd, ref.position_tool_in_base,
+            cmd.q,
+            cmd.qd,
+            cmd.qdd,
+            ref.position_tool_in_base,
             (quat.w, quat.x, quat.y, quat.z),
-            out.phi, out.phi_dot, out.phi_ddot, out.phi_hat,
-            b.velocity_lower, b.velocity_upper, b.acceleration_lower, b.acceleration_upper,
+            out.phi,
+            out.phi_dot,
+            out.phi_ddot,
+            out.phi_hat,
+            b.velocity_lower,
+            b.velocity_upper,
+            b.acceleration_lower,
+            b.acceleration_upper,
         ):
             row.extend(_f(v) for v in values)
         row += [

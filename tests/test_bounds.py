@@ -26,8 +26,18 @@ def terms_at(model, position, velocity, phi, phi_dot, bounds=BOUNDS):
     j_inv = np.linalg.inv(model.jacobian(q))
     a, qd_nom, qd = joint_velocity_terms(j_inv, NOMINAL, velocity, np.zeros(3), phi, phi_dot)
     terms = bound_terms(
-        j_inv, model.jacobian_dot_qd(q, qd), NOMINAL, np.zeros(3), np.zeros(3), np.zeros(3),
-        phi, phi_dot, a, qd_nom, qd, bounds,
+        j_inv,
+        model.jacobian_dot_qd(q, qd),
+        NOMINAL,
+        np.zeros(3),
+        np.zeros(3),
+        np.zeros(3),
+        phi,
+        phi_dot,
+        a,
+        qd_nom,
+        qd,
+        bounds,
     )
     return q, j_inv, terms
 
@@ -68,8 +78,7 @@ def test_nominal_infeasible_is_relaxed_not_raised(model):
     """The nominal motion alone breaks a bound: typed status and the safest box."""
     tight = JointBounds.symmetric(0.05, 100.0)  # the nominal needs more than 0.05 rad/s
     position = np.array([0.1, 0.83, 1.12])
-    _, _, terms = terms_at(model, position, np.array([-0.4, 0, 0]), np.zeros(3), np.zeros(3),
-                           tight)
+    _, _, terms = terms_at(model, position, np.array([-0.4, 0, 0]), np.zeros(3), np.zeros(3), tight)
     assert not terms.nominal_feasible
     result = evaluate_bounds(terms, 10.0, Objective.HALF_WIDTHS, None)
     assert result.status is EbeStatus.RELAXED

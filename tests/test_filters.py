@@ -65,9 +65,8 @@ def test_bounds_that_change_every_cycle_are_never_left(rng):
                 acceleration_lower=-rng.uniform(1.0, 20.0, 3),
                 acceleration_upper=rng.uniform(1.0, 20.0, 3),
             )
-            velocity_inside = np.all(
-                (state.velocity >= bounds.velocity_lower) & (state.velocity <= bounds.velocity_upper)
-            )
+            v = state.velocity
+            velocity_inside = np.all((v >= bounds.velocity_lower) & (v <= bounds.velocity_upper))
             new = filter_step(state, reference, bounds, DT)
             assert np.all(new.acceleration >= bounds.acceleration_lower)
             assert np.all(new.acceleration <= bounds.acceleration_upper)

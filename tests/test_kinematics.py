@@ -91,7 +91,9 @@ def test_missing_urdf_is_a_model_error(tmp_path):
 
 def test_other_structure_is_rejected(tmp_path):
     text = Path(__file__).parents[1].joinpath("config", "smart_six.urdf").read_text()
-    text = text.replace('<axis xyz="0 1 0"/>\n    <limit lower="-2.268928"', '<axis xyz="1 0 0"/>\n    <limit lower="-2.268928"')
+    joint_5 = '<axis xyz="0 1 0"/>\n    <limit lower="-2.268928"'
+    assert joint_5 in text
+    text = text.replace(joint_5, joint_5.replace("0 1 0", "1 0 0"))  # J5 about x: no wrist
     path = tmp_path / "other.urdf"
     path.write_text(text)
     with pytest.raises(ModelError, match="spherical-wrist"):

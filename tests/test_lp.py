@@ -7,8 +7,11 @@ from highs import solve_with_highs
 from sas_service.bounds import BoundTerms, Objective, build_lp
 from sas_service.lp import LinearProgram, LpStatus, WarmStartCase, solve
 
-STATUS = {"Optimal": LpStatus.OPTIMAL, "Infeasible": LpStatus.INFEASIBLE,
-          "Unbounded": LpStatus.UNBOUNDED}
+STATUS = {
+    "Optimal": LpStatus.OPTIMAL,
+    "Infeasible": LpStatus.INFEASIBLE,
+    "Unbounded": LpStatus.UNBOUNDED,
+}
 
 
 def check_against_highs(lp, result):
@@ -85,8 +88,11 @@ def test_each_warm_start_case_is_reported(rng):
     assert again.objective == pytest.approx(cold.objective, rel=1e-12)
     # a tightened right-hand side keeps D's optimality (x = π) but may break feasibility
     tighter = LinearProgram(lp.c, lp.G, lp.h * 0.5)
-    assert solve(tighter, cold.basis).case in (WarmStartCase.OPTIMAL, WarmStartCase.DUAL_FEASIBLE,
-                                               WarmStartCase.PRIMAL_FEASIBLE)
+    assert solve(tighter, cold.basis).case in (
+        WarmStartCase.OPTIMAL,
+        WarmStartCase.DUAL_FEASIBLE,
+        WarmStartCase.PRIMAL_FEASIBLE,
+    )
     # a basis of the wrong size, or a singular one, falls back to a cold start
     assert solve(lp, np.arange(3)).case is WarmStartCase.TWO_PHASE
     assert solve(lp, np.zeros(13, dtype=np.intp)).case is WarmStartCase.TWO_PHASE

@@ -60,5 +60,5 @@ def test_bad_paths_and_limits():
         Polyline.through([[0, 0, 0], [0, 0, 0]])
     with pytest.raises(PathError, match="not a list"):
         Polyline.through([["a", 0, 0], [1, 0, 0]])
-    with pytest.raises(TimeLawError, match="speed"):
+    with pytest.raises(TimeLawError, match="speed: must be a positive"):
         TimeLawLimits(-1.0, 1.0, 1.0)

@@ -90,8 +90,13 @@ def test_unreachable_reference_is_a_status(model):
     cycle = SasCycle(model, SasParams())
     state = SasState.initial(np.radians([36.0, 0.0, -4.0, 93.0, 54.0, -95.0]))
     ref = CartesianReference(
-        tick=0, t=0.0, position_tool_in_base=[5.0, 0.0, 1.0], velocity_tool_in_base=[0, 0, 0],
-        acceleration_tool_in_base=[0, 0, 0], oRtool=np.eye(3), angular_velocity=[0, 0, 0],
+        tick=0,
+        t=0.0,
+        position_tool_in_base=[5.0, 0.0, 1.0],
+        velocity_tool_in_base=[0, 0, 0],
+        acceleration_tool_in_base=[0, 0, 0],
+        oRtool=np.eye(3),
+        angular_velocity=[0, 0, 0],
         angular_acceleration=[0, 0, 0],
     )
     out, new_state = cycle.step(state, ref)

@@ -15,7 +15,7 @@ def test_angular_velocity_and_acceleration_by_finite_differences(rng):
         r0 = rpy_to_matrix(rng.uniform(-3, 3, 3))
 
         def nominal(t, r0=r0, w0=w0, w1=w1):
-            return r0 @ pin.exp3(pin.log3(r0.T @ r0))  @ pin.exp3(0 * w0) if t == 0 else None
+            return r0 @ pin.exp3(pin.log3(r0.T @ r0)) @ pin.exp3(0 * w0) if t == 0 else None
 
         # integrate the nominal orientation with ω(t) = w0 + w1 t (world frame)
         def orient(t, r0=r0, w0=w0, w1=w1):

@@ -1,0 +1,133 @@
+"""``sas-stack`` as a user runs it: real processes, exit codes, trace and summary files."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from sas_stack.trace import read_trace
+
+
+def sas_stack(*args, timeout=300):
+    return subprocess.run(
+        [sys.executable, "-m", "sas_stack.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+@pytest.fixture(scope="module")
+def sas_on(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("on")
+    trace, summary = folder / "trace.csv", folder / "summary.json"
+    run = sas_stack(
+        "simulate", "paper-test1", "--sas", "on", "--trace", str(trace), "--summary", str(summary)
+    )
+    return run, read_trace(trace), json.loads(summary.read_text())
+
+
+def test_paper_test1_with_sas_holds_every_bound(sas_on):
+    run, trace, summary = sas_on
+    assert run.returncode == 0, run.stderr
+    assert summary["completed"] and summary["violations"] == []
+    assert summary["cycles"] == len(trace["tick"])
+    for prefix, bound in (("qd", 10.0), ("qdd", 100.0)):
+        values = np.array([trace[f"{prefix}{j}"] for j in range(1, 7)])
+        assert np.abs(values).max() <= bound
+    assert summary["max_position_error_m"] < 1e-6
+    assert np.all(trace["gamma"] == 0.0)
+    assert 0.5 < summary["max_deviation_deg"] <= 10.0
+    assert np.abs(np.degrees([trace["alpha"], trace["beta"]])).max() == pytest.approx(
+        summary["max_deviation_deg"]
+    )
+    assert trace["sd_alarm"].max() == 1
+    assert set(trace["lp_status"]) == {"optimal"}
+
+
+def test_trace_has_the_documented_columns(sas_on):
+    _, trace, summary = sas_on
+    required = [
+        "tick",
+        "t",
+        "px",
+        "py",
+        "pz",
+        "ref_qw",
+        "ref_qx",
+        "ref_qy",
+        "ref_qz",
+        "alpha",
+        "beta",
+        "gamma",
+        "sd_alarm",
+        "lp_status",
+    ]
+    required += [f"{p}{j}" for p in ("q", "qd", "qdd") for j in range(1, 7)]
+    assert all(name in trace for name in required)
+    for key in (
+        "completed",
+        "violations",
+        "max_abs_qd",
+        "max_abs_qdd",
+        "max_deviation_deg",
+        "max_position_error_m",
+        "cycles",
+    ):
+        assert key in summary
+    assert len(summary["max_abs_qd"]) == 6 == len(summary["max_abs_qdd"])
+
+
+def test_paper_test1_without_sas_breaks_joints_4_and_6(tmp_path):
+    summary_path = tmp_path / "s.json"
+    run = sas_stack("simulate", "paper-test1", "--sas", "off", "--summary", str(summary_path))
+    assert run.returncode == 3
+    summary = json.loads(summary_path.read_text())
+    broken = {(v["joint"], v["kind"]) for v in summary["violations"]}
+    assert broken == {(4, "velocity"), (6, "velocity"), (4, "acceleration"), (6, "acceleration")}
+    assert summary["max_abs_qd"][3] > 10.0 and summary["max_abs_qdd"][5] > 100.0
+    assert "VIOLATION joint 4" in run.stderr and "at tick" in run.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["simulate", "nope"], "unknown scenario 'nope'"),
+        (["simulate", "paper-test1", "--bounds", "B9"], "no bound set 'B9'"),
+        (["simulate", "paper-test1", "--sas", "maybe"], "invalid choice: 'maybe'"),
+        (["simulate", "paper-test1", "--trace", "/no/such/dir/t.csv"], "does not exist"),
+        (["simulate", "/tmp/definitely-missing.toml"], "no such file"),
+        (["bench", "--repeat", "0"], "--repeat: must be >= 1"),
+        (["frobnicate"], "invalid choice"),
+    ],
+)
+def test_bad_input_exits_2_with_one_line(args, message):
+    run = sas_stack(*args)
+    assert run.returncode == 2
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0]
+    assert "Traceback" not in run.stderr
+
+
+def test_bad_scenario_file_exits_2(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text("[path]\npoints = 3\n")
+    run = sas_stack("simulate", str(path))
+    assert run.returncode == 2 and len(run.stderr.strip().splitlines()) == 1
+
+
+def test_bench_reports_figures(tmp_path):
+    out = tmp_path / "bench.json"
+    run = sas_stack("bench", "--repeat", "1", "--json", str(out))
+    assert run.returncode == 0, run.stderr
+    report = json.loads(out.read_text())
+    for key in ("sas_cycle_us", "lp_us"):
+        assert {"p50", "p99", "max"} <= set(report[key])
+        assert 0 < report[key]["p50"] <= report[key]["p99"] <= report[key]["max"]
+    warm = report["warm_start"]
+    assert set(warm) == {"optimal", "primal_feasible", "dual_feasible", "two_phase"}
+    assert sum(warm.values()) == pytest.approx(1.0)
+    assert warm["optimal"] > 0.9
+    assert "p99" in run.stdout
