@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
 
+from sas_service.bounds import build_lp
+from sas_service.errors import SasError
+from sas_service.highs_reference import solve_with_highs
 from sas_service.kinematics import RobotModel
+from sas_service.lp import LinearProgram
+from sas_service.sas import SasOutput
 from sas_stack.config import Scenario
+from sas_stack.messages import CartesianReference
 from sas_stack.simulate import simulate
 
 
@@ -23,32 +30,67 @@ def percentiles_us(samples_ns: list[int]) -> dict[str, float]:
     }
 
 
-def bench(scenario: Scenario, model: RobotModel, repeat: int = 3) -> dict[str, Any]:
-    """Run ``scenario`` with the SAS ``repeat`` times; timing of every cycle."""
+def bench(
+    scenario: Scenario, model: RobotModel, repeat: int = 3, compare_highs: bool = True
+) -> dict[str, Any]:
+    """Run ``scenario`` with the SAS ``repeat`` times; timing of every cycle.
+
+    With ``compare_highs`` (and highspy installed) the LPs of the last run are also built and
+    solved with HiGHS, timed in the same process, for a same-machine ratio.
+    """
     cycle_ns: list[int] = []
     lp_ns: list[int] = []
     warm: dict[str, float] = {}
-    for _ in range(repeat):
-        result = simulate(scenario, model, sas_enabled=True)
+    programs: list[LinearProgram] = []
+
+    def keep_lp(_ref: CartesianReference, out: SasOutput) -> None:
+        if out.terms is not None:
+            programs.append(build_lp(out.terms, scenario.params.k, scenario.params.objective))
+
+    for run in range(repeat):
+        last = run == repeat - 1
+        result = simulate(
+            scenario, model, sas_enabled=True, observers=[keep_lp] if last and compare_highs else []
+        )
         cycle_ns += result.cycle_ns
         lp_ns += result.lp_ns
         warm = result.summary["warm_start"]  # identical each run: the run is deterministic
-    return {
+    report: dict[str, Any] = {
         "scenario": scenario.name,
         "repeat": repeat,
         "sas_cycle_us": percentiles_us(cycle_ns),
         "lp_us": percentiles_us(lp_ns),
         "warm_start": warm,
     }
+    if programs:
+        try:
+            highs_ns = []
+            for lp in programs:
+                start = time.perf_counter_ns()
+                solve_with_highs(lp)
+                highs_ns.append(time.perf_counter_ns() - start)
+            report["highspy_lp_us"] = percentiles_us(highs_ns)
+        except SasError as exc:
+            report["highspy_lp_us"] = str(exc)
+    return report
 
 
 def format_report(report: dict[str, Any]) -> str:
     """Human-readable table of :func:`bench`'s report."""
     lines = [f"scenario {report['scenario']}, {report['repeat']} runs"]
-    for key, label in (("sas_cycle_us", "SAS cycle"), ("lp_us", "LP solve")):
-        r = report[key]
+    for key, label in (
+        ("sas_cycle_us", "SAS cycle"),
+        ("lp_us", "LP (ours)"),
+        ("highspy_lp_us", "LP highspy"),
+    ):
+        r = report.get(key)
+        if r is None:
+            continue
+        if isinstance(r, str):
+            lines.append(f"  {label:10s} {r}")
+            continue
         lines.append(
-            f"  {label:9s} [us]  p50 {r['p50']:8.1f}  p99 {r['p99']:8.1f}  max {r['max']:8.1f}"
+            f"  {label:10s} [us]  p50 {r['p50']:8.1f}  p99 {r['p99']:8.1f}  max {r['max']:8.1f}"
             f"  mean {r['mean']:8.1f}  (n={r['n']})"
         )
     w = report["warm_start"]

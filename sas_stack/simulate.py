@@ -7,7 +7,9 @@ the other, so a run is deterministic.
 from __future__ import annotations
 
 import math
+import time
 from collections import Counter
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -16,8 +18,9 @@ import numpy as np
 
 from planner.planner import CartesianPlanner
 from sas_service.kinematics import RobotModel
-from sas_service.sas import SasCycle, SasState, SasStatus
+from sas_service.sas import SasCycle, SasOutput, SasState, SasStatus
 from sas_stack.config import Scenario
+from sas_stack.messages import CartesianReference
 from sas_stack.trace import TraceWriter
 
 
@@ -109,10 +112,17 @@ def simulate(
     model: RobotModel,
     sas_enabled: bool = True,
     trace_path: Path | None = None,
+    observers: Sequence[Callable[[CartesianReference, SasOutput], None]] = (),
 ) -> RunResult:
-    """Run ``scenario`` tick by tick; write the trace if ``trace_path`` is given."""
-    import time
+    """Run ``scenario`` tick by tick.
 
+    Args:
+        scenario: What to run.
+        model: Robot model.
+        sas_enabled: SAS on, or plain IK of the nominal trajectory.
+        trace_path: Write the trace CSV there, if given.
+        observers: Called with (reference, output) after every cycle.
+    """
     planner = CartesianPlanner(scenario.planner)
     cycle = SasCycle(model, scenario.params, enabled=sas_enabled)
     first_ref = planner.reference(0)
@@ -140,6 +150,8 @@ def simulate(
             ticks += 1
             if writer:
                 writer.write(ref, out)
+            for observer in observers:
+                observer(ref, out)
             statuses[out.status.value] += 1
             if out.status is SasStatus.IK_FAILED:
                 completed = False

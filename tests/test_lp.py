@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from highs import solve_with_highs
 from sas_service.bounds import BoundTerms, Objective, build_lp
+from sas_service.highs_reference import solve_with_highs
 from sas_service.lp import LinearProgram, LpStatus, WarmStartCase, solve
 
 STATUS = {

@@ -5,9 +5,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from highs import solve_with_highs
 from planner.planner import CartesianPlanner
 from sas_service.bounds import JointBounds, build_lp
+from sas_service.highs_reference import solve_with_highs
 from sas_service.lp import LpStatus
 from sas_service.sas import SasCycle, SasParams, SasState, SasStatus
 from sas_stack.config import load_scenario

@@ -1,0 +1,4 @@
+"""Rerun monitor of the stack: live views and violation alarms.
+
+Not built yet: it has its own issue, after the distributed stack.
+"""
