@@ -65,10 +65,13 @@ def _run_simulate(args: argparse.Namespace) -> int:
     if args.summary:
         args.summary.write_text(json.dumps(result.summary, indent=2) + "\n")
     s = result.summary
+    qd = " ".join(f"{v:.2f}" for v in s["max_abs_qd"])
+    qdd = " ".join(f"{v:.1f}" for v in s["max_abs_qdd"])
     print(
-        f"{scenario.name}: SAS {args.sas}, bounds {scenario.bounds_name}, {s['cycles']} cycles,"
-        f" max |qd| {max(s['max_abs_qd']):.3f} rad/s, max |qdd| {max(s['max_abs_qdd']):.2f}"
-        f" rad/s^2, max deviation {s['max_deviation_deg']:.3f} deg,"
+        f"{scenario.name}: SAS {args.sas}, bounds {scenario.bounds_name}, {s['cycles']} cycles\n"
+        f"  max |qd|  per joint [rad/s]:   {qd}\n"
+        f"  max |qdd| per joint [rad/s^2]: {qdd}\n"
+        f"  max deviation {s['max_deviation_deg']:.3f} deg,"
         f" max position error {s['max_position_error_m']:.2e} m"
     )
     if not result.completed:
