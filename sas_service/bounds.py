@@ -150,10 +150,15 @@ def joint_velocity_terms(
     phi: np.ndarray,
     phi_dot: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``A``, ``J⁻¹ v̄_T`` and ``q̇ = J⁻¹ v̄_T̃`` (eqs. 15-19) at the modified configuration."""
-    a_matrix = jacobian_inverse[:, 3:] @ (oRtool @ rpy_rate_matrix(phi))
-    qd_nominal = jacobian_inverse @ np.concatenate([velocity, angular_velocity])
-    return a_matrix, qd_nominal, qd_nominal + a_matrix @ phi_dot
+    """``A``, ``J⁻¹ v̄_T`` and ``q̇ = J⁻¹ v̄_T̃`` (eqs. 15-19) at the modified configuration.
+
+    With Φ = 0 (T = I) or Φ̇ = 0 the corresponding products are skipped: the result is the same.
+    """
+    o_r_t = oRtool @ rpy_rate_matrix(phi) if phi.any() else oRtool
+    a_matrix = jacobian_inverse[:, 3:] @ o_r_t
+    qd_nominal = jacobian_inverse @ np.concatenate((velocity, angular_velocity))
+    qd = qd_nominal + a_matrix @ phi_dot if phi_dot.any() else qd_nominal
+    return a_matrix, qd_nominal, qd
 
 
 def bound_terms(
@@ -175,13 +180,15 @@ def bound_terms(
     ``oRtool`` and the velocities are the *nominal* frame T's; ``jacobian_dot_qd`` is J̇ q̇ at
     the modified configuration and velocity ``qd``.
     """
-    rel_velocity = oRtool @ (rpy_rate_matrix(phi) @ phi_dot)
     bias = jacobian_inverse @ (
-        np.concatenate([acceleration, angular_acceleration]) - jacobian_dot_qd
-    ) + jacobian_inverse[:, 3:] @ (
-        cross3(angular_velocity, rel_velocity)
-        + oRtool @ (rpy_rate_matrix_dot(phi, phi_dot) @ phi_dot)
+        np.concatenate((acceleration, angular_acceleration)) - jacobian_dot_qd
     )
+    if phi_dot.any():  # the terms in Φ̇ of (22); zero when Φ̇ = 0
+        rel_velocity = oRtool @ (rpy_rate_matrix(phi) @ phi_dot)
+        bias = bias + jacobian_inverse[:, 3:] @ (
+            cross3(angular_velocity, rel_velocity)
+            + oRtool @ (rpy_rate_matrix_dot(phi, phi_dot) @ phi_dot)
+        )
     return BoundTerms(
         A=a_matrix,
         qd_lower=joint_bounds.qd_lower - qd_nominal,

@@ -112,7 +112,8 @@ class RobotModel:
         tool = self.model.frames[self.tool_frame_id].placement  # pose of tool in joint_6 frame
         self.sixRtool = np.array(tool.rotation)
         # wrist centre (joint_5 origin) in tool coordinates
-        self._wc_in_tool = self.sixRtool.T @ (np.array([-g.d6, 0.0, 0.0]) - tool.translation)
+        wc_in_six = np.array([-g.d6, 0.0, 0.0])
+        self.wrist_center_in_tool = self.sixRtool.T @ (wc_in_six - tool.translation)
         # flange axis (x of joint_6 frame) in tool coordinates
         self.flange_axis_in_tool = self.sixRtool.T @ np.array([1.0, 0.0, 0.0])
         self._l3 = math.hypot(g.a3, g.d4)
@@ -140,7 +141,7 @@ class RobotModel:
         wc = elbow + r03 @ np.array([g.d4, 0.0, g.a3])
         r6 = r03 @ _rx(q[3]) @ _ry(q[4]) @ _rx(q[5])
         rot = r6 @ self.sixRtool
-        return wc - rot @ self._wc_in_tool, rot
+        return wc - rot @ self.wrist_center_in_tool, rot
 
     # ------------------------------------------------------------------ pinocchio
     def forward(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -172,7 +173,7 @@ class RobotModel:
     # ------------------------------------------------------------------ inverse
     def wrist_center(self, position_tool_in_base: np.ndarray, oRtool: np.ndarray) -> np.ndarray:
         """Wrist centre [m] for a tool pose; ``oRtool`` may be (3, 3) or (n, 3, 3)."""
-        return position_tool_in_base + oRtool @ self._wc_in_tool
+        return position_tool_in_base + oRtool @ self.wrist_center_in_tool
 
     def _arm_candidates(self, wc: list[float]) -> list[tuple[float, float, float]]:
         g = self.geometry
@@ -230,34 +231,42 @@ class RobotModel:
         return IkResult(IkStatus.OK, np.array(best))
 
     def wrist_bend(
-        self, position_tool_in_base: np.ndarray, oRtool_batch: np.ndarray, q_near: np.ndarray
+        self, wrist_centers: np.ndarray, flange_axes: np.ndarray, q_near: np.ndarray
     ) -> np.ndarray:
-        """|q5| [rad] for many tool orientations (n, 3, 3) at one tool position.
+        """|q5| [rad] for many wrist poses: centres (n, 3) [m] and flange axes (n, 3).
 
         Uses the arm branch (shoulder and elbow) nearest ``q_near``, so it is the |q5| that
-        :meth:`inverse` would return for small changes of orientation. Vectorised: it is the
-        inner loop of the orientation modifier's 26-candidate search.
+        :meth:`inverse` would return for small changes of the tool pose. Vectorised and free of
+        trigonometry but one square root: it is the inner loop of the orientation modifier's
+        26-candidate search. Poses out of reach are clipped to the nearest reachable bend.
         """
         g = self.geometry
-        wc = position_tool_in_base + oRtool_batch @ self._wc_in_tool  # (n, 3)
-        back = abs(_wrap(math.atan2(wc[0, 1], wc[0, 0]) - q_near[0])) > math.pi / 2
-        q1 = np.arctan2(wc[:, 1], wc[:, 0]) + (math.pi if back else 0.0)
-        c1, s1 = np.cos(q1), np.sin(q1)
-        u = c1 * wc[:, 0] + s1 * wc[:, 1] - g.a1
-        w = wc[:, 2] - g.d1
-        s = np.clip((u * u + w * w - g.a2**2 - self._l3**2) / (2.0 * g.a2 * self._l3), -1, 1)
-        beta = np.arcsin(s)
-        if abs(_wrap(q_near[2] + self._delta - (math.pi - beta[0]))) < abs(
-            _wrap(q_near[2] + self._delta - beta[0])
+        x, y, z = wrist_centers[:, 0], wrist_centers[:, 1], wrist_centers[:, 2]
+        rho = np.hypot(x, y)
+        if abs(_wrap(math.atan2(y[0], x[0]) - q_near[0])) > math.pi / 2:
+            rho = -rho  # shoulder turned back
+        c1, s1 = x / rho, y / rho
+        u, w = rho - g.a1, z - g.d1
+        sin_b = np.clip((u * u + w * w - g.a2**2 - self._l3**2) / (2.0 * g.a2 * self._l3), -1, 1)
+        cos_b = np.sqrt(1.0 - sin_b * sin_b)
+        # elbow branch: β = asin(s) (cos β >= 0) or π - asin(s), the one nearer q_near's
+        beta0 = math.asin(float(sin_b[0]))
+        if abs(_wrap(q_near[2] + self._delta - (math.pi - beta0))) < abs(
+            _wrap(q_near[2] + self._delta - beta0)
         ):
-            beta = math.pi - beta
-        p_ = g.a2 + self._l3 * np.sin(beta)
-        q_ = self._l3 * np.cos(beta)
-        q2 = np.arctan2(p_ * u - q_ * w, p_ * w + q_ * u)
-        theta = q2 - (beta - self._delta)
-        forearm = np.stack([c1 * np.cos(theta), s1 * np.cos(theta), -np.sin(theta)], axis=1)
-        flange = oRtool_batch @ self.flange_axis_in_tool
-        return np.arccos(np.clip(np.einsum("ij,ij->i", forearm, flange), -1.0, 1.0))
+            cos_b = -cos_b
+        p_ = g.a2 + self._l3 * sin_b
+        q_ = self._l3 * cos_b
+        norm = p_ * p_ + q_ * q_
+        sin_q2 = (p_ * u - q_ * w) / norm
+        cos_q2 = (p_ * w + q_ * u) / norm
+        cd, sd = math.cos(self._delta), math.sin(self._delta)
+        cos_q3 = cos_b * cd + sin_b * sd  # q3 = β - δ
+        sin_q3 = sin_b * cd - cos_b * sd
+        cos_t = cos_q2 * cos_q3 + sin_q2 * sin_q3  # θ = q2 - q3, the forearm pitch
+        sin_t = sin_q2 * cos_q3 - cos_q2 * sin_q3
+        dot = (c1 * flange_axes[:, 0] + s1 * flange_axes[:, 1]) * cos_t - sin_t * flange_axes[:, 2]
+        return np.arccos(np.clip(dot, -1.0, 1.0))
 
 
 def _wrist_matrix(q1: float, theta: float, r6: list[list[float]]) -> list[list[float]]:

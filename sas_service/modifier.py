@@ -85,7 +85,10 @@ class OrientationModifier:
         self.params = params
         self.directions = search_directions()
         displacements = np.vstack([np.zeros(3), params.radius * self.directions])
-        self._candidate_rotations = rpy_to_matrix_batch(displacements)  # (27, 3, 3)
+        rotations = rpy_to_matrix_batch(displacements)  # R(Φ̂_i), (27, 3, 3)
+        # wrist centre and flange axis of each candidate, in the nominal tool frame T
+        self._wc_in_t = (rotations @ model.wrist_center_in_tool).copy()  # (27, 3)
+        self._flange_in_t = (rotations @ model.flange_axis_in_tool).copy()  # (27, 3)
 
     def __call__(
         self,
@@ -95,8 +98,9 @@ class OrientationModifier:
         speed: float,
     ) -> ModifierResult:
         """Candidate deviation for the nominal pose and its IK solution ``q_nominal``."""
-        rotations = oRtool @ self._candidate_rotations  # ⁰_T R · R(Φ̂_i)
-        bend = self.model.wrist_bend(position_tool_in_base, rotations, q_nominal)
+        # candidate i is ⁰_TR · R(Φ̂_i): rotate the precomputed wrist points into the base frame
+        wrist_centers = position_tool_in_base + self._wc_in_t @ oRtool.T
+        bend = self.model.wrist_bend(wrist_centers, self._flange_in_t @ oRtool.T, q_nominal)
         best = int(np.argmax(bend[1:]))
         gain = self.params.gain(speed, q_nominal[4])
         if bend[1 + best] <= bend[0]:

@@ -41,6 +41,8 @@ def synthesize(
     phi_ddot: np.ndarray,
 ) -> ModifiedOrientation:
     """Eqs. (11)-(14): modified orientation from the nominal one and the deviation."""
+    if not (phi.any() or phi_dot.any() or phi_ddot.any()):
+        return ModifiedOrientation(oRtool, angular_velocity, angular_acceleration)  # T̃ = T
     t_matrix = rpy_rate_matrix(phi)
     rel_velocity = oRtool @ (t_matrix @ phi_dot)
     omega = angular_velocity + rel_velocity

@@ -79,7 +79,8 @@ def test_wrist_bend_matches_ik(model, rng):
     q = np.radians([60.0, -20.0, -20.0, 80.0, 20.0, -80.0])
     position, rotation = model.forward(q)
     rotations = rotation @ np.array([rpy_to_matrix(rng.uniform(-0.05, 0.05, 3)) for _ in range(27)])
-    bend = model.wrist_bend(position, rotations, q)
+    centers = position + rotations @ model.wrist_center_in_tool
+    bend = model.wrist_bend(centers, rotations @ model.flange_axis_in_tool, q)
     for r, b in zip(rotations, bend, strict=True):
         assert abs(abs(model.inverse(position, r, q).q[4]) - b) < 1e-9
 
