@@ -20,6 +20,7 @@ import numpy as np
 import pinocchio as pin
 
 from sas_service.errors import ModelError
+from sas_service.rotations import rot_x, rot_y, rot_z
 
 JOINT_NAMES = tuple(f"joint_{i}" for i in range(1, 7))
 TWO_PI = 2.0 * math.pi
@@ -133,13 +134,13 @@ class RobotModel:
         """The geometry the IK inverts (used once, to check it against pinocchio)."""
         g = self.geometry
         theta = q[1] - q[2]
-        r03 = _rz(q[0]) @ _ry(theta)
+        r03 = rot_z(q[0]) @ rot_y(theta)
         c1, s1 = math.cos(q[0]), math.sin(q[0])
         elbow = np.array([c1 * g.a1, s1 * g.a1, g.d1]) + g.a2 * np.array(
             [c1 * math.sin(q[1]), s1 * math.sin(q[1]), math.cos(q[1])]
         )
         wc = elbow + r03 @ np.array([g.d4, 0.0, g.a3])
-        r6 = r03 @ _rx(q[3]) @ _ry(q[4]) @ _rx(q[5])
+        r6 = r03 @ rot_x(q[3]) @ rot_y(q[4]) @ rot_x(q[5])
         rot = r6 @ self.sixRtool
         return wc - rot @ self.wrist_center_in_tool, rot
 
@@ -305,18 +306,3 @@ def _nearest_turn(angle: float, near: float, lo: float, hi: float) -> float | No
 
 def _wrap(angle: float) -> float:
     return (angle + math.pi) % TWO_PI - math.pi
-
-
-def _rx(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def _ry(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def _rz(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])

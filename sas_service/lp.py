@@ -192,16 +192,26 @@ def _two_phase(lp: LinearProgram, dual: _Dual, max_iterations: int) -> LpResult:
     return _finish(lp, dual, status, basis, binv, WarmStartCase.TWO_PHASE, its1 + its2)
 
 
-def _primal_simplex(M, d, c, basis, binv, max_iterations):
-    """Primal simplex on ``min dᵀz, M z = c, z >= 0`` from a feasible basis."""
-    n_cols = M.shape[1]
+def _membership(n_cols: int, basis: list[int]) -> np.ndarray:
     in_basis = np.zeros(n_cols, dtype=bool)
     in_basis[basis] = True
+    return in_basis
+
+
+def _enter(binv, in_basis, basis, col, leave, j):
+    """Pivot column ``j`` into position ``leave`` of the basis; returns the new B⁻¹."""
+    in_basis[basis[leave]] = False
+    in_basis[j] = True
+    basis[leave] = j
+    return _pivot(binv, col, leave)
+
+
+def _primal_simplex(M, d, c, basis, binv, max_iterations):
+    """Primal simplex on ``min dᵀz, M z = c, z >= 0`` from a feasible basis."""
+    in_basis = _membership(M.shape[1], basis)
     for it in range(max_iterations):
-        if it and it % REFACTOR_EVERY == 0:
-            binv = _invert(M[:, basis])
-            if binv is None:
-                return LpStatus.SINGULAR_BASIS, basis, None, it
+        if it and it % REFACTOR_EVERY == 0 and (binv := _invert(M[:, basis])) is None:
+            return LpStatus.SINGULAR_BASIS, basis, None, it
         pi = binv.T @ d[basis]
         reduced = d - M.T @ pi
         reduced[in_basis] = 0.0
@@ -220,23 +230,17 @@ def _primal_simplex(M, d, c, basis, binv, max_iterations):
         best = ratios.min()
         ties = np.flatnonzero(ratios <= best + TOLERANCE)
         leave = int(ties[np.argmin(np.array(basis)[ties])]) if bland else int(ties[0])
-        binv = _pivot(binv, col, leave)
-        in_basis[basis[leave]] = False
-        in_basis[j] = True
-        basis[leave] = j
+        binv = _enter(binv, in_basis, basis, col, leave, j)
     return LpStatus.ITERATION_LIMIT, basis, binv, max_iterations
 
 
 def _dual_simplex(M, d, c, basis, binv, max_iterations):
     """Dual simplex on ``min dᵀz, M z = c, z >= 0`` from a dual-feasible basis."""
     n_cols = M.shape[1]
-    in_basis = np.zeros(n_cols, dtype=bool)
-    in_basis[basis] = True
+    in_basis = _membership(n_cols, basis)
     for it in range(max_iterations):
-        if it and it % REFACTOR_EVERY == 0:
-            binv = _invert(M[:, basis])
-            if binv is None:
-                return LpStatus.SINGULAR_BASIS, basis, None, it
+        if it and it % REFACTOR_EVERY == 0 and (binv := _invert(M[:, basis])) is None:
+            return LpStatus.SINGULAR_BASIS, basis, None, it
         z_b = binv @ c
         bland = it > 50
         negative = np.flatnonzero(z_b < -TOLERANCE)
@@ -256,11 +260,7 @@ def _dual_simplex(M, d, c, basis, binv, max_iterations):
         ratios[eligible] = np.maximum(reduced[eligible], 0.0) / -row[eligible]
         best = ratios.min()
         j = int(np.flatnonzero(ratios <= best + TOLERANCE)[0])
-        col = binv @ M[:, j]
-        binv = _pivot(binv, col, leave)
-        in_basis[basis[leave]] = False
-        in_basis[j] = True
-        basis[leave] = j
+        binv = _enter(binv, in_basis, basis, binv @ M[:, j], leave, j)
     return LpStatus.ITERATION_LIMIT, basis, binv, max_iterations
 
 
