@@ -162,7 +162,9 @@ class SasCycle:
     Args:
         model: Robot model.
         params: Parameters.
-        enabled: Whether the SAS modifies the orientation (False: plain IK).
+        enabled: Whether the SAS modifies the orientation (False: plain IK). It may be changed
+            between cycles; when switched off with a deviation applied, the deviation is first
+            brought back to zero by the NFS, within the equivalent bounds.
     """
 
     def __init__(self, model: RobotModel, params: SasParams, enabled: bool = True) -> None:
@@ -179,8 +181,9 @@ class SasCycle:
         q_nom = nominal.q
         q5_dot = 0.0 if state.first else (q_nom[4] - state.q_nominal[4]) / params.dt
         filt = state.filter
-        if not self.enabled:
-            filt = FilterState.at_rest()
+        # switched off with a deviation still applied: keep the chain running with Φ̂ = 0,
+        # so the NFS brings Φ back to 0 within the bounds instead of jumping
+        active = self.enabled or bool(filt.position.any() or filt.velocity.any())
         phi, phi_dot = filt.position, filt.velocity
         sd = phi_hat = None
         if self.enabled and nominal.ok:
@@ -213,7 +216,7 @@ class SasCycle:
         bounds = EquivalentBounds.zero()
         terms = None
         lp_objective = float("nan")
-        if self.enabled:
+        if active:
             terms = bound_terms(
                 j_inv,
                 j_dot_qd,

@@ -1,7 +1,9 @@
 """In-process lockstep runner: planner → SAS (or SAS off) → IK → joint commands.
 
 The same core the distributed stack wraps; here everything runs in one process, one tick after
-the other, so a run is deterministic.
+the other, so a run is deterministic. :class:`RunRecorder` turns the per-tick (reference,
+command, telemetry) into the trace and the summary, for this runner and for the stack's
+launcher alike.
 """
 
 from __future__ import annotations
@@ -20,8 +22,9 @@ from planner.planner import CartesianPlanner
 from sas_service.kinematics import RobotModel
 from sas_service.sas import SasCycle, SasOutput, SasState, SasStatus
 from sas_stack.config import Scenario
-from sas_stack.messages import CartesianReference
-from sas_stack.trace import TraceWriter
+from sas_stack.messages import CartesianReference, JointCommand
+from sas_stack.trace import TraceWriter, telemetry_of
+from sas_stack.wire import Telemetry
 
 
 @dataclass(frozen=True)
@@ -51,25 +54,6 @@ class Violation:
             f"joint {self.joint} {self.kind} {self.value:+.4f} {unit} broke bound "
             f"{self.bound:+.4f} at tick {self.tick} ({self.ticks} ticks in all)"
         )
-
-
-@dataclass
-class RunResult:
-    """Outcome of :func:`simulate`.
-
-    Attributes:
-        completed: Whether every tick ran (False if the IK failed).
-        violations: First violation per (joint, kind).
-        summary: The summary JSON content.
-        cycle_ns: SAS compute time of each cycle [ns].
-        lp_ns: LP solve time of each cycle [ns].
-    """
-
-    completed: bool
-    violations: list[Violation]
-    summary: dict[str, Any]
-    cycle_ns: list[int] = field(default_factory=list)
-    lp_ns: list[int] = field(default_factory=list)
 
 
 class BoundChecker:
@@ -107,6 +91,100 @@ class BoundChecker:
         return sorted(out, key=lambda v: (v.tick, v.joint))
 
 
+class RunRecorder:
+    """Accumulates a run tick by tick: bound checks, maxima, statistics, trace rows."""
+
+    def __init__(self, scenario: Scenario, model: RobotModel, sas: str,
+                 trace_path: Path | None = None) -> None:
+        self.scenario, self.model, self.sas = scenario, model, sas
+        self.checker = BoundChecker(model, scenario)
+        self.writer = TraceWriter(trace_path) if trace_path else None
+        self.max_qd = np.zeros(6)
+        self.max_qdd = np.zeros(6)
+        self.max_dev = self.max_dev_angle = self.max_pos_err = 0.0
+        self.statuses: Counter[str] = Counter()
+        self.cases: Counter[str] = Counter()
+        self.sd_ticks = 0
+        self.ticks = 0
+        self.compute_ns: list[int] = []
+
+    def record(self, ref: CartesianReference, cmd: JointCommand, tel: Telemetry) -> None:
+        """One tick."""
+        self.ticks += 1
+        if self.writer:
+            self.writer.write(ref, cmd, tel)
+        self.statuses[tel.sas_status] += 1
+        self.compute_ns.append(tel.compute_ns)
+        if tel.sas_status == SasStatus.IK_FAILED.value:
+            return
+        self.checker.check(ref.tick, cmd.q, cmd.qd, cmd.qdd)
+        np.maximum(self.max_qd, np.abs(cmd.qd), out=self.max_qd)
+        np.maximum(self.max_qdd, np.abs(cmd.qdd), out=self.max_qdd)
+        self.max_dev = max(self.max_dev, float(np.abs(tel.phi).max()))
+        self.max_dev_angle = max(self.max_dev_angle, float(np.linalg.norm(tel.phi)))
+        position, _ = self.model.forward(cmd.q)
+        error = float(np.linalg.norm(position - ref.position_tool_in_base))
+        self.max_pos_err = max(self.max_pos_err, error)
+        self.sd_ticks += tel.sd_alarm
+        if tel.lp_case != "off":
+            self.cases[tel.lp_case] += 1
+
+    def close(self) -> None:
+        """Close the trace file."""
+        if self.writer:
+            self.writer.close()
+            self.writer = None
+
+    def summary(self, completed: bool, stop_reason: str | None) -> dict[str, Any]:
+        """The summary JSON content."""
+        n_lp = sum(self.cases.values())
+        return {
+            "scenario": self.scenario.name,
+            "sas": self.sas,
+            "bounds": self.scenario.bounds_name,
+            "completed": completed,
+            "stop_reason": stop_reason,
+            "cycles": self.ticks,
+            "dt": self.scenario.params.dt,
+            "violations": [v.__dict__ for v in self.checker.violations()],
+            "max_abs_qd": self.max_qd.tolist(),
+            "max_abs_qdd": self.max_qdd.tolist(),
+            "max_deviation_deg": math.degrees(self.max_dev),
+            "max_deviation_angle_deg": math.degrees(self.max_dev_angle),
+            "max_position_error_m": self.max_pos_err,
+            "sd_alarm_ticks": self.sd_ticks,
+            "sas_status_ticks": dict(self.statuses),
+            "warm_start": {
+                case: (self.cases.get(case, 0) / n_lp if n_lp else 0.0)
+                for case in ("optimal", "primal_feasible", "dual_feasible", "two_phase")
+            },
+        }
+
+
+@dataclass
+class RunResult:
+    """Outcome of :func:`simulate`.
+
+    Attributes:
+        completed: Whether every tick ran (False if the IK failed).
+        violations: First violation per (joint, kind).
+        summary: The summary JSON content.
+        cycle_ns: SAS compute time of each cycle [ns].
+        lp_ns: LP solve time of each cycle [ns].
+    """
+
+    completed: bool
+    violations: list[Violation]
+    summary: dict[str, Any]
+    cycle_ns: list[int] = field(default_factory=list)
+    lp_ns: list[int] = field(default_factory=list)
+
+
+def initial_state(model: RobotModel, scenario: Scenario, ref0: CartesianReference) -> np.ndarray:
+    """The start pose [rad]: IK of the first reference on the branch seeded by the scenario."""
+    return model.inverse(ref0.position_tool_in_base, ref0.oRtool, scenario.initial_q).q
+
+
 def simulate(
     scenario: Scenario,
     model: RobotModel,
@@ -125,76 +203,26 @@ def simulate(
     """
     planner = CartesianPlanner(scenario.planner)
     cycle = SasCycle(model, scenario.params, enabled=sas_enabled)
-    first_ref = planner.reference(0)
-    seed = model.inverse(first_ref.position_tool_in_base, first_ref.oRtool, scenario.initial_q)
-    state = SasState.initial(seed.q)
-    checker = BoundChecker(model, scenario)
-    writer = TraceWriter(trace_path) if trace_path else None
-    max_qd = np.zeros(6)
-    max_qdd = np.zeros(6)
-    max_dev = max_dev_angle = max_pos_err = 0.0
-    statuses: Counter[str] = Counter()
-    cases: Counter[str] = Counter()
-    sd_ticks = 0
-    cycle_ns: list[int] = []
+    state = SasState.initial(initial_state(model, scenario, planner.reference(0)))
+    recorder = RunRecorder(scenario, model, "on" if sas_enabled else "off", trace_path)
     lp_ns: list[int] = []
-    completed = True
-    stop_reason = None
-    ticks = 0
+    completed, stop_reason = True, None
     try:
         for tick in range(planner.n_ticks):
             ref = planner.reference(tick)
             start = time.perf_counter_ns()
             out, state = cycle.step(state, ref)
-            cycle_ns.append(time.perf_counter_ns() - start)
-            ticks += 1
-            if writer:
-                writer.write(ref, out)
+            elapsed = time.perf_counter_ns() - start
+            recorder.record(ref, out.command, telemetry_of(out, elapsed))
             for observer in observers:
                 observer(ref, out)
-            statuses[out.status.value] += 1
+            if out.lp_case is not None:
+                lp_ns.append(out.lp_ns)
             if out.status is SasStatus.IK_FAILED:
                 completed = False
                 stop_reason = f"no inverse-kinematics solution at tick {tick}"
                 break
-            cmd = out.command
-            checker.check(tick, cmd.q, cmd.qd, cmd.qdd)
-            np.maximum(max_qd, np.abs(cmd.qd), out=max_qd)
-            np.maximum(max_qdd, np.abs(cmd.qdd), out=max_qdd)
-            max_dev = max(max_dev, float(np.abs(out.phi).max()))
-            max_dev_angle = max(max_dev_angle, float(np.linalg.norm(out.phi)))
-            position, _ = model.forward(cmd.q)
-            max_pos_err = max(
-                max_pos_err, float(np.linalg.norm(position - ref.position_tool_in_base))
-            )
-            sd_ticks += out.sd_alarm
-            if out.lp_case is not None:
-                cases[out.lp_case.value] += 1
-                lp_ns.append(out.lp_ns)
     finally:
-        if writer:
-            writer.close()
-    violations = checker.violations()
-    n_lp = sum(cases.values())
-    summary = {
-        "scenario": scenario.name,
-        "sas": "on" if sas_enabled else "off",
-        "bounds": scenario.bounds_name,
-        "completed": completed,
-        "stop_reason": stop_reason,
-        "cycles": ticks,
-        "dt": scenario.params.dt,
-        "violations": [v.__dict__ for v in violations],
-        "max_abs_qd": max_qd.tolist(),
-        "max_abs_qdd": max_qdd.tolist(),
-        "max_deviation_deg": math.degrees(max_dev),
-        "max_deviation_angle_deg": math.degrees(max_dev_angle),
-        "max_position_error_m": max_pos_err,
-        "sd_alarm_ticks": sd_ticks,
-        "sas_status_ticks": dict(statuses),
-        "warm_start": {
-            case: (cases.get(case, 0) / n_lp if n_lp else 0.0)
-            for case in ("optimal", "primal_feasible", "dual_feasible", "two_phase")
-        },
-    }
-    return RunResult(completed, violations, summary, cycle_ns, lp_ns)
+        recorder.close()
+    summary = recorder.summary(completed, stop_reason)
+    return RunResult(completed, recorder.checker.violations(), summary, recorder.compute_ns, lp_ns)

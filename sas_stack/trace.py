@@ -10,7 +10,8 @@ import numpy as np
 import pinocchio as pin
 
 from sas_service.sas import SasOutput
-from sas_stack.messages import CartesianReference
+from sas_stack.messages import CartesianReference, JointCommand
+from sas_stack.wire import Telemetry
 
 _AXES = ("alpha", "beta", "gamma")
 COLUMNS = (
@@ -44,11 +45,9 @@ class TraceWriter:
         self._writer = csv.writer(self._stream)
         self._writer.writerow(COLUMNS)
 
-    def write(self, ref: CartesianReference, out: SasOutput) -> None:
+    def write(self, ref: CartesianReference, cmd: JointCommand, tel: Telemetry) -> None:
         """Append the row of one tick."""
         quat = pin.Quaternion(ref.oRtool)
-        cmd = out.command
-        b = out.bounds
         row = [str(ref.tick), _f(ref.t)]
         for values in (
             cmd.q,
@@ -56,23 +55,20 @@ class TraceWriter:
             cmd.qdd,
             ref.position_tool_in_base,
             (quat.w, quat.x, quat.y, quat.z),
-            out.phi,
-            out.phi_dot,
-            out.phi_ddot,
-            out.phi_hat,
-            b.velocity_lower,
-            b.velocity_upper,
-            b.acceleration_lower,
-            b.acceleration_upper,
+            tel.phi,
+            tel.phi_dot,
+            tel.phi_ddot,
+            tel.phi_hat,
+            tel.bounds,
         ):
             row.extend(_f(v) for v in values)
         row += [
-            _f(out.q5_nominal),
-            str(int(out.sd_alarm)),
-            out.status.value,
-            out.lp_status.value if out.lp_status else "off",
-            out.lp_case.value if out.lp_case else "off",
-            str(out.lp_iterations),
+            _f(tel.q5_nominal),
+            str(int(tel.sd_alarm)),
+            tel.sas_status,
+            tel.lp_status,
+            tel.lp_case,
+            str(tel.lp_iterations),
         ]
         self._writer.writerow(row)
 
@@ -94,3 +90,27 @@ def read_trace(path: Path) -> dict[str, np.ndarray]:
         except ValueError:
             columns[name] = np.array(values)
     return columns
+
+
+def telemetry_of(out: SasOutput, compute_ns: int) -> Telemetry:
+    """The telemetry sample of one SAS cycle."""
+    b = out.bounds
+    return Telemetry(
+        tick=out.command.tick,
+        t=out.command.t,
+        sd_alarm=out.sd_alarm,
+        sas_status=out.status.value,
+        lp_status=out.lp_status.value if out.lp_status else "off",
+        lp_case=out.lp_case.value if out.lp_case else "off",
+        lp_iterations=out.lp_iterations,
+        compute_ns=compute_ns,
+        phi_hat=out.phi_hat,
+        phi=out.phi,
+        phi_dot=out.phi_dot,
+        phi_ddot=out.phi_ddot,
+        bounds=np.concatenate(
+            [b.velocity_lower, b.velocity_upper, b.acceleration_lower, b.acceleration_upper]
+        ),
+        q5_nominal=out.q5_nominal,
+        lp_objective=out.lp_objective,
+    )

@@ -1,0 +1,102 @@
+"""PyBullet emulation of the Smart SiX joint servo loop.
+
+A computed-torque joint controller (inverse-dynamics feedforward of the commanded
+acceleration plus PD on the tracking error) runs at ``substeps`` per tick (1 kHz at the
+default 2 ms tick), so the measured joints lag the command as a real arm's do. The PyBullet
+client is passed in explicitly; nothing here touches global PyBullet state.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pybullet
+from pybullet_utils.bullet_client import BulletClient
+
+from sas_service.kinematics import JOINT_NAMES
+
+
+class EmulatorError(Exception):
+    """The emulator cannot start (URDF, PyBullet)."""
+
+
+def connect(gui: bool = False) -> BulletClient:
+    """A PyBullet client: DIRECT (headless) by default."""
+    try:
+        return BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
+    except pybullet.error as exc:
+        raise EmulatorError(f"pybullet: cannot connect ({exc})") from None
+
+
+class SmartSixEmulator:
+    """The arm in a PyBullet world, driven by joint commands held over each tick.
+
+    Args:
+        client: PyBullet client.
+        urdf_path: Robot model (the same URDF as pinocchio's).
+        dt: Tick [s].
+        substeps: Servo-loop steps per tick (>= 2 for 1 kHz at 2 ms).
+        natural_frequency: Bandwidth of the tracking loop [rad/s].
+    """
+
+    def __init__(
+        self,
+        client: BulletClient,
+        urdf_path: Path,
+        dt: float = 0.002,
+        substeps: int = 2,
+        natural_frequency: float = 60.0,
+    ) -> None:
+        self.client, self.dt, self.substeps = client, dt, substeps
+        client.resetSimulation()
+        client.setGravity(0.0, 0.0, -9.81)
+        client.setTimeStep(dt / substeps)
+        try:
+            self.body = client.loadURDF(
+                str(urdf_path), useFixedBase=True, flags=pybullet.URDF_USE_INERTIA_FROM_FILE
+            )
+        except pybullet.error as exc:
+            raise EmulatorError(f"pybullet: cannot load {urdf_path} ({exc})") from None
+        names = {
+            client.getJointInfo(self.body, i)[1].decode(): i
+            for i in range(client.getNumJoints(self.body))
+        }
+        missing = [n for n in JOINT_NAMES if n not in names]
+        if missing:
+            raise EmulatorError(f"pybullet: {urdf_path} has no joints {missing}")
+        self.joints = [names[n] for n in JOINT_NAMES]
+        # free the joints from PyBullet's default velocity motors: torque control only
+        client.setJointMotorControlArray(
+            self.body, self.joints, pybullet.VELOCITY_CONTROL, forces=[0.0] * 6
+        )
+        self.kp = natural_frequency**2
+        self.kd = 2.0 * natural_frequency
+
+    def reset(self, q: np.ndarray) -> None:
+        """Place the arm at rest at ``q`` [rad]."""
+        for joint, value in zip(self.joints, q, strict=True):
+            self.client.resetJointState(self.body, joint, float(value), 0.0)
+
+    def measured(self) -> tuple[np.ndarray, np.ndarray]:
+        """Measured joint positions [rad] and velocities [rad/s]."""
+        states = self.client.getJointStates(self.body, self.joints)
+        return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+
+    def step(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> None:
+        """Track the command (q, q̇, q̈) held over one tick (the reference is its Taylor
+        expansion inside the tick)."""
+        h = self.dt / self.substeps
+        for i in range(self.substeps):
+            tau = i * h
+            q_ref = q + qd * tau + 0.5 * qdd * tau * tau
+            qd_ref = qd + qdd * tau
+            q_meas, qd_meas = self.measured()
+            acc = qdd + self.kp * (q_ref - q_meas) + self.kd * (qd_ref - qd_meas)
+            torque = self.client.calculateInverseDynamics(
+                self.body, q_meas.tolist(), qd_meas.tolist(), acc.tolist()
+            )
+            self.client.setJointMotorControlArray(
+                self.body, self.joints, pybullet.TORQUE_CONTROL, forces=list(torque)
+            )
+            self.client.stepSimulation()

@@ -1,0 +1,294 @@
+"""``sas-robot-sim``: the PyBullet Smart SiX and its controller, clock master of the link.
+
+Each tick it publishes the robot state and expects the joint command for that tick. In
+``lockstep`` timing it waits for it (deterministic runs); in ``realtime`` timing the tick is
+2 ms of wall clock and a late command is a missed deadline: the last command is extrapolated
+at constant velocity, and 10 consecutive misses stop the robot with a communication alarm.
+Any command that breaks a bound stops it too (:mod:`robot_sim.controller`). Motion starts
+only after a reset (``{"op": "reset", "q": [...]}`` then ``{"op": "start"}`` on the control
+queryable) whose first command equals the reset pose.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from robot_sim.controller import FIRST_COMMAND_TOLERANCE, CommandChecker, DeadlineCounter, StopReason
+from robot_sim.emulator import EmulatorError, SmartSixEmulator, connect
+from sas_service.kinematics import RobotModel
+from sas_stack import node, wire
+from sas_stack.config import ConfigError, load_bounds, urdf_path
+from sas_stack.wire import RobotState, RobotStatus
+
+log = logging.getLogger("robot_sim")
+NAME = "robot_sim"
+STOP_TICKS = 100  # ticks simulated after a stop, while the arm brakes
+
+
+class RobotSimNode:
+    """The emulator's Zenoh shell: state publisher, command subscriber, control queryable."""
+
+    def __init__(self, session: zenoh.Session, keys: wire.Keys, emulator: SmartSixEmulator,
+                 checker: CommandChecker, timing: str, dt: float, lockstep_timeout: float) -> None:
+        self.session, self.keys, self.emulator, self.checker = session, keys, emulator, checker
+        self.timing, self.dt, self.lockstep_timeout = timing, dt, lockstep_timeout
+        self.status = RobotStatus.IDLE
+        self.tick = 0
+        self.q_command = np.zeros(6)
+        self.last_command = (np.zeros(6), np.zeros(6), np.zeros(6))
+        self.stop_reason: StopReason | None = None
+        self.deadlines = DeadlineCounter()
+        self.latencies_ns: list[int] = []
+        self.rejected = 0
+        self.received = 0
+        self.started = threading.Event()
+        self._lock = threading.Condition()
+        self._commands: dict[int, tuple[wire.WireCommand, int]] = {}
+        self._published_ns = 0
+        control = dict(express=True, priority=zenoh.Priority.REAL_TIME,
+                       congestion_control=zenoh.CongestionControl.DROP)
+        self.state_pub = session.declare_publisher(keys.state, **control)
+        self.alarm_pub = session.declare_publisher(keys.alarm(NAME))
+        self.sub = session.declare_subscriber(keys.command, self._on_command)
+        self.queryable = session.declare_queryable(keys.robot_control, self._on_control)
+        self.token = session.liveliness().declare_token(keys.alive(NAME))
+
+    # ------------------------------------------------------------------ callbacks
+    def _on_command(self, sample: zenoh.Sample) -> None:
+        received_ns = time.perf_counter_ns()
+        decoded = wire.decode_command(sample.payload.to_bytes())
+        if isinstance(decoded, wire.Rejection):
+            self.rejected += 1
+            self.alarm("rejected_payload", decoded.reason)
+            return
+        with self._lock:
+            self.received += 1
+            self._commands[decoded.command.tick] = (decoded, received_ns)
+            self._lock.notify_all()
+
+    def _on_control(self, query: zenoh.Query) -> None:
+        request = wire.decode_json(query.payload.to_bytes() if query.payload else b"")
+        if isinstance(request, wire.Rejection):
+            query.reply(query.key_expr, wire.encode_json({"ok": False, "error": request.reason}))
+            return
+        op = request.get("op")
+        if op == "reset":
+            q = np.asarray(request.get("q", []), dtype=float)
+            if q.shape != (6,) or not np.all(np.isfinite(q)):
+                answer = {"ok": False, "error": "reset: need 'q' with 6 finite values"}
+            elif self.started.is_set() and self.status is RobotStatus.RUNNING:
+                answer = {"ok": False, "error": "reset: robot is moving"}
+            else:
+                self._reset(q)
+                answer = {"ok": True}
+        elif op == "start":
+            if self.status is RobotStatus.READY:
+                self.started.set()
+                answer = {"ok": True}
+            else:
+                answer = {"ok": False, "error": f"start: status is {self.status.name}"}
+        elif op == "report":
+            answer = {"ok": True, **self.report()}
+        else:
+            answer = {"ok": False, "error": f"unknown op {op!r} (reset, start, report)"}
+        query.reply(query.key_expr, wire.encode_json(answer))
+
+    def _reset(self, q: np.ndarray) -> None:
+        self.emulator.reset(q)
+        self.checker.reset(q)
+        self.q_command = q.copy()
+        self.last_command = (q.copy(), np.zeros(6), np.zeros(6))
+        self.tick = 0
+        self.stop_reason = None
+        self.deadlines = DeadlineCounter()
+        self.latencies_ns.clear()
+        self.status = RobotStatus.READY
+        log.info("reset at q = %s", np.round(q, 6).tolist())
+
+    # ------------------------------------------------------------------ loop
+    def alarm(self, kind: str, message: str, **extra: object) -> None:
+        """Publish an alarm (JSON) and log it."""
+        log.warning("ALARM %s: %s", kind, message)
+        self.alarm_pub.put(wire.encode_json(
+            {"node": NAME, "kind": kind, "tick": self.tick, "message": message, **extra}))
+
+    def _publish_state(self) -> None:
+        q, qd = self.emulator.measured()
+        state = RobotState(self.tick, self.tick * self.dt, self.status, q, qd, self.q_command)
+        self._published_ns = time.perf_counter_ns()
+        self.state_pub.put(wire.encode_state(state))
+
+    def _stop(self, reason: StopReason) -> None:
+        self.status = RobotStatus.STOPPED
+        self.stop_reason = reason
+        q, _ = self.emulator.measured()
+        self.last_command = (q, np.zeros(6), np.zeros(6))  # brake to the current position
+        self.alarm("controller_stop", reason.message, reason=reason.as_dict())
+
+    def _wait_command(self, deadline_ns: int | None) -> tuple[wire.WireCommand, int] | None:
+        tick = self.tick
+        with self._lock:
+            if deadline_ns is None:
+                self._lock.wait_for(lambda: tick in self._commands, self.lockstep_timeout)
+            else:
+                remaining = (deadline_ns - time.perf_counter_ns()) / 1e9
+                if remaining > 0:
+                    self._lock.wait_for(lambda: tick in self._commands, remaining)
+            entry = self._commands.pop(tick, None)
+            for old in [k for k in self._commands if k < tick]:
+                del self._commands[old]
+        return entry
+
+    def run(self, stop: node.StopFlag) -> None:
+        """Tick until stopped by a signal."""
+        while not stop.is_set():
+            if not self.started.wait(0.05):
+                continue
+            self._run_motion(stop)
+            self.started.clear()
+        log.info("robot_sim stopped")
+
+    def _run_motion(self, stop: node.StopFlag) -> None:
+        start_ns = time.perf_counter_ns()
+        dt_ns = int(round(self.dt * 1e9))
+        after_stop = 0
+        while not stop.is_set():
+            self._publish_state()
+            deadline = start_ns + (self.tick + 1) * dt_ns if self.timing == "realtime" else None
+            entry = None
+            if self.status in (RobotStatus.READY, RobotStatus.RUNNING):
+                entry = self._wait_command(deadline)
+                self._handle(entry)
+            q, qd, qdd = self.last_command
+            self.emulator.step(q, qd, qdd)
+            if self.status in (RobotStatus.STOPPED, RobotStatus.FINISHED):
+                after_stop += 1
+                if after_stop > (STOP_TICKS if self.status is RobotStatus.STOPPED else 1):
+                    self.tick += 1
+                    self._publish_state()
+                    return
+            self.tick += 1
+            if deadline is not None:
+                delay = (start_ns + self.tick * dt_ns - time.perf_counter_ns()) / 1e9
+                if delay > 0:
+                    time.sleep(delay)
+
+    def _handle(self, entry: tuple[wire.WireCommand, int] | None) -> None:
+        if entry is None:
+            if self.timing == "lockstep":
+                self._stop(StopReason("communication", self.tick,
+                                      f"no command for tick {self.tick} within"
+                                      f" {self.lockstep_timeout:.1f} s (lockstep)"))
+                return
+            if self.status is RobotStatus.READY:
+                return  # not moving yet: nothing to extrapolate
+            if self.deadlines.on_tick(False):
+                self._stop(StopReason("communication", self.tick,
+                                      f"{self.deadlines.consecutive} consecutive missed deadlines"
+                                      f" ({self.deadlines.consecutive * self.dt * 1e3:.0f} ms)"))
+                return
+            q, qd, _ = self.last_command
+            self.last_command = (q + qd * self.dt, qd, np.zeros(6))  # constant velocity
+            return
+        wire_command, received_ns = entry
+        self.deadlines.on_tick(True)
+        self.latencies_ns.append(received_ns - self._published_ns)
+        c = wire_command.command
+        if self.status is RobotStatus.READY:
+            if np.abs(c.q - self.q_command).max() > FIRST_COMMAND_TOLERANCE:
+                self._stop(StopReason("first_command", self.tick,
+                                      "first command differs from the current pose"))
+                return
+            self.status = RobotStatus.RUNNING
+        reason = self.checker.check(self.tick, c.q, c.qd, c.qdd)
+        if reason is not None:
+            self._stop(reason)
+            return
+        self.q_command = c.q
+        self.last_command = (c.q, c.qd, c.qdd)
+        if wire_command.last:
+            self.status = RobotStatus.FINISHED
+            log.info("trajectory finished at tick %d", self.tick)
+
+    def report(self) -> dict:
+        """Run statistics for the launcher's summary."""
+        lat = np.asarray(self.latencies_ns, dtype=float) / 1e3
+        latency = (
+            {k: float(np.percentile(lat, p)) for k, p in (("p50", 50), ("p99", 99), ("p999", 99.9))}
+            | {"max": float(lat.max()), "n": int(lat.size)}
+            if lat.size else {}
+        )
+        return {
+            "status": self.status.name.lower(),
+            "tick": self.tick,
+            "stop_reason": self.stop_reason.as_dict() if self.stop_reason else None,
+            "deadline_misses": self.deadlines.total,
+            "commands_received": self.received,
+            "rejected_payloads": self.rejected,
+            "latency_us": latency,
+        }
+
+    def close(self) -> None:
+        """Undeclare everything."""
+        for entity in (self.token, self.queryable, self.sub, self.state_pub, self.alarm_pub):
+            entity.undeclare()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``sas-robot-sim``."""
+    p = node.parser("sas-robot-sim", "PyBullet Smart SiX emulator and controller")
+    node.add_zenoh_arguments(p)
+    p.add_argument("--timing", default="lockstep", help="lockstep or realtime")
+    p.add_argument("--bounds", default="paper", help="bound set of config/bounds.toml")
+    p.add_argument("--rate", type=float, default=500.0, help="tick rate [Hz] (default 500)")
+    p.add_argument("--lockstep-timeout", type=float, default=10.0,
+                   help="lockstep: stop if no command arrives within this [s]")
+    p.add_argument("--gui", action="store_true", help="PyBullet GUI instead of DIRECT")
+    p.add_argument("--urdf", type=Path, default=None, help="robot model (default config/)")
+    args = p.parse_args(argv)
+    node.setup_logging(args.verbose, NAME)
+    if args.timing not in ("lockstep", "realtime"):
+        raise node.NodeError(f"--timing: got {args.timing!r}, allowed: ['lockstep', 'realtime']")
+    if not 50.0 <= args.rate <= 2000.0:
+        raise node.NodeError(f"--rate: must be in [50, 2000] Hz, got {args.rate}")
+    if not args.lockstep_timeout > 0:
+        raise node.NodeError(f"--lockstep-timeout: must be > 0, got {args.lockstep_timeout}")
+    try:
+        bounds = load_bounds(args.bounds)
+        keys = wire.Keys(args.prefix)
+    except (ConfigError, ValueError) as exc:
+        raise node.NodeError(str(exc)) from None
+    config = node.zenoh_config(args)
+    urdf = args.urdf or urdf_path()
+    model = RobotModel(urdf)
+    dt = 1.0 / args.rate
+    try:
+        emulator = SmartSixEmulator(connect(args.gui), urdf, dt=dt, substeps=max(2, round(dt / 1e-3)))
+    except EmulatorError as exc:
+        raise node.NodeError(str(exc)) from None
+    stop = node.StopFlag()
+    session = node.open_session(config)
+    sim = RobotSimNode(session, keys, emulator, CommandChecker(model.lower, model.upper, bounds, dt),
+                       args.timing, dt, args.lockstep_timeout)
+    log.info("robot_sim up: %s timing, %.0f Hz, bounds %s", args.timing, args.rate, args.bounds)
+    try:
+        sim.run(stop)
+    finally:
+        sim.close()
+        session.close()
+    return node.EXIT_OK
+
+
+def entry() -> None:
+    """Console script."""
+    node.run(main)
+
+
+if __name__ == "__main__":
+    entry()

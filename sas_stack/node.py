@@ -1,0 +1,135 @@
+"""What every process of the stack shares: Zenoh flags and session, signals, exit codes.
+
+Each process's ``node.py`` builds its own parser with :func:`add_zenoh_arguments`, validates
+its arguments at start (one-line errors, exit code 2), opens the session with
+:func:`open_session`, declares its liveliness token and runs until :class:`StopFlag` is set by
+SIGINT or SIGTERM.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import re
+import signal
+import sys
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import NoReturn
+
+import zenoh
+
+EXIT_OK, EXIT_BAD_INPUT, EXIT_VIOLATION, EXIT_STACK_FAILURE = 0, 2, 3, 4
+MODES = ("peer", "client", "router")
+_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/\S+$")
+log = logging.getLogger("sas_stack.node")
+
+
+class NodeError(Exception):
+    """A start-up error of a node (one-line message; exit code 2)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        raise NodeError(f"{self.prog}: {message}")
+
+
+def parser(prog: str, description: str) -> argparse.ArgumentParser:
+    """An argument parser whose errors are one-line :class:`NodeError`."""
+    return _Parser(prog=prog, description=description)
+
+
+def add_zenoh_arguments(p: argparse.ArgumentParser) -> None:
+    """Zenoh's usual flags plus the project's key prefix."""
+    p.add_argument("-e", "--connect", action="append", default=[], metavar="ENDPOINT",
+                   help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    p.add_argument("-l", "--listen", action="append", default=[], metavar="ENDPOINT",
+                   help="endpoint to listen on (repeatable)")
+    p.add_argument("-c", "--config", type=Path, metavar="FILE", help="zenoh JSON5 config file")
+    p.add_argument("--mode", help=f"zenoh mode, one of {list(MODES)}")
+    p.add_argument("--prefix", default="sas", help="key-expression prefix (default: sas)")
+    p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+
+
+def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
+    """Build and validate the Zenoh configuration of ``args``; raises :class:`NodeError`."""
+    if args.config is not None:
+        if not args.config.is_file():
+            raise NodeError(f"--config {args.config}: no such file")
+        try:
+            config = zenoh.Config.from_file(str(args.config))
+        except (zenoh.ZError, ValueError) as exc:
+            raise NodeError(f"--config {args.config}: {str(exc).splitlines()[0]}") from None
+    else:
+        config = zenoh.Config()
+        # stay on the endpoints given: no multicast scouting on the network
+        config.insert_json5("scouting/multicast/enabled", "false")
+    if args.mode is not None:
+        if args.mode not in MODES:
+            raise NodeError(f"--mode: got {args.mode!r}, allowed: {list(MODES)}")
+        config.insert_json5("mode", json.dumps(args.mode))
+    for flag, endpoints in (("--connect", args.connect), ("--listen", args.listen)):
+        for endpoint in endpoints:
+            if not _ENDPOINT.match(endpoint):
+                raise NodeError(
+                    f"{flag} {endpoint!r}: not a zenoh endpoint (e.g. tcp/127.0.0.1:7447)"
+                )
+    if args.connect:
+        config.insert_json5("connect/endpoints", json.dumps(args.connect))
+    if args.listen:
+        config.insert_json5("listen/endpoints", json.dumps(args.listen))
+    return config
+
+
+def open_session(config: zenoh.Config) -> zenoh.Session:
+    """Open a Zenoh session; a failure is a :class:`NodeError`."""
+    try:
+        return zenoh.open(config)
+    except zenoh.ZError as exc:
+        raise NodeError(f"cannot open zenoh session: {str(exc).splitlines()[0]}") from None
+
+
+class StopFlag:
+    """Set by SIGINT/SIGTERM (installed on construction, main thread only)."""
+
+    def __init__(self) -> None:
+        self._event = threading.Event()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._handle)
+
+    def _handle(self, signum: int, _frame: object) -> None:
+        log.info("received %s, shutting down", signal.Signals(signum).name)
+        self._event.set()
+
+    def set(self) -> None:
+        """Request a stop."""
+        self._event.set()
+
+    def is_set(self) -> bool:
+        """Whether a stop was requested."""
+        return self._event.is_set()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Sleep until a stop is requested or ``timeout`` [s] passes."""
+        return self._event.wait(timeout)
+
+
+def run(main: Callable[[list[str] | None], int], argv: list[str] | None = None) -> NoReturn:
+    """Run a node's ``main`` and exit with its code; start-up errors print one line, exit 2."""
+    try:
+        code = main(argv)
+    except NodeError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        code = EXIT_BAD_INPUT
+    sys.exit(code)
+
+
+def setup_logging(verbose: bool, name: str) -> None:
+    """Log lines with time, node name and level to stderr."""
+    logging.basicConfig(
+        level=logging.DEBUG if verbose else logging.INFO,
+        format=f"%(asctime)s {name} %(levelname)s %(message)s",
+        stream=sys.stderr,
+    )

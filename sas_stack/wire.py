@@ -1,0 +1,336 @@
+"""Wire contract of the stack: key expressions and fixed little-endian payload layouts.
+
+Every binary payload starts with the same 20-byte header (``<HBBQd``):
+
+| field | type | value |
+| --- | --- | --- |
+| magic | u16 | 0x5A53 |
+| version | u8 | :data:`VERSION` |
+| type | u8 | :class:`MessageType` |
+| tick | u64 | cycle index |
+| t | f64 | sim time [s] = tick · dt |
+
+followed by the body of its type (``docs/wire.md`` lists every field). Decoding never raises:
+it returns the message or a :class:`Rejection` naming why (size, magic, version, type,
+non-finite value), which the nodes count and report as alarms. Alarms, reports and control
+requests are UTF-8 JSON objects with a ``"version"`` field.
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+import math
+import struct
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from sas_stack.messages import CartesianReference, JointCommand
+
+MAGIC = 0x5A53
+VERSION = 1
+HEADER = struct.Struct("<HBBQd")
+
+
+class MessageType(enum.IntEnum):
+    """Binary message types."""
+
+    REFERENCE = 1
+    STATE = 2
+    COMMAND = 3
+    TELEMETRY = 4
+
+
+class RobotStatus(enum.IntEnum):
+    """Controller state in :class:`RobotState`."""
+
+    IDLE = 0  # waiting for a reset
+    READY = 1  # reset done, waiting for the first command (= current pose)
+    RUNNING = 2
+    STOPPED = 3  # controlled stop after a violation or a communication loss
+    FINISHED = 4  # the last command of the trajectory was executed
+
+
+class Keys:
+    """Key expressions under a ``prefix`` (default ``sas``)."""
+
+    def __init__(self, prefix: str = "sas") -> None:
+        if not prefix or any(c in prefix for c in "*$?#") or prefix.startswith("/"):
+            raise ValueError(f"prefix: not a plain key expression: {prefix!r}")
+        self.prefix = prefix
+        self.reference = f"{prefix}/planner/reference"
+        self.state = f"{prefix}/robot/state"
+        self.command = f"{prefix}/sas/command"
+        self.telemetry = f"{prefix}/sas/telemetry"
+        self.alarm_all = f"{prefix}/alarm/*"
+        self.alive_all = f"{prefix}/alive/*"
+        self.sas_enabled = f"{prefix}/sas/enabled"
+        self.robot_control = f"{prefix}/robot/control"
+
+    def alarm(self, node: str) -> str:
+        """Alarms published by ``node``."""
+        return f"{self.prefix}/alarm/{node}"
+
+    def alive(self, node: str) -> str:
+        """Liveliness token of ``node``."""
+        return f"{self.prefix}/alive/{node}"
+
+
+@dataclass(frozen=True)
+class Rejection:
+    """Why a payload was rejected."""
+
+    reason: str
+
+
+_REFERENCE = struct.Struct("<I24d")  # flags, p(3) v(3) a(3) R(9, row-major) ω(3) α(3)
+_STATE = struct.Struct("<I18d")  # status, q(6) measured, qd(6) measured, q(6) last command
+_COMMAND = struct.Struct("<I18d")  # flags, q(6) qd(6) qdd(6)
+_TELEMETRY = struct.Struct("<IIIIIQ26d")
+# sd_alarm, sas_status, lp_status, lp_case, lp_iterations, compute_ns,
+# phi_hat(3) phi(3) phi_dot(3) phi_ddot(3) bounds(12: dphi_min dphi_max ddphi_min ddphi_max)
+# q5_nominal, lp_objective
+FLAG_LAST = 1  # reference/command: last tick of the trajectory
+FLAG_SAS_ALARM = 2  # command: the SAS raised its alarm flag this tick
+
+_BODIES = {
+    MessageType.REFERENCE: _REFERENCE,
+    MessageType.STATE: _STATE,
+    MessageType.COMMAND: _COMMAND,
+    MessageType.TELEMETRY: _TELEMETRY,
+}
+
+
+def _header(kind: MessageType, tick: int, t: float) -> bytes:
+    return HEADER.pack(MAGIC, VERSION, int(kind), tick, t)
+
+
+def _split(payload: bytes, kind: MessageType) -> tuple[int, float, tuple] | Rejection:
+    body = _BODIES[kind]
+    expected = HEADER.size + body.size
+    if len(payload) != expected:
+        return Rejection(f"{kind.name.lower()}: {len(payload)} bytes, expected {expected}")
+    magic, version, mtype, tick, t = HEADER.unpack_from(payload)
+    if magic != MAGIC:
+        return Rejection(f"{kind.name.lower()}: bad magic 0x{magic:04x}")
+    if version != VERSION:
+        return Rejection(f"{kind.name.lower()}: version {version}, expected {VERSION}")
+    if mtype != kind:
+        return Rejection(f"{kind.name.lower()}: message type {mtype}, expected {int(kind)}")
+    values = body.unpack_from(payload, HEADER.size)
+    if not math.isfinite(t) or not all(
+        math.isfinite(v) for v in values if isinstance(v, float)
+    ):
+        return Rejection(f"{kind.name.lower()}: non-finite value at tick {tick}")
+    return tick, t, values
+
+
+# ------------------------------------------------------------------ reference
+def encode_reference(ref: CartesianReference, last: bool = False) -> bytes:
+    """Payload of a Cartesian reference."""
+    values = np.concatenate(
+        [
+            ref.position_tool_in_base,
+            ref.velocity_tool_in_base,
+            ref.acceleration_tool_in_base,
+            ref.oRtool.ravel(),
+            ref.angular_velocity,
+            ref.angular_acceleration,
+        ]
+    ).tolist()
+    body = _REFERENCE.pack(FLAG_LAST if last else 0, *values)
+    return _header(MessageType.REFERENCE, ref.tick, ref.t) + body
+
+
+@dataclass(frozen=True)
+class WireReference:
+    """A decoded reference and whether it is the last one."""
+
+    reference: CartesianReference
+    last: bool
+
+
+def decode_reference(payload: bytes) -> WireReference | Rejection:
+    """Decode a reference payload."""
+    split = _split(payload, MessageType.REFERENCE)
+    if isinstance(split, Rejection):
+        return split
+    tick, t, (flags, *v) = split
+    try:
+        ref = CartesianReference(
+            tick=tick,
+            t=t,
+            position_tool_in_base=v[0:3],
+            velocity_tool_in_base=v[3:6],
+            acceleration_tool_in_base=v[6:9],
+            oRtool=np.array(v[9:18]).reshape(3, 3),
+            angular_velocity=v[18:21],
+            angular_acceleration=v[21:24],
+        )
+    except ValueError as exc:
+        return Rejection(f"reference: {exc}")
+    return WireReference(ref, bool(flags & FLAG_LAST))
+
+
+# ------------------------------------------------------------------ state
+@dataclass(frozen=True)
+class RobotState:
+    """State published by the robot emulator every tick.
+
+    Attributes:
+        tick: Cycle index.
+        t: Sim time [s].
+        status: Controller state.
+        q: Measured joint positions [rad], (6,).
+        qd: Measured joint velocities [rad/s], (6,).
+        q_command: Last accepted command (or the reset pose) [rad], (6,).
+    """
+
+    tick: int
+    t: float
+    status: RobotStatus
+    q: np.ndarray
+    qd: np.ndarray
+    q_command: np.ndarray
+
+
+def encode_state(state: RobotState) -> bytes:
+    """Payload of a robot state."""
+    values = np.concatenate([state.q, state.qd, state.q_command]).tolist()
+    return _header(MessageType.STATE, state.tick, state.t) + _STATE.pack(
+        int(state.status), *values
+    )
+
+
+def decode_state(payload: bytes) -> RobotState | Rejection:
+    """Decode a robot-state payload."""
+    split = _split(payload, MessageType.STATE)
+    if isinstance(split, Rejection):
+        return split
+    tick, t, (status, *v) = split
+    try:
+        status = RobotStatus(status)
+    except ValueError:
+        return Rejection(f"state: unknown status {status}")
+    return RobotState(tick, t, status, np.array(v[0:6]), np.array(v[6:12]), np.array(v[12:18]))
+
+
+# ------------------------------------------------------------------ command
+def encode_command(command: JointCommand, last: bool = False, alarm: bool = False) -> bytes:
+    """Payload of a joint command."""
+    flags = (FLAG_LAST if last else 0) | (FLAG_SAS_ALARM if alarm else 0)
+    values = np.concatenate([command.q, command.qd, command.qdd]).tolist()
+    return _header(MessageType.COMMAND, command.tick, command.t) + _COMMAND.pack(flags, *values)
+
+
+@dataclass(frozen=True)
+class WireCommand:
+    """A decoded command with its flags."""
+
+    command: JointCommand
+    last: bool
+    alarm: bool
+
+
+def decode_command(payload: bytes) -> WireCommand | Rejection:
+    """Decode a joint-command payload."""
+    split = _split(payload, MessageType.COMMAND)
+    if isinstance(split, Rejection):
+        return split
+    tick, t, (flags, *v) = split
+    command = JointCommand(tick=tick, t=t, q=v[0:6], qd=v[6:12], qdd=v[12:18])
+    return WireCommand(command, bool(flags & FLAG_LAST), bool(flags & FLAG_SAS_ALARM))
+
+
+# ------------------------------------------------------------------ telemetry
+@dataclass(frozen=True)
+class Telemetry:
+    """What the SAS reports each tick besides the command (codes: see docs/wire.md).
+
+    Attributes:
+        tick: Cycle index.
+        t: Sim time [s].
+        sd_alarm: SD output.
+        sas_status: SasStatus value.
+        lp_status: LpStatus value or "off".
+        lp_case: WarmStartCase value or "off".
+        lp_iterations: Simplex pivots.
+        compute_ns: SAS compute time of the cycle [ns].
+        phi_hat, phi, phi_dot, phi_ddot: (3,) each [rad, rad/s, rad/s²].
+        bounds: (12,) Φ̇⁻, Φ̇⁺, Φ̈⁻, Φ̈⁺.
+        q5_nominal: [rad].
+        lp_objective: λ of the LP (NaN encoded as 0 when off).
+    """
+
+    tick: int
+    t: float
+    sd_alarm: bool
+    sas_status: str
+    lp_status: str
+    lp_case: str
+    lp_iterations: int
+    compute_ns: int
+    phi_hat: np.ndarray
+    phi: np.ndarray
+    phi_dot: np.ndarray
+    phi_ddot: np.ndarray
+    bounds: np.ndarray
+    q5_nominal: float
+    lp_objective: float
+
+
+SAS_STATUS_CODES = ("ok", "lp_relaxed", "lp_failed", "ik_failed")
+LP_STATUS_CODES = ("off", "optimal", "infeasible", "unbounded", "iteration_limit", "singular_basis")
+LP_CASE_CODES = ("off", "optimal", "primal_feasible", "dual_feasible", "two_phase")
+
+
+def encode_telemetry(tel: Telemetry) -> bytes:
+    """Payload of a telemetry sample."""
+    values = np.concatenate(
+        [tel.phi_hat, tel.phi, tel.phi_dot, tel.phi_ddot, tel.bounds,
+         [tel.q5_nominal, tel.lp_objective if math.isfinite(tel.lp_objective) else 0.0]]
+    ).tolist()
+    body = _TELEMETRY.pack(
+        int(tel.sd_alarm),
+        SAS_STATUS_CODES.index(tel.sas_status),
+        LP_STATUS_CODES.index(tel.lp_status),
+        LP_CASE_CODES.index(tel.lp_case),
+        tel.lp_iterations,
+        tel.compute_ns,
+        *values,
+    )
+    return _header(MessageType.TELEMETRY, tel.tick, tel.t) + body
+
+
+def decode_telemetry(payload: bytes) -> Telemetry | Rejection:
+    """Decode a telemetry payload."""
+    split = _split(payload, MessageType.TELEMETRY)
+    if isinstance(split, Rejection):
+        return split
+    tick, t, (sd, sas, lp, case, its, ns, *v) = split
+    try:
+        names = (SAS_STATUS_CODES[sas], LP_STATUS_CODES[lp], LP_CASE_CODES[case])
+    except IndexError:
+        return Rejection(f"telemetry: unknown status code at tick {tick}")
+    a = np.array(v)
+    return Telemetry(tick, t, bool(sd), *names, its, ns, a[0:3], a[3:6], a[6:9], a[9:12],
+                     a[12:24], float(a[24]), float(a[25]))
+
+
+# ------------------------------------------------------------------ JSON messages
+def encode_json(obj: dict[str, Any]) -> bytes:
+    """UTF-8 JSON payload with the contract version."""
+    return json.dumps({"version": VERSION, **obj}).encode()
+
+
+def decode_json(payload: bytes) -> dict[str, Any] | Rejection:
+    """Decode a JSON payload (an object of this contract version)."""
+    try:
+        obj = json.loads(payload.decode())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        return Rejection(f"json: {exc}")
+    if not isinstance(obj, dict) or obj.get("version") != VERSION:
+        return Rejection(f"json: not an object of version {VERSION}")
+    return obj
