@@ -40,10 +40,34 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--trace", type=Path, metavar="FILE.csv", help="write the per-tick trace")
     sim.add_argument("--summary", type=Path, metavar="FILE.json", help="write the summary")
 
+    run = sub.add_parser("run", help="run a scenario through the distributed stack")
+    run.add_argument("scenario", help="built-in scenario name or path of a TOML file")
+    run.add_argument("--sas", choices=["on", "off"], default="on")
+    run.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep",
+                     help="timing of the robot emulator's link (default lockstep)")
+    run.add_argument("--planner", default="line",
+                     help="line (scenario path), csv:FILE (replay), external (the example in"
+                     " planner/examples/) or none (start your own)")
+    run.add_argument("--bounds", help="bound set of config/bounds.toml (overrides the scenario)")
+    run.add_argument("--trace", type=Path, metavar="FILE.csv")
+    run.add_argument("--summary", type=Path, metavar="FILE.json")
+    run.add_argument("--listen", action="append", metavar="ENDPOINT",
+                     help="endpoint of the embedded router (default tcp/127.0.0.1:7447)")
+    run.add_argument("--prefix", default="sas", help="key-expression prefix (default sas)")
+    run.add_argument("--no-sim", action="store_true",
+                     help="do not start sas-robot-sim: wait for one started elsewhere")
+    run.add_argument("--rate", type=float, help="tick rate [Hz] (default: the scenario's dt)")
+    run.add_argument("--runs-dir", type=Path, default=Path("runs"), help="where run folders go")
+
     bench = sub.add_parser("bench", help="time the SAS cycle and the LP on a scenario")
     bench.add_argument("--scenario", default="paper-test1")
     bench.add_argument("--repeat", type=int, default=3, help="runs of the scenario (default 3)")
     bench.add_argument("--json", type=Path, metavar="FILE", help="write the report as JSON")
+    bench.add_argument("--stack", action="store_true",
+                       help="benchmark the distributed stack in realtime instead of the core")
+    bench.add_argument("--seconds", type=float, default=20.0, help="--stack: duration [s]")
+    bench.add_argument("--rate", type=float, default=500.0, help="--stack: tick rate [Hz]")
+    bench.add_argument("--listen", default="tcp/127.0.0.1:7447", metavar="ENDPOINT")
     return parser
 
 
@@ -84,6 +108,34 @@ def _run_simulate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _run_stack(args: argparse.Namespace) -> int:
+    from sas_stack.launcher import StackOptions, run_stack
+
+    _writable(args.trace, "--trace")
+    _writable(args.summary, "--summary")
+    if args.planner not in ("line", "external", "none") and not args.planner.startswith("csv:"):
+        raise UsageError(
+            f"--planner: got {args.planner!r}, allowed: line, csv:FILE, external, none"
+        )
+    if args.planner.startswith("csv:") and not Path(args.planner[4:]).is_file():
+        raise UsageError(f"--planner {args.planner}: no such file")
+    if args.rate is not None and not 50.0 <= args.rate <= 2000.0:
+        raise UsageError(f"--rate: must be in [50, 2000] Hz, got {args.rate}")
+    from sas_stack.node import NodeError, StopFlag
+
+    stop = StopFlag()
+    options = StackOptions(
+        scenario=args.scenario, sas=args.sas, timing=args.mode, planner=args.planner,
+        bounds=args.bounds, trace=args.trace, summary=args.summary,
+        listen=args.listen or ["tcp/127.0.0.1:7447"], prefix=args.prefix,
+        start_sim=not args.no_sim, runs_dir=args.runs_dir, rate=args.rate,
+    )
+    try:
+        return run_stack(options, stop).exit_code
+    except NodeError as exc:
+        raise UsageError(str(exc)) from None
+
+
 def _run_bench(args: argparse.Namespace) -> int:
     from sas_service.kinematics import RobotModel
     from sas_stack.bench import bench, format_report
@@ -91,6 +143,10 @@ def _run_bench(args: argparse.Namespace) -> int:
 
     if args.repeat < 1:
         raise UsageError(f"--repeat: must be >= 1, got {args.repeat}")
+    if args.stack:
+        from sas_stack.bench_stack import bench_stack
+
+        return bench_stack(args.seconds, args.rate, args.listen, args.json)
     _writable(args.json, "--json")
     report = bench(load_scenario(args.scenario), RobotModel(urdf_path()), repeat=args.repeat)
     print(format_report(report))
@@ -109,7 +165,9 @@ def main(argv: list[str] | None = None) -> int:
             level=logging.DEBUG if args.verbose else logging.INFO,
             format="%(levelname)s %(name)s: %(message)s",
         )
-        handler = {"simulate": _run_simulate, "bench": _run_bench}[args.command]
+        handler = {"simulate": _run_simulate, "run": _run_stack, "bench": _run_bench}[
+            args.command
+        ]
         return handler(args)
     except (UsageError, ConfigError, SasError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -119,5 +177,10 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
 
 
-if __name__ == "__main__":
+def entry() -> None:
+    """Console script."""
     sys.exit(main())
+
+
+if __name__ == "__main__":
+    entry()

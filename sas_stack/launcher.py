@@ -1,0 +1,426 @@
+"""``sas-stack run``: the whole stack as separate processes over Zenoh, with one command.
+
+It opens an embedded Zenoh router (on 127.0.0.1 by default), starts ``sas-robot-sim``,
+``sas-service`` and a planner with their logs in ``runs/<timestamp>/``, waits for their
+liveliness tokens, switches the SAS on or off with a query, resets the robot to the IK of the
+first reference and starts it, records every reference, command and telemetry sample, and
+ends when the controller reports FINISHED or STOPPED. A process that dies or a stack that makes
+no progress ends the run with a clear message and exit code 4; SIGINT/SIGTERM stop everything.
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import logging
+import os
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import psutil
+import zenoh
+
+from sas_service.kinematics import RobotModel
+from sas_stack import node, wire
+from sas_stack.config import Scenario, load_scenario, urdf_path
+from sas_stack.simulate import RunRecorder, initial_state
+
+log = logging.getLogger("sas_stack.launcher")
+PLANNER_EXAMPLE = Path(__file__).resolve().parents[1] / "planner" / "examples" / "external_planner.py"
+
+
+class StackFailure(Exception):
+    """A process crashed, hung or never came up (exit code 4)."""
+
+
+@dataclass
+class StackOptions:
+    """What ``sas-stack run`` was asked for."""
+
+    scenario: str
+    sas: str = "on"
+    timing: str = "lockstep"
+    planner: str = "line"
+    bounds: str | None = None
+    trace: Path | None = None
+    summary: Path | None = None
+    listen: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
+    prefix: str = "sas"
+    start_sim: bool = True
+    runs_dir: Path = Path("runs")
+    rate: float | None = None
+    startup_timeout: float = 30.0
+    hang_timeout: float = 15.0
+    quiet: bool = False
+    extra_env: dict[str, str] = field(default_factory=dict)
+
+
+class Capture:
+    """The launcher's own subscribers: everything it needs for the trace and the summary."""
+
+    def __init__(self, session: zenoh.Session, keys: wire.Keys) -> None:
+        self.references: dict[int, bytes] = {}
+        self.commands: dict[int, bytes] = {}
+        self.telemetry: dict[int, bytes] = {}
+        self.state: wire.RobotState | None = None
+        self.alarms: list[dict[str, Any]] = []
+        self.alive: set[str] = set()
+        self.lost: set[str] = set()
+        self.progress = threading.Event()
+        self.changed = threading.Event()
+        self.subs = [
+            session.declare_subscriber(keys.reference, self._store(self.references)),
+            session.declare_subscriber(keys.command, self._store(self.commands)),
+            session.declare_subscriber(keys.telemetry, self._store(self.telemetry)),
+            session.declare_subscriber(keys.state, self._on_state),
+            session.declare_subscriber(keys.alarm_all, self._on_alarm),
+            session.liveliness().declare_subscriber(keys.alive_all, self._on_alive, history=True),
+        ]
+
+    def _store(self, table: dict[int, bytes]):
+        def callback(sample: zenoh.Sample) -> None:
+            payload = sample.payload.to_bytes()
+            if len(payload) >= wire.HEADER.size:
+                tick = wire.HEADER.unpack_from(payload)[3]
+                table.setdefault(tick, payload)  # first one wins; the decoders check the rest
+                self.progress.set()
+        return callback
+
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        state = wire.decode_state(sample.payload.to_bytes())
+        if not isinstance(state, wire.Rejection):
+            self.state = state
+            self.progress.set()
+            self.changed.set()
+
+    def _on_alarm(self, sample: zenoh.Sample) -> None:
+        alarm = wire.decode_json(sample.payload.to_bytes())
+        if not isinstance(alarm, wire.Rejection):
+            self.alarms.append(alarm)
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        name = str(sample.key_expr).rsplit("/", 1)[-1]
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.alive.add(name)
+        else:
+            self.alive.discard(name)
+            self.lost.add(name)
+        self.changed.set()
+
+    def close(self) -> None:
+        """Undeclare the subscribers."""
+        for sub in self.subs:
+            sub.undeclare()
+
+
+def query(session: zenoh.Session, key: str, payload: bytes, timeout: float = 5.0) -> dict | None:
+    """One JSON reply to a query on ``key``, or None."""
+    for reply in session.get(key, payload=payload, timeout=timeout):
+        if reply.ok is not None:
+            answer = wire.decode_json(reply.ok.payload.to_bytes())
+            return None if isinstance(answer, wire.Rejection) else answer
+    return None
+
+
+class Stack:
+    """The processes of one run and the router they connect to."""
+
+    def __init__(self, opts: StackOptions, scenario: Scenario, run_dir: Path) -> None:
+        self.opts, self.scenario, self.run_dir = opts, scenario, run_dir
+        self.keys = wire.Keys(opts.prefix)
+        self.processes: dict[str, subprocess.Popen] = {}
+        self._logs: list = []
+        config = zenoh.Config()
+        config.insert_json5("mode", '"router"')
+        config.insert_json5("listen/endpoints", json.dumps(opts.listen))
+        config.insert_json5("scouting/multicast/enabled", "false")
+        try:
+            self.session = zenoh.open(config)
+        except zenoh.ZError as exc:
+            raise node.NodeError(
+                f"cannot start the zenoh router on {opts.listen}: {str(exc).splitlines()[0]}"
+            ) from None
+        self.capture = Capture(self.session, self.keys)
+
+    def _connect_args(self) -> list[str]:
+        endpoints = []
+        for endpoint in self.opts.listen:
+            proto, address = endpoint.split("/", 1)
+            host, port = address.rsplit(":", 1)
+            host = "127.0.0.1" if host in ("0.0.0.0", "[::]") else host
+            endpoints += ["-e", f"{proto}/{host}:{port}"]
+        return [*endpoints, "--mode", "client", "--prefix", self.opts.prefix]
+
+    def spawn(self, name: str, command: list[str]) -> None:
+        """Start one process with its log in the run folder."""
+        log_file = open(self.run_dir / f"{name}.log", "w")  # noqa: SIM115 - closed in stop()
+        self._logs.append(log_file)
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", **self.opts.extra_env}
+        self.processes[name] = subprocess.Popen(
+            command, stdout=log_file, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env
+        )
+
+    def start(self) -> None:
+        """Start the simulator, the SAS service and the planner."""
+        opts, scenario = self.opts, self.scenario
+        common = self._connect_args()
+        rate = ["--rate", str(opts.rate)] if opts.rate else []
+        bounds = ["--bounds", scenario.bounds_name] if scenario.bounds_name != "inline" else []
+        if opts.start_sim:
+            self.spawn("robot_sim", [sys.executable, "-m", "robot_sim.node", *common,
+                                     "--timing", opts.timing, *bounds, *rate])
+        scen = ["--scenario", str(scenario.source)]
+        self.spawn("sas_service", [sys.executable, "-m", "sas_service.node", *common, *scen,
+                                   *bounds, "--sas", opts.sas])
+        if opts.planner == "line":
+            self.spawn("planner", [sys.executable, "-m", "planner.node", *common, *scen])
+        elif opts.planner.startswith("csv:"):
+            self.spawn("planner", [sys.executable, "-m", "planner.node", *common, *scen,
+                                   "--csv", opts.planner[4:]])
+        elif opts.planner == "external":
+            self.spawn("planner", [sys.executable, str(PLANNER_EXAMPLE), *common])
+        # "none": the user runs their own planner, which must declare <prefix>/alive/planner
+
+    def check_processes(self) -> None:
+        """Raise :class:`StackFailure` if a process has exited."""
+        for name, process in self.processes.items():
+            code = process.poll()
+            if code is not None:
+                raise StackFailure(
+                    f"{name} exited with code {code} (log: {self.run_dir / (name + '.log')})"
+                )
+
+    def wait_alive(self, names: list[str], stop: node.StopFlag) -> None:
+        """Wait for the liveliness tokens of ``names``."""
+        deadline = time.monotonic() + self.opts.startup_timeout
+        while not set(names) <= self.capture.alive:
+            self.check_processes()
+            if stop.is_set():
+                raise KeyboardInterrupt
+            if time.monotonic() > deadline:
+                missing = sorted(set(names) - self.capture.alive)
+                raise StackFailure(f"{', '.join(missing)} not alive after"
+                                   f" {self.opts.startup_timeout:.0f} s")
+            self.capture.changed.wait(0.1)
+            self.capture.changed.clear()
+
+    def cpu_seconds(self) -> dict[str, float]:
+        """CPU time used so far by each process (and the launcher with its router)."""
+        out = {}
+        for name, process in self.processes.items():
+            try:
+                times = psutil.Process(process.pid).cpu_times()
+                out[name] = times.user + times.system
+            except psutil.Error:
+                pass
+        times = psutil.Process().cpu_times()
+        out["launcher_router"] = times.user + times.system
+        return out
+
+    def stop(self, grace: float = 2.0) -> dict[str, int | None]:
+        """SIGTERM every process, SIGKILL what is left after ``grace`` [s]; exit codes."""
+        for process in self.processes.values():
+            if process.poll() is None:
+                process.terminate()
+        deadline = time.monotonic() + grace
+        codes: dict[str, int | None] = {}
+        for name, process in self.processes.items():
+            try:
+                codes[name] = process.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                process.kill()
+                codes[name] = process.wait()
+                log.warning("%s did not stop within %.0f s: killed", name, grace)
+        for log_file in self._logs:
+            log_file.close()
+        return codes
+
+    def close(self) -> None:
+        """Close the router."""
+        self.capture.close()
+        self.session.close()
+
+
+def new_run_dir(root: Path) -> Path:
+    """``root/<UTC timestamp>``, unique."""
+    stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%S.%fZ")
+    run_dir = root / stamp
+    run_dir.mkdir(parents=True, exist_ok=False)
+    return run_dir
+
+
+@dataclass
+class StackResult:
+    """Outcome of :func:`run_stack`."""
+
+    exit_code: int
+    summary: dict[str, Any]
+    run_dir: Path
+
+
+def run_stack(opts: StackOptions, stop: node.StopFlag | None = None) -> StackResult:
+    """Run a scenario through the distributed stack (see module docstring)."""
+    scenario = load_scenario(opts.scenario, bounds_name=opts.bounds)
+    if opts.rate:
+        from dataclasses import replace
+        params = replace(scenario.params, dt=1.0 / opts.rate)
+        scenario = replace(scenario, params=params,
+                           planner=replace(scenario.planner, dt=params.dt))
+    model = RobotModel(urdf_path())
+    run_dir = new_run_dir(opts.runs_dir)
+    say = (lambda *a: None) if opts.quiet else (lambda *a: print(*a, flush=True))
+    say(f"run folder: {run_dir}")
+    stop = stop or node.StopFlag()
+    stack = Stack(opts, scenario, run_dir)
+    failure: str | None = None
+    interrupted = False
+    report: dict[str, Any] = {}
+    sas_report: dict[str, Any] = {}
+    started = time.monotonic()
+    cpu: dict[str, float] = {}
+    try:
+        stack.start()
+        names = ["sas_service", "planner"] + (["robot_sim"] if opts.start_sim else [])
+        stack.wait_alive(names, stop)
+        say(f"stack alive: {', '.join(sorted(names))}")
+        answer = query(stack.session, stack.keys.sas_enabled, opts.sas.encode())
+        if not answer or answer.get("enabled") != (opts.sas == "on"):
+            raise StackFailure(f"sas_service did not switch the SAS {opts.sas}: {answer}")
+        ref0 = _wait_first_reference(stack, stop)
+        seed = initial_state(model, scenario, ref0)
+        for request in ({"op": "reset", "q": seed.tolist()}, {"op": "start"}):
+            answer = query(stack.session, stack.keys.robot_control, wire.encode_json(request))
+            if not answer or not answer.get("ok"):
+                raise StackFailure(f"robot_sim refused {request['op']}: {answer}")
+        started = time.monotonic()
+        cpu0 = stack.cpu_seconds()
+        _wait_end(stack, stop)
+        elapsed = time.monotonic() - started
+        cpu1 = stack.cpu_seconds()
+        cpu = {k: 100.0 * (cpu1[k] - cpu0.get(k, 0.0)) / elapsed for k in cpu1}
+        report = query(stack.session, stack.keys.robot_control,
+                       wire.encode_json({"op": "report"})) or {}
+        sas_report = query(stack.session, f"{stack.keys.prefix}/sas/report", b"") or {}
+    except StackFailure as exc:
+        failure = str(exc)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        codes = stack.stop()
+        stack.close()
+    if interrupted or stop.is_set():
+        say("interrupted: every process stopped")
+        failure = failure or "interrupted"
+    summary = _summarize(opts, scenario, model, stack, report, sas_report, failure, codes, cpu,
+                         run_dir)
+    code = _exit_code(summary, failure)
+    _print_outcome(summary, say)
+    return StackResult(code, summary, run_dir)
+
+
+def _wait_first_reference(stack: Stack, stop: node.StopFlag):
+    deadline = time.monotonic() + stack.opts.startup_timeout
+    while 0 not in stack.capture.references:
+        stack.check_processes()
+        if stop.is_set():
+            raise KeyboardInterrupt
+        if time.monotonic() > deadline:
+            raise StackFailure("no reference for tick 0 from the planner")
+        time.sleep(0.01)
+    decoded = wire.decode_reference(stack.capture.references[0])
+    if isinstance(decoded, wire.Rejection):
+        raise StackFailure(f"first reference rejected: {decoded.reason}")
+    return decoded.reference
+
+
+def _wait_end(stack: Stack, stop: node.StopFlag) -> None:
+    last_progress = time.monotonic()
+    while True:
+        state = stack.capture.state
+        if state is not None and state.status in (wire.RobotStatus.FINISHED,
+                                                  wire.RobotStatus.STOPPED):
+            if state.status is wire.RobotStatus.STOPPED:
+                time.sleep(0.1)  # let the stop alarm arrive
+            return
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stack.check_processes()
+        lost = stack.capture.lost & {"robot_sim", "sas_service"}
+        if lost and stack.opts.timing == "lockstep":
+            raise StackFailure(f"node lost: {', '.join(sorted(lost))}")
+        if stack.capture.progress.wait(0.1):
+            stack.capture.progress.clear()
+            last_progress = time.monotonic()
+        elif time.monotonic() - last_progress > stack.opts.hang_timeout:
+            raise StackFailure(f"no progress for {stack.opts.hang_timeout:.0f} s (hung process?)")
+
+
+def _summarize(opts, scenario, model, stack, report, sas_report, failure, codes, cpu, run_dir):
+    recorder = RunRecorder(scenario, model, opts.sas, opts.trace)
+    cap = stack.capture
+    rejected = 0
+    try:
+        for tick in sorted(cap.commands):
+            if tick not in cap.references or tick not in cap.telemetry:
+                continue
+            ref = wire.decode_reference(cap.references[tick])
+            cmd = wire.decode_command(cap.commands[tick])
+            tel = wire.decode_telemetry(cap.telemetry[tick])
+            if any(isinstance(m, wire.Rejection) for m in (ref, cmd, tel)):
+                rejected += 1
+                continue
+            recorder.record(ref.reference, cmd.command, tel)
+    finally:
+        recorder.close()
+    stop_reason = (report.get("stop_reason") or {}).get("message") if report else None
+    completed = failure is None and report.get("status") == "finished"
+    summary = recorder.summary(completed, stop_reason or failure)
+    summary.update({
+        "timing": opts.timing,
+        "planner": opts.planner,
+        "run_dir": str(run_dir),
+        "controller": report,
+        "controller_stop": report.get("stop_reason") if report else None,
+        "deadline_misses": report.get("deadline_misses"),
+        "latency_us": report.get("latency_us"),
+        "sas_service": sas_report,
+        "alarms": cap.alarms,
+        "failure": failure,
+        "exit_codes": codes,
+        "cpu_percent": cpu,
+        "launcher_rejected": rejected,
+    })
+    if opts.summary:
+        opts.summary.write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    return summary
+
+
+def _exit_code(summary: dict[str, Any], failure: str | None) -> int:
+    if failure is not None:
+        return node.EXIT_STACK_FAILURE
+    if summary["violations"] or summary["controller_stop"] or not summary["completed"]:
+        return node.EXIT_VIOLATION
+    return node.EXIT_OK
+
+
+def _print_outcome(summary: dict[str, Any], say) -> None:
+    qd = " ".join(f"{v:.2f}" for v in summary["max_abs_qd"])
+    say(f"{summary['scenario']}: SAS {summary['sas']}, {summary['timing']}, "
+        f"{summary['cycles']} cycles; max |qd| per joint [rad/s]: {qd}")
+    stop = summary.get("controller_stop")
+    if stop:
+        print(f"CONTROLLER STOP: {stop['message']}", file=sys.stderr, flush=True)
+    if summary.get("failure"):
+        print(f"STACK FAILURE: {summary['failure']}", file=sys.stderr, flush=True)
+    lat = summary.get("latency_us") or {}
+    if lat:
+        say(f"command latency [us]: p50 {lat['p50']:.0f} p99 {lat['p99']:.0f} "
+            f"max {lat['max']:.0f}; deadline misses {summary['deadline_misses']}")
+    if summary["completed"] and not summary["violations"] and not stop:
+        say("every joint bound held at every tick")
