@@ -20,6 +20,7 @@ from sas_stack.config import ConfigError, load_scenario
 
 log = logging.getLogger("planner")
 NAME = "planner"
+REFILL = 10  # references per batch: a steady stream with few wake-ups, no bursts
 
 
 class PlannerNode:
@@ -43,7 +44,7 @@ class PlannerNode:
         state = wire.decode_state(sample.payload.to_bytes())
         if not isinstance(state, wire.Rejection):
             self.robot_tick = state.tick
-            if state.tick + self.window // 2 >= self.next_tick:  # refill at half a window
+            if state.tick + self.window >= self.next_tick + REFILL:  # small, regular batches
                 self._wake.set()
 
     def _on_alive(self, sample: zenoh.Sample) -> None:

@@ -98,8 +98,12 @@ class CommandChecker:
                         f" at tick {tick}"
                     ),
                 )
-        self._history = [previous, np.array(q, dtype=float)]
+        self.record(q)
         return None
+
+    def record(self, q: np.ndarray) -> None:
+        """Record a position the controller executed without a command (extrapolation)."""
+        self._history = [self._history[-1], np.array(q, dtype=float)]
 
 
 class DeadlineCounter:

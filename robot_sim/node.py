@@ -3,7 +3,7 @@
 Each tick it publishes the robot state and expects the joint command for that tick. In
 ``lockstep`` timing it waits for it (deterministic runs); in ``realtime`` timing the tick is
 2 ms of wall clock and a late command is a missed deadline: the last command is extrapolated
-at constant velocity, and 10 consecutive misses stop the robot with a communication alarm.
+with its velocity and acceleration, and 10 consecutive misses stop the robot with a communication alarm.
 Any command that breaks a bound stops it too (:mod:`robot_sim.controller`). Motion starts
 only after a reset (``{"op": "reset", "q": [...]}`` then ``{"op": "start"}`` on the control
 queryable) whose first command equals the reset pose.
@@ -40,6 +40,7 @@ class RobotSimNode:
         self.timing, self.dt, self.lockstep_timeout = timing, dt, lockstep_timeout
         self.status = RobotStatus.IDLE
         self.tick = 0
+        self._ready_repeats = 0
         self.q_command = np.zeros(6)
         self.last_command = (np.zeros(6), np.zeros(6), np.zeros(6))
         self.stop_reason: StopReason | None = None
@@ -108,6 +109,7 @@ class RobotSimNode:
         self.stop_reason = None
         self.deadlines = DeadlineCounter()
         self.latencies_ns.clear()
+        self._ready_repeats = 0
         self.status = RobotStatus.READY
         log.info("reset at q = %s", np.round(q, 6).tolist())
 
@@ -173,7 +175,10 @@ class RobotSimNode:
                     self.tick += 1
                     self._publish_state()
                     return
-            self.tick += 1
+            if self.status is RobotStatus.READY:
+                start_ns += dt_ns  # tick 0 is repeated until its command arrives
+            else:
+                self.tick += 1
             if deadline is not None:
                 delay = (start_ns + self.tick * dt_ns - time.perf_counter_ns()) / 1e9
                 if delay > 0:
@@ -181,20 +186,23 @@ class RobotSimNode:
 
     def _handle(self, entry: tuple[wire.WireCommand, int] | None) -> None:
         if entry is None:
-            if self.timing == "lockstep":
+            if self.timing == "lockstep" or (self.status is RobotStatus.READY and
+                                             self.tick_repeats_exhausted()):
                 self._stop(StopReason("communication", self.tick,
                                       f"no command for tick {self.tick} within"
                                       f" {self.lockstep_timeout:.1f} s (lockstep)"))
                 return
             if self.status is RobotStatus.READY:
-                return  # not moving yet: nothing to extrapolate
+                return  # not moving yet: tick 0 is published again
             if self.deadlines.on_tick(False):
                 self._stop(StopReason("communication", self.tick,
                                       f"{self.deadlines.consecutive} consecutive missed deadlines"
                                       f" ({self.deadlines.consecutive * self.dt * 1e3:.0f} ms)"))
                 return
-            q, qd, _ = self.last_command
-            self.last_command = (q + qd * self.dt, qd, np.zeros(6))  # constant velocity
+            q, qd, qdd = self.last_command  # second-order hold of the last command
+            dt = self.dt
+            self.last_command = (q + qd * dt + 0.5 * qdd * dt * dt, qd + qdd * dt, qdd)
+            self.checker.record(self.last_command[0])
             return
         wire_command, received_ns = entry
         self.deadlines.on_tick(True)
@@ -215,6 +223,11 @@ class RobotSimNode:
         if wire_command.last:
             self.status = RobotStatus.FINISHED
             log.info("trajectory finished at tick %d", self.tick)
+
+    def tick_repeats_exhausted(self) -> bool:
+        """READY for longer than the lockstep timeout without a first command."""
+        self._ready_repeats += 1
+        return self._ready_repeats * self.dt > self.lockstep_timeout
 
     def report(self) -> dict:
         """Run statistics for the launcher's summary."""
@@ -272,6 +285,7 @@ def main(argv: list[str] | None = None) -> int:
         emulator = SmartSixEmulator(connect(args.gui), urdf, dt=dt, substeps=max(2, round(dt / 1e-3)))
     except EmulatorError as exc:
         raise node.NodeError(str(exc)) from None
+    node.realtime_priority(args.rt_priority)
     stop = node.StopFlag()
     session = node.open_session(config)
     sim = RobotSimNode(session, keys, emulator, CommandChecker(model.lower, model.upper, bounds, dt),

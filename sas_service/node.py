@@ -1,8 +1,12 @@
 """``sas-service``: the SAS between the planner and the robot, over Zenoh.
 
-For each robot state (tick k, status READY or RUNNING) it takes the planner's reference of
-tick k (streamed ahead), runs one :class:`~sas_service.sas.SasCycle` step and publishes the
-joint command (express, real-time priority, drop) and the telemetry (bulk). The SAS is
+For each robot state (tick k, status READY or RUNNING) it answers with the joint command of
+tick k (express, real-time priority, drop) and publishes the telemetry (bulk). The SAS output
+depends only on the reference stream (the planner streams it ahead), not on the measured state,
+so the service is pipelined by one tick: right after answering tick k it computes tick k + 1,
+and the robot's next request is answered from that buffer, from the subscriber callback. The
+latency the robot sees is then the transport's, and the 2 ms budget is the compute's. With
+``--no-pipeline`` each tick is computed on request. The SAS is
 switched on or off at run time with a query on ``<prefix>/sas/enabled`` (payload ``on`` or
 ``off``; no payload reads it); ``<prefix>/sas/report`` answers with statistics.
 """
@@ -32,16 +36,19 @@ class SasServiceNode:
     """Zenoh shell of the SAS core."""
 
     def __init__(self, session: zenoh.Session, keys: wire.Keys, cycle: SasCycle,
-                 reference_timeout: float) -> None:
+                 reference_timeout: float, pipeline: bool = True) -> None:
         self.session, self.keys, self.cycle = session, keys, cycle
         self.reference_timeout = reference_timeout
+        self.pipeline = pipeline
+        self.ready: dict[int, bytes] = {}  # computed commands not yet requested
+        self.requested = -1  # latest tick the robot asked for
         self.references: dict[int, tuple[CartesianReference, bool]] = {}
         self.states: queue.Queue[wire.RobotState] = queue.Queue()
         self.rejected = 0
         self.cycles = 0
         self.late_references = 0
         self.sas_state: SasState | None = None
-        self.last_tick = -1
+        self.motion_active = False
         self._lock = threading.Condition()
         control = dict(express=True, priority=zenoh.Priority.REAL_TIME,
                        congestion_control=zenoh.CongestionControl.DROP)
@@ -59,6 +66,18 @@ class SasServiceNode:
             session.declare_queryable(f"{keys.prefix}/sas/report", self._on_report),
         ]
         self.token = session.liveliness().declare_token(keys.alive(NAME))
+
+    def warm_up(self) -> None:
+        """Run the SAS chain once on a dummy pose (first calls are slow), then forget it."""
+        model = self.cycle.model
+        q = (model.lower + model.upper) / 2
+        q[4] = 0.5
+        position, rotation = model.forward(q)
+        zero = [0.0, 0.0, 0.0]
+        ref = CartesianReference(0, 0.0, position, zero, zero, rotation, zero, zero)
+        state = SasState.initial(q)
+        for _ in range(3):
+            _, state = self.cycle.step(state, ref)
 
     def alarm(self, kind: str, message: str, tick: int = -1) -> None:
         """Publish an alarm (JSON) and log it."""
@@ -84,7 +103,20 @@ class SasServiceNode:
         if isinstance(decoded, wire.Rejection):
             self._reject(decoded.reason)
             return
-        self.states.put(decoded)
+        if decoded.status not in (RobotStatus.READY, RobotStatus.RUNNING):
+            self.motion_active = False  # stopped, finished or idle: the next READY is new
+            return
+        with self._lock:
+            if decoded.status is RobotStatus.READY:
+                if not self.motion_active:  # a new motion: the main thread starts over
+                    self.motion_active = True
+                    self.states.put(decoded)
+                    return
+            self.requested = max(self.requested, decoded.tick)
+            payload = self.ready.pop(decoded.tick, None)
+            self._lock.notify_all()
+        if payload is not None:
+            self.command_pub.put(payload)  # answered from the pipeline buffer
 
     def _on_enabled(self, query: zenoh.Query) -> None:
         request = query.payload.to_bytes().decode(errors="replace").strip() if query.payload else ""
@@ -103,43 +135,71 @@ class SasServiceNode:
             "rejected_payloads": self.rejected, "late_references": self.late_references,
         }))
 
-    def _reference(self, tick: int) -> tuple[CartesianReference, bool] | None:
+    def _reference(
+        self, tick: int, stop: node.StopFlag
+    ) -> tuple[CartesianReference, bool] | None:
+        deadline = time.monotonic() + self.reference_timeout
         with self._lock:
-            self._lock.wait_for(lambda: tick in self.references, self.reference_timeout)
+            while tick not in self.references and not stop.is_set():
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    break
+                self._lock.wait(min(remaining, 0.05))
             entry = self.references.pop(tick, None)
             for old in [k for k in self.references if k < tick]:
                 del self.references[old]
         return entry
 
     def run(self, stop: node.StopFlag) -> None:
-        """Serve states until stopped."""
+        """Compute commands tick by tick until stopped."""
+        next_tick = None
         while not stop.is_set():
-            try:
-                state = self.states.get(timeout=0.05)
+            try:  # a new motion (robot reset): start over from its pose
+                state = self.states.get_nowait()
+                self.sas_state = SasState.initial(state.q_command)
+                with self._lock:
+                    self.ready.clear()
+                    self.requested = 0
+                next_tick = 0
             except queue.Empty:
+                pass
+            if next_tick is None:
+                stop.wait(0.01)
                 continue
-            if state.status not in (RobotStatus.READY, RobotStatus.RUNNING):
+            ahead = 1 if self.pipeline else 0
+            with self._lock:  # compute at most `ahead` ticks before the robot asks
+                if not self._lock.wait_for(
+                    lambda t=next_tick: self.requested + ahead >= t or not self.states.empty(),
+                    0.05,
+                ):
+                    continue
+            if not self.states.empty():
                 continue
-            if state.tick == 0 and state.status is RobotStatus.READY:
-                self.sas_state = SasState.initial(state.q_command)  # a new motion
-                self.last_tick = -1
-            if self.sas_state is None or state.tick <= self.last_tick:
-                continue
-            entry = self._reference(state.tick)
+            entry = self._reference(next_tick, stop)
             if entry is None:
+                if stop.is_set():
+                    break
                 self.late_references += 1
-                self.alarm("no_reference", f"no reference for tick {state.tick}", state.tick)
+                self.alarm("no_reference", f"no reference for tick {next_tick}", next_tick)
                 continue
-            ref, last = entry
-            start = time.perf_counter_ns()
-            out, self.sas_state = self.cycle.step(self.sas_state, ref)
-            self.command_pub.put(wire.encode_command(out.command, last=last, alarm=out.alarm))
-            elapsed = time.perf_counter_ns() - start
-            self.telemetry_pub.put(wire.encode_telemetry(telemetry_of(out, elapsed)))
-            self.last_tick = state.tick
-            self.cycles += 1
-            if out.alarm:
-                self.alarm(out.status.value, f"SAS status {out.status.value}", state.tick)
+            self._compute(next_tick, *entry)
+            next_tick += 1
+
+    def _compute(self, tick: int, ref: CartesianReference, last: bool) -> None:
+        start = time.perf_counter_ns()
+        out, self.sas_state = self.cycle.step(self.sas_state, ref)
+        payload = wire.encode_command(out.command, last=last, alarm=out.alarm)
+        elapsed = time.perf_counter_ns() - start
+        with self._lock:
+            requested = self.requested >= tick
+            if not requested:
+                self.ready[tick] = payload
+        if requested:
+            self.command_pub.put(payload)  # the robot already asked: answer now
+        self.telemetry_pub.put(wire.encode_telemetry(telemetry_of(out, elapsed)))
+        self.cycles += 1
+        if out.alarm:
+            self.alarm(out.status.value, f"SAS status {out.status.value}", tick)
 
     def close(self) -> None:
         """Undeclare everything."""
@@ -158,6 +218,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sas", default="on", help="on or off at start")
     p.add_argument("--reference-timeout", type=float, default=10.0,
                    help="how long to wait for the reference of a tick [s]")
+    p.add_argument("--no-pipeline", action="store_true",
+                   help="compute each tick on request instead of one tick ahead")
     args = p.parse_args(argv)
     node.setup_logging(args.verbose, NAME)
     if args.sas not in ("on", "off"):
@@ -171,9 +233,12 @@ def main(argv: list[str] | None = None) -> int:
         raise node.NodeError(str(exc)) from None
     config = node.zenoh_config(args)
     cycle = SasCycle(RobotModel(urdf_path()), scenario.params, enabled=args.sas == "on")
+    node.realtime_priority(args.rt_priority)
     stop = node.StopFlag()
     session = node.open_session(config)
-    service = SasServiceNode(session, keys, cycle, args.reference_timeout)
+    service = SasServiceNode(session, keys, cycle, args.reference_timeout,
+                             pipeline=not args.no_pipeline)
+    service.warm_up()
     log.info("sas_service up: SAS %s, bounds %s", args.sas, scenario.bounds_name)
     try:
         service.run(stop)

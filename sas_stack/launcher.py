@@ -57,6 +57,7 @@ class StackOptions:
     startup_timeout: float = 30.0
     hang_timeout: float = 15.0
     quiet: bool = False
+    rt_priority: int = 20
     extra_env: dict[str, str] = field(default_factory=dict)
 
 
@@ -154,7 +155,8 @@ class Stack:
             host, port = address.rsplit(":", 1)
             host = "127.0.0.1" if host in ("0.0.0.0", "[::]") else host
             endpoints += ["-e", f"{proto}/{host}:{port}"]
-        return [*endpoints, "--mode", "client", "--prefix", self.opts.prefix]
+        # peers: they find each other through the router and then talk directly
+        return [*endpoints, "--mode", "peer", "--prefix", self.opts.prefix]
 
     def spawn(self, name: str, command: list[str]) -> None:
         """Start one process with its log in the run folder."""
@@ -170,13 +172,15 @@ class Stack:
         opts, scenario = self.opts, self.scenario
         common = self._connect_args()
         rate = ["--rate", str(opts.rate)] if opts.rate else []
+        # the control loop (robot and SAS) under SCHED_FIFO in realtime timing, if permitted
+        rt = ["--rt-priority", str(opts.rt_priority)] if opts.timing == "realtime" else []
         bounds = ["--bounds", scenario.bounds_name] if scenario.bounds_name != "inline" else []
         if opts.start_sim:
             self.spawn("robot_sim", [sys.executable, "-m", "robot_sim.node", *common,
-                                     "--timing", opts.timing, *bounds, *rate])
+                                     "--timing", opts.timing, *bounds, *rate, *rt])
         scen = ["--scenario", str(scenario.source)]
         self.spawn("sas_service", [sys.executable, "-m", "sas_service.node", *common, *scen,
-                                   *bounds, "--sas", opts.sas])
+                                   *bounds, "--sas", opts.sas, *rt])
         if opts.planner == "line":
             self.spawn("planner", [sys.executable, "-m", "planner.node", *common, *scen])
         elif opts.planner.startswith("csv:"):

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import re
 import signal
 import sys
@@ -50,6 +51,8 @@ def add_zenoh_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("-c", "--config", type=Path, metavar="FILE", help="zenoh JSON5 config file")
     p.add_argument("--mode", help=f"zenoh mode, one of {list(MODES)}")
     p.add_argument("--prefix", default="sas", help="key-expression prefix (default: sas)")
+    p.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                   help="run under SCHED_FIFO with this priority (1-99; needs CAP_SYS_NICE)")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
 
 
@@ -66,6 +69,8 @@ def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
         config = zenoh.Config()
         # stay on the endpoints given: no multicast scouting on the network
         config.insert_json5("scouting/multicast/enabled", "false")
+    if not 0 <= args.rt_priority <= 99:
+        raise NodeError(f"--rt-priority: must be in [0, 99], got {args.rt_priority}")
     if args.mode is not None:
         if args.mode not in MODES:
             raise NodeError(f"--mode: got {args.mode!r}, allowed: {list(MODES)}")
@@ -126,8 +131,35 @@ def run(main: Callable[[list[str] | None], int], argv: list[str] | None = None) 
     sys.exit(code)
 
 
+SWITCH_INTERVAL = 2e-4  # [s]
+
+
+def realtime_priority(priority: int) -> bool:
+    """Run this process (and the threads it creates later, Zenoh's included) under SCHED_FIFO.
+
+    The paper's PC ran an RTAI real-time kernel; on Linux the nearest is a real-time scheduling
+    class. Needs root or CAP_SYS_NICE; without them it logs a warning and returns False. Call
+    it before opening the Zenoh session, so its threads inherit the policy.
+    """
+    if priority <= 0:
+        return False
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError, AttributeError) as exc:
+        log.warning("real-time priority %d not granted (%s): running as a normal process",
+                    priority, exc)
+        return False
+    log.info("running with SCHED_FIFO priority %d", priority)
+    return True
+
+
 def setup_logging(verbose: bool, name: str) -> None:
-    """Log lines with time, node name and level to stderr."""
+    """Log lines with time, node name and level to stderr; short GIL switch interval.
+
+    Python hands the GIL between threads every 5 ms by default: a Zenoh callback thread could
+    wait that long behind a computing thread, more than a 2 ms tick. Nodes use 0.2 ms.
+    """
+    sys.setswitchinterval(SWITCH_INTERVAL)
     logging.basicConfig(
         level=logging.DEBUG if verbose else logging.INFO,
         format=f"%(asctime)s {name} %(levelname)s %(message)s",
