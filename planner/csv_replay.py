@@ -17,8 +17,28 @@ import pinocchio as pin
 
 from sas_stack.messages import CartesianReference
 
-COLUMNS = ["t", "px", "py", "pz", "vx", "vy", "vz", "ax", "ay", "az", "qw", "qx", "qy", "qz",
-           "wx", "wy", "wz", "alx", "aly", "alz"]
+COLUMNS = [
+    "t",
+    "px",
+    "py",
+    "pz",
+    "vx",
+    "vy",
+    "vz",
+    "ax",
+    "ay",
+    "az",
+    "qw",
+    "qx",
+    "qy",
+    "qz",
+    "wx",
+    "wy",
+    "wz",
+    "alx",
+    "aly",
+    "alz",
+]
 
 
 class ReplayError(ValueError):
@@ -65,10 +85,18 @@ def load_references(path: Path, dt: float = 0.002) -> list[CartesianReference]:
         if abs(np.linalg.norm(quat) - 1.0) > 1e-6:
             raise ReplayError(f"{path}:{line}: quaternion norm {np.linalg.norm(quat):.6f} != 1")
         rotation = pin.Quaternion(quat[0], quat[1], quat[2], quat[3]).toRotationMatrix()
-        refs.append(CartesianReference(
-            tick=i, t=i * dt, position_tool_in_base=v[1:4], velocity_tool_in_base=v[4:7],
-            acceleration_tool_in_base=v[7:10], oRtool=rotation, angular_velocity=v[14:17],
-            angular_acceleration=v[17:20]))
+        refs.append(
+            CartesianReference(
+                tick=i,
+                t=i * dt,
+                position_tool_in_base=v[1:4],
+                velocity_tool_in_base=v[4:7],
+                acceleration_tool_in_base=v[7:10],
+                oRtool=rotation,
+                angular_velocity=v[14:17],
+                angular_acceleration=v[17:20],
+            )
+        )
     return refs
 
 
@@ -79,7 +107,16 @@ def write_references(path: Path, refs: list[CartesianReference]) -> None:
         writer.writerow(COLUMNS)
         for ref in refs:
             q = pin.Quaternion(ref.oRtool)
-            values = [ref.t, *ref.position_tool_in_base, *ref.velocity_tool_in_base,
-                      *ref.acceleration_tool_in_base, q.w, q.x, q.y, q.z,
-                      *ref.angular_velocity, *ref.angular_acceleration]
+            values = [
+                ref.t,
+                *ref.position_tool_in_base,
+                *ref.velocity_tool_in_base,
+                *ref.acceleration_tool_in_base,
+                q.w,
+                q.x,
+                q.y,
+                q.z,
+                *ref.angular_velocity,
+                *ref.angular_acceleration,
+            ]
             writer.writerow([repr(float(x)) for x in values])

@@ -33,11 +33,14 @@ class PlannerNode:
         self.consumer_alive = threading.Event()
         self._wake = threading.Event()
         self.pub = session.declare_publisher(
-            keys.reference, priority=zenoh.Priority.DATA_HIGH,
-            congestion_control=zenoh.CongestionControl.BLOCK)
+            keys.reference,
+            priority=zenoh.Priority.DATA_HIGH,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
         self.state_sub = session.declare_subscriber(keys.state, self._on_state)
         self.alive_sub = session.liveliness().declare_subscriber(
-            keys.alive("sas_service"), self._on_alive, history=True)
+            keys.alive("sas_service"), self._on_alive, history=True
+        )
         self.token = session.liveliness().declare_token(keys.alive(NAME))
 
     def _on_state(self, sample: zenoh.Sample) -> None:
@@ -96,8 +99,9 @@ def main(argv: list[str] | None = None) -> int:
     stop = node.StopFlag()
     session = node.open_session(config)
     planner = PlannerNode(session, keys, source, max(1, round(args.window / dt)))
-    log.info("planner up: %d references (%s)", source.n_ticks,
-             args.csv or f"scenario {scenario.name}")
+    log.info(
+        "planner up: %d references (%s)", source.n_ticks, args.csv or f"scenario {scenario.name}"
+    )
     try:
         planner.run(stop)
     finally:

@@ -65,9 +65,7 @@ class CommandChecker:
         """Start over from rest at ``q``."""
         self._history = [np.array(q, dtype=float), np.array(q, dtype=float)]
 
-    def check(
-        self, tick: int, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray
-    ) -> StopReason | None:
+    def check(self, tick: int, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> StopReason | None:
         """The first bound the command breaks, or None (then it is recorded)."""
         b = self.bounds
         previous, before = self._history[-1], self._history[-2]

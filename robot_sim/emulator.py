@@ -84,8 +84,10 @@ class SmartSixEmulator:
         return np.array([s[0] for s in states]), np.array([s[1] for s in states])
 
     def step(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> None:
-        """Track the command (q, q̇, q̈) held over one tick (the reference is its Taylor
-        expansion inside the tick)."""
+        """Track the command (q, q̇, q̈) held over one tick.
+
+        Inside the tick the reference is the command's second-order Taylor expansion.
+        """
         h = self.dt / self.substeps
         for i in range(self.substeps):
             tau = i * h

@@ -2,8 +2,9 @@
 
 Each tick it publishes the robot state and expects the joint command for that tick. In
 ``lockstep`` timing it waits for it (deterministic runs); in ``realtime`` timing the tick is
-2 ms of wall clock and a late command is a missed deadline: the last command is extrapolated
-with its velocity and acceleration, and 10 consecutive misses stop the robot with a communication alarm.
+2 ms of wall clock and a late command is a missed deadline: the last command is
+extrapolated with its velocity and acceleration, and 10 consecutive misses stop the robot
+with a communication alarm.
 Any command that breaks a bound stops it too (:mod:`robot_sim.controller`). Motion starts
 only after a reset (``{"op": "reset", "q": [...]}`` then ``{"op": "start"}`` on the control
 queryable) whose first command equals the reset pose.
@@ -19,7 +20,12 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from robot_sim.controller import FIRST_COMMAND_TOLERANCE, CommandChecker, DeadlineCounter, StopReason
+from robot_sim.controller import (
+    FIRST_COMMAND_TOLERANCE,
+    CommandChecker,
+    DeadlineCounter,
+    StopReason,
+)
 from robot_sim.emulator import EmulatorError, SmartSixEmulator, connect
 from sas_service.kinematics import RobotModel
 from sas_stack import node, wire
@@ -34,13 +40,22 @@ STOP_TICKS = 100  # ticks simulated after a stop, while the arm brakes
 class RobotSimNode:
     """The emulator's Zenoh shell: state publisher, command subscriber, control queryable."""
 
-    def __init__(self, session: zenoh.Session, keys: wire.Keys, emulator: SmartSixEmulator,
-                 checker: CommandChecker, timing: str, dt: float, lockstep_timeout: float) -> None:
+    def __init__(
+        self,
+        session: zenoh.Session,
+        keys: wire.Keys,
+        emulator: SmartSixEmulator,
+        checker: CommandChecker,
+        timing: str,
+        dt: float,
+        lockstep_timeout: float,
+    ) -> None:
         self.session, self.keys, self.emulator, self.checker = session, keys, emulator, checker
         self.timing, self.dt, self.lockstep_timeout = timing, dt, lockstep_timeout
         self.status = RobotStatus.IDLE
         self.tick = 0
         self._ready_repeats = 0
+        self.last_command_tick = -1
         self.q_command = np.zeros(6)
         self.last_command = (np.zeros(6), np.zeros(6), np.zeros(6))
         self.stop_reason: StopReason | None = None
@@ -52,8 +67,11 @@ class RobotSimNode:
         self._lock = threading.Condition()
         self._commands: dict[int, tuple[wire.WireCommand, int]] = {}
         self._published_ns = 0
-        control = dict(express=True, priority=zenoh.Priority.REAL_TIME,
-                       congestion_control=zenoh.CongestionControl.DROP)
+        control = dict(
+            express=True,
+            priority=zenoh.Priority.REAL_TIME,
+            congestion_control=zenoh.CongestionControl.DROP,
+        )
         self.state_pub = session.declare_publisher(keys.state, **control)
         self.alarm_pub = session.declare_publisher(keys.alarm(NAME))
         self.sub = session.declare_subscriber(keys.command, self._on_command)
@@ -110,6 +128,7 @@ class RobotSimNode:
         self.deadlines = DeadlineCounter()
         self.latencies_ns.clear()
         self._ready_repeats = 0
+        self.last_command_tick = -1
         self.status = RobotStatus.READY
         log.info("reset at q = %s", np.round(q, 6).tolist())
 
@@ -117,8 +136,11 @@ class RobotSimNode:
     def alarm(self, kind: str, message: str, **extra: object) -> None:
         """Publish an alarm (JSON) and log it."""
         log.warning("ALARM %s: %s", kind, message)
-        self.alarm_pub.put(wire.encode_json(
-            {"node": NAME, "kind": kind, "tick": self.tick, "message": message, **extra}))
+        self.alarm_pub.put(
+            wire.encode_json(
+                {"node": NAME, "kind": kind, "tick": self.tick, "message": message, **extra}
+            )
+        )
 
     def _publish_state(self) -> None:
         q, qd = self.emulator.measured()
@@ -186,18 +208,29 @@ class RobotSimNode:
 
     def _handle(self, entry: tuple[wire.WireCommand, int] | None) -> None:
         if entry is None:
-            if self.timing == "lockstep" or (self.status is RobotStatus.READY and
-                                             self.tick_repeats_exhausted()):
-                self._stop(StopReason("communication", self.tick,
-                                      f"no command for tick {self.tick} within"
-                                      f" {self.lockstep_timeout:.1f} s (lockstep)"))
+            if self.timing == "lockstep" or (
+                self.status is RobotStatus.READY and self.tick_repeats_exhausted()
+            ):
+                self._stop(
+                    StopReason(
+                        "communication",
+                        self.tick,
+                        f"no command for tick {self.tick} within"
+                        f" {self.lockstep_timeout:.1f} s (lockstep)",
+                    )
+                )
                 return
             if self.status is RobotStatus.READY:
                 return  # not moving yet: tick 0 is published again
             if self.deadlines.on_tick(False):
-                self._stop(StopReason("communication", self.tick,
-                                      f"{self.deadlines.consecutive} consecutive missed deadlines"
-                                      f" ({self.deadlines.consecutive * self.dt * 1e3:.0f} ms)"))
+                self._stop(
+                    StopReason(
+                        "communication",
+                        self.tick,
+                        f"{self.deadlines.consecutive} consecutive missed deadlines"
+                        f" ({self.deadlines.consecutive * self.dt * 1e3:.0f} ms)",
+                    )
+                )
                 return
             q, qd, qdd = self.last_command  # second-order hold of the last command
             dt = self.dt
@@ -210,8 +243,11 @@ class RobotSimNode:
         c = wire_command.command
         if self.status is RobotStatus.READY:
             if np.abs(c.q - self.q_command).max() > FIRST_COMMAND_TOLERANCE:
-                self._stop(StopReason("first_command", self.tick,
-                                      "first command differs from the current pose"))
+                self._stop(
+                    StopReason(
+                        "first_command", self.tick, "first command differs from the current pose"
+                    )
+                )
                 return
             self.status = RobotStatus.RUNNING
         reason = self.checker.check(self.tick, c.q, c.qd, c.qdd)
@@ -220,6 +256,7 @@ class RobotSimNode:
             return
         self.q_command = c.q
         self.last_command = (c.q, c.qd, c.qdd)
+        self.last_command_tick = self.tick
         if wire_command.last:
             self.status = RobotStatus.FINISHED
             log.info("trajectory finished at tick %d", self.tick)
@@ -235,13 +272,16 @@ class RobotSimNode:
         latency = (
             {k: float(np.percentile(lat, p)) for k, p in (("p50", 50), ("p99", 99), ("p999", 99.9))}
             | {"max": float(lat.max()), "n": int(lat.size)}
-            if lat.size else {}
+            if lat.size
+            else {}
         )
         return {
             "status": self.status.name.lower(),
             "tick": self.tick,
             "stop_reason": self.stop_reason.as_dict() if self.stop_reason else None,
             "deadline_misses": self.deadlines.total,
+            "last_command_tick": self.last_command_tick,
+            "dt": self.dt,
             "commands_received": self.received,
             "rejected_payloads": self.rejected,
             "latency_us": latency,
@@ -260,8 +300,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--timing", default="lockstep", help="lockstep or realtime")
     p.add_argument("--bounds", default="paper", help="bound set of config/bounds.toml")
     p.add_argument("--rate", type=float, default=500.0, help="tick rate [Hz] (default 500)")
-    p.add_argument("--lockstep-timeout", type=float, default=10.0,
-                   help="lockstep: stop if no command arrives within this [s]")
+    p.add_argument(
+        "--lockstep-timeout",
+        type=float,
+        default=10.0,
+        help="lockstep: stop if no command arrives within this [s]",
+    )
     p.add_argument("--gui", action="store_true", help="PyBullet GUI instead of DIRECT")
     p.add_argument("--urdf", type=Path, default=None, help="robot model (default config/)")
     args = p.parse_args(argv)
@@ -282,14 +326,23 @@ def main(argv: list[str] | None = None) -> int:
     model = RobotModel(urdf)
     dt = 1.0 / args.rate
     try:
-        emulator = SmartSixEmulator(connect(args.gui), urdf, dt=dt, substeps=max(2, round(dt / 1e-3)))
+        emulator = SmartSixEmulator(
+            connect(args.gui), urdf, dt=dt, substeps=max(2, round(dt / 1e-3))
+        )
     except EmulatorError as exc:
         raise node.NodeError(str(exc)) from None
     node.realtime_priority(args.rt_priority)
     stop = node.StopFlag()
     session = node.open_session(config)
-    sim = RobotSimNode(session, keys, emulator, CommandChecker(model.lower, model.upper, bounds, dt),
-                       args.timing, dt, args.lockstep_timeout)
+    sim = RobotSimNode(
+        session,
+        keys,
+        emulator,
+        CommandChecker(model.lower, model.upper, bounds, dt),
+        args.timing,
+        dt,
+        args.lockstep_timeout,
+    )
     log.info("robot_sim up: %s timing, %.0f Hz, bounds %s", args.timing, args.rate, args.bounds)
     try:
         sim.run(stop)

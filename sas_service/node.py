@@ -35,8 +35,14 @@ NAME = "sas_service"
 class SasServiceNode:
     """Zenoh shell of the SAS core."""
 
-    def __init__(self, session: zenoh.Session, keys: wire.Keys, cycle: SasCycle,
-                 reference_timeout: float, pipeline: bool = True) -> None:
+    def __init__(
+        self,
+        session: zenoh.Session,
+        keys: wire.Keys,
+        cycle: SasCycle,
+        reference_timeout: float,
+        pipeline: bool = True,
+    ) -> None:
         self.session, self.keys, self.cycle = session, keys, cycle
         self.reference_timeout = reference_timeout
         self.pipeline = pipeline
@@ -50,12 +56,17 @@ class SasServiceNode:
         self.sas_state: SasState | None = None
         self.motion_active = False
         self._lock = threading.Condition()
-        control = dict(express=True, priority=zenoh.Priority.REAL_TIME,
-                       congestion_control=zenoh.CongestionControl.DROP)
+        control = dict(
+            express=True,
+            priority=zenoh.Priority.REAL_TIME,
+            congestion_control=zenoh.CongestionControl.DROP,
+        )
         self.command_pub = session.declare_publisher(keys.command, **control)
         self.telemetry_pub = session.declare_publisher(
-            keys.telemetry, priority=zenoh.Priority.DATA,
-            congestion_control=zenoh.CongestionControl.DROP)
+            keys.telemetry,
+            priority=zenoh.Priority.DATA,
+            congestion_control=zenoh.CongestionControl.DROP,
+        )
         self.alarm_pub = session.declare_publisher(keys.alarm(NAME))
         self.subs = [
             session.declare_subscriber(keys.reference, self._on_reference),
@@ -82,8 +93,9 @@ class SasServiceNode:
     def alarm(self, kind: str, message: str, tick: int = -1) -> None:
         """Publish an alarm (JSON) and log it."""
         log.warning("ALARM %s: %s", kind, message)
-        self.alarm_pub.put(wire.encode_json(
-            {"node": NAME, "kind": kind, "tick": tick, "message": message}))
+        self.alarm_pub.put(
+            wire.encode_json({"node": NAME, "kind": kind, "tick": tick, "message": message})
+        )
 
     def _reject(self, reason: str) -> None:
         self.rejected += 1
@@ -124,20 +136,30 @@ class SasServiceNode:
             self.cycle.enabled = request == "on"
             log.info("SAS switched %s", request)
         elif request:
-            query.reply(query.key_expr, wire.encode_json(
-                {"ok": False, "error": f"expected 'on' or 'off', got {request!r}"}))
+            query.reply(
+                query.key_expr,
+                wire.encode_json(
+                    {"ok": False, "error": f"expected 'on' or 'off', got {request!r}"}
+                ),
+            )
             return
         query.reply(query.key_expr, wire.encode_json({"ok": True, "enabled": self.cycle.enabled}))
 
     def _on_report(self, query: zenoh.Query) -> None:
-        query.reply(query.key_expr, wire.encode_json({
-            "ok": True, "enabled": self.cycle.enabled, "cycles": self.cycles,
-            "rejected_payloads": self.rejected, "late_references": self.late_references,
-        }))
+        query.reply(
+            query.key_expr,
+            wire.encode_json(
+                {
+                    "ok": True,
+                    "enabled": self.cycle.enabled,
+                    "cycles": self.cycles,
+                    "rejected_payloads": self.rejected,
+                    "late_references": self.late_references,
+                }
+            ),
+        )
 
-    def _reference(
-        self, tick: int, stop: node.StopFlag
-    ) -> tuple[CartesianReference, bool] | None:
+    def _reference(self, tick: int, stop: node.StopFlag) -> tuple[CartesianReference, bool] | None:
         deadline = time.monotonic() + self.reference_timeout
         with self._lock:
             while tick not in self.references and not stop.is_set():
@@ -169,7 +191,7 @@ class SasServiceNode:
             ahead = 1 if self.pipeline else 0
             with self._lock:  # compute at most `ahead` ticks before the robot asks
                 if not self._lock.wait_for(
-                    lambda t=next_tick: self.requested + ahead >= t or not self.states.empty(),
+                    lambda t=next_tick, a=ahead: self.requested + a >= t or not self.states.empty(),
                     0.05,
                 ):
                     continue
@@ -203,8 +225,14 @@ class SasServiceNode:
 
     def close(self) -> None:
         """Undeclare everything."""
-        for entity in [self.token, *self.queryables, *self.subs, self.command_pub,
-                       self.telemetry_pub, self.alarm_pub]:
+        for entity in [
+            self.token,
+            *self.queryables,
+            *self.subs,
+            self.command_pub,
+            self.telemetry_pub,
+            self.alarm_pub,
+        ]:
             entity.undeclare()
 
 
@@ -212,14 +240,22 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of ``sas-service``."""
     p = node.parser("sas-service", "Singularity Avoidance System service")
     node.add_zenoh_arguments(p)
-    p.add_argument("--scenario", default="paper-test1",
-                   help="scenario whose SAS parameters and bounds to use")
+    p.add_argument(
+        "--scenario", default="paper-test1", help="scenario whose SAS parameters and bounds to use"
+    )
     p.add_argument("--bounds", help="bound set of config/bounds.toml (overrides the scenario)")
     p.add_argument("--sas", default="on", help="on or off at start")
-    p.add_argument("--reference-timeout", type=float, default=10.0,
-                   help="how long to wait for the reference of a tick [s]")
-    p.add_argument("--no-pipeline", action="store_true",
-                   help="compute each tick on request instead of one tick ahead")
+    p.add_argument(
+        "--reference-timeout",
+        type=float,
+        default=10.0,
+        help="how long to wait for the reference of a tick [s]",
+    )
+    p.add_argument(
+        "--no-pipeline",
+        action="store_true",
+        help="compute each tick on request instead of one tick ahead",
+    )
     args = p.parse_args(argv)
     node.setup_logging(args.verbose, NAME)
     if args.sas not in ("on", "off"):
@@ -236,8 +272,9 @@ def main(argv: list[str] | None = None) -> int:
     node.realtime_priority(args.rt_priority)
     stop = node.StopFlag()
     session = node.open_session(config)
-    service = SasServiceNode(session, keys, cycle, args.reference_timeout,
-                             pipeline=not args.no_pipeline)
+    service = SasServiceNode(
+        session, keys, cycle, args.reference_timeout, pipeline=not args.no_pipeline
+    )
     service.warm_up()
     log.info("sas_service up: SAS %s, bounds %s", args.sas, scenario.bounds_name)
     try:

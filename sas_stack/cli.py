@@ -43,19 +43,33 @@ def _parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run a scenario through the distributed stack")
     run.add_argument("scenario", help="built-in scenario name or path of a TOML file")
     run.add_argument("--sas", choices=["on", "off"], default="on")
-    run.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep",
-                     help="timing of the robot emulator's link (default lockstep)")
-    run.add_argument("--planner", default="line",
-                     help="line (scenario path), csv:FILE (replay), external (the example in"
-                     " planner/examples/) or none (start your own)")
+    run.add_argument(
+        "--mode",
+        choices=["lockstep", "realtime"],
+        default="lockstep",
+        help="timing of the robot emulator's link (default lockstep)",
+    )
+    run.add_argument(
+        "--planner",
+        default="line",
+        help="line (scenario path), csv:FILE (replay), external (the example in"
+        " planner/examples/) or none (start your own)",
+    )
     run.add_argument("--bounds", help="bound set of config/bounds.toml (overrides the scenario)")
     run.add_argument("--trace", type=Path, metavar="FILE.csv")
     run.add_argument("--summary", type=Path, metavar="FILE.json")
-    run.add_argument("--listen", action="append", metavar="ENDPOINT",
-                     help="endpoint of the embedded router (default tcp/127.0.0.1:7447)")
+    run.add_argument(
+        "--listen",
+        action="append",
+        metavar="ENDPOINT",
+        help="endpoint of the embedded router (default tcp/127.0.0.1:7447)",
+    )
     run.add_argument("--prefix", default="sas", help="key-expression prefix (default sas)")
-    run.add_argument("--no-sim", action="store_true",
-                     help="do not start sas-robot-sim: wait for one started elsewhere")
+    run.add_argument(
+        "--no-sim",
+        action="store_true",
+        help="do not start sas-robot-sim: wait for one started elsewhere",
+    )
     run.add_argument("--rate", type=float, help="tick rate [Hz] (default: the scenario's dt)")
     run.add_argument("--runs-dir", type=Path, default=Path("runs"), help="where run folders go")
 
@@ -63,8 +77,11 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--scenario", default="paper-test1")
     bench.add_argument("--repeat", type=int, default=3, help="runs of the scenario (default 3)")
     bench.add_argument("--json", type=Path, metavar="FILE", help="write the report as JSON")
-    bench.add_argument("--stack", action="store_true",
-                       help="benchmark the distributed stack in realtime instead of the core")
+    bench.add_argument(
+        "--stack",
+        action="store_true",
+        help="benchmark the distributed stack in realtime instead of the core",
+    )
     bench.add_argument("--seconds", type=float, default=20.0, help="--stack: duration [s]")
     bench.add_argument("--rate", type=float, default=500.0, help="--stack: tick rate [Hz]")
     bench.add_argument("--listen", default="tcp/127.0.0.1:7447", metavar="ENDPOINT")
@@ -125,10 +142,18 @@ def _run_stack(args: argparse.Namespace) -> int:
 
     stop = StopFlag()
     options = StackOptions(
-        scenario=args.scenario, sas=args.sas, timing=args.mode, planner=args.planner,
-        bounds=args.bounds, trace=args.trace, summary=args.summary,
-        listen=args.listen or ["tcp/127.0.0.1:7447"], prefix=args.prefix,
-        start_sim=not args.no_sim, runs_dir=args.runs_dir, rate=args.rate,
+        scenario=args.scenario,
+        sas=args.sas,
+        timing=args.mode,
+        planner=args.planner,
+        bounds=args.bounds,
+        trace=args.trace,
+        summary=args.summary,
+        listen=args.listen or ["tcp/127.0.0.1:7447"],
+        prefix=args.prefix,
+        start_sim=not args.no_sim,
+        runs_dir=args.runs_dir,
+        rate=args.rate,
     )
     try:
         return run_stack(options, stop).exit_code
@@ -165,9 +190,7 @@ def main(argv: list[str] | None = None) -> int:
             level=logging.DEBUG if args.verbose else logging.INFO,
             format="%(levelname)s %(name)s: %(message)s",
         )
-        handler = {"simulate": _run_simulate, "run": _run_stack, "bench": _run_bench}[
-            args.command
-        ]
+        handler = {"simulate": _run_simulate, "run": _run_stack, "bench": _run_bench}[args.command]
         return handler(args)
     except (UsageError, ConfigError, SasError) as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -18,6 +18,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,7 +32,9 @@ from sas_stack.config import Scenario, load_scenario, urdf_path
 from sas_stack.simulate import RunRecorder, initial_state
 
 log = logging.getLogger("sas_stack.launcher")
-PLANNER_EXAMPLE = Path(__file__).resolve().parents[1] / "planner" / "examples" / "external_planner.py"
+PLANNER_EXAMPLE = (
+    Path(__file__).resolve().parents[1] / "planner" / "examples" / "external_planner.py"
+)
 
 
 class StackFailure(Exception):
@@ -90,6 +93,7 @@ class Capture:
                 tick = wire.HEADER.unpack_from(payload)[3]
                 table.setdefault(tick, payload)  # first one wins; the decoders check the rest
                 self.progress.set()
+
         return callback
 
     def _on_state(self, sample: zenoh.Sample) -> None:
@@ -176,16 +180,42 @@ class Stack:
         rt = ["--rt-priority", str(opts.rt_priority)] if opts.timing == "realtime" else []
         bounds = ["--bounds", scenario.bounds_name] if scenario.bounds_name != "inline" else []
         if opts.start_sim:
-            self.spawn("robot_sim", [sys.executable, "-m", "robot_sim.node", *common,
-                                     "--timing", opts.timing, *bounds, *rate, *rt])
+            self.spawn(
+                "robot_sim",
+                [
+                    sys.executable,
+                    "-m",
+                    "robot_sim.node",
+                    *common,
+                    "--timing",
+                    opts.timing,
+                    *bounds,
+                    *rate,
+                    *rt,
+                ],
+            )
         scen = ["--scenario", str(scenario.source)]
-        self.spawn("sas_service", [sys.executable, "-m", "sas_service.node", *common, *scen,
-                                   *bounds, "--sas", opts.sas, *rt])
+        self.spawn(
+            "sas_service",
+            [
+                sys.executable,
+                "-m",
+                "sas_service.node",
+                *common,
+                *scen,
+                *bounds,
+                "--sas",
+                opts.sas,
+                *rt,
+            ],
+        )
         if opts.planner == "line":
             self.spawn("planner", [sys.executable, "-m", "planner.node", *common, *scen])
         elif opts.planner.startswith("csv:"):
-            self.spawn("planner", [sys.executable, "-m", "planner.node", *common, *scen,
-                                   "--csv", opts.planner[4:]])
+            self.spawn(
+                "planner",
+                [sys.executable, "-m", "planner.node", *common, *scen, "--csv", opts.planner[4:]],
+            )
         elif opts.planner == "external":
             self.spawn("planner", [sys.executable, str(PLANNER_EXAMPLE), *common])
         # "none": the user runs their own planner, which must declare <prefix>/alive/planner
@@ -208,8 +238,9 @@ class Stack:
                 raise KeyboardInterrupt
             if time.monotonic() > deadline:
                 missing = sorted(set(names) - self.capture.alive)
-                raise StackFailure(f"{', '.join(missing)} not alive after"
-                                   f" {self.opts.startup_timeout:.0f} s")
+                raise StackFailure(
+                    f"{', '.join(missing)} not alive after {self.opts.startup_timeout:.0f} s"
+                )
             self.capture.changed.wait(0.1)
             self.capture.changed.clear()
 
@@ -267,14 +298,22 @@ class StackResult:
     run_dir: Path
 
 
-def run_stack(opts: StackOptions, stop: node.StopFlag | None = None) -> StackResult:
-    """Run a scenario through the distributed stack (see module docstring)."""
+def run_stack(
+    opts: StackOptions,
+    stop: node.StopFlag | None = None,
+    on_running: Callable[[Stack], None] | None = None,
+) -> StackResult:
+    """Run a scenario through the distributed stack (see module docstring).
+
+    ``on_running`` is called (in a thread) once the robot has started, with the stack: tests
+    use it to inject faults.
+    """
     scenario = load_scenario(opts.scenario, bounds_name=opts.bounds)
     if opts.rate:
         from dataclasses import replace
+
         params = replace(scenario.params, dt=1.0 / opts.rate)
-        scenario = replace(scenario, params=params,
-                           planner=replace(scenario.planner, dt=params.dt))
+        scenario = replace(scenario, params=params, planner=replace(scenario.planner, dt=params.dt))
     model = RobotModel(urdf_path())
     run_dir = new_run_dir(opts.runs_dir)
     say = (lambda *a: None) if opts.quiet else (lambda *a: print(*a, flush=True))
@@ -303,15 +342,27 @@ def run_stack(opts: StackOptions, stop: node.StopFlag | None = None) -> StackRes
                 raise StackFailure(f"robot_sim refused {request['op']}: {answer}")
         started = time.monotonic()
         cpu0 = stack.cpu_seconds()
+        if on_running is not None:
+            threading.Thread(target=on_running, args=(stack,), daemon=True).start()
         _wait_end(stack, stop)
         elapsed = time.monotonic() - started
         cpu1 = stack.cpu_seconds()
         cpu = {k: 100.0 * (cpu1[k] - cpu0.get(k, 0.0)) / elapsed for k in cpu1}
-        report = query(stack.session, stack.keys.robot_control,
-                       wire.encode_json({"op": "report"})) or {}
+        report = (
+            query(stack.session, stack.keys.robot_control, wire.encode_json({"op": "report"})) or {}
+        )
         sas_report = query(stack.session, f"{stack.keys.prefix}/sas/report", b"") or {}
     except StackFailure as exc:
         failure = str(exc)
+        report = (
+            query(
+                stack.session,
+                stack.keys.robot_control,
+                wire.encode_json({"op": "report"}),
+                timeout=2.0,
+            )
+            or {}
+        )
     except KeyboardInterrupt:
         interrupted = True
     finally:
@@ -320,8 +371,9 @@ def run_stack(opts: StackOptions, stop: node.StopFlag | None = None) -> StackRes
     if interrupted or stop.is_set():
         say("interrupted: every process stopped")
         failure = failure or "interrupted"
-    summary = _summarize(opts, scenario, model, stack, report, sas_report, failure, codes, cpu,
-                         run_dir)
+    summary = _summarize(
+        opts, scenario, model, stack, report, sas_report, failure, codes, cpu, run_dir
+    )
     code = _exit_code(summary, failure)
     _print_outcome(summary, say)
     return StackResult(code, summary, run_dir)
@@ -346,14 +398,26 @@ def _wait_end(stack: Stack, stop: node.StopFlag) -> None:
     last_progress = time.monotonic()
     while True:
         state = stack.capture.state
-        if state is not None and state.status in (wire.RobotStatus.FINISHED,
-                                                  wire.RobotStatus.STOPPED):
+        if state is not None and state.status in (
+            wire.RobotStatus.FINISHED,
+            wire.RobotStatus.STOPPED,
+        ):
             if state.status is wire.RobotStatus.STOPPED:
                 time.sleep(0.1)  # let the stop alarm arrive
             return
         if stop.is_set():
             raise KeyboardInterrupt
-        stack.check_processes()
+        try:
+            stack.check_processes()
+        except StackFailure:
+            # a node died: give the controller's watchdog time to stop the robot, then fail
+            deadline = time.monotonic() + 0.5
+            while time.monotonic() < deadline:
+                state = stack.capture.state
+                if state is not None and state.status is wire.RobotStatus.STOPPED:
+                    break
+                time.sleep(0.01)
+            raise
         lost = stack.capture.lost & {"robot_sim", "sas_service"}
         if lost and stack.opts.timing == "lockstep":
             raise StackFailure(f"node lost: {', '.join(sorted(lost))}")
@@ -384,21 +448,23 @@ def _summarize(opts, scenario, model, stack, report, sas_report, failure, codes,
     stop_reason = (report.get("stop_reason") or {}).get("message") if report else None
     completed = failure is None and report.get("status") == "finished"
     summary = recorder.summary(completed, stop_reason or failure)
-    summary.update({
-        "timing": opts.timing,
-        "planner": opts.planner,
-        "run_dir": str(run_dir),
-        "controller": report,
-        "controller_stop": report.get("stop_reason") if report else None,
-        "deadline_misses": report.get("deadline_misses"),
-        "latency_us": report.get("latency_us"),
-        "sas_service": sas_report,
-        "alarms": cap.alarms,
-        "failure": failure,
-        "exit_codes": codes,
-        "cpu_percent": cpu,
-        "launcher_rejected": rejected,
-    })
+    summary.update(
+        {
+            "timing": opts.timing,
+            "planner": opts.planner,
+            "run_dir": str(run_dir),
+            "controller": report,
+            "controller_stop": report.get("stop_reason") if report else None,
+            "deadline_misses": report.get("deadline_misses"),
+            "latency_us": report.get("latency_us"),
+            "sas_service": sas_report,
+            "alarms": cap.alarms,
+            "failure": failure,
+            "exit_codes": codes,
+            "cpu_percent": cpu,
+            "launcher_rejected": rejected,
+        }
+    )
     if opts.summary:
         opts.summary.write_text(json.dumps(summary, indent=2, default=str) + "\n")
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
@@ -415,8 +481,10 @@ def _exit_code(summary: dict[str, Any], failure: str | None) -> int:
 
 def _print_outcome(summary: dict[str, Any], say) -> None:
     qd = " ".join(f"{v:.2f}" for v in summary["max_abs_qd"])
-    say(f"{summary['scenario']}: SAS {summary['sas']}, {summary['timing']}, "
-        f"{summary['cycles']} cycles; max |qd| per joint [rad/s]: {qd}")
+    say(
+        f"{summary['scenario']}: SAS {summary['sas']}, {summary['timing']}, "
+        f"{summary['cycles']} cycles; max |qd| per joint [rad/s]: {qd}"
+    )
     stop = summary.get("controller_stop")
     if stop:
         print(f"CONTROLLER STOP: {stop['message']}", file=sys.stderr, flush=True)
@@ -424,7 +492,9 @@ def _print_outcome(summary: dict[str, Any], say) -> None:
         print(f"STACK FAILURE: {summary['failure']}", file=sys.stderr, flush=True)
     lat = summary.get("latency_us") or {}
     if lat:
-        say(f"command latency [us]: p50 {lat['p50']:.0f} p99 {lat['p99']:.0f} "
-            f"max {lat['max']:.0f}; deadline misses {summary['deadline_misses']}")
+        say(
+            f"command latency [us]: p50 {lat['p50']:.0f} p99 {lat['p99']:.0f} "
+            f"max {lat['max']:.0f}; deadline misses {summary['deadline_misses']}"
+        )
     if summary["completed"] and not summary["violations"] and not stop:
         say("every joint bound held at every tick")

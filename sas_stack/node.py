@@ -44,15 +44,32 @@ def parser(prog: str, description: str) -> argparse.ArgumentParser:
 
 def add_zenoh_arguments(p: argparse.ArgumentParser) -> None:
     """Zenoh's usual flags plus the project's key prefix."""
-    p.add_argument("-e", "--connect", action="append", default=[], metavar="ENDPOINT",
-                   help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
-    p.add_argument("-l", "--listen", action="append", default=[], metavar="ENDPOINT",
-                   help="endpoint to listen on (repeatable)")
+    p.add_argument(
+        "-e",
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)",
+    )
+    p.add_argument(
+        "-l",
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="endpoint to listen on (repeatable)",
+    )
     p.add_argument("-c", "--config", type=Path, metavar="FILE", help="zenoh JSON5 config file")
     p.add_argument("--mode", help=f"zenoh mode, one of {list(MODES)}")
     p.add_argument("--prefix", default="sas", help="key-expression prefix (default: sas)")
-    p.add_argument("--rt-priority", type=int, default=0, metavar="N",
-                   help="run under SCHED_FIFO with this priority (1-99; needs CAP_SYS_NICE)")
+    p.add_argument(
+        "--rt-priority",
+        type=int,
+        default=0,
+        metavar="N",
+        help="run under SCHED_FIFO with this priority (1-99; needs CAP_SYS_NICE)",
+    )
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
 
 
@@ -146,8 +163,9 @@ def realtime_priority(priority: int) -> bool:
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
     except (PermissionError, OSError, AttributeError) as exc:
-        log.warning("real-time priority %d not granted (%s): running as a normal process",
-                    priority, exc)
+        log.warning(
+            "real-time priority %d not granted (%s): running as a normal process", priority, exc
+        )
         return False
     log.info("running with SCHED_FIFO priority %d", priority)
     return True

@@ -94,8 +94,9 @@ class BoundChecker:
 class RunRecorder:
     """Accumulates a run tick by tick: bound checks, maxima, statistics, trace rows."""
 
-    def __init__(self, scenario: Scenario, model: RobotModel, sas: str,
-                 trace_path: Path | None = None) -> None:
+    def __init__(
+        self, scenario: Scenario, model: RobotModel, sas: str, trace_path: Path | None = None
+    ) -> None:
         self.scenario, self.model, self.sas = scenario, model, sas
         self.checker = BoundChecker(model, scenario)
         self.writer = TraceWriter(trace_path) if trace_path else None

@@ -120,9 +120,7 @@ def _split(payload: bytes, kind: MessageType) -> tuple[int, float, tuple] | Reje
     if mtype != kind:
         return Rejection(f"{kind.name.lower()}: message type {mtype}, expected {int(kind)}")
     values = body.unpack_from(payload, HEADER.size)
-    if not math.isfinite(t) or not all(
-        math.isfinite(v) for v in values if isinstance(v, float)
-    ):
+    if not math.isfinite(t) or not all(math.isfinite(v) for v in values if isinstance(v, float)):
         return Rejection(f"{kind.name.lower()}: non-finite value at tick {tick}")
     return tick, t, values
 
@@ -199,9 +197,7 @@ class RobotState:
 def encode_state(state: RobotState) -> bytes:
     """Payload of a robot state."""
     values = np.concatenate([state.q, state.qd, state.q_command]).tolist()
-    return _header(MessageType.STATE, state.tick, state.t) + _STATE.pack(
-        int(state.status), *values
-    )
+    return _header(MessageType.STATE, state.tick, state.t) + _STATE.pack(int(state.status), *values)
 
 
 def decode_state(payload: bytes) -> RobotState | Rejection:
@@ -289,8 +285,14 @@ LP_CASE_CODES = ("off", "optimal", "primal_feasible", "dual_feasible", "two_phas
 def encode_telemetry(tel: Telemetry) -> bytes:
     """Payload of a telemetry sample."""
     values = np.concatenate(
-        [tel.phi_hat, tel.phi, tel.phi_dot, tel.phi_ddot, tel.bounds,
-         [tel.q5_nominal, tel.lp_objective if math.isfinite(tel.lp_objective) else 0.0]]
+        [
+            tel.phi_hat,
+            tel.phi,
+            tel.phi_dot,
+            tel.phi_ddot,
+            tel.bounds,
+            [tel.q5_nominal, tel.lp_objective if math.isfinite(tel.lp_objective) else 0.0],
+        ]
     ).tolist()
     body = _TELEMETRY.pack(
         int(tel.sd_alarm),
@@ -315,8 +317,21 @@ def decode_telemetry(payload: bytes) -> Telemetry | Rejection:
     except IndexError:
         return Rejection(f"telemetry: unknown status code at tick {tick}")
     a = np.array(v)
-    return Telemetry(tick, t, bool(sd), *names, its, ns, a[0:3], a[3:6], a[6:9], a[9:12],
-                     a[12:24], float(a[24]), float(a[25]))
+    return Telemetry(
+        tick,
+        t,
+        bool(sd),
+        *names,
+        its,
+        ns,
+        a[0:3],
+        a[3:6],
+        a[6:9],
+        a[9:12],
+        a[12:24],
+        float(a[24]),
+        float(a[25]),
+    )
 
 
 # ------------------------------------------------------------------ JSON messages

@@ -1,0 +1,138 @@
+#!/usr/bin/env python3
+"""An external planner that speaks the wire contract only: no import from this project.
+
+It plans the paper's first test (a straight line at 0.4 m/s with a trapezoidal speed profile,
+constant orientation RPY [pi/2, 0, pi/2]) and streams it to the SAS service, a window ahead of
+the robot. Copy it to start your own planner: everything it needs is eclipse-zenoh, ``struct``
+and ``math``, and the layouts of docs/wire.md.
+
+    python planner/examples/external_planner.py -e tcp/127.0.0.1:7447 [--prefix sas]
+"""
+
+import argparse
+import json
+import math
+import signal
+import struct
+import threading
+
+import zenoh
+
+HEADER = struct.Struct("<HBBQd")  # magic, version, type, tick, t
+REFERENCE = struct.Struct("<I24d")  # flags, p v a R(row-major) w alpha
+STATE_TICK = struct.Struct("<Q")  # tick field of any message: offset 4
+MAGIC, VERSION, TYPE_REFERENCE, FLAG_LAST = 0x5A53, 1, 1, 1
+DT = 0.002  # [s]
+
+
+def plan(start, end, speed, accel):
+    """Yield (position, velocity, acceleration) every DT along a trapezoidal line."""
+    length = math.dist(start, end)
+    u = [(e - s) / length for s, e in zip(start, end, strict=True)]
+    t_acc = speed / accel
+    d_acc = 0.5 * accel * t_acc * t_acc
+    t_cruise = (length - 2 * d_acc) / speed
+    total = 2 * t_acc + t_cruise
+    n = int(math.ceil(total / DT)) + 1
+    for k in range(n):
+        t = min(k * DT, total)
+        if t < t_acc:
+            s, v, a = 0.5 * accel * t * t, accel * t, accel
+        elif t < t_acc + t_cruise:
+            s, v, a = d_acc + speed * (t - t_acc), speed, 0.0
+        else:
+            r = total - t
+            s, v, a = length - 0.5 * accel * r * r, accel * r, -accel
+        if k == n - 1:
+            s, v, a = length, 0.0, 0.0
+        yield (
+            [p + s * d for p, d in zip(start, u, strict=True)],
+            [v * d for d in u],
+            [a * d for d in u],
+        )
+
+
+def rotation_rpy(alpha, beta, gamma):
+    """Rx(alpha) Ry(beta) Rz(gamma), row-major."""
+    ca, sa, cb, sb = math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta)
+    cg, sg = math.cos(gamma), math.sin(gamma)
+    return [
+        cb * cg,
+        -cb * sg,
+        sb,
+        ca * sg + sa * sb * cg,
+        ca * cg - sa * sb * sg,
+        -sa * cb,
+        sa * sg - ca * sb * cg,
+        sa * cg + ca * sb * sg,
+        ca * cb,
+    ]
+
+
+def main():
+    """Plan, then stream the references until SIGINT/SIGTERM."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("-e", "--connect", action="append", default=[])
+    parser.add_argument("--mode", default="peer")
+    parser.add_argument("--prefix", default="sas")
+    parser.add_argument("--window", type=int, default=250, help="ticks ahead of the robot")
+    args = parser.parse_args()
+
+    samples = list(plan([0.65, 0.83, 1.12], [-0.2, 0.83, 1.12], speed=0.4, accel=2.0))
+    rotation = rotation_rpy(math.pi / 2, 0.0, math.pi / 2)
+
+    config = zenoh.Config()
+    config.insert_json5("mode", json.dumps(args.mode))
+    config.insert_json5("scouting/multicast/enabled", "false")
+    if args.connect:
+        config.insert_json5("connect/endpoints", json.dumps(args.connect))
+    session = zenoh.open(config)
+    robot_tick = [0]
+    consumer = threading.Event()
+    wake = threading.Event()
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: (stop.set(), wake.set()))
+
+    def on_state(sample):
+        robot_tick[0] = STATE_TICK.unpack_from(sample.payload.to_bytes(), 4)[0]
+        wake.set()
+
+    def on_alive(sample):
+        if sample.kind == zenoh.SampleKind.PUT:
+            consumer.set()
+            wake.set()
+
+    pub = session.declare_publisher(
+        f"{args.prefix}/planner/reference", congestion_control=zenoh.CongestionControl.BLOCK
+    )
+    subs = [
+        session.declare_subscriber(f"{args.prefix}/robot/state", on_state),
+        session.liveliness().declare_subscriber(
+            f"{args.prefix}/alive/sas_service", on_alive, history=True
+        ),
+    ]
+    token = session.liveliness().declare_token(f"{args.prefix}/alive/planner")
+    next_tick = 0
+    while not stop.is_set():
+        wake.wait(0.05)
+        wake.clear()
+        if not consumer.is_set():
+            continue
+        while next_tick < len(samples) and next_tick <= robot_tick[0] + args.window:
+            p, v, a = samples[next_tick]
+            last = next_tick == len(samples) - 1
+            body = REFERENCE.pack(
+                FLAG_LAST if last else 0, *p, *v, *a, *rotation, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+            )
+            pub.put(HEADER.pack(MAGIC, VERSION, TYPE_REFERENCE, next_tick, next_tick * DT) + body)
+            next_tick += 1
+    token.undeclare()
+    for sub in subs:
+        sub.undeclare()
+    pub.undeclare()
+    session.close()
+
+
+if __name__ == "__main__":
+    main()
