@@ -107,6 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         planner.close()
         session.close()
+        log.info("planner stopped")
     return node.EXIT_OK
 
 

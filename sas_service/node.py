@@ -282,6 +282,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         service.close()
         session.close()
+        log.info("sas_service stopped")
     return node.EXIT_OK
 
 

@@ -114,12 +114,17 @@ def open_session(config: zenoh.Config) -> zenoh.Session:
 
 
 class StopFlag:
-    """Set by SIGINT/SIGTERM (installed on construction, main thread only)."""
+    """Set by SIGINT/SIGTERM (handlers installed on construction, main thread only).
 
-    def __init__(self) -> None:
+    Args:
+        install_signals: Install the handlers (False for an embedding program or a test).
+    """
+
+    def __init__(self, install_signals: bool = True) -> None:
         self._event = threading.Event()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, self._handle)
+        if install_signals:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(sig, self._handle)
 
     def _handle(self, signum: int, _frame: object) -> None:
         log.info("received %s, shutting down", signal.Signals(signum).name)

@@ -1,0 +1,49 @@
+"""Helpers for the tests that run the real stack (processes, Zenoh on loopback)."""
+
+import socket
+import subprocess
+import sys
+
+import zenoh
+
+from sas_stack.launcher import StackOptions, run_stack
+from sas_stack.node import StopFlag
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def options(tmp_path, **kwargs) -> StackOptions:
+    port = free_port()
+    defaults = dict(
+        scenario="paper-test1",
+        listen=[f"tcp/127.0.0.1:{port}"],
+        runs_dir=tmp_path / "runs",
+        quiet=True,
+    )
+    return StackOptions(**{**defaults, **kwargs})
+
+
+def run(opts, on_running=None):
+    return run_stack(opts, StopFlag(install_signals=False), on_running)
+
+
+def client_session(opts) -> zenoh.Session:
+    config = zenoh.Config()
+    config.insert_json5("mode", '"client"')
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("connect/endpoints", f'["{opts.listen[0]}"]')
+    return zenoh.open(config)
+
+
+def cli(*args, timeout=120, **kwargs):
+    return subprocess.run(
+        [sys.executable, "-m", "sas_stack.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        **kwargs,
+    )

@@ -1,0 +1,192 @@
+"""The distributed stack as users run it: real processes, real Zenoh sessions on loopback."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import psutil
+import pytest
+from stack_helpers import cli, client_session, free_port, options, run
+
+from planner.csv_replay import write_references
+from planner.planner import CartesianPlanner
+from sas_stack import wire
+from sas_stack.config import load_scenario
+from sas_stack.messages import JointCommand
+from sas_stack.trace import read_trace
+
+
+@pytest.fixture(scope="module")
+def simulated(tmp_path_factory):
+    trace = tmp_path_factory.mktemp("sim") / "trace.csv"
+    assert cli("simulate", "paper-test1", "--trace", str(trace)).returncode == 0
+    return trace.read_text()
+
+
+def test_lockstep_reproduces_simulate_bit_for_bit(tmp_path, simulated):
+    trace = tmp_path / "stack.csv"
+    result = run(options(tmp_path, trace=trace, summary=tmp_path / "s.json"))
+    assert result.exit_code == 0, result.summary["failure"]
+    assert trace.read_text() == simulated  # every column, every tick
+    s = json.loads((tmp_path / "s.json").read_text())
+    assert s["completed"] and s["deadline_misses"] == 0 and s["latency_us"]["n"] == s["cycles"]
+    assert set(s["exit_codes"].values()) == {0}
+    for name in ("robot_sim", "sas_service", "planner"):
+        assert (result.run_dir / f"{name}.log").stat().st_size > 0
+
+
+def test_csv_replay_planner_gives_the_same_run(tmp_path, simulated):
+    simulated_path = tmp_path / "simulated.csv"
+    simulated_path.write_text(simulated)
+    scenario = load_scenario("paper-test1")
+    planner = CartesianPlanner(scenario.planner)
+    csv_path = tmp_path / "refs.csv"
+    write_references(csv_path, [planner.reference(k) for k in range(planner.n_ticks)])
+    trace = tmp_path / "stack.csv"
+    result = run(options(tmp_path, planner=f"csv:{csv_path}", trace=trace))
+    assert result.exit_code == 0, result.summary["failure"]
+    # the orientation goes through a quaternion in the CSV: equal to rounding, not to the bit
+    replayed, reference = read_trace(trace), read_trace(simulated_path)
+    for column in ["q4", "qd4", "qdd4", "q6", "alpha", "beta"]:
+        np.testing.assert_allclose(replayed[column], reference[column], atol=1e-7)
+
+
+def test_external_planner_using_only_the_wire_contract(tmp_path):
+    result = run(options(tmp_path))
+    external = run(options(tmp_path, planner="external"))
+    assert external.exit_code == 0, external.summary["failure"]
+    assert external.summary["violations"] == [] and result.summary["completed"]
+
+
+def test_sas_off_stops_the_robot_at_joint_4_or_6(tmp_path):
+    port = free_port()
+    summary = tmp_path / "s.json"
+    done = cli(
+        "run",
+        "paper-test1",
+        "--sas",
+        "off",
+        "--listen",
+        f"tcp/127.0.0.1:{port}",
+        "--runs-dir",
+        str(tmp_path / "runs"),
+        "--summary",
+        str(summary),
+    )
+    assert done.returncode == 3, done.stderr
+    stop = json.loads(summary.read_text())["controller_stop"]
+    assert stop["kind"] == "violation" and stop["joint"] in (4, 6)
+    assert f"CONTROLLER STOP: joint {stop['joint']}" in done.stderr
+    assert "run folder:" in done.stdout
+
+
+def test_watchdog_stops_within_25_ms_when_the_sas_service_is_killed(tmp_path):
+    def kill_service(stack):
+        while stack.capture.state is None or stack.capture.state.tick < 150:
+            time.sleep(0.005)
+        stack.processes["sas_service"].send_signal(signal.SIGKILL)
+
+    result = run(options(tmp_path, timing="realtime"), on_running=kill_service)
+    s = result.summary
+    assert result.exit_code == 4 and "sas_service exited with code -9" in s["failure"]
+    stop = s["controller_stop"]
+    assert stop["kind"] == "communication" and "10 consecutive missed deadlines" in stop["message"]
+    last = s["controller"]["last_command_tick"]
+    assert (stop["tick"] - last) * s["controller"]["dt"] <= 0.025
+
+
+def test_bad_payloads_are_rejected_and_counted_while_the_run_goes_on(tmp_path):
+    opts = options(tmp_path)
+    keys = wire.Keys(opts.prefix)
+
+    def inject(_stack):
+        session = client_session(opts)
+        good = wire.encode_command(JointCommand(100000, 200.0, [0] * 6, [0] * 6, [0] * 6))
+        nan = good[:-8] + np.float64("nan").tobytes()
+        wrong_version = good[:2] + bytes([7]) + good[3:]
+        for payload in (b"garbage", nan, wrong_version):
+            session.put(keys.command, payload)  # the robot's controller must reject these
+        for payload in (b"\x00" * 10, wrong_version):
+            session.put(keys.reference, payload)  # and the SAS service these
+            session.put(keys.state, payload)
+        time.sleep(0.5)
+        session.close()
+
+    result = run(opts, on_running=inject)
+    s = result.summary
+    assert result.exit_code == 0, s["failure"]
+    assert s["completed"] and s["violations"] == []
+    assert s["controller"]["rejected_payloads"] == 3
+    assert s["sas_service"]["rejected_payloads"] == 4
+    kinds = [a["kind"] for a in s["alarms"]]
+    assert kinds.count("rejected_payload") == 7
+
+
+def test_sigint_to_the_launcher_stops_every_process_cleanly(tmp_path):
+    port = free_port()
+    launcher = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sas_stack.cli",
+            "run",
+            "paper-test1",
+            "--mode",
+            "realtime",
+            "--listen",
+            f"tcp/127.0.0.1:{port}",
+            "--runs-dir",
+            str(tmp_path / "runs"),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    lines = []
+    for line in launcher.stdout:
+        lines.append(line)
+        if line.startswith("stack alive"):
+            break
+    children = psutil.Process(launcher.pid).children()
+    assert len(children) == 3
+    time.sleep(0.3)
+    launcher.send_signal(signal.SIGINT)
+    out, err = launcher.communicate(timeout=20)
+    assert launcher.returncode == 4 and "interrupted" in out
+    gone, alive = psutil.wait_procs(children, timeout=0)
+    assert not alive
+    run_dir = next((tmp_path / "runs").iterdir())
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert set(summary["exit_codes"].values()) == {0}  # stopped by SIGTERM within the grace
+    for name, last_line in (
+        ("robot_sim", "robot_sim stopped"),
+        ("sas_service", "sas_service stopped"),
+        ("planner", "planner stopped"),
+    ):
+        assert last_line in (run_dir / f"{name}.log").read_text()
+
+
+@pytest.mark.parametrize(
+    ("command", "message"),
+    [
+        (["-m", "robot_sim.node", "--mode", "banana"], "--mode: got 'banana', allowed"),
+        (["-m", "robot_sim.node", "--timing", "fast"], "--timing: got 'fast'"),
+        (["-m", "robot_sim.node", "--bounds", "B9"], "no bound set 'B9'"),
+        (["-m", "robot_sim.node", "-c", "/nonexistent.json5"], "no such file"),
+        (["-m", "sas_service.node", "--scenario", "nope"], "unknown scenario 'nope'"),
+        (["-m", "sas_service.node", "--sas", "maybe"], "--sas: got 'maybe'"),
+        (["-m", "planner.node", "-e", "bogus"], "not a zenoh endpoint"),
+        (["-m", "planner.node", "--csv", "/nonexistent.csv"], "cannot read"),
+        (["-m", "sas_stack.cli", "run", "paper-test1", "--planner", "foo"], "--planner: got"),
+        (["-m", "sas_stack.cli", "run", "nope"], "unknown scenario 'nope'"),
+    ],
+)
+def test_bad_configuration_exits_2_with_one_line(command, message):
+    done = subprocess.run([sys.executable, *command], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    lines = [ln for ln in done.stderr.strip().splitlines() if ln.startswith("error:")]
+    assert len(lines) == 1 and message in lines[0], done.stderr
+    assert "Traceback" not in done.stderr

@@ -1,0 +1,85 @@
+"""The wire contract: round trips and rejections, without Zenoh."""
+
+import math
+import struct
+
+import numpy as np
+import pytest
+
+from sas_stack import wire
+from sas_stack.messages import CartesianReference, JointCommand
+from sas_stack.wire import RobotState, RobotStatus, Telemetry
+
+
+def reference(tick=7):
+    return CartesianReference(
+        tick=tick,
+        t=tick * 0.002,
+        position_tool_in_base=[0.1, 0.2, 0.3],
+        velocity_tool_in_base=[0.4, 0.0, -0.1],
+        acceleration_tool_in_base=[1.0, 2.0, 3.0],
+        oRtool=np.eye(3),
+        angular_velocity=[0.01, 0.02, 0.03],
+        angular_acceleration=[0, 0, 1],
+    )
+
+
+def test_round_trips_are_exact():
+    ref = reference()
+    decoded = wire.decode_reference(wire.encode_reference(ref, last=True))
+    assert decoded.last and decoded.reference.tick == 7
+    for name in ("position_tool_in_base", "oRtool", "angular_acceleration"):
+        np.testing.assert_array_equal(getattr(decoded.reference, name), getattr(ref, name))
+    cmd = JointCommand(3, 0.006, [0.1] * 6, [1.0 / 3.0] * 6, [math.pi] * 6)
+    back = wire.decode_command(wire.encode_command(cmd, alarm=True))
+    assert back.alarm and not back.last
+    np.testing.assert_array_equal(back.command.qd, cmd.qd)
+    state = RobotState(5, 0.01, RobotStatus.RUNNING, np.arange(6.0), -np.arange(6.0), np.ones(6))
+    assert wire.decode_state(wire.encode_state(state)).status is RobotStatus.RUNNING
+    tel = Telemetry(
+        1,
+        0.002,
+        True,
+        "lp_relaxed",
+        "optimal",
+        "two_phase",
+        3,
+        1234,
+        *(np.full(3, float(i)) for i in range(4)),
+        np.arange(12.0),
+        0.2,
+        0.5,
+    )
+    back = wire.decode_telemetry(wire.encode_telemetry(tel))
+    assert (back.sas_status, back.lp_case, back.compute_ns) == ("lp_relaxed", "two_phase", 1234)
+    np.testing.assert_array_equal(back.bounds, np.arange(12.0))
+
+
+def test_sizes_are_fixed_and_documented():
+    assert wire.HEADER.size == 20
+    assert len(wire.encode_reference(reference())) == 20 + 4 + 24 * 8
+    cmd = JointCommand(0, 0.0, [0] * 6, [0] * 6, [0] * 6)
+    assert len(wire.encode_command(cmd)) == 20 + 4 + 18 * 8
+
+
+@pytest.mark.parametrize(
+    ("mutate", "reason"),
+    [
+        (lambda b: b[:-1], "bytes, expected"),
+        (lambda b: struct.pack("<H", 0x1234) + b[2:], "bad magic"),
+        (lambda b: b[:2] + bytes([9]) + b[3:], "version 9"),
+        (lambda b: b[:3] + bytes([2]) + b[4:], "message type 2"),
+        (lambda b: b[:-8] + struct.pack("<d", float("nan")), "non-finite"),
+        (lambda b: b[:-8] + struct.pack("<d", float("inf")), "non-finite"),
+    ],
+)
+def test_bad_payloads_are_rejected_not_raised(mutate, reason):
+    cmd = JointCommand(0, 0.0, [0.5] * 6, [0] * 6, [0] * 6)
+    result = wire.decode_command(mutate(wire.encode_command(cmd)))
+    assert isinstance(result, wire.Rejection) and reason in result.reason
+
+
+def test_json_messages():
+    assert wire.decode_json(wire.encode_json({"op": "start"}))["op"] == "start"
+    assert isinstance(wire.decode_json(b"\xff"), wire.Rejection)
+    assert isinstance(wire.decode_json(b'{"version": 99}'), wire.Rejection)
