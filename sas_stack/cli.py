@@ -70,7 +70,6 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="do not start sas-robot-sim: wait for one started elsewhere",
     )
-    run.add_argument("--rate", type=float, help="tick rate [Hz] (default: the scenario's dt)")
     run.add_argument("--runs-dir", type=Path, default=Path("runs"), help="where run folders go")
 
     bench = sub.add_parser("bench", help="time the SAS cycle and the LP on a scenario")
@@ -136,8 +135,6 @@ def _run_stack(args: argparse.Namespace) -> int:
         )
     if args.planner.startswith("csv:") and not Path(args.planner[4:]).is_file():
         raise UsageError(f"--planner {args.planner}: no such file")
-    if args.rate is not None and not 50.0 <= args.rate <= 2000.0:
-        raise UsageError(f"--rate: must be in [50, 2000] Hz, got {args.rate}")
     from sas_stack.node import NodeError, StopFlag
 
     stop = StopFlag()
@@ -153,7 +150,6 @@ def _run_stack(args: argparse.Namespace) -> int:
         prefix=args.prefix,
         start_sim=not args.no_sim,
         runs_dir=args.runs_dir,
-        rate=args.rate,
     )
     try:
         return run_stack(options, stop).exit_code
@@ -171,6 +167,10 @@ def _run_bench(args: argparse.Namespace) -> int:
     if args.stack:
         from sas_stack.bench_stack import bench_stack
 
+        if not 1.0 <= args.seconds <= 3600.0:
+            raise UsageError(f"--seconds: must be in [1, 3600], got {args.seconds}")
+        if not 50.0 <= args.rate <= 2000.0:
+            raise UsageError(f"--rate: must be in [50, 2000] Hz, got {args.rate}")
         return bench_stack(args.seconds, args.rate, args.listen, args.json)
     _writable(args.json, "--json")
     report = bench(load_scenario(args.scenario), RobotModel(urdf_path()), repeat=args.repeat)

@@ -56,7 +56,6 @@ class StackOptions:
     prefix: str = "sas"
     start_sim: bool = True
     runs_dir: Path = Path("runs")
-    rate: float | None = None
     startup_timeout: float = 30.0
     hang_timeout: float = 15.0
     quiet: bool = False
@@ -175,7 +174,7 @@ class Stack:
         """Start the simulator, the SAS service and the planner."""
         opts, scenario = self.opts, self.scenario
         common = self._connect_args()
-        rate = ["--rate", str(opts.rate)] if opts.rate else []
+        rate = ["--rate", repr(1.0 / scenario.params.dt)]  # the tick of the scenario, for all
         # the control loop (robot and SAS) under SCHED_FIFO in realtime timing, if permitted
         rt = ["--rt-priority", str(opts.rt_priority)] if opts.timing == "realtime" else []
         bounds = ["--bounds", scenario.bounds_name] if scenario.bounds_name != "inline" else []
@@ -309,11 +308,6 @@ def run_stack(
     use it to inject faults.
     """
     scenario = load_scenario(opts.scenario, bounds_name=opts.bounds)
-    if opts.rate:
-        from dataclasses import replace
-
-        params = replace(scenario.params, dt=1.0 / opts.rate)
-        scenario = replace(scenario, params=params, planner=replace(scenario.planner, dt=params.dt))
     model = RobotModel(urdf_path())
     run_dir = new_run_dir(opts.runs_dir)
     say = (lambda *a: None) if opts.quiet else (lambda *a: print(*a, flush=True))

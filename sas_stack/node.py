@@ -153,7 +153,7 @@ def run(main: Callable[[list[str] | None], int], argv: list[str] | None = None) 
     sys.exit(code)
 
 
-SWITCH_INTERVAL = 2e-4  # [s]
+SWITCH_INTERVAL = float(os.environ.get("SAS_SWITCH_INTERVAL", "2e-4"))  # [s]
 
 
 def realtime_priority(priority: int) -> bool:

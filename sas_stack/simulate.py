@@ -155,11 +155,20 @@ class RunRecorder:
             "max_position_error_m": self.max_pos_err,
             "sd_alarm_ticks": self.sd_ticks,
             "sas_status_ticks": dict(self.statuses),
+            "sas_compute_us": _percentiles_us(self.compute_ns),
             "warm_start": {
                 case: (self.cases.get(case, 0) / n_lp if n_lp else 0.0)
                 for case in ("optimal", "primal_feasible", "dual_feasible", "two_phase")
             },
         }
+
+
+def _percentiles_us(samples_ns: list[int]) -> dict[str, float]:
+    if not samples_ns:
+        return {}
+    array = np.asarray(samples_ns, dtype=float) / 1e3
+    p50, p99, p999 = np.percentile(array, [50, 99, 99.9])
+    return {"p50": float(p50), "p99": float(p99), "p999": float(p999), "max": float(array.max())}
 
 
 @dataclass

@@ -58,18 +58,47 @@ def test_sim_on_one_host_planner_and_sas_on_another(two_hosts, tmp_path):
     endpoint = f"tcp/{SUBNET}.2:7447"
     summary = tmp_path / "summary.json"
     launcher = subprocess.Popen(
-        ["ip", "netns", "exec", ctl_ns, sys.executable, "-m", "sas_stack.cli", "run",
-         "paper-test1", "--no-sim", "--listen", endpoint, "--runs-dir", str(tmp_path / "runs"),
-         "--summary", str(summary)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [
+            "ip",
+            "netns",
+            "exec",
+            ctl_ns,
+            sys.executable,
+            "-m",
+            "sas_stack.cli",
+            "run",
+            "paper-test1",
+            "--no-sim",
+            "--listen",
+            endpoint,
+            "--runs-dir",
+            str(tmp_path / "runs"),
+            "--summary",
+            str(summary),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     first = launcher.stdout.readline()
     assert first.startswith("run folder"), first + launcher.stderr.read()
     sim_log = open(tmp_path / "robot_sim.log", "w")  # noqa: SIM115
     sim = subprocess.Popen(
-        ["ip", "netns", "exec", sim_ns, sys.executable, "-m", "robot_sim.node",
-         "-e", endpoint, "--mode", "peer"],
-        stdout=sim_log, stderr=subprocess.STDOUT,
+        [
+            "ip",
+            "netns",
+            "exec",
+            sim_ns,
+            sys.executable,
+            "-m",
+            "robot_sim.node",
+            "-e",
+            endpoint,
+            "--mode",
+            "peer",
+        ],
+        stdout=sim_log,
+        stderr=subprocess.STDOUT,
     )
     try:
         out, err = launcher.communicate(timeout=180)
