@@ -29,10 +29,14 @@ def test_converges_in_minimum_time_without_overshoot(rng):
         r = rng.uniform(-0.3, 0.3)
         v_max, a_max = rng.uniform(0.05, 2.0), rng.uniform(1.0, 100.0)
         bounds = (-v_max, v_max, -a_max, a_max)
-        history = list(run(0.0, 0.0, r, bounds, 100000))
-        landed = next(
-            k for k, (x, v, _) in enumerate(history) if abs(x - r) < 1e-12 and abs(v) < 1e-12
-        )
+        history, landed = [], None
+        for k, (x, v, u) in enumerate(run(0.0, 0.0, r, bounds, 100000)):
+            history.append((x, v, u))
+            if landed is None and abs(x - r) < 1e-12 and abs(v) < 1e-12:
+                landed = k
+            if landed is not None and k > landed + 500:
+                break
+        assert landed is not None
         assert landed * DT <= minimum_time(abs(r), v_max, a_max) + 2 * DT
         overshoot = max((x - r) * math.copysign(1.0, r) for x, _, _ in history)
         assert overshoot < 1e-12
