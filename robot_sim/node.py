@@ -343,6 +343,7 @@ def main(argv: list[str] | None = None) -> int:
         dt,
         args.lockstep_timeout,
     )
+    node.freeze_heap()
     log.info("robot_sim up: %s timing, %.0f Hz, bounds %s", args.timing, args.rate, args.bounds)
     try:
         sim.run(stop)

@@ -276,6 +276,7 @@ def main(argv: list[str] | None = None) -> int:
         session, keys, cycle, args.reference_timeout, pipeline=not args.no_pipeline
     )
     service.warm_up()
+    node.freeze_heap()
     log.info("sas_service up: SAS %s, bounds %s", args.sas, scenario.bounds_name)
     try:
         service.run(stop)

@@ -9,6 +9,7 @@ SIGINT or SIGTERM.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import logging
 import os
@@ -174,6 +175,17 @@ def realtime_priority(priority: int) -> bool:
         return False
     log.info("running with SCHED_FIFO priority %d", priority)
     return True
+
+
+def freeze_heap() -> None:
+    """Move every object allocated so far out of the garbage collector's reach.
+
+    Called once a node has loaded its models and warmed up: the start-up heap (pinocchio,
+    PyBullet, numpy, zenoh) is then never traversed again, so collections during the motion
+    stay short instead of pausing the 2 ms loop for milliseconds.
+    """
+    gc.collect()
+    gc.freeze()
 
 
 def setup_logging(verbose: bool, name: str) -> None:
