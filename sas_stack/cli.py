@@ -71,6 +71,18 @@ def _parser() -> argparse.ArgumentParser:
         help="do not start sas-robot-sim: wait for one started elsewhere",
     )
     run.add_argument("--runs-dir", type=Path, default=Path("runs"), help="where run folders go")
+    run.add_argument("--no-monitor", action="store_true", help="do not start sas-monitor")
+    run.add_argument("--view", action="store_true", help="monitor: spawn the Rerun viewer")
+    run.add_argument("--serve-web", action="store_true", help="monitor: serve the web viewer")
+
+    replay = sub.add_parser("replay", help="rebuild the Rerun recording of a run offline")
+    replay.add_argument("path", type=Path, help="run folder (runs/<time>/) or trace CSV")
+    replay.add_argument("--out", type=Path, help="recording to write (default: replay.rrd beside)")
+
+    plot = sub.add_parser("plot", help="PNG figures of a trace in the paper's style")
+    plot.add_argument("trace", type=Path, help="trace CSV")
+    plot.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder for PNGs")
+    plot.add_argument("--bounds", help="bound set (default: the run's, else paper)")
 
     bench = sub.add_parser("bench", help="time the SAS cycle and the LP on a scenario")
     bench.add_argument("--scenario", default="paper-test1")
@@ -150,11 +162,45 @@ def _run_stack(args: argparse.Namespace) -> int:
         prefix=args.prefix,
         start_sim=not args.no_sim,
         runs_dir=args.runs_dir,
+        monitor=not args.no_monitor,
+        view=args.view,
+        serve_web=args.serve_web,
     )
     try:
         return run_stack(options, stop).exit_code
     except NodeError as exc:
         raise UsageError(str(exc)) from None
+
+
+def _run_replay(args: argparse.Namespace) -> int:
+    from monitor.replay import ReplayError, replay
+
+    out = args.out or (args.path if args.path.is_dir() else args.path.parent) / "replay.rrd"
+    _writable(out, "--out")
+    try:
+        ticks = replay(args.path, out)
+    except ReplayError as exc:
+        raise UsageError(str(exc)) from None
+    print(f"recording of {ticks} ticks: {out}  (open it with: rerun {out})")
+    return EXIT_OK
+
+
+def _run_plot(args: argparse.Namespace) -> int:
+    from monitor.plot import plot_trace
+    from monitor.replay import ReplayError, load_run
+    from sas_stack.config import load_bounds
+
+    try:
+        columns, summary = load_run(args.trace)
+    except ReplayError as exc:
+        raise UsageError(str(exc)) from None
+    if args.out.exists() and not args.out.is_dir():
+        raise UsageError(f"--out {args.out}: not a folder")
+    bounds = load_bounds(args.bounds or summary.get("bounds", "paper"))
+    title = f"(SAS {summary['sas']})" if "sas" in summary else ""
+    for path in plot_trace(columns, bounds, args.out, title):
+        print(path)
+    return EXIT_OK
 
 
 def _run_bench(args: argparse.Namespace) -> int:
@@ -190,7 +236,13 @@ def main(argv: list[str] | None = None) -> int:
             level=logging.DEBUG if args.verbose else logging.INFO,
             format="%(levelname)s %(name)s: %(message)s",
         )
-        handler = {"simulate": _run_simulate, "run": _run_stack, "bench": _run_bench}[args.command]
+        handler = {
+            "simulate": _run_simulate,
+            "run": _run_stack,
+            "replay": _run_replay,
+            "plot": _run_plot,
+            "bench": _run_bench,
+        }[args.command]
         return handler(args)
     except (UsageError, ConfigError, SasError) as exc:
         print(f"error: {exc}", file=sys.stderr)

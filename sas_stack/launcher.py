@@ -60,6 +60,9 @@ class StackOptions:
     hang_timeout: float = 15.0
     quiet: bool = False
     rt_priority: int = 20
+    monitor: bool = True
+    view: bool = False
+    serve_web: bool = False
     extra_env: dict[str, str] = field(default_factory=dict)
 
 
@@ -161,13 +164,18 @@ class Stack:
         # peers: they find each other through the router and then talk directly
         return [*endpoints, "--mode", "peer", "--prefix", self.opts.prefix]
 
-    def spawn(self, name: str, command: list[str]) -> None:
-        """Start one process with its log in the run folder."""
+    def spawn(self, name: str, command: list[str], to_terminal: bool = False) -> None:
+        """Start one process with its log in the run folder.
+
+        With ``to_terminal`` its stdout is the launcher's and only its log lines go to the file.
+        """
         log_file = open(self.run_dir / f"{name}.log", "w")  # noqa: SIM115 - closed in stop()
         self._logs.append(log_file)
         env = {**os.environ, "PYTHONUNBUFFERED": "1", **self.opts.extra_env}
+        stdout = None if to_terminal else log_file
+        stderr = log_file if to_terminal else subprocess.STDOUT
         self.processes[name] = subprocess.Popen(
-            command, stdout=log_file, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env
+            command, stdout=stdout, stderr=stderr, stdin=subprocess.DEVNULL, env=env
         )
 
     def start(self) -> None:
@@ -193,6 +201,11 @@ class Stack:
                     *rt,
                 ],
             )
+        if opts.monitor:
+            view = (["--view"] if opts.view else []) + (["--serve-web"] if opts.serve_web else [])
+            self.spawn("monitor", [sys.executable, "-m", "monitor.node", *common, *bounds, *rate,
+                                   "--out", str(self.run_dir / "recording.rrd"), *view],
+                       to_terminal=True)
         scen = ["--scenario", str(scenario.source)]
         self.spawn(
             "sas_service",
@@ -257,13 +270,28 @@ class Stack:
         return out
 
     def stop(self, grace: float = 2.0) -> dict[str, int | None]:
-        """SIGTERM every process, SIGKILL what is left after ``grace`` [s]; exit codes."""
-        for process in self.processes.values():
-            if process.poll() is None:
+        """SIGTERM every process, SIGKILL what is left after ``grace`` [s]; exit codes.
+
+        The monitor goes first (given more time to write its recording), so the others
+        leaving is not reported as nodes lost.
+        """
+        codes: dict[str, int | None] = {}
+        monitor = self.processes.get("monitor")
+        if monitor is not None:
+            if monitor.poll() is None:
+                monitor.terminate()
+            try:
+                codes["monitor"] = monitor.wait(10.0)
+            except subprocess.TimeoutExpired:
+                monitor.kill()
+                codes["monitor"] = monitor.wait()
+        for name, process in self.processes.items():
+            if name != "monitor" and process.poll() is None:
                 process.terminate()
         deadline = time.monotonic() + grace
-        codes: dict[str, int | None] = {}
         for name, process in self.processes.items():
+            if name == "monitor":
+                continue
             try:
                 codes[name] = process.wait(max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
@@ -323,6 +351,7 @@ def run_stack(
     try:
         stack.start()
         names = ["sas_service", "planner"] + (["robot_sim"] if opts.start_sim else [])
+        names += ["monitor"] if opts.monitor else []
         stack.wait_alive(names, stop)
         say(f"stack alive: {', '.join(sorted(names))}")
         answer = query(stack.session, stack.keys.sas_enabled, opts.sas.encode())
@@ -423,7 +452,7 @@ def _wait_end(stack: Stack, stop: node.StopFlag) -> None:
 
 
 def _summarize(opts, scenario, model, stack, report, sas_report, failure, codes, cpu, run_dir):
-    recorder = RunRecorder(scenario, model, opts.sas, opts.trace)
+    recorder = RunRecorder(scenario, model, opts.sas, run_dir / "trace.csv")
     cap = stack.capture
     rejected = 0
     try:
@@ -459,6 +488,8 @@ def _summarize(opts, scenario, model, stack, report, sas_report, failure, codes,
             "launcher_rejected": rejected,
         }
     )
+    if opts.trace:
+        opts.trace.write_bytes((run_dir / "trace.csv").read_bytes())
     if opts.summary:
         opts.summary.write_text(json.dumps(summary, indent=2, default=str) + "\n")
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")

@@ -1,0 +1,156 @@
+"""Alarm logic of the monitor, as pure state machines fed with decoded messages.
+
+Kinds: ``bound_violation`` (a commanded value beyond its bound), ``bound_warning`` (beyond a
+fraction of it, 90 % by default), ``controller_stop``, ``communication_loss``, ``node_lost``
+(a liveliness token disappeared), ``rejected_payload`` (a node or the monitor rejected a
+payload), ``sas_alarm`` (the SAS raised its flag) and ``monitor_behind`` (visualization
+dropped). Each excursion of a joint beyond a threshold gives one alarm, not one per tick.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from sas_service.bounds import JointBounds
+
+SEVERITY = {
+    "bound_warning": "warning",
+    "monitor_behind": "warning",
+    "sas_alarm": "warning",
+}
+
+
+@dataclass(frozen=True)
+class Alarm:
+    """One alarm.
+
+    Attributes:
+        kind: See the module docstring.
+        tick: Cycle of the event (-1 when unknown).
+        message: One line for people.
+        node: Who raised it ("monitor" for the monitor's own).
+        details: Machine-readable fields (joint, value, bound, ...).
+    """
+
+    kind: str
+    tick: int
+    message: str
+    node: str = "monitor"
+    details: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def severity(self) -> str:
+        """"alarm" or "warning"."""
+        return SEVERITY.get(self.kind, "alarm")
+
+    def as_dict(self) -> dict[str, Any]:
+        """For JSON."""
+        return {"kind": self.kind, "severity": self.severity, "tick": self.tick,
+                "message": self.message, "node": self.node, **self.details}
+
+
+class AlarmTracker:
+    """Turns messages into alarms and keeps the counts for the end-of-run table.
+
+    Args:
+        bounds: Joint velocity and acceleration bounds.
+        lower: Joint position lower limits [rad], (6,).
+        upper: Joint position upper limits [rad], (6,).
+        warn_fraction: Warn when a value passes this fraction of its bound.
+    """
+
+    def __init__(self, bounds: JointBounds, lower: np.ndarray, upper: np.ndarray,
+                 warn_fraction: float = 0.9) -> None:
+        if not 0.0 < warn_fraction < 1.0:
+            raise ValueError(f"warn_fraction: must be in (0, 1), got {warn_fraction}")
+        self.warn_fraction = warn_fraction
+        self._limits = {
+            "velocity": (bounds.qd_lower, bounds.qd_upper),
+            "acceleration": (bounds.qdd_lower, bounds.qdd_upper),
+        }
+        self._level: dict[tuple[int, str], int] = {}  # 0 normal, 1 warned, 2 violated
+        self.counts: Counter[str] = Counter()
+        self.first: dict[str, Alarm] = {}
+        self.worst_fraction = 0.0
+        self.worst_joint = 0
+        self.sas_alarm_active = False
+
+    def _emit(self, alarm: Alarm) -> Alarm:
+        self.counts[alarm.kind] += 1
+        self.first.setdefault(alarm.kind, alarm)
+        return alarm
+
+    def on_command(self, tick: int, qd: np.ndarray, qdd: np.ndarray,
+                   sas_alarm: bool = False) -> list[Alarm]:
+        """Alarms of one command."""
+        out = []
+        worst, worst_joint = 0.0, 0
+        for kind, values in (("velocity", qd), ("acceleration", qdd)):
+            lower, upper = self._limits[kind]
+            fraction = np.where(values >= 0, values / upper, values / lower)
+            j_max = int(np.argmax(fraction))
+            if fraction[j_max] > worst:
+                worst, worst_joint = float(fraction[j_max]), j_max + 1
+            for j in range(6):
+                level = 2 if fraction[j] > 1.0 else 1 if fraction[j] >= self.warn_fraction else 0
+                key = (j + 1, kind)
+                if level > self._level.get(key, 0):
+                    bound = float(upper[j] if values[j] >= 0 else lower[j])
+                    value = float(values[j])
+                    name = "bound_violation" if level == 2 else "bound_warning"
+                    verb = "broke" if level == 2 else f"passed {100 * self.warn_fraction:.0f} % of"
+                    out.append(self._emit(Alarm(
+                        name, tick, f"joint {j + 1} {kind} {value:+.3f} {verb} bound "
+                        f"{bound:+.3f} at tick {tick}",
+                        details={"joint": j + 1, "quantity": kind, "value": value,
+                                 "bound": bound})))
+                if level == 0 or level > self._level.get(key, 0):
+                    self._level[key] = level
+        self.worst_fraction, self.worst_joint = worst, worst_joint
+        if sas_alarm and not self.sas_alarm_active:
+            out.append(self._emit(Alarm("sas_alarm", tick, f"SAS alarm flag up at tick {tick}")))
+        self.sas_alarm_active = sas_alarm
+        return out
+
+    def on_node_alarm(self, alarm: dict[str, Any]) -> list[Alarm]:
+        """Alarms a node published on ``<prefix>/alarm/<node>``."""
+        kind = alarm.get("kind", "")
+        node = str(alarm.get("node", "?"))
+        tick = int(alarm.get("tick", -1))
+        message = str(alarm.get("message", ""))
+        if kind == "controller_stop":
+            reason = alarm.get("reason") or {}
+            name = "communication_loss" if reason.get("kind") == "communication" else \
+                "controller_stop"
+            return [self._emit(Alarm(name, tick, f"controller stop: {message}", node, reason))]
+        if kind == "rejected_payload":
+            return [self._emit(Alarm("rejected_payload", tick, f"{node}: {message}", node))]
+        return []  # SAS statuses arrive with the commands; other kinds are informational
+
+    def on_liveliness(self, node: str, alive: bool, tick: int) -> list[Alarm]:
+        """A liveliness token appeared or disappeared."""
+        if alive:
+            return []
+        return [self._emit(Alarm("node_lost", tick, f"node lost: {node}", details={"lost": node}))]
+
+    def on_rejected(self, reason: str, tick: int) -> Alarm:
+        """The monitor itself rejected a payload."""
+        return self._emit(Alarm("rejected_payload", tick, f"monitor: {reason}"))
+
+    def on_behind(self, dropped: int, tick: int) -> Alarm:
+        """The monitor dropped visualization samples."""
+        return self._emit(Alarm("monitor_behind", tick, f"monitor falling behind: dropped "
+                                f"{dropped} samples (visualization only, never control)"))
+
+    def table(self) -> str:
+        """End-of-run table of the alarms."""
+        if not self.counts:
+            return "alarms: none"
+        lines = ["alarms:", f"  {'kind':20s} {'count':>6s}  first"]
+        for kind, count in sorted(self.counts.items()):
+            lines.append(f"  {kind:20s} {count:6d}  {self.first[kind].message}")
+        return "\n".join(lines)

@@ -1,0 +1,228 @@
+"""``sas-monitor``: live Rerun view of the stack and violation alarms.
+
+It only listens: subscribers put raw payloads into a bounded buffer (never blocking Zenoh),
+and a worker decodes them every 0.1 s, updates the alarms and logs to Rerun in batches. If it
+falls behind, the buffer drops the oldest samples and the monitor says so: visualization is
+dropped, never control. It never publishes to the robot; its alarms are re-published on
+``<prefix>/monitor/alarm`` (JSON) for other consumers.
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import sys
+import time
+from pathlib import Path
+
+import rerun as rr
+import zenoh
+
+from monitor.alarms import Alarm, AlarmTracker
+from monitor.recorder import MonitorRecorder, RobotVisual
+from sas_service.kinematics import RobotModel
+from sas_stack import node, wire
+from sas_stack.config import ConfigError, load_bounds, urdf_path
+
+log = logging.getLogger("monitor")
+NAME = "monitor"
+RED, YELLOW, RESET = "\033[31m", "\033[33m", "\033[0m"
+BUFFER = 50_000  # samples, about 12 s of all streams at 500 Hz
+
+
+class MonitorNode:
+    """Subscribers, the worker loop, terminal output."""
+
+    def __init__(self, session: zenoh.Session, keys: wire.Keys, recorder: MonitorRecorder,
+                 tracker: AlarmTracker, dt: float, status_line: bool) -> None:
+        self.session, self.keys, self.recorder, self.tracker = session, keys, recorder, tracker
+        self.dt, self.status_line = dt, status_line
+        self.buffer: collections.deque = collections.deque(maxlen=BUFFER)
+        self.dropped = 0
+        self.rejected = 0
+        self.tick = 0
+        self.status = "-"
+        self.latency_us = 0.0
+        self.misses = 0
+        self._state_seen: dict[int, float] = {}
+        self._last_status = 0.0
+        self.alarm_pub = session.declare_publisher(f"{keys.prefix}/monitor/alarm")
+
+        def push(kind):
+            def callback(sample: zenoh.Sample) -> None:
+                if len(self.buffer) == self.buffer.maxlen:
+                    self.dropped += 1
+                self.buffer.append((kind, sample.payload.to_bytes(), time.perf_counter()))
+            return callback
+
+        self.subs = [
+            session.declare_subscriber(keys.state, push("state")),
+            session.declare_subscriber(keys.command, push("command")),
+            session.declare_subscriber(keys.telemetry, push("telemetry")),
+            session.declare_subscriber(keys.reference, push("reference")),
+            session.declare_subscriber(keys.alarm_all, push("alarm")),
+            session.liveliness().declare_subscriber(keys.alive_all, self._on_alive, history=True),
+        ]
+        self.token = session.liveliness().declare_token(keys.alive(NAME))
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        name = str(sample.key_expr).rsplit("/", 1)[-1]
+        self.buffer.append(("alive", (name, sample.kind == zenoh.SampleKind.PUT),
+                            time.perf_counter()))
+
+    # ------------------------------------------------------------------ worker
+    def raise_alarm(self, alarm: Alarm) -> None:
+        """Terminal (red line), Rerun text log and the alarm key."""
+        color = YELLOW if alarm.severity == "warning" else RED
+        print(f"\r{color}{alarm.severity.upper()} {alarm.kind}: {alarm.message}{RESET}",
+              flush=True)
+        self.recorder.log_alarm(alarm.tick, f"{alarm.kind}: {alarm.message}", alarm.severity)
+        self.alarm_pub.put(wire.encode_json(alarm.as_dict()))
+
+    def process(self) -> None:
+        """Decode and log everything buffered."""
+        dropped, self.dropped = self.dropped, 0
+        if dropped:
+            self.raise_alarm(self.tracker.on_behind(dropped, self.tick))
+        while self.buffer:
+            kind, payload, received = self.buffer.popleft()
+            for alarm in self._handle(kind, payload, received):
+                self.raise_alarm(alarm)
+        self.recorder.flush()
+
+    def _handle(self, kind, payload, received) -> list[Alarm]:
+        if kind == "alive":
+            name, alive = payload
+            return self.tracker.on_liveliness(name, alive, self.tick)
+        decoder = {"state": wire.decode_state, "command": wire.decode_command,
+                   "telemetry": wire.decode_telemetry, "reference": wire.decode_reference,
+                   "alarm": wire.decode_json}[kind]
+        message = decoder(payload)
+        if isinstance(message, wire.Rejection):
+            self.rejected += 1
+            return [self.tracker.on_rejected(message.reason, self.tick)]
+        if kind == "state":
+            self.tick, self.status = message.tick, message.status.name
+            self._state_seen.setdefault(message.tick, received)
+            self.recorder.add_joints(message.tick, message.q)
+            return []
+        if kind == "command":
+            cmd = message.command
+            seen = self._state_seen.pop(cmd.tick, None)
+            if seen is not None:
+                self.latency_us = (received - seen) * 1e6
+                if self._state_seen.get(cmd.tick + 1, received + 1) < received:
+                    self.misses += 1  # the next state was out before this command arrived
+                self.recorder.add_link(cmd.tick, self.latency_us, self.misses)
+            self.recorder.add_command(cmd)
+            return self.tracker.on_command(cmd.tick, cmd.qd, cmd.qdd, message.alarm)
+        if kind == "telemetry":
+            self.recorder.add_telemetry(message)
+            return []
+        if kind == "reference":
+            self.recorder.add_reference(message.reference)
+            return []
+        return self.tracker.on_node_alarm(message)
+
+    def print_status(self) -> None:
+        """The live status line."""
+        now = time.monotonic()
+        if now - self._last_status < 0.5:
+            return
+        self._last_status = now
+        line = (f"tick {self.tick:6d}  {self.status:8s}  worst joint {self.tracker.worst_joint} "
+                f"at {100 * self.tracker.worst_fraction:5.1f} % of its bound  "
+                f"latency {self.latency_us:6.0f} us  misses {self.misses}")
+        if self.status_line:
+            print(f"\r{line}", end="", flush=True)
+        else:
+            log.info(line)
+
+    def run(self, stop: node.StopFlag) -> None:
+        """Work until stopped, then flush everything."""
+        while not stop.wait(0.1):
+            self.process()
+            self.print_status()
+            for tick in [t for t in self._state_seen if t < self.tick - 1000]:
+                del self._state_seen[tick]
+        time.sleep(0.2)  # the last samples in flight
+        self.process()
+
+    def close(self) -> None:
+        """Undeclare everything."""
+        for entity in [self.token, *self.subs, self.alarm_pub]:
+            entity.undeclare()
+
+
+def open_recording(out: Path | None, view: bool, serve_web: bool) -> rr.RecordingStream:
+    """A recording stream to a file, the native viewer and/or the web viewer."""
+    rec = rr.RecordingStream("sas_stack")
+    sinks = []
+    if out is not None:
+        sinks.append(rr.FileSink(str(out)))
+    if view:
+        rec.spawn(connect=False)
+        sinks.append(rr.GrpcSink())
+    if sinks:
+        rec.set_sinks(*sinks)
+    if serve_web:
+        uri = rec.serve_grpc()
+        rr.serve_web_viewer(connect_to=uri, open_browser=False)
+        print(f"web viewer: http://localhost:9090/?url={uri}", flush=True)
+    return rec
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``sas-monitor``."""
+    p = node.parser("sas-monitor", "Rerun monitor of the SAS stack (listens only)")
+    node.add_zenoh_arguments(p)
+    p.add_argument("--out", type=Path, default=None, help="save the recording there (.rrd)")
+    p.add_argument("--view", action="store_true", help="spawn the native Rerun viewer")
+    p.add_argument("--serve-web", action="store_true", help="serve the web viewer on localhost")
+    p.add_argument("--bounds", default="paper", help="bound set of config/bounds.toml")
+    p.add_argument("--rate", type=float, default=500.0, help="tick rate [Hz] (default 500)")
+    p.add_argument("--warn", type=float, default=0.9, help="warn at this fraction of a bound")
+    args = p.parse_args(argv)
+    node.setup_logging(args.verbose, NAME)
+    if args.out is None and not args.view and not args.serve_web:
+        args.out = Path(f"recording-{time.strftime('%Y%m%dT%H%M%S')}.rrd")
+    if args.out is not None and not args.out.parent.resolve().is_dir():
+        raise node.NodeError(f"--out {args.out}: folder {args.out.parent} does not exist")
+    if not 0.0 < args.warn < 1.0:
+        raise node.NodeError(f"--warn: must be in (0, 1), got {args.warn}")
+    if not 50.0 <= args.rate <= 2000.0:
+        raise node.NodeError(f"--rate: must be in [50, 2000] Hz, got {args.rate}")
+    try:
+        bounds = load_bounds(args.bounds)
+        keys = wire.Keys(args.prefix)
+    except (ConfigError, ValueError) as exc:
+        raise node.NodeError(str(exc)) from None
+    config = node.zenoh_config(args)
+    model = RobotModel(urdf_path())
+    rec = open_recording(args.out, args.view, args.serve_web)
+    recorder = MonitorRecorder(rec, RobotVisual(urdf_path()), bounds, 1.0 / args.rate)
+    tracker = AlarmTracker(bounds, model.lower, model.upper, args.warn)
+    stop = node.StopFlag()
+    session = node.open_session(config)
+    monitor = MonitorNode(session, keys, recorder, tracker, 1.0 / args.rate, sys.stdout.isatty())
+    log.info("monitor up: recording to %s", args.out or "viewer")
+    try:
+        monitor.run(stop)
+    finally:
+        monitor.close()
+        session.close()
+        recorder.finish()
+        print(f"\n{tracker.table()}", flush=True)
+        if args.out is not None:
+            print(f"recording: {args.out}  (open it with: rerun {args.out})", flush=True)
+        log.info("monitor stopped")
+    return node.EXIT_OK
+
+
+def entry() -> None:
+    """Console script."""
+    node.run(main)
+
+
+if __name__ == "__main__":
+    entry()
