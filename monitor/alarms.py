@@ -44,13 +44,20 @@ class Alarm:
 
     @property
     def severity(self) -> str:
-        """"alarm" or "warning"."""
+        """Either "alarm" or "warning"."""
         return SEVERITY.get(self.kind, "alarm")
 
     def as_dict(self) -> dict[str, Any]:
         """For JSON."""
-        return {"kind": self.kind, "severity": self.severity, "tick": self.tick,
-                "message": self.message, "node": self.node, **self.details}
+        extra = {k: v for k, v in self.details.items() if k not in ("kind", "tick", "message")}
+        return {
+            **extra,
+            "kind": self.kind,
+            "severity": self.severity,
+            "tick": self.tick,
+            "message": self.message,
+            "node": self.node,
+        }
 
 
 class AlarmTracker:
@@ -63,8 +70,9 @@ class AlarmTracker:
         warn_fraction: Warn when a value passes this fraction of its bound.
     """
 
-    def __init__(self, bounds: JointBounds, lower: np.ndarray, upper: np.ndarray,
-                 warn_fraction: float = 0.9) -> None:
+    def __init__(
+        self, bounds: JointBounds, lower: np.ndarray, upper: np.ndarray, warn_fraction: float = 0.9
+    ) -> None:
         if not 0.0 < warn_fraction < 1.0:
             raise ValueError(f"warn_fraction: must be in (0, 1), got {warn_fraction}")
         self.warn_fraction = warn_fraction
@@ -84,8 +92,9 @@ class AlarmTracker:
         self.first.setdefault(alarm.kind, alarm)
         return alarm
 
-    def on_command(self, tick: int, qd: np.ndarray, qdd: np.ndarray,
-                   sas_alarm: bool = False) -> list[Alarm]:
+    def on_command(
+        self, tick: int, qd: np.ndarray, qdd: np.ndarray, sas_alarm: bool = False
+    ) -> list[Alarm]:
         """Alarms of one command."""
         out = []
         worst, worst_joint = 0.0, 0
@@ -103,11 +112,22 @@ class AlarmTracker:
                     value = float(values[j])
                     name = "bound_violation" if level == 2 else "bound_warning"
                     verb = "broke" if level == 2 else f"passed {100 * self.warn_fraction:.0f} % of"
-                    out.append(self._emit(Alarm(
-                        name, tick, f"joint {j + 1} {kind} {value:+.3f} {verb} bound "
-                        f"{bound:+.3f} at tick {tick}",
-                        details={"joint": j + 1, "quantity": kind, "value": value,
-                                 "bound": bound})))
+                    out.append(
+                        self._emit(
+                            Alarm(
+                                name,
+                                tick,
+                                f"joint {j + 1} {kind} {value:+.3f} {verb} bound "
+                                f"{bound:+.3f} at tick {tick}",
+                                details={
+                                    "joint": j + 1,
+                                    "quantity": kind,
+                                    "value": value,
+                                    "bound": bound,
+                                },
+                            )
+                        )
+                    )
                 if level == 0 or level > self._level.get(key, 0):
                     self._level[key] = level
         self.worst_fraction, self.worst_joint = worst, worst_joint
@@ -124,8 +144,9 @@ class AlarmTracker:
         message = str(alarm.get("message", ""))
         if kind == "controller_stop":
             reason = alarm.get("reason") or {}
-            name = "communication_loss" if reason.get("kind") == "communication" else \
-                "controller_stop"
+            name = (
+                "communication_loss" if reason.get("kind") == "communication" else "controller_stop"
+            )
             return [self._emit(Alarm(name, tick, f"controller stop: {message}", node, reason))]
         if kind == "rejected_payload":
             return [self._emit(Alarm("rejected_payload", tick, f"{node}: {message}", node))]
@@ -143,8 +164,14 @@ class AlarmTracker:
 
     def on_behind(self, dropped: int, tick: int) -> Alarm:
         """The monitor dropped visualization samples."""
-        return self._emit(Alarm("monitor_behind", tick, f"monitor falling behind: dropped "
-                                f"{dropped} samples (visualization only, never control)"))
+        return self._emit(
+            Alarm(
+                "monitor_behind",
+                tick,
+                f"monitor falling behind: dropped "
+                f"{dropped} samples (visualization only, never control)",
+            )
+        )
 
     def table(self) -> str:
         """End-of-run table of the alarms."""

@@ -28,13 +28,21 @@ log = logging.getLogger("monitor")
 NAME = "monitor"
 RED, YELLOW, RESET = "\033[31m", "\033[33m", "\033[0m"
 BUFFER = 50_000  # samples, about 12 s of all streams at 500 Hz
+FLUSH_EVERY = 3  # worker rounds of 0.1 s between sends to Rerun (alarms are never delayed)
 
 
 class MonitorNode:
     """Subscribers, the worker loop, terminal output."""
 
-    def __init__(self, session: zenoh.Session, keys: wire.Keys, recorder: MonitorRecorder,
-                 tracker: AlarmTracker, dt: float, status_line: bool) -> None:
+    def __init__(
+        self,
+        session: zenoh.Session,
+        keys: wire.Keys,
+        recorder: MonitorRecorder,
+        tracker: AlarmTracker,
+        dt: float,
+        status_line: bool,
+    ) -> None:
         self.session, self.keys, self.recorder, self.tracker = session, keys, recorder, tracker
         self.dt, self.status_line = dt, status_line
         self.buffer: collections.deque = collections.deque(maxlen=BUFFER)
@@ -53,6 +61,7 @@ class MonitorNode:
                 if len(self.buffer) == self.buffer.maxlen:
                     self.dropped += 1
                 self.buffer.append((kind, sample.payload.to_bytes(), time.perf_counter()))
+
             return callback
 
         self.subs = [
@@ -67,20 +76,20 @@ class MonitorNode:
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         name = str(sample.key_expr).rsplit("/", 1)[-1]
-        self.buffer.append(("alive", (name, sample.kind == zenoh.SampleKind.PUT),
-                            time.perf_counter()))
+        self.buffer.append(
+            ("alive", (name, sample.kind == zenoh.SampleKind.PUT), time.perf_counter())
+        )
 
     # ------------------------------------------------------------------ worker
     def raise_alarm(self, alarm: Alarm) -> None:
         """Terminal (red line), Rerun text log and the alarm key."""
         color = YELLOW if alarm.severity == "warning" else RED
-        print(f"\r{color}{alarm.severity.upper()} {alarm.kind}: {alarm.message}{RESET}",
-              flush=True)
+        print(f"\r{color}{alarm.severity.upper()} {alarm.kind}: {alarm.message}{RESET}", flush=True)
         self.recorder.log_alarm(alarm.tick, f"{alarm.kind}: {alarm.message}", alarm.severity)
         self.alarm_pub.put(wire.encode_json(alarm.as_dict()))
 
-    def process(self) -> None:
-        """Decode and log everything buffered."""
+    def process(self, flush: bool = True) -> None:
+        """Decode everything buffered (alarms at once); send to Rerun if ``flush``."""
         dropped, self.dropped = self.dropped, 0
         if dropped:
             self.raise_alarm(self.tracker.on_behind(dropped, self.tick))
@@ -88,15 +97,20 @@ class MonitorNode:
             kind, payload, received = self.buffer.popleft()
             for alarm in self._handle(kind, payload, received):
                 self.raise_alarm(alarm)
-        self.recorder.flush()
+        if flush:
+            self.recorder.flush()
 
     def _handle(self, kind, payload, received) -> list[Alarm]:
         if kind == "alive":
             name, alive = payload
             return self.tracker.on_liveliness(name, alive, self.tick)
-        decoder = {"state": wire.decode_state, "command": wire.decode_command,
-                   "telemetry": wire.decode_telemetry, "reference": wire.decode_reference,
-                   "alarm": wire.decode_json}[kind]
+        decoder = {
+            "state": wire.decode_state,
+            "command": wire.decode_command,
+            "telemetry": wire.decode_telemetry,
+            "reference": wire.decode_reference,
+            "alarm": wire.decode_json,
+        }[kind]
         message = decoder(payload)
         if isinstance(message, wire.Rejection):
             self.rejected += 1
@@ -130,9 +144,11 @@ class MonitorNode:
         if now - self._last_status < 0.5:
             return
         self._last_status = now
-        line = (f"tick {self.tick:6d}  {self.status:8s}  worst joint {self.tracker.worst_joint} "
-                f"at {100 * self.tracker.worst_fraction:5.1f} % of its bound  "
-                f"latency {self.latency_us:6.0f} us  misses {self.misses}")
+        line = (
+            f"tick {self.tick:6d}  {self.status:8s}  worst joint {self.tracker.worst_joint} "
+            f"at {100 * self.tracker.worst_fraction:5.1f} % of its bound  "
+            f"latency {self.latency_us:6.0f} us  misses {self.misses}"
+        )
         if self.status_line:
             print(f"\r{line}", end="", flush=True)
         else:
@@ -140,8 +156,10 @@ class MonitorNode:
 
     def run(self, stop: node.StopFlag) -> None:
         """Work until stopped, then flush everything."""
+        rounds = 0
         while not stop.wait(0.1):
-            self.process()
+            rounds += 1
+            self.process(flush=rounds % FLUSH_EVERY == 0)
             self.print_status()
             for tick in [t for t in self._state_seen if t < self.tick - 1000]:
                 del self._state_seen[tick]

@@ -18,8 +18,9 @@ import numpy as np  # noqa: E402
 from sas_service.bounds import JointBounds  # noqa: E402
 
 
-def plot_trace(columns: dict[str, np.ndarray], bounds: JointBounds, out: Path,
-               title: str = "") -> list[Path]:
+def plot_trace(
+    columns: dict[str, np.ndarray], bounds: JointBounds, out: Path, title: str = ""
+) -> list[Path]:
     """Write the figures into ``out``; returns their paths."""
     out.mkdir(parents=True, exist_ok=True)
     t = columns["t"]
@@ -58,8 +59,9 @@ def plot_trace(columns: dict[str, np.ndarray], bounds: JointBounds, out: Path,
             ax.set_ylabel(f"{prefix}{axis} [{unit}]")
         for ax in axes:
             ax.grid(alpha=0.3)
-        axes[0].set_title(f"Fig. {number}: {axis}, its derivatives and equivalent bounds "
-                          f"{title}".strip())
+        axes[0].set_title(
+            f"Fig. {number}: {axis}, its derivatives and equivalent bounds {title}".strip()
+        )
         axes[2].set_xlabel("t [s]")
         path = out / f"fig{number}_{axis}.png"
         fig.tight_layout()

@@ -4,10 +4,13 @@ Timelines: ``tick`` (sequence) and ``sim_time`` (duration, seconds). Entities:
 
 - ``robot/<link>``: the URDF's visual shapes (static) moved by per-tick transforms;
 - ``world/singular_point``, ``world/tool/nominal``, ``world/tool/actual``, ``world/tool/frame``;
-- ``joints/j<n>/{qd, qd_min, qd_max, qdd, qdd_min, qdd_max}`` (commanded, with bounds);
-- ``sas/<alpha|beta|gamma>/{value, hat, rate, rate_min, rate_max, acc, acc_min, acc_max}``
-  (the paper's Figs. 4-6), ``sas/{sd_alarm, lp_case, lp_iterations, compute_us, status}``;
-- ``link/{latency_us, deadline_misses}`` (as seen by the monitor, live runs only);
+- ``joints/j<n>/velocity`` and ``joints/j<n>/acceleration``: three series each, the commanded
+  value and its lower and upper bounds;
+- ``sas/<alpha|beta|gamma>/angle`` (value and the OM's candidate), ``.../rate`` and ``.../acc``
+  (value and equivalent bounds): the paper's Figs. 4-6;
+- ``sas/flags`` (SD alarm, SAS status code, LP case code), ``sas/lp_iterations``,
+  ``sas/compute_us``;
+- ``link/latency_us``, ``link/deadline_misses`` (as seen by the monitor, live runs only);
 - ``alarms``: text log.
 """
 
@@ -29,39 +32,47 @@ SINGULAR_POINT = [0.0, 0.83, 1.077]  # the paper's wrist singularity [m]
 AXES = ("alpha", "beta", "gamma")
 
 
+SERIES = {  # entity suffix -> names of its series, in order
+    "velocity": ["q̇", "lower bound", "upper bound"],
+    "acceleration": ["q̈", "lower bound", "upper bound"],
+    "angle": ["value", "OM candidate"],
+    "rate": ["first derivative", "lower bound", "upper bound"],
+    "acc": ["second derivative", "lower bound", "upper bound"],
+    "flags": ["SD alarm", "SAS status", "LP case"],
+}
+
+
 def blueprint() -> rrb.Blueprint:
     """The layout: the robot in 3D, Figs. 3-6 of the paper, SAS and link status, alarms."""
 
-    def series(origin: str, names: list[str], title: str) -> rrb.TimeSeriesView:
-        return rrb.TimeSeriesView(origin=origin, contents=[f"$origin/{n}" for n in names],
-                                  name=title)
+    def series(origin: str, title: str) -> rrb.TimeSeriesView:
+        return rrb.TimeSeriesView(origin=origin, name=title)
 
     figure3 = rrb.Grid(
-        series("joints/j4", ["qd", "qd_min", "qd_max"], "Fig. 3a: joint 4 velocity [rad/s]"),
-        series("joints/j4", ["qdd", "qdd_min", "qdd_max"], "Fig. 3b: joint 4 acceleration"),
-        series("joints/j6", ["qd", "qd_min", "qd_max"], "joint 6 velocity [rad/s]"),
-        series("joints/j6", ["qdd", "qdd_min", "qdd_max"], "joint 6 acceleration [rad/s²]"),
+        series("joints/j4/velocity", "Fig. 3a: joint 4 velocity [rad/s]"),
+        series("joints/j4/acceleration", "Fig. 3b: joint 4 acceleration [rad/s²]"),
+        series("joints/j6/velocity", "joint 6 velocity [rad/s]"),
+        series("joints/j6/acceleration", "joint 6 acceleration [rad/s²]"),
         name="Fig. 3: joints 4 and 6",
     )
     deviation = [
         rrb.Vertical(
-            series(f"sas/{a}", ["value", "hat"], f"{a} and {a}̂ (OM) [rad]"),
-            series(f"sas/{a}", ["rate", "rate_min", "rate_max"], f"d{a}/dt with bounds"),
-            series(f"sas/{a}", ["acc", "acc_min", "acc_max"], f"d²{a}/dt² with bounds"),
+            series(f"sas/{a}/angle", f"{a} and the OM's candidate [rad]"),
+            series(f"sas/{a}/rate", f"d{a}/dt and its equivalent bounds [rad/s]"),
+            series(f"sas/{a}/acc", f"d²{a}/dt² and its equivalent bounds [rad/s²]"),
             name=f"Fig. {4 + i}: {a}",
         )
         for i, a in enumerate(AXES)
     ]
     joints = rrb.Grid(
-        *[series(f"joints/j{j}", ["qd", "qd_min", "qd_max"], f"joint {j} velocity")
-          for j in range(1, 7)],
+        *[series(f"joints/j{j}/velocity", f"joint {j} velocity") for j in range(1, 7)],
         name="All joints",
     )
     status = rrb.Vertical(
-        series("sas", ["sd_alarm", "status"], "SD alarm and SAS status"),
-        series("sas", ["lp_case", "lp_iterations"], "LP case and pivots"),
-        series("sas", ["compute_us"], "SAS compute time [µs]"),
-        series("link", ["latency_us", "deadline_misses"], "command latency and misses"),
+        series("sas/flags", "SD alarm, SAS status, LP case"),
+        series("sas/lp_iterations", "LP pivots"),
+        series("sas/compute_us", "SAS compute time [µs]"),
+        series("link", "command latency [µs] and deadline misses"),
         name="SAS and link",
     )
     return rrb.Blueprint(
@@ -97,8 +108,9 @@ class RobotVisual:
             if hasattr(shape, "halfSide"):
                 archetype = rr.Boxes3D(half_sizes=[list(shape.halfSide)], colors=[color])
             else:
-                archetype = rr.Cylinders3D(lengths=[2 * shape.halfLength], radii=[shape.radius],
-                                           colors=[color])
+                archetype = rr.Cylinders3D(
+                    lengths=[2 * shape.halfLength], radii=[shape.radius], colors=[color]
+                )
             rec.log(f"robot/{obj.name}", archetype, static=True)
 
     def poses(self, q_batch: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -133,57 +145,81 @@ class MonitorRecorder:
         dt: Tick [s].
     """
 
-    def __init__(self, rec: rr.RecordingStream, visual: RobotVisual, bounds: JointBounds,
-                 dt: float) -> None:
+    def __init__(
+        self, rec: rr.RecordingStream, visual: RobotVisual, bounds: JointBounds, dt: float
+    ) -> None:
         self.rec, self.visual, self.bounds, self.dt = rec, visual, bounds, dt
         self._columns: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
+        # entity -> {"tick": [...], "values": [(v1, v2, ...), ...]}
         self._joints: dict[str, list] = defaultdict(list)  # ticks and q for the robot pose
+        self._named: set[str] = set()
         self.nominal_path: list[np.ndarray] = []
         self.actual_path: list[np.ndarray] = []
         self.ticks_logged = 0
         rec.send_blueprint(blueprint())
         visual.log_shapes(rec)
-        rec.log("world/singular_point", rr.Points3D([SINGULAR_POINT], radii=[0.012],
-                                                    colors=[[220, 40, 40]],
-                                                    labels=["wrist singularity"]), static=True)
-        rec.log("world/tool/frame", rr.Arrows3D(vectors=np.eye(3) * 0.1,
-                                                colors=[[255, 0, 0], [0, 255, 0], [0, 0, 255]]),
-                static=True)
+        rec.log(
+            "world/singular_point",
+            rr.Points3D(
+                [SINGULAR_POINT],
+                radii=[0.012],
+                colors=[[220, 40, 40]],
+                labels=["wrist singularity"],
+            ),
+            static=True,
+        )
+        rec.log(
+            "world/tool/frame",
+            rr.Arrows3D(vectors=np.eye(3) * 0.1, colors=[[255, 0, 0], [0, 255, 0], [0, 0, 255]]),
+            static=True,
+        )
 
-    def _add(self, group: str, tick: int, **values: float) -> None:
-        column = self._columns[group]
-        column["__tick"].append(tick)
-        for name, value in values.items():
-            column[name].append(value)
+    def _add(self, entity: str, tick: int, *values: float) -> None:
+        column = self._columns[entity]
+        column["tick"].append(tick)
+        column["values"].append(values)
 
     def add_reference(self, ref: CartesianReference) -> None:
         """A nominal reference."""
-        self._add("world/tool/nominal", ref.tick, position=ref.position_tool_in_base)
+        self._add("world/tool/nominal", ref.tick, *ref.position_tool_in_base)
         self.nominal_path.append(ref.position_tool_in_base)
 
     def add_command(self, cmd: JointCommand) -> None:
         """A joint command (signals against their bounds)."""
         b = self.bounds
         for j in range(6):
-            self._add(f"joints/j{j + 1}", cmd.tick, qd=cmd.qd[j], qd_min=b.qd_lower[j],
-                      qd_max=b.qd_upper[j], qdd=cmd.qdd[j], qdd_min=b.qdd_lower[j],
-                      qdd_max=b.qdd_upper[j])
+            self._add(
+                f"joints/j{j + 1}/velocity", cmd.tick, cmd.qd[j], b.qd_lower[j], b.qd_upper[j]
+            )
+            self._add(
+                f"joints/j{j + 1}/acceleration",
+                cmd.tick,
+                cmd.qdd[j],
+                b.qdd_lower[j],
+                b.qdd_upper[j],
+            )
 
     def add_telemetry(self, tel: Telemetry) -> None:
         """A SAS telemetry sample (Figs. 4-6 and status)."""
         bounds = tel.bounds
         for i, a in enumerate(AXES):
-            self._add(f"sas/{a}", tel.tick, value=tel.phi[i], hat=tel.phi_hat[i],
-                      rate=tel.phi_dot[i], rate_min=bounds[i], rate_max=bounds[3 + i],
-                      acc=tel.phi_ddot[i], acc_min=bounds[6 + i], acc_max=bounds[9 + i])
-        self._add("sas", tel.tick, sd_alarm=float(tel.sd_alarm),
-                  status=float(SAS_STATUS_CODES.index(tel.sas_status)),
-                  lp_case=float(LP_CASE_CODES.index(tel.lp_case)),
-                  lp_iterations=float(tel.lp_iterations), compute_us=tel.compute_ns / 1e3)
+            self._add(f"sas/{a}/angle", tel.tick, tel.phi[i], tel.phi_hat[i])
+            self._add(f"sas/{a}/rate", tel.tick, tel.phi_dot[i], bounds[i], bounds[3 + i])
+            self._add(f"sas/{a}/acc", tel.tick, tel.phi_ddot[i], bounds[6 + i], bounds[9 + i])
+        self._add(
+            "sas/flags",
+            tel.tick,
+            float(tel.sd_alarm),
+            float(SAS_STATUS_CODES.index(tel.sas_status)),
+            float(LP_CASE_CODES.index(tel.lp_case)),
+        )
+        self._add("sas/lp_iterations", tel.tick, float(tel.lp_iterations))
+        self._add("sas/compute_us", tel.tick, tel.compute_ns / 1e3)
 
     def add_link(self, tick: int, latency_us: float, misses: int) -> None:
         """Command latency and deadline misses as the monitor sees them."""
-        self._add("link", tick, latency_us=latency_us, deadline_misses=float(misses))
+        self._add("link/latency_us", tick, latency_us)
+        self._add("link/deadline_misses", tick, float(misses))
 
     def add_joints(self, tick: int, q: np.ndarray) -> None:
         """Joint positions that animate the robot (measured live, commanded on replay)."""
@@ -198,24 +234,31 @@ class MonitorRecorder:
 
     def _indexes(self, ticks: list[int]) -> list[rr.TimeColumn]:
         array = np.asarray(ticks, dtype=np.int64)
-        return [rr.TimeColumn("tick", sequence=array),
-                rr.TimeColumn("sim_time", duration=array * self.dt)]
+        return [
+            rr.TimeColumn("tick", sequence=array),
+            rr.TimeColumn("sim_time", duration=array * self.dt),
+        ]
 
     def flush(self) -> None:
-        """Send everything buffered."""
+        """Send everything buffered: one ``send_columns`` per entity."""
         rec = self.rec
-        for group, column in self._columns.items():
-            ticks = column.pop("__tick")
+        for entity, column in self._columns.items():
+            ticks = column["tick"]
             if not ticks:
                 continue
             indexes = self._indexes(ticks)
-            if group.startswith("world/"):
-                rec.send_columns(group, indexes=indexes,
-                                 columns=rr.Points3D.columns(positions=np.array(column["position"])))
+            values = np.asarray(column["values"], dtype=float)
+            if entity.startswith("world/"):
+                columns = rr.Points3D.columns(positions=values)
             else:
-                for name, values in column.items():
-                    rec.send_columns(f"{group}/{name}", indexes=indexes,
-                                     columns=rr.Scalars.columns(scalars=np.asarray(values)))
+                if entity not in self._named:
+                    names = SERIES.get(entity.rsplit("/", 1)[-1])
+                    if names:
+                        rec.log(entity, rr.SeriesLines(names=names), static=True)
+                    self._named.add(entity)
+                width = values.shape[1]
+                columns = rr.Scalars.columns(scalars=values.ravel()).partition([width] * len(ticks))
+            rec.send_columns(entity, indexes=indexes, columns=columns)
             self.ticks_logged = max(self.ticks_logged, max(ticks) + 1)
         self._columns.clear()
         if self._joints["tick"]:
@@ -224,20 +267,32 @@ class MonitorRecorder:
             translations, quaternions, tool_p, tool_r = self.visual.poses(q)
             indexes = self._indexes(ticks)
             for k, name in enumerate(self.visual.names):
-                rec.send_columns(f"robot/{name}", indexes=indexes, columns=rr.Transform3D.columns(
-                    translation=translations[:, k], quaternion=quaternions[:, k]))
-            rec.send_columns("world/tool/frame", indexes=indexes, columns=rr.Transform3D.columns(
-                translation=tool_p, mat3x3=tool_r))
-            rec.send_columns("world/tool/actual", indexes=indexes,
-                             columns=rr.Points3D.columns(positions=tool_p))
+                rec.send_columns(
+                    f"robot/{name}",
+                    indexes=indexes,
+                    columns=rr.Transform3D.columns(
+                        translation=translations[:, k], quaternion=quaternions[:, k]
+                    ),
+                )
+            rec.send_columns(
+                "world/tool/frame",
+                indexes=indexes,
+                columns=rr.Transform3D.columns(translation=tool_p, mat3x3=tool_r),
+            )
+            rec.send_columns(
+                "world/tool/actual", indexes=indexes, columns=rr.Points3D.columns(positions=tool_p)
+            )
             self.actual_path.extend(tool_p)
 
     def finish(self) -> None:
         """Flush, draw the whole nominal and actual paths, and close the stream."""
         self.flush()
-        for name, path, color in (("nominal_path", self.nominal_path, [60, 120, 255]),
-                                  ("actual_path", self.actual_path, [40, 200, 90])):
+        for name, path, color in (
+            ("nominal_path", self.nominal_path, [60, 120, 255]),
+            ("actual_path", self.actual_path, [40, 200, 90]),
+        ):
             if len(path) > 1:
-                self.rec.log(f"world/{name}", rr.LineStrips3D([np.array(path)], colors=[color]),
-                             static=True)
+                self.rec.log(
+                    f"world/{name}", rr.LineStrips3D([np.array(path)], colors=[color]), static=True
+                )
         self.rec.flush()

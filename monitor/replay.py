@@ -75,24 +75,43 @@ def replay(path: Path, out: Path) -> int:
     tracker = AlarmTracker(bounds, model.lower, model.upper)
     zero = np.zeros(3)
     axes = ("alpha", "beta", "gamma")
-    bound_names = [f"{p}{a}_{m}" for p, m in (("d", "min"), ("d", "max"), ("dd", "min"),
-                                              ("dd", "max")) for a in axes]
+    bound_names = [
+        f"{p}{a}_{m}"
+        for p, m in (("d", "min"), ("d", "max"), ("dd", "min"), ("dd", "max"))
+        for a in axes
+    ]
     for i, tick in enumerate(ticks):
         t = float(columns["t"][i])
         quat = _v(columns, ["ref_qx", "ref_qy", "ref_qz", "ref_qw"], i)
         rotation = pin.Quaternion(quat[3], quat[0], quat[1], quat[2]).toRotationMatrix()
-        ref = CartesianReference(int(tick), t, _v(columns, ["px", "py", "pz"], i), zero, zero,
-                                 rotation, zero, zero)
+        ref = CartesianReference(
+            int(tick), t, _v(columns, ["px", "py", "pz"], i), zero, zero, rotation, zero, zero
+        )
         q = _v(columns, [f"q{j}" for j in range(1, 7)], i)
-        cmd = JointCommand(int(tick), t, q, _v(columns, [f"qd{j}" for j in range(1, 7)], i),
-                           _v(columns, [f"qdd{j}" for j in range(1, 7)], i))
+        cmd = JointCommand(
+            int(tick),
+            t,
+            q,
+            _v(columns, [f"qd{j}" for j in range(1, 7)], i),
+            _v(columns, [f"qdd{j}" for j in range(1, 7)], i),
+        )
         tel = Telemetry(
-            int(tick), t, bool(columns["sd_alarm"][i]), str(columns["sas_status"][i]),
-            str(columns["lp_status"][i]), str(columns["lp_case"][i]),
-            int(columns["lp_iterations"][i]), 0,
-            _v(columns, [f"{a}_hat" for a in axes], i), _v(columns, list(axes), i),
-            _v(columns, [f"d{a}" for a in axes], i), _v(columns, [f"dd{a}" for a in axes], i),
-            _v(columns, bound_names, i), float(columns["q5_nominal"][i]), 0.0)
+            int(tick),
+            t,
+            bool(columns["sd_alarm"][i]),
+            str(columns["sas_status"][i]),
+            str(columns["lp_status"][i]),
+            str(columns["lp_case"][i]),
+            int(columns["lp_iterations"][i]),
+            0,
+            _v(columns, [f"{a}_hat" for a in axes], i),
+            _v(columns, list(axes), i),
+            _v(columns, [f"d{a}" for a in axes], i),
+            _v(columns, [f"dd{a}" for a in axes], i),
+            _v(columns, bound_names, i),
+            float(columns["q5_nominal"][i]),
+            0.0,
+        )
         recorder.add_reference(ref)
         recorder.add_command(cmd)
         recorder.add_telemetry(tel)

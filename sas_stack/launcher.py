@@ -178,6 +178,30 @@ class Stack:
             command, stdout=stdout, stderr=stderr, stdin=subprocess.DEVNULL, env=env
         )
 
+    def start_monitor(self) -> None:
+        """Start the monitor (first, so it records from the first reference on)."""
+        opts, scenario = self.opts, self.scenario
+        common = self._connect_args()
+        rate = ["--rate", repr(1.0 / scenario.params.dt)]
+        bounds = ["--bounds", scenario.bounds_name] if scenario.bounds_name != "inline" else []
+        if opts.monitor:
+            view = (["--view"] if opts.view else []) + (["--serve-web"] if opts.serve_web else [])
+            self.spawn(
+                "monitor",
+                [
+                    sys.executable,
+                    "-m",
+                    "monitor.node",
+                    *common,
+                    *bounds,
+                    *rate,
+                    "--out",
+                    str(self.run_dir / "recording.rrd"),
+                    *view,
+                ],
+                to_terminal=True,
+            )
+
     def start(self) -> None:
         """Start the simulator, the SAS service and the planner."""
         opts, scenario = self.opts, self.scenario
@@ -201,11 +225,6 @@ class Stack:
                     *rt,
                 ],
             )
-        if opts.monitor:
-            view = (["--view"] if opts.view else []) + (["--serve-web"] if opts.serve_web else [])
-            self.spawn("monitor", [sys.executable, "-m", "monitor.node", *common, *bounds, *rate,
-                                   "--out", str(self.run_dir / "recording.rrd"), *view],
-                       to_terminal=True)
         scen = ["--scenario", str(scenario.source)]
         self.spawn(
             "sas_service",
@@ -349,6 +368,9 @@ def run_stack(
     started = time.monotonic()
     cpu: dict[str, float] = {}
     try:
+        if opts.monitor:
+            stack.start_monitor()
+            stack.wait_alive(["monitor"], stop)
         stack.start()
         names = ["sas_service", "planner"] + (["robot_sim"] if opts.start_sim else [])
         names += ["monitor"] if opts.monitor else []

@@ -1,0 +1,232 @@
+"""The monitor: alarms (pure), recordings read back with the Rerun SDK, replay, plots, and the
+live process in the stack."""
+
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+import zenoh
+from rerun.chunk import RrdReader
+from stack_helpers import cli, client_session, free_port, options, run
+
+from monitor.alarms import AlarmTracker
+from sas_service.bounds import JointBounds
+from sas_stack import wire
+
+BOUNDS = JointBounds.symmetric(10.0, 100.0)
+
+
+def rows_per_entity(path):
+    """Rows per entity: per-tick rows, or the static rows of entities that have only those."""
+    temporal, static = {}, {}
+    for chunk in RrdReader(str(path)).store().stream().to_chunks():
+        table = static if chunk.is_static else temporal
+        table[str(chunk.entity_path)] = table.get(str(chunk.entity_path), 0) + chunk.num_rows
+    return {**static, **temporal}
+
+
+def alarm_texts(path):
+    texts = []
+    for chunk in RrdReader(str(path)).store().stream().to_chunks():
+        if str(chunk.entity_path) == "/alarms":
+            batch = chunk.to_record_batch()
+            column = [c for c in batch.schema.names if c.endswith("TextLog:text")][0]
+            texts += [str(v[0]) for v in batch.column(column).to_pylist()]
+    return texts
+
+
+def test_one_alarm_per_excursion_and_warnings_at_90_percent(model):
+    tracker = AlarmTracker(BOUNDS, model.lower, model.upper, warn_fraction=0.9)
+    zero = np.zeros(6)
+    kinds = []
+    for tick, v in enumerate([5.0, 9.2, 9.5, 10.5, 11.0, 4.0, 10.2]):
+        qd = zero.copy()
+        qd[3] = -v
+        kinds += [(a.kind, a.tick) for a in tracker.on_command(tick, qd, zero)]
+    assert kinds == [("bound_warning", 1), ("bound_violation", 3), ("bound_violation", 6)]
+    assert tracker.worst_joint == 4 and tracker.worst_fraction == pytest.approx(1.02)
+    assert "joint 4 velocity -10.500 broke bound -10.000 at tick 3" in tracker.table()
+
+
+def test_node_alarms_and_liveliness(model):
+    tracker = AlarmTracker(BOUNDS, model.lower, model.upper)
+    stop = tracker.on_node_alarm(
+        {
+            "kind": "controller_stop",
+            "node": "robot_sim",
+            "tick": 9,
+            "message": "10 consecutive missed deadlines",
+            "reason": {"kind": "communication"},
+        }
+    )
+    assert [a.kind for a in stop] == ["communication_loss"]
+    assert tracker.on_liveliness("planner", False, 12)[0].message == "node lost: planner"
+    assert tracker.on_liveliness("planner", True, 13) == []
+    assert (
+        tracker.on_node_alarm(
+            {"kind": "rejected_payload", "node": "sas_service", "message": "state: 10 bytes"}
+        )[0].kind
+        == "rejected_payload"
+    )
+
+
+@pytest.fixture(scope="module")
+def sas_off_run(tmp_path_factory):
+    """A SAS-off run through the stack with the monitor, as a user starts it."""
+    tmp = tmp_path_factory.mktemp("off")
+    port = free_port()
+    received = []
+    config = zenoh.Config()
+    config.insert_json5("mode", '"client"')
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("connect/endpoints", f'["tcp/127.0.0.1:{port}"]')
+    done = {}
+
+    def launch():
+        done["run"] = cli(
+            "run",
+            "paper-test1",
+            "--sas",
+            "off",
+            "--listen",
+            f"tcp/127.0.0.1:{port}",
+            "--runs-dir",
+            str(tmp / "runs"),
+            timeout=180,
+        )
+
+    thread = threading.Thread(target=launch)
+    thread.start()
+    session = None
+    for _ in range(100):  # the router comes up with the launcher
+        try:
+            session = zenoh.open(config)
+            break
+        except zenoh.ZError:
+            time.sleep(0.1)
+    sub = session.declare_subscriber(
+        "sas/monitor/alarm", lambda s: received.append(wire.decode_json(s.payload.to_bytes()))
+    )
+    thread.join()
+    sub.undeclare()
+    session.close()
+    run_dir = next((tmp / "runs").iterdir())
+    return done["run"], run_dir, received
+
+
+def test_sas_off_violation_on_terminal_alarm_key_and_recording(sas_off_run):
+    run, run_dir, received = sas_off_run
+    assert run.returncode == 3
+    assert "ALARM bound_violation: joint 4 acceleration" in run.stdout
+    assert "ALARM controller_stop" in run.stdout
+    assert "\033[31m" in run.stdout  # red
+    assert "open it with: rerun" in run.stdout
+    kinds = {a["kind"] for a in received}
+    assert {"bound_violation", "controller_stop"} <= kinds
+    texts = alarm_texts(run_dir / "recording.rrd")
+    assert any("bound_violation: joint 4 acceleration" in t for t in texts)
+
+
+def test_recording_holds_every_tick(tmp_path):
+    result = run(options(tmp_path))
+    assert result.exit_code == 0
+    cycles = result.summary["cycles"]
+    rows = rows_per_entity(result.run_dir / "recording.rrd")
+    for entity in (
+        "/joints/j4/velocity",
+        "/joints/j6/acceleration",
+        "/sas/alpha/angle",
+        "/sas/beta/rate",
+        "/sas/gamma/acc",
+        "/sas/flags",
+        "/sas/lp_iterations",
+        "/sas/compute_us",
+        "/world/tool/nominal",
+    ):
+        assert rows[entity] == cycles, entity
+    for entity in ("/robot/link_4_0", "/robot/tool_0", "/world/tool/actual"):
+        assert rows[entity] >= cycles  # the robot state of every tick (and a few after)
+    assert rows["/world/singular_point"] == 1 and rows["/world/nominal_path"] == 1
+
+
+def test_replay_gives_the_same_entities(sas_off_run, tmp_path):
+    _, run_dir, _ = sas_off_run
+    out = tmp_path / "replay.rrd"
+    done = cli("replay", str(run_dir), "--out", str(out))
+    assert done.returncode == 0, done.stderr
+    live, offline = rows_per_entity(run_dir / "recording.rrd"), rows_per_entity(out)
+    live_entities = {e for e in live if not e.startswith("/link")}  # link stats: live only
+    assert live_entities == set(offline)
+    assert offline["/joints/j4/velocity"] == live["/joints/j4/velocity"]
+    assert any("bound_violation: joint 4" in t for t in alarm_texts(out))
+    assert any("controller_stop" in t for t in alarm_texts(out))
+
+
+def test_plots_in_the_papers_style(sas_off_run, tmp_path):
+    _, run_dir, _ = sas_off_run
+    done = cli("plot", str(run_dir / "trace.csv"), "--out", str(tmp_path / "png"))
+    assert done.returncode == 0, done.stderr
+    names = sorted(p.name for p in (tmp_path / "png").iterdir())
+    assert names == [
+        "fig3_joint4.png",
+        "fig3_joint6.png",
+        "fig4_alpha.png",
+        "fig5_beta.png",
+        "fig6_gamma.png",
+    ]
+    assert all((tmp_path / "png" / n).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for n in names)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["replay", "/nonexistent"], "no such trace file"),
+        (["plot", "/nonexistent.csv", "--out", "/tmp/x"], "no such trace file"),
+    ],
+)
+def test_replay_and_plot_bad_input(args, message):
+    done = cli(*args)
+    assert done.returncode == 2 and message in done.stderr and "Traceback" not in done.stderr
+
+
+def test_monitor_survives_malformed_payloads_and_reports_a_lost_node(tmp_path):
+    opts = options(tmp_path)
+    keys = wire.Keys(opts.prefix)
+    lost_at = {}
+
+    def inject_then_kill(stack):
+        session = client_session(opts)
+        alarms = []
+        session.declare_subscriber(
+            f"{keys.prefix}/monitor/alarm",
+            lambda s: alarms.append((time.monotonic(), wire.decode_json(s.payload.to_bytes()))),
+        )
+        time.sleep(0.2)
+        for key in (keys.state, keys.command, keys.telemetry):
+            session.put(key, b"\x00 not a payload")
+        time.sleep(0.3)
+        killed = time.monotonic()
+        stack.processes["planner"].send_signal(signal.SIGKILL)
+        deadline = killed + 3.0
+        while time.monotonic() < deadline:
+            lost = [
+                t for t, a in alarms if a.get("kind") == "node_lost" and a.get("lost") == "planner"
+            ]
+            if lost:
+                lost_at["delay"] = lost[0] - killed
+                break
+            time.sleep(0.01)
+        lost_at["rejected"] = sum(
+            1
+            for _, a in alarms
+            if a.get("kind") == "rejected_payload" and a.get("node") == "monitor"
+        )
+        session.close()
+
+    result = run(opts, on_running=inject_then_kill)
+    assert "planner exited with code -9" in (result.summary["failure"] or "")
+    assert lost_at["rejected"] == 3
+    assert lost_at["delay"] < 1.0
+    assert result.summary["exit_codes"]["monitor"] == 0  # it survived and shut down cleanly
