@@ -81,6 +81,7 @@ class AlarmTracker:
             "acceleration": (bounds.qdd_lower, bounds.qdd_upper),
         }
         self._level: dict[tuple[int, str], int] = {}  # 0 normal, 1 warned, 2 violated
+        self._armed = {"velocity": False, "acceleration": False}  # some joint above warning
         self.counts: Counter[str] = Counter()
         self.first: dict[str, Alarm] = {}
         self.worst_fraction = 0.0
@@ -104,6 +105,9 @@ class AlarmTracker:
             j_max = int(np.argmax(fraction))
             if fraction[j_max] > worst:
                 worst, worst_joint = float(fraction[j_max]), j_max + 1
+            if fraction[j_max] < self.warn_fraction and not self._armed[kind]:
+                continue  # all joints below the warning level and none to reset
+            self._armed[kind] = fraction[j_max] >= self.warn_fraction
             for j in range(6):
                 level = 2 if fraction[j] > 1.0 else 1 if fraction[j] >= self.warn_fraction else 0
                 key = (j + 1, kind)

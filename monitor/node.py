@@ -28,7 +28,7 @@ log = logging.getLogger("monitor")
 NAME = "monitor"
 RED, YELLOW, RESET = "\033[31m", "\033[33m", "\033[0m"
 BUFFER = 50_000  # samples, about 12 s of all streams at 500 Hz
-FLUSH_EVERY = 3  # worker rounds of 0.1 s between sends to Rerun (alarms are never delayed)
+FLUSH_EVERY = 5  # worker rounds of 0.1 s between sends to Rerun (alarms are never delayed)
 
 
 class MonitorNode:

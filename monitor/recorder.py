@@ -89,6 +89,72 @@ def blueprint() -> rrb.Blueprint:
     )
 
 
+def quaternions_xyzw(rotations: np.ndarray) -> np.ndarray:
+    """Unit quaternions (..., 4), x y z w, of rotation matrices (..., 3, 3), vectorised.
+
+    Pinocchio converts one matrix at a time; the monitor converts thousands per second, so
+    this is Shepperd's method on whole arrays (the largest of the four candidate components is
+    computed first, for accuracy). Tested against pinocchio.
+    """
+    r = rotations.reshape(-1, 3, 3)
+    trace = r[:, 0, 0] + r[:, 1, 1] + r[:, 2, 2]
+    candidates = np.stack(
+        [trace, r[:, 0, 0], r[:, 1, 1], r[:, 2, 2]], axis=1
+    )  # 4w² - 1 + ..., 4x² ..., picks the best-conditioned pivot
+    pivot = np.argmax(candidates, axis=1)
+    q = np.empty((len(r), 4))
+    for case in range(4):
+        m = pivot == case
+        if not m.any():
+            continue
+        rm = r[m]
+        if case == 0:
+            s = np.sqrt(1.0 + trace[m]) * 2.0
+            q[m] = np.stack(
+                [
+                    (rm[:, 2, 1] - rm[:, 1, 2]) / s,
+                    (rm[:, 0, 2] - rm[:, 2, 0]) / s,
+                    (rm[:, 1, 0] - rm[:, 0, 1]) / s,
+                    0.25 * s,
+                ],
+                axis=1,
+            )
+        elif case == 1:
+            s = np.sqrt(1.0 + rm[:, 0, 0] - rm[:, 1, 1] - rm[:, 2, 2]) * 2.0
+            q[m] = np.stack(
+                [
+                    0.25 * s,
+                    (rm[:, 0, 1] + rm[:, 1, 0]) / s,
+                    (rm[:, 0, 2] + rm[:, 2, 0]) / s,
+                    (rm[:, 2, 1] - rm[:, 1, 2]) / s,
+                ],
+                axis=1,
+            )
+        elif case == 2:
+            s = np.sqrt(1.0 + rm[:, 1, 1] - rm[:, 0, 0] - rm[:, 2, 2]) * 2.0
+            q[m] = np.stack(
+                [
+                    (rm[:, 0, 1] + rm[:, 1, 0]) / s,
+                    0.25 * s,
+                    (rm[:, 1, 2] + rm[:, 2, 1]) / s,
+                    (rm[:, 0, 2] - rm[:, 2, 0]) / s,
+                ],
+                axis=1,
+            )
+        else:
+            s = np.sqrt(1.0 + rm[:, 2, 2] - rm[:, 0, 0] - rm[:, 1, 1]) * 2.0
+            q[m] = np.stack(
+                [
+                    (rm[:, 0, 2] + rm[:, 2, 0]) / s,
+                    (rm[:, 1, 2] + rm[:, 2, 1]) / s,
+                    0.25 * s,
+                    (rm[:, 1, 0] - rm[:, 0, 1]) / s,
+                ],
+                axis=1,
+            )
+    return q.reshape(*rotations.shape[:-2], 4)
+
+
 class RobotVisual:
     """Visual shapes of the URDF (via pinocchio) and their poses at given joints."""
 
@@ -113,15 +179,15 @@ class RobotVisual:
                 )
             rec.log(f"robot/{obj.name}", archetype, static=True)
 
-    def poses(self, q_batch: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def poses(self, q_batch: np.ndarray) -> tuple[np.ndarray, ...]:
         """Poses at each configuration of ``q_batch`` (n, 6).
 
-        Returns shape translations (n, g, 3), shape quaternions xyzw (n, g, 4), tool position
+        Returns shape translations (n, g, 3), shape rotations (n, g, 3, 3), tool position
         (n, 3) and tool rotation (n, 3, 3).
         """
         n, g = len(q_batch), len(self.names)
         translations = np.empty((n, g, 3))
-        quaternions = np.empty((n, g, 4))
+        rotations = np.empty((n, g, 3, 3))
         tool_p = np.empty((n, 3))
         tool_r = np.empty((n, 3, 3))
         for i, q in enumerate(q_batch):
@@ -129,10 +195,10 @@ class RobotVisual:
             pin.updateGeometryPlacements(self.model, self.data, self.geometry, self.geometry_data)
             for k, placement in enumerate(self.geometry_data.oMg):
                 translations[i, k] = placement.translation
-                quaternions[i, k] = pin.Quaternion(placement.rotation).coeffs()  # x y z w
+                rotations[i, k] = placement.rotation
             tool = pin.updateFramePlacement(self.model, self.data, self.tool_frame)
             tool_p[i], tool_r[i] = tool.translation, tool.rotation
-        return translations, quaternions, tool_p, tool_r
+        return translations, rotations, tool_p, tool_r
 
 
 class MonitorRecorder:
@@ -264,7 +330,8 @@ class MonitorRecorder:
         if self._joints["tick"]:
             ticks, q = self._joints["tick"], np.array(self._joints["q"])
             self._joints.clear()
-            translations, quaternions, tool_p, tool_r = self.visual.poses(q)
+            translations, rotations, tool_p, tool_r = self.visual.poses(q)
+            quaternions = quaternions_xyzw(rotations)
             indexes = self._indexes(ticks)
             for k, name in enumerate(self.visual.names):
                 rec.send_columns(
@@ -277,7 +344,9 @@ class MonitorRecorder:
             rec.send_columns(
                 "world/tool/frame",
                 indexes=indexes,
-                columns=rr.Transform3D.columns(translation=tool_p, mat3x3=tool_r),
+                columns=rr.Transform3D.columns(
+                    translation=tool_p, quaternion=quaternions_xyzw(tool_r)
+                ),
             )
             rec.send_columns(
                 "world/tool/actual", indexes=indexes, columns=rr.Points3D.columns(positions=tool_p)

@@ -103,6 +103,14 @@ _BODIES = {
 }
 
 
+_LEADING_INTS = {  # integer fields before the float64 ones, per body
+    MessageType.REFERENCE: 1,
+    MessageType.STATE: 1,
+    MessageType.COMMAND: 1,
+    MessageType.TELEMETRY: 6,
+}
+
+
 def _header(kind: MessageType, tick: int, t: float) -> bytes:
     return HEADER.pack(MAGIC, VERSION, int(kind), tick, t)
 

@@ -230,3 +230,21 @@ def test_monitor_survives_malformed_payloads_and_reports_a_lost_node(tmp_path):
     assert lost_at["rejected"] == 3
     assert lost_at["delay"] < 1.0
     assert result.summary["exit_codes"]["monitor"] == 0  # it survived and shut down cleanly
+
+
+def test_vectorised_quaternions_match_pinocchio(rng):
+    import pinocchio as pin
+
+    from monitor.recorder import quaternions_xyzw
+
+    rotations = np.array([pin.exp3(rng.normal(size=3) * 2) for _ in range(500)])
+    rotations[:4] = [
+        np.eye(3),
+        np.diag([1.0, -1, -1]),
+        np.diag([-1.0, 1, -1]),
+        np.diag([-1.0, -1, 1]),
+    ]
+    ours = quaternions_xyzw(rotations)
+    for q, r in zip(ours, rotations, strict=True):
+        theirs = pin.Quaternion(r).coeffs()
+        assert np.allclose(q, theirs, atol=1e-12) or np.allclose(q, -theirs, atol=1e-12)
