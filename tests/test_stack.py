@@ -151,7 +151,7 @@ def test_sigint_to_the_launcher_stops_every_process_cleanly(tmp_path):
         if line.startswith("stack alive"):
             break
     children = psutil.Process(launcher.pid).children()
-    assert len(children) == 3
+    assert len(children) == 4  # simulator, SAS service, planner, monitor
     time.sleep(0.3)
     launcher.send_signal(signal.SIGINT)
     out, err = launcher.communicate(timeout=20)
@@ -165,6 +165,7 @@ def test_sigint_to_the_launcher_stops_every_process_cleanly(tmp_path):
         ("robot_sim", "robot_sim stopped"),
         ("sas_service", "sas_service stopped"),
         ("planner", "planner stopped"),
+        ("monitor", "monitor stopped"),
     ):
         assert last_line in (run_dir / f"{name}.log").read_text()
 
