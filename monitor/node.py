@@ -22,7 +22,7 @@ from monitor.alarms import Alarm, AlarmTracker
 from monitor.recorder import MonitorRecorder, RobotVisual
 from sas_service.kinematics import RobotModel
 from sas_stack import node, wire
-from sas_stack.config import ConfigError, load_bounds, urdf_path
+from sas_stack.config import urdf_path
 
 log = logging.getLogger("monitor")
 NAME = "monitor"
@@ -208,13 +208,8 @@ def main(argv: list[str] | None = None) -> int:
         raise node.NodeError(f"--out {args.out}: folder {args.out.parent} does not exist")
     if not 0.0 < args.warn < 1.0:
         raise node.NodeError(f"--warn: must be in (0, 1), got {args.warn}")
-    if not 50.0 <= args.rate <= 2000.0:
-        raise node.NodeError(f"--rate: must be in [50, 2000] Hz, got {args.rate}")
-    try:
-        bounds = load_bounds(args.bounds)
-        keys = wire.Keys(args.prefix)
-    except (ConfigError, ValueError) as exc:
-        raise node.NodeError(str(exc)) from None
+    node.check_rate(args.rate)
+    bounds, keys = node.bounds_and_keys(args.bounds, args.prefix)
     config = node.zenoh_config(args)
     model = RobotModel(urdf_path())
     rec = open_recording(args.out, args.view, args.serve_web)

@@ -29,7 +29,7 @@ from robot_sim.controller import (
 from robot_sim.emulator import EmulatorError, SmartSixEmulator, connect
 from sas_service.kinematics import RobotModel
 from sas_stack import node, wire
-from sas_stack.config import ConfigError, load_bounds, urdf_path
+from sas_stack.config import urdf_path
 from sas_stack.wire import RobotState, RobotStatus
 
 log = logging.getLogger("robot_sim")
@@ -312,15 +312,10 @@ def main(argv: list[str] | None = None) -> int:
     node.setup_logging(args.verbose, NAME)
     if args.timing not in ("lockstep", "realtime"):
         raise node.NodeError(f"--timing: got {args.timing!r}, allowed: ['lockstep', 'realtime']")
-    if not 50.0 <= args.rate <= 2000.0:
-        raise node.NodeError(f"--rate: must be in [50, 2000] Hz, got {args.rate}")
+    node.check_rate(args.rate)
     if not args.lockstep_timeout > 0:
         raise node.NodeError(f"--lockstep-timeout: must be > 0, got {args.lockstep_timeout}")
-    try:
-        bounds = load_bounds(args.bounds)
-        keys = wire.Keys(args.prefix)
-    except (ConfigError, ValueError) as exc:
-        raise node.NodeError(str(exc)) from None
+    bounds, keys = node.bounds_and_keys(args.bounds, args.prefix)
     config = node.zenoh_config(args)
     urdf = args.urdf or urdf_path()
     model = RobotModel(urdf)

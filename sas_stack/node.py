@@ -74,6 +74,24 @@ def add_zenoh_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
 
 
+def check_rate(rate: float) -> float:
+    """The tick [s] of a ``--rate`` [Hz], validated."""
+    if not 50.0 <= rate <= 2000.0:
+        raise NodeError(f"--rate: must be in [50, 2000] Hz, got {rate}")
+    return 1.0 / rate
+
+
+def bounds_and_keys(bounds_name: str, prefix: str):
+    """The bound set ``bounds_name`` and the keys under ``prefix``, as start-up errors."""
+    from sas_stack.config import ConfigError, load_bounds
+    from sas_stack.wire import Keys
+
+    try:
+        return load_bounds(bounds_name), Keys(prefix)
+    except (ConfigError, ValueError) as exc:
+        raise NodeError(str(exc)) from None
+
+
 def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
     """Build and validate the Zenoh configuration of ``args``; raises :class:`NodeError`."""
     if args.config is not None:
