@@ -208,9 +208,21 @@ class RobotSimNode:
 
     def _handle(self, entry: tuple[wire.WireCommand, int] | None) -> None:
         if entry is None:
-            if self.timing == "lockstep" or (
-                self.status is RobotStatus.READY and self.tick_repeats_exhausted()
-            ):
+            if self.status is RobotStatus.READY:  # tick 0 is published again, up to a limit
+                self._ready_repeats += 1
+                waited = (
+                    self.lockstep_timeout
+                    if self.timing == "lockstep"
+                    else (self._ready_repeats * self.dt)
+                )
+                if waited >= self.lockstep_timeout:
+                    self._stop(
+                        StopReason(
+                            "communication", self.tick, f"no first command within {waited:.1f} s"
+                        )
+                    )
+                return
+            if self.timing == "lockstep":
                 self._stop(
                     StopReason(
                         "communication",
@@ -220,8 +232,6 @@ class RobotSimNode:
                     )
                 )
                 return
-            if self.status is RobotStatus.READY:
-                return  # not moving yet: tick 0 is published again
             if self.deadlines.on_tick(False):
                 self._stop(
                     StopReason(
@@ -260,11 +270,6 @@ class RobotSimNode:
         if wire_command.last:
             self.status = RobotStatus.FINISHED
             log.info("trajectory finished at tick %d", self.tick)
-
-    def tick_repeats_exhausted(self) -> bool:
-        """READY for longer than the lockstep timeout without a first command."""
-        self._ready_repeats += 1
-        return self._ready_repeats * self.dt > self.lockstep_timeout
 
     def report(self) -> dict:
         """Run statistics for the launcher's summary."""
