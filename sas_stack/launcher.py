@@ -60,6 +60,7 @@ class StackOptions:
     hang_timeout: float = 15.0
     quiet: bool = False
     rt_priority: int = 20
+    lockstep_timeout: float = 10.0
     monitor: bool = True
     view: bool = False
     serve_web: bool = False
@@ -220,6 +221,8 @@ class Stack:
                     *common,
                     "--timing",
                     opts.timing,
+                    "--lockstep-timeout",
+                    repr(opts.lockstep_timeout),
                     *bounds,
                     *rate,
                     *rt,

@@ -191,3 +191,16 @@ def test_bad_configuration_exits_2_with_one_line(command, message):
     lines = [ln for ln in done.stderr.strip().splitlines() if ln.startswith("error:")]
     assert len(lines) == 1 and message in lines[0], done.stderr
     assert "Traceback" not in done.stderr
+
+
+def test_a_hung_service_ends_the_run_with_a_clear_stop_not_a_hang(tmp_path):
+    def freeze_service(stack):
+        while stack.capture.state is None or stack.capture.state.tick < 100:
+            time.sleep(0.005)
+        stack.processes["sas_service"].send_signal(signal.SIGSTOP)  # alive, but silent
+
+    result = run(options(tmp_path, lockstep_timeout=1.0), on_running=freeze_service)
+    stop = result.summary["controller_stop"]
+    assert result.exit_code == 3
+    assert stop["kind"] == "communication" and "within 1.0 s (lockstep)" in stop["message"]
+    assert result.summary["exit_codes"]["sas_service"] == -9  # killed after the 2 s grace
