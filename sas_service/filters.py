@@ -41,6 +41,7 @@ import numpy as np
 from sas_service.bounds import EquivalentBounds
 
 _EPS = 1e-12
+LANDED = 1e-12  # [rad]: closer than this to the reference, at rest, counts as on it
 
 
 @dataclass(frozen=True)
@@ -137,8 +138,12 @@ def filter_step(
         strict=True,
     )
     acc = np.array([track(*column, dt) for column in columns])
-    return FilterState(
-        position=state.position + state.velocity * dt + 0.5 * acc * dt * dt,
-        velocity=state.velocity + acc * dt,
-        acceleration=acc,
-    )
+    position = state.position + state.velocity * dt + 0.5 * acc * dt * dt
+    velocity = state.velocity + acc * dt
+    # landed to within rounding (the two-step landing is exact in real arithmetic): snap to
+    # the reference, so "at rest on the reference" is exact, not a denormal away from it
+    landed = (np.abs(position - reference) < LANDED) & (np.abs(velocity) < LANDED / dt)
+    if landed.any():
+        position = np.where(landed, reference, position)
+        velocity = np.where(landed, 0.0, velocity)
+    return FilterState(position=position, velocity=velocity, acceleration=acc)

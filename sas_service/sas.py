@@ -244,7 +244,7 @@ class SasCycle:
                 status = SasStatus.LP_FAILED
             next_filter = filter_step(filt, phi_hat, bounds, params.dt)
         else:
-            next_filter = filt
+            next_filter = FilterState.at_rest()  # inactive: Φ, Φ̇ and Φ̈ are all zero
         phi_ddot = next_filter.acceleration
 
         # OS and joint accelerations (step 6)

@@ -119,3 +119,30 @@ def test_sas_off_is_plain_inverse_kinematics(model):
         assert np.all(out.phi == 0) and out.lp_status is None
         _, rotation = model.forward(out.command.q)
         np.testing.assert_allclose(rotation, ref.oRtool, atol=1e-9)
+
+
+def test_switching_off_mid_run_brings_the_deviation_back_smoothly(model):
+    scenario = load_scenario("paper-test1")
+    planner = CartesianPlanner(scenario.planner)
+    cycle = SasCycle(model, scenario.params)
+    ref0 = planner.reference(0)
+    state = SasState.initial(
+        model.inverse(ref0.position_tool_in_base, ref0.oRtool, scenario.initial_q).q
+    )
+    phis = []
+    for tick in range(planner.n_ticks):
+        if tick == 960:  # deviation in full swing
+            assert np.abs(state.filter.position).max() > 0.01
+            cycle.enabled = False
+        out, state = cycle.step(state, planner.reference(tick))
+        phis.append(out.phi)
+        if tick >= 960:
+            assert np.all(out.phi_hat == 0)  # no new deviation once off
+            b = out.bounds  # the way back stays inside the equivalent bounds...
+            assert np.all(out.phi_ddot >= b.acceleration_lower - 1e-12)
+            assert np.all(out.phi_ddot <= b.acceleration_upper + 1e-12)
+            assert np.abs(out.command.qd).max() <= 10.0  # ...and the joints inside theirs
+            assert np.abs(out.command.qdd).max() <= 100.0
+    phis = np.array(phis)
+    assert np.all(phis[-50:] == 0)  # back to the nominal orientation, exactly
+    assert out.lp_status is None  # and to plain inverse kinematics
