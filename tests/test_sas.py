@@ -12,6 +12,7 @@ from sas_service.lp import LpStatus
 from sas_service.sas import SasCycle, SasParams, SasState, SasStatus
 from sas_stack.config import load_scenario
 from sas_stack.messages import CartesianReference
+from sas_stack.simulate import initial_state
 
 
 @pytest.fixture(scope="module")
@@ -19,10 +20,7 @@ def paper_run(model):
     scenario = load_scenario("paper-test1")
     planner = CartesianPlanner(scenario.planner)
     cycle = SasCycle(model, scenario.params)
-    ref0 = planner.reference(0)
-    state = SasState.initial(
-        model.inverse(ref0.position_tool_in_base, ref0.oRtool, scenario.initial_q).q
-    )
+    state = SasState.initial(initial_state(model, scenario, planner.reference(0)))
     refs, outs = [], []
     for tick in range(planner.n_ticks):
         ref = planner.reference(tick)
@@ -73,10 +71,7 @@ def test_infeasible_nominal_raises_the_alarm_and_keeps_running(model):
     params = dataclasses.replace(scenario.params, joint_bounds=JointBounds.symmetric(3.0, 100.0))
     planner = CartesianPlanner(scenario.planner)
     cycle = SasCycle(model, params)
-    ref0 = planner.reference(0)
-    state = SasState.initial(
-        model.inverse(ref0.position_tool_in_base, ref0.oRtool, scenario.initial_q).q
-    )
+    state = SasState.initial(initial_state(model, scenario, planner.reference(0)))
     statuses = []
     for tick in range(planner.n_ticks):
         out, state = cycle.step(state, planner.reference(tick))
@@ -109,10 +104,7 @@ def test_sas_off_is_plain_inverse_kinematics(model):
     scenario = load_scenario("paper-test1")
     planner = CartesianPlanner(scenario.planner)
     cycle = SasCycle(model, scenario.params, enabled=False)
-    ref0 = planner.reference(0)
-    state = SasState.initial(
-        model.inverse(ref0.position_tool_in_base, ref0.oRtool, scenario.initial_q).q
-    )
+    state = SasState.initial(initial_state(model, scenario, planner.reference(0)))
     for tick in range(0, planner.n_ticks, 50):
         ref = planner.reference(tick)
         out, state = cycle.step(state, ref)
@@ -125,10 +117,7 @@ def test_switching_off_mid_run_brings_the_deviation_back_smoothly(model):
     scenario = load_scenario("paper-test1")
     planner = CartesianPlanner(scenario.planner)
     cycle = SasCycle(model, scenario.params)
-    ref0 = planner.reference(0)
-    state = SasState.initial(
-        model.inverse(ref0.position_tool_in_base, ref0.oRtool, scenario.initial_q).q
-    )
+    state = SasState.initial(initial_state(model, scenario, planner.reference(0)))
     phis = []
     for tick in range(planner.n_ticks):
         if tick == 960:  # deviation in full swing
