@@ -215,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
     stop = node.StopFlag()
     session = node.open_session(config)  # first: a bad endpoint fails before any viewer starts
     rec = open_recording(args.out, args.view, args.serve_web)
-    recorder = MonitorRecorder(rec, RobotVisual(urdf_path()), bounds, 1.0 / args.rate)
+    recorder = MonitorRecorder(rec, RobotVisual(model), bounds, 1.0 / args.rate)
     tracker = AlarmTracker(bounds, model.lower, model.upper, args.warn)
     monitor = MonitorNode(session, keys, recorder, tracker, 1.0 / args.rate, sys.stdout.isatty())
     log.info("monitor up: recording to %s", args.out or "viewer")

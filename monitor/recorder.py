@@ -17,7 +17,6 @@ Timelines: ``tick`` (sequence) and ``sim_time`` (duration, seconds). Entities:
 from __future__ import annotations
 
 from collections import defaultdict
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -25,6 +24,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from sas_service.bounds import JointBounds
+from sas_service.kinematics import RobotModel
 from sas_stack.messages import CartesianReference, JointCommand
 from sas_stack.wire import LP_CASE_CODES, SAS_STATUS_CODES, Telemetry
 
@@ -156,15 +156,21 @@ def quaternions_xyzw(rotations: np.ndarray) -> np.ndarray:
 
 
 class RobotVisual:
-    """Visual shapes of the URDF (via pinocchio) and their poses at given joints."""
+    """Visual shapes of the robot's URDF (via pinocchio) and their poses at given joints.
 
-    def __init__(self, urdf_path: Path) -> None:
-        self.model = pin.buildModelFromUrdf(str(urdf_path))
-        self.geometry = pin.buildGeomFromUrdf(self.model, str(urdf_path), pin.GeometryType.VISUAL)
+    Args:
+        robot: The loaded robot model; its pinocchio model is shared, with a Data of our own.
+    """
+
+    def __init__(self, robot: RobotModel) -> None:
+        self.model = robot.model
+        self.geometry = pin.buildGeomFromUrdf(
+            self.model, str(robot.urdf_path), pin.GeometryType.VISUAL
+        )
         self.data = self.model.createData()
         self.geometry_data = self.geometry.createData()
         self.names = [obj.name for obj in self.geometry.geometryObjects]
-        self.tool_frame = self.model.getFrameId("tool")
+        self.tool_frame = robot.tool_frame_id
 
     def log_shapes(self, rec: rr.RecordingStream) -> None:
         """Static shapes, each in its link's frame."""

@@ -30,6 +30,7 @@ from robot_sim.emulator import EmulatorError, SmartSixEmulator, connect
 from sas_service.kinematics import RobotModel
 from sas_stack import node, wire
 from sas_stack.config import urdf_path
+from sas_stack.stats import percentiles_us
 from sas_stack.wire import RobotState, RobotStatus
 
 log = logging.getLogger("robot_sim")
@@ -273,13 +274,6 @@ class RobotSimNode:
 
     def report(self) -> dict:
         """Run statistics for the launcher's summary."""
-        lat = np.asarray(self.latencies_ns, dtype=float) / 1e3
-        latency = (
-            {k: float(np.percentile(lat, p)) for k, p in (("p50", 50), ("p99", 99), ("p999", 99.9))}
-            | {"max": float(lat.max()), "n": int(lat.size)}
-            if lat.size
-            else {}
-        )
         return {
             "status": self.status.name.lower(),
             "tick": self.tick,
@@ -289,7 +283,7 @@ class RobotSimNode:
             "dt": self.dt,
             "commands_received": self.received,
             "rejected_payloads": self.rejected,
-            "latency_us": latency,
+            "latency_us": percentiles_us(self.latencies_ns),
         }
 
     def close(self) -> None:

@@ -76,6 +76,7 @@ class RobotModel:
 
     def __init__(self, urdf_path: str | Path, tool_frame: str = "tool") -> None:
         urdf_path = Path(urdf_path)
+        self.urdf_path = urdf_path
         if not urdf_path.is_file():
             raise ModelError(f"robot model: no URDF file at {urdf_path}")
         try:

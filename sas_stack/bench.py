@@ -5,8 +5,6 @@ from __future__ import annotations
 import time
 from typing import Any
 
-import numpy as np
-
 from sas_service.bounds import build_lp
 from sas_service.errors import SasError
 from sas_service.highs_reference import solve_with_highs
@@ -16,18 +14,7 @@ from sas_service.sas import SasOutput
 from sas_stack.config import Scenario
 from sas_stack.messages import CartesianReference
 from sas_stack.simulate import simulate
-
-
-def percentiles_us(samples_ns: list[int]) -> dict[str, float]:
-    """p50, p99, max and mean of durations given in [ns], in [µs]."""
-    array = np.asarray(samples_ns, dtype=float) / 1e3
-    return {
-        "p50": float(np.percentile(array, 50)),
-        "p99": float(np.percentile(array, 99)),
-        "max": float(array.max()),
-        "mean": float(array.mean()),
-        "n": int(array.size),
-    }
+from sas_stack.stats import percentiles_us
 
 
 def bench(

@@ -179,38 +179,31 @@ class Stack:
             command, stdout=stdout, stderr=stderr, stdin=subprocess.DEVNULL, env=env
         )
 
+    def _node_args(self) -> tuple[list[str], list[str], list[str]]:
+        """Arguments every node gets: endpoints and prefix, bound set, tick rate."""
+        scenario = self.scenario
+        bounds = ["--bounds", scenario.bounds_name] if scenario.bounds_name != "inline" else []
+        rate = ["--rate", repr(1.0 / scenario.params.dt)]  # the tick of the scenario, for all
+        return self._connect_args(), bounds, rate
+
     def start_monitor(self) -> None:
         """Start the monitor (first, so it records from the first reference on)."""
-        opts, scenario = self.opts, self.scenario
-        common = self._connect_args()
-        rate = ["--rate", repr(1.0 / scenario.params.dt)]
-        bounds = ["--bounds", scenario.bounds_name] if scenario.bounds_name != "inline" else []
-        if opts.monitor:
-            view = (["--view"] if opts.view else []) + (["--serve-web"] if opts.serve_web else [])
-            self.spawn(
-                "monitor",
-                [
-                    sys.executable,
-                    "-m",
-                    "monitor.node",
-                    *common,
-                    *bounds,
-                    *rate,
-                    "--out",
-                    str(self.run_dir / "recording.rrd"),
-                    *view,
-                ],
-                to_terminal=True,
-            )
+        common, bounds, rate = self._node_args()
+        opts = self.opts
+        view = (["--view"] if opts.view else []) + (["--serve-web"] if opts.serve_web else [])
+        out = ["--out", str(self.run_dir / "recording.rrd")]
+        self.spawn(
+            "monitor",
+            [sys.executable, "-m", "monitor.node", *common, *bounds, *rate, *out, *view],
+            to_terminal=True,
+        )
 
     def start(self) -> None:
         """Start the simulator, the SAS service and the planner."""
         opts, scenario = self.opts, self.scenario
-        common = self._connect_args()
-        rate = ["--rate", repr(1.0 / scenario.params.dt)]  # the tick of the scenario, for all
+        common, bounds, rate = self._node_args()
         # the control loop (robot and SAS) under SCHED_FIFO in realtime timing, if permitted
         rt = ["--rt-priority", str(opts.rt_priority)] if opts.timing == "realtime" else []
-        bounds = ["--bounds", scenario.bounds_name] if scenario.bounds_name != "inline" else []
         if opts.start_sim:
             self.spawn(
                 "robot_sim",

@@ -23,6 +23,7 @@ from sas_service.kinematics import RobotModel
 from sas_service.sas import SasCycle, SasOutput, SasState, SasStatus
 from sas_stack.config import Scenario
 from sas_stack.messages import CartesianReference, JointCommand
+from sas_stack.stats import percentiles_us
 from sas_stack.trace import TraceWriter, telemetry_of
 from sas_stack.wire import Telemetry
 
@@ -155,20 +156,12 @@ class RunRecorder:
             "max_position_error_m": self.max_pos_err,
             "sd_alarm_ticks": self.sd_ticks,
             "sas_status_ticks": dict(self.statuses),
-            "sas_compute_us": _percentiles_us(self.compute_ns),
+            "sas_compute_us": percentiles_us(self.compute_ns),
             "warm_start": {
                 case: (self.cases.get(case, 0) / n_lp if n_lp else 0.0)
                 for case in ("optimal", "primal_feasible", "dual_feasible", "two_phase")
             },
         }
-
-
-def _percentiles_us(samples_ns: list[int]) -> dict[str, float]:
-    if not samples_ns:
-        return {}
-    array = np.asarray(samples_ns, dtype=float) / 1e3
-    p50, p99, p999 = np.percentile(array, [50, 99, 99.9])
-    return {"p50": float(p50), "p99": float(p99), "p999": float(p999), "max": float(array.max())}
 
 
 @dataclass
