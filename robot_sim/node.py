@@ -16,9 +16,13 @@ import logging
 import threading
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import zenoh
+
+if TYPE_CHECKING:
+    from robot_sim.emulator import SmartSixEmulator
 
 from robot_sim.controller import (
     FIRST_COMMAND_TOLERANCE,
@@ -26,7 +30,6 @@ from robot_sim.controller import (
     DeadlineCounter,
     StopReason,
 )
-from robot_sim.emulator import EmulatorError, SmartSixEmulator, connect
 from sas_service.kinematics import RobotModel
 from sas_stack import node, wire
 from sas_stack.config import urdf_path
@@ -319,6 +322,9 @@ def main(argv: list[str] | None = None) -> int:
     urdf = args.urdf or urdf_path()
     model = RobotModel(urdf)
     dt = 1.0 / args.rate
+    # PyBullet prints a banner when imported: import it only once the arguments are valid
+    from robot_sim.emulator import EmulatorError, SmartSixEmulator, connect
+
     try:
         emulator = SmartSixEmulator(
             connect(args.gui), urdf, dt=dt, substeps=max(2, round(dt / 1e-3))
