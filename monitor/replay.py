@@ -120,6 +120,13 @@ def replay(path: Path, out: Path) -> int:
             recorder.log_alarm(alarm.tick, f"{alarm.kind}: {alarm.message}", alarm.severity)
         if i % 200 == 199:
             recorder.flush()
+    verdict = summary.get("verdict") or {}
+    if verdict.get("kind") == "violation":  # the rejected command is not in the trace
+        recorder.log_alarm(
+            int(verdict.get("tick", 0)),
+            f"bound_violation: {verdict.get('message', '')} (command rejected)",
+            "alarm",
+        )
     for node_alarm in summary.get("alarms", []):
         for alarm in tracker.on_node_alarm(node_alarm):
             recorder.log_alarm(alarm.tick, f"{alarm.kind}: {alarm.message}", alarm.severity)

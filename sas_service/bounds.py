@@ -174,11 +174,14 @@ def bound_terms(
     qd_nominal: np.ndarray,
     qd: np.ndarray,
     joint_bounds: JointBounds,
+    velocity_limits: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> BoundTerms:
     """Terms of (17)-(22).
 
     ``oRtool`` and the velocities are the *nominal* frame T's; ``jacobian_dot_qd`` is J̇ q̇ at
-    the modified configuration and velocity ``qd``.
+    the modified configuration and velocity ``qd``. ``velocity_limits`` (lower, upper) [rad/s]
+    replaces the velocity bounds of ``joint_bounds`` when given (e.g. tightened by
+    :func:`range_velocity_limits`).
     """
     bias = jacobian_inverse @ (
         np.concatenate((acceleration, angular_acceleration)) - jacobian_dot_qd
@@ -189,15 +192,59 @@ def bound_terms(
             cross3(angular_velocity, rel_velocity)
             + oRtool @ (rpy_rate_matrix_dot(phi, phi_dot) @ phi_dot)
         )
+    qd_lo, qd_hi = (
+        (joint_bounds.qd_lower, joint_bounds.qd_upper)
+        if velocity_limits is None
+        else velocity_limits
+    )
     return BoundTerms(
         A=a_matrix,
-        qd_lower=joint_bounds.qd_lower - qd_nominal,
-        qd_upper=joint_bounds.qd_upper - qd_nominal,
+        qd_lower=qd_lo - qd_nominal,
+        qd_upper=qd_hi - qd_nominal,
         qdd_lower=joint_bounds.qdd_lower - bias,
         qdd_upper=joint_bounds.qdd_upper - bias,
         qd=qd,
         qdd_bias=bias,
     )
+
+
+def stopping_velocity(distance: np.ndarray, deceleration: np.ndarray, dt: float) -> np.ndarray:
+    """Largest velocity [rad/s] from which a joint stops within ``distance`` [rad], sampled.
+
+    In discrete time, as the controller sees commands: a velocity v held over the next sample,
+    then v - a dt, v - 2a dt, ... down to zero (a = ``deceleration`` [rad/s²] > 0), covers
+    dt Σ_i max(v - i a dt, 0) >= v²/2a + v dt/2 - a dt²/8. Requiring that lower bound plus
+    a dt²/8 to fit in ``distance`` gives
+
+        v_stop = a dt (sqrt(1/4 + 2 (d - a dt²/8) / (a dt²)) - 1/2),
+
+    exact at the sampling grid's breakpoints and conservative between them. With no distance
+    left (d <= a dt²/8) it is d / dt - a dt/2 < 0 at most: the joint must head back.
+    """
+    a_dt = deceleration * dt
+    reach = distance - 0.125 * a_dt * dt
+    inside = reach > 0.0
+    root = np.sqrt(0.25 + 2.0 * np.where(inside, reach, 0.0) / (a_dt * dt))
+    return np.where(inside, a_dt * (root - 0.5), np.minimum(reach / dt, 0.0))
+
+
+def range_velocity_limits(
+    q: np.ndarray,
+    q_lower: np.ndarray,
+    q_upper: np.ndarray,
+    bounds: JointBounds,
+    dt: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Velocity bounds (lower, upper) [rad/s] that keep every joint able to stop in its range.
+
+    A joint at ``q`` [rad] moving toward its upper limit must brake with its lower
+    acceleration bound, and toward its lower limit with its upper one; its velocity bound on
+    that side is tightened to :func:`stopping_velocity` of the distance left. Beyond the
+    paper, which has no joint ranges.
+    """
+    up = stopping_velocity(q_upper - q, -bounds.qdd_lower, dt)
+    down = stopping_velocity(q - q_lower, bounds.qdd_upper, dt)
+    return np.maximum(bounds.qd_lower, -down), np.minimum(bounds.qd_upper, up)
 
 
 def build_lp(

@@ -31,25 +31,84 @@ class IkStatus(enum.Enum):
 
     OK = "ok"
     UNREACHABLE = "unreachable"  # the wrist centre is outside the arm's reach
-    JOINT_LIMIT = "joint_limit"  # reachable, but every solution breaks a joint range
+    JOINT_LIMIT = "joint_limit"  # reachable, but the solution(s) break a joint range
 
 
 @dataclass(frozen=True)
 class IkResult:
-    """Result of :meth:`RobotModel.inverse`.
+    """Result of :meth:`RobotModel.inverse` and :meth:`RobotModel.inverse_on_branch`.
 
     Attributes:
         status: Outcome.
-        q: Joint positions [rad], shape (6,); the previous configuration when not OK.
+        q: Joint positions [rad], shape (6,). When not OK: the previous configuration, except
+            for :meth:`RobotModel.inverse_on_branch` with ``JOINT_LIMIT``, where it is the
+            branch's solution that leaves the range (so the caller can say by how much).
+        joint: With ``JOINT_LIMIT`` from :meth:`RobotModel.inverse_on_branch`, the first joint
+            (1..6) outside its range; 0 otherwise.
     """
 
     status: IkStatus
     q: np.ndarray
+    joint: int = 0
 
     @property
     def ok(self) -> bool:
         """Whether a solution was found."""
         return self.status is IkStatus.OK
+
+
+_SHOULDER = {1: "front", -1: "back"}
+_ELBOW = {1: "up", -1: "down"}
+_WRIST = {1: "q5+", -1: "q5-"}
+
+
+@dataclass(frozen=True)
+class Branch:
+    """One of the eight closed-form IK solution families (like ABB's cfx or KUKA's Status).
+
+    Attributes:
+        shoulder: +1 "front" (the wrist centre ahead of axis 1, q1 = atan2(y, x) of the wrist
+            centre), -1 "back" (q1 turned by π).
+        elbow: +1 "up" (cos(q3 + δ) >= 0, the family of the zero pose), -1 "down".
+        wrist: +1 "q5+" (q5 >= 0), -1 "q5-" (q5 < 0: q4 and q6 turned by π, the flipped
+            wrist).
+
+    The text form is ``"front/up/q5+"``.
+    """
+
+    shoulder: int
+    elbow: int
+    wrist: int
+
+    def __post_init__(self) -> None:
+        for name in ("shoulder", "elbow", "wrist"):
+            if getattr(self, name) not in (1, -1):
+                raise ValueError(f"branch.{name}: must be +1 or -1, got {getattr(self, name)!r}")
+
+    @property
+    def name(self) -> str:
+        """Text form, e.g. ``front/up/q5+``."""
+        return f"{_SHOULDER[self.shoulder]}/{_ELBOW[self.elbow]}/{_WRIST[self.wrist]}"
+
+    def __str__(self) -> str:
+        return self.name
+
+    @classmethod
+    def parse(cls, text: str) -> Branch:
+        """The branch named ``text`` (``front|back / up|down / q5+|q5-``); ValueError if not."""
+        parts = str(text).strip().split("/")
+        inverse = [{v: k for k, v in table.items()} for table in (_SHOULDER, _ELBOW, _WRIST)]
+        if len(parts) != 3 or any(p not in t for p, t in zip(parts, inverse, strict=False)):
+            raise ValueError(
+                f"branch {text!r}: expected shoulder/elbow/wrist such as 'front/up/q5+'"
+                " (shoulder front|back, elbow up|down, wrist q5+|q5-)"
+            )
+        return cls(*(t[p] for p, t in zip(parts, inverse, strict=True)))
+
+    @classmethod
+    def every(cls) -> tuple[Branch, ...]:
+        """The eight branches."""
+        return tuple(cls(s, e, w) for s in (1, -1) for e in (1, -1) for w in (1, -1))
 
 
 @dataclass(frozen=True)
@@ -232,6 +291,98 @@ class RobotModel:
             return IkResult(IkStatus.JOINT_LIMIT, np.array(q_near, dtype=float))
         return IkResult(IkStatus.OK, np.array(best))
 
+    def limit_beyond(self, joint: int, value: float) -> float:
+        """The range limit [rad] of ``joint`` (1..6) that ``value`` [rad] is nearer or beyond."""
+        j = joint - 1
+        return float(
+            self.upper[j] if value > 0.5 * (self.lower[j] + self.upper[j]) else self.lower[j]
+        )
+
+    def branch_of(self, q: np.ndarray) -> Branch:
+        """The IK branch of configuration ``q`` [rad]."""
+        g = self.geometry
+        q2, q3 = float(q[1]), float(q[2])
+        theta = q2 - q3
+        # wrist centre along the direction (cos q1, sin q1): negative when turned back
+        rho = g.a1 + g.a2 * math.sin(q2) + g.d4 * math.cos(theta) + g.a3 * math.sin(theta)
+        shoulder = 1 if rho >= 0.0 else -1
+        elbow = 1 if math.cos(q3 + self._delta) >= 0.0 else -1
+        wrist = 1 if q[4] >= 0.0 else -1
+        return Branch(shoulder, elbow, wrist)
+
+    def inverse_on_branch(
+        self,
+        position_tool_in_base: np.ndarray,
+        oRtool: np.ndarray,
+        q_near: np.ndarray,
+        branch: Branch,
+        check_ranges: bool = True,
+    ) -> IkResult:
+        """Closed-form IK restricted to ``branch``, every joint unwrapped nearest ``q_near``.
+
+        It never switches to another branch or another turn of a joint: if the branch's
+        solution is outside a joint range the status is ``JOINT_LIMIT`` with that joint and the
+        out-of-range solution (unless ``check_ranges`` is False). At the wrist singularity
+        (q5 = 0) joint 4 keeps its value from ``q_near``.
+        """
+        g = self.geometry
+        wc = self.wrist_center(position_tool_in_base, oRtool).tolist()
+        near = [float(v) for v in q_near]
+        base_angle = math.atan2(wc[1], wc[0])
+        q1 = base_angle if branch.shoulder > 0 else base_angle + math.pi
+        rho = math.cos(q1) * wc[0] + math.sin(q1) * wc[1]
+        u, w = rho - g.a1, wc[2] - g.d1
+        s = (u * u + w * w - g.a2 * g.a2 - self._l3 * self._l3) / (2.0 * g.a2 * self._l3)
+        if abs(s) > 1.0:
+            return IkResult(IkStatus.UNREACHABLE, np.array(near))
+        asin_s = math.asin(s)
+        beta = asin_s if branch.elbow > 0 else math.pi - asin_s
+        p_ = g.a2 + self._l3 * math.sin(beta)
+        q_ = self._l3 * math.cos(beta)
+        q2 = math.atan2(p_ * u - q_ * w, p_ * w + q_ * u)
+        q3 = beta - self._delta
+        r6 = (oRtool @ self.sixRtool.T).tolist()
+        wrists = _wrist_solutions(_wrist_matrix(q1, q2 - q3, r6), near[3])
+        q4, q5, q6 = wrists[0] if branch.wrist > 0 or len(wrists) == 1 else wrists[1]
+        q = [_unwrap(a, n) for a, n in zip((q1, q2, q3, q4, q5, q6), near, strict=True)]
+        if check_ranges:
+            lo, hi = self._lower, self._upper
+            for j in range(6):
+                if not lo[j] <= q[j] <= hi[j]:
+                    return IkResult(IkStatus.JOINT_LIMIT, np.array(q), joint=j + 1)
+        return IkResult(IkStatus.OK, np.array(q))
+
+    def configurations(
+        self, position_tool_in_base: np.ndarray, oRtool: np.ndarray, q_seed: np.ndarray
+    ) -> list[np.ndarray]:
+        """Every IK solution within the joint ranges, nearest ``q_seed`` first.
+
+        One per branch and per turn of joint 4 that fits its range (joint 6 takes the turn
+        nearest the seed): the start configurations a path may begin from.
+        """
+        out: list[np.ndarray] = []
+        lo, hi = self._lower, self._upper
+        for branch in Branch.every():
+            result = self.inverse_on_branch(
+                position_tool_in_base, oRtool, q_seed, branch, check_ranges=False
+            )
+            if result.status is IkStatus.UNREACHABLE:
+                continue
+            q = result.q.copy()
+            turns = [_nearest_turn(q[j], q_seed[j], lo[j], hi[j]) for j in range(6)]
+            if any(t is None for t in turns):
+                continue
+            base = np.array(turns, dtype=float)
+            for k in (-1, 0, 1):
+                candidate = base.copy()
+                candidate[3] = q[3] + k * TWO_PI
+                if lo[3] <= candidate[3] <= hi[3] and not any(
+                    np.allclose(candidate, other, atol=1e-9) for other in out
+                ):
+                    out.append(candidate)
+        out.sort(key=lambda c: float(np.sum((c - q_seed) ** 2)))
+        return out
+
     def wrist_bend(
         self, wrist_centers: np.ndarray, flange_axes: np.ndarray, q_near: np.ndarray
     ) -> np.ndarray:
@@ -303,6 +454,11 @@ def _nearest_turn(angle: float, near: float, lo: float, hi: float) -> float | No
         if lo <= cand <= hi:
             return cand
     return None
+
+
+def _unwrap(angle: float, near: float) -> float:
+    """``angle + 2πk`` nearest ``near``."""
+    return angle + TWO_PI * round((near - angle) / TWO_PI)
 
 
 def _wrap(angle: float) -> float:

@@ -54,6 +54,7 @@ class SasServiceNode:
         self.cycles = 0
         self.late_references = 0
         self.sas_state: SasState | None = None
+        self.halt: dict | None = None  # why the current motion's controlled stop started
         self.motion_active = False
         self._lock = threading.Condition()
         control = dict(
@@ -155,6 +156,7 @@ class SasServiceNode:
                     "cycles": self.cycles,
                     "rejected_payloads": self.rejected,
                     "late_references": self.late_references,
+                    "halt": self.halt,
                 }
             ),
         )
@@ -179,6 +181,7 @@ class SasServiceNode:
             try:  # a new motion (robot reset): start over from its pose
                 state = self.states.get_nowait()
                 self.sas_state = SasState.initial(state.q_command)
+                self.halt = None
                 with self._lock:
                     self.ready.clear()
                     self.requested = 0
@@ -220,7 +223,10 @@ class SasServiceNode:
             self.command_pub.put(payload)  # the robot already asked: answer now
         self.telemetry_pub.put(wire.encode_telemetry(telemetry_of(out, elapsed)))
         self.cycles += 1
-        if out.alarm:
+        if out.halt is not None and self.halt is None:
+            self.halt = out.halt.as_dict()
+            self.alarm(out.halt.kind, out.halt.message, tick)  # once, with the reason
+        elif out.alarm and not out.status.stops:
             self.alarm(out.status.value, f"SAS status {out.status.value}", tick)
 
     def close(self) -> None:

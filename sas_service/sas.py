@@ -14,6 +14,21 @@ Per cycle, with the nominal reference (p_T, v_T, a_T, ⁰_TR, ω_T, α_T) of tic
 
 With ``enabled=False`` the same chain runs with Φ ≡ 0 (steps 2, 4, 5 skipped): the plain
 inverse kinematics of the nominal trajectory.
+
+Beyond the paper (docs/sas.md, "Guarantees"):
+
+- the IK stays on the branch (shoulder, elbow, wrist) of the start configuration, every joint
+  unwrapped continuously; a branch that leaves a joint range, a pose out of reach or a
+  solution that jumps is a typed status, never a silent switch to another branch;
+- the equivalent bounds include the joint ranges (velocity bounds tightened so that every
+  joint can still stop inside its range, in discrete time) and a margin for the backward
+  differences the controller checks;
+- with the SAS on, each command is checked with the controller's own checks
+  (:func:`sas_stack.checks.check_command`) before it leaves;
+- a command after which a joint could no longer stop inside its range is not sent;
+- any of these faults starts a controlled stop: from the last command, every joint brakes
+  with its acceleration bound to rest, then holds. The run's verdict names the cause
+  (``SasOutput.halt``).
 """
 
 from __future__ import annotations
@@ -34,25 +49,58 @@ from sas_service.bounds import (
     bound_terms,
     evaluate_bounds,
     joint_velocity_terms,
+    range_velocity_limits,
+    stopping_velocity,
 )
 from sas_service.detector import DetectorParams, singularity_alarm
 from sas_service.errors import ParameterError
 from sas_service.filters import FilterState, filter_step
-from sas_service.kinematics import RobotModel
+from sas_service.kinematics import Branch, IkResult, IkStatus, RobotModel
 from sas_service.lp import LpStatus, WarmStartCase
 from sas_service.modifier import ModifierParams, OrientationModifier
 from sas_service.rotations import rpy_to_matrix
 from sas_service.synthesizer import synthesize
+from sas_stack.checks import CommandLimits, StopReason, check_command, position_stop
 from sas_stack.messages import CartesianReference, JointCommand
+
+CONTINUITY_FACTOR = 10.0  # a step beyond 10x the velocity bound over one tick is a jump
+BRAKING_FRACTION = 0.98  # the controlled stop brakes at 98 % of the acceleration bounds
 
 
 class SasStatus(enum.Enum):
-    """Outcome of one cycle. Anything but OK raises the SAS alarm flag."""
+    """Outcome of one cycle. Anything but OK raises the SAS alarm flag.
+
+    The last six start or continue a controlled stop (:attr:`stops`).
+    """
 
     OK = "ok"
     LP_RELAXED = "lp_relaxed"  # the nominal motion alone breaks a bound (LP infeasible)
     LP_FAILED = "lp_failed"  # the solver failed; the deviation's derivatives were frozen
-    IK_FAILED = "ik_failed"  # no IK solution: the previous position is held, at rest
+    IK_FAILED = "ik_failed"  # no IK solution (out of reach): controlled stop
+    BRANCH_LOST = "branch_lost"  # the branch's solution leaves a joint range: controlled stop
+    IK_DISCONTINUOUS = "ik_discontinuous"  # the solution jumps: controlled stop
+    BOUND_STOP = "bound_stop"  # the command would fail the controller's checks: stop
+    RANGE_STOP = "range_stop"  # past this tick a joint could no longer stop in its range
+    STOPPING = "stopping"  # braking after one of the above
+    STOPPED = "stopped"  # at rest after a controlled stop, holding
+
+    @property
+    def stops(self) -> bool:
+        """Whether the cycle is part of a controlled stop."""
+        return self in _STOP_STATUSES
+
+
+_STOP_STATUSES = frozenset(
+    (
+        SasStatus.IK_FAILED,
+        SasStatus.BRANCH_LOST,
+        SasStatus.IK_DISCONTINUOUS,
+        SasStatus.BOUND_STOP,
+        SasStatus.RANGE_STOP,
+        SasStatus.STOPPING,
+        SasStatus.STOPPED,
+    )
+)
 
 
 @dataclass(frozen=True)
@@ -66,6 +114,8 @@ class SasParams:
         objective: LP objective.
         dt: Sample time [s].
         joint_bounds: Bounds (1)-(2).
+        margin: Fraction of each bound the EBE keeps in reserve for the backward differences
+            the controller checks (docs/sas.md, "Discrete time"); in [0, 0.5).
     """
 
     detector: DetectorParams = field(default_factory=DetectorParams)
@@ -74,12 +124,23 @@ class SasParams:
     objective: Objective = Objective.HALF_WIDTHS
     dt: float = 0.002
     joint_bounds: JointBounds = field(default_factory=lambda: JointBounds.symmetric(10, 100))
+    margin: float = 0.02
 
     def __post_init__(self) -> None:
         if not 0.0 < self.dt <= 0.1:
             raise ParameterError(f"cycle.dt: must be in (0, 0.1] s, got {self.dt}")
         if not self.k > 0.0:
             raise ParameterError(f"bounds_evaluator.k: must be > 0, got {self.k}")
+        if not 0.0 <= self.margin < 0.5:
+            raise ParameterError(f"bounds_evaluator.margin: must be in [0, 0.5), got {self.margin}")
+
+    @property
+    def ebe_bounds(self) -> JointBounds:
+        """The bounds the EBE keeps: ``joint_bounds`` shrunk by ``margin``."""
+        b, keep = self.joint_bounds, 1.0 - self.margin
+        return JointBounds(
+            b.qd_lower * keep, b.qd_upper * keep, b.qdd_lower * keep, b.qdd_upper * keep
+        )
 
 
 @dataclass(frozen=True)
@@ -92,6 +153,10 @@ class SasState:
         q_command: Previous commanded joints [rad], (6,).
         basis: Previous optimal LP basis.
         first: Whether no cycle ran yet (no backward difference for q̇5).
+        q_command_before: Commanded joints two ticks back [rad], (6,) (backward differences).
+        branch: IK branch the motion keeps (None: the branch of ``q_command``, set by the
+            first cycle).
+        halt: Why a controlled stop started, once it has (None while running).
     """
 
     filter: FilterState
@@ -99,12 +164,17 @@ class SasState:
     q_command: np.ndarray
     basis: np.ndarray | None = None
     first: bool = True
+    q_command_before: np.ndarray | None = None
+    branch: Branch | None = None
+    halt: StopReason | None = None
 
     @classmethod
-    def initial(cls, q: np.ndarray) -> SasState:
-        """State before the first cycle, IK branches seeded by ``q`` [rad]."""
+    def initial(cls, q: np.ndarray, branch: Branch | None = None) -> SasState:
+        """State before the first cycle, at rest at ``q`` [rad], which also sets the branch."""
         q = np.asarray(q, dtype=float)
-        return cls(FilterState.at_rest(), q.copy(), q.copy())
+        return cls(
+            FilterState.at_rest(), q.copy(), q.copy(), q_command_before=q.copy(), branch=branch
+        )
 
 
 @dataclass(frozen=True)
@@ -128,6 +198,8 @@ class SasOutput:
         lp_objective: Optimal λ of the LP (NaN when not solved).
         terms: The terms of (17)-(22) the LP was built from (None when the SAS is off).
         oRtool: Orientation of the modified tool frame T̃, (3, 3).
+        ebe_status: EBE outcome (None when the LP did not run).
+        halt: Why the controlled stop started, on that tick and every later one (else None).
     """
 
     status: SasStatus
@@ -146,6 +218,8 @@ class SasOutput:
     lp_objective: float
     terms: BoundTerms | None
     oRtool: np.ndarray
+    ebe_status: EbeStatus | None = None
+    halt: StopReason | None = None
 
     @property
     def alarm(self) -> bool:
@@ -172,12 +246,22 @@ class SasCycle:
         self.params = params
         self.enabled = enabled
         self.modifier = OrientationModifier(model, params.modifier)
+        self.limits = CommandLimits.of(model.lower, model.upper, params.joint_bounds, params.dt)
+        self._ebe_bounds = params.ebe_bounds
+        b = params.joint_bounds
+        speed = np.maximum(-b.qd_lower, b.qd_upper)
+        self._max_step = CONTINUITY_FACTOR * speed * params.dt  # [rad] per tick
+        self._braking = (-BRAKING_FRACTION * b.qdd_lower, BRAKING_FRACTION * b.qdd_upper)
 
     def step(self, state: SasState, ref: CartesianReference) -> tuple[SasOutput, SasState]:
         """Run one cycle for the reference of tick ``ref.tick``."""
         model, params = self.model, self.params
+        if state.halt is not None:
+            return self._brake(state, ref, None, state.halt)
+        branch = state.branch or model.branch_of(state.q_command)
         p, o_r_t = ref.position_tool_in_base, ref.oRtool
-        nominal = model.inverse(p, o_r_t, state.q_nominal)
+        # the nominal pose only feeds the SD: on the branch, joint ranges not applied
+        nominal = model.inverse_on_branch(p, o_r_t, state.q_nominal, branch, check_ranges=False)
         q_nom = nominal.q
         q5_dot = 0.0 if state.first else (q_nom[4] - state.q_nominal[4]) / params.dt
         filt = state.filter
@@ -194,15 +278,20 @@ class SasCycle:
         if phi_hat is None:
             phi_hat = _ZERO3
 
-        # modified pose and its IK (step 3)
+        # modified pose and its IK (step 3), on the branch, within the ranges, continuous
         if phi.any():
             o_r_mod = o_r_t @ rpy_to_matrix(phi)
-            modified = model.inverse(p, o_r_mod, state.q_command)
+            modified = model.inverse_on_branch(p, o_r_mod, state.q_command, branch)
         else:
-            o_r_mod, modified = o_r_t, nominal
-        if not (nominal.ok and modified.ok):
-            return self._hold(state, ref, q_nom, phi_hat, bool(sd))
+            o_r_mod = o_r_t
+            modified = self._nominal_as_command(nominal, p, o_r_t, state.q_command, branch)
+        fault = self._ik_fault(modified, nominal, state.q_command, branch, ref.tick)
+        if fault is not None:
+            return self._brake(state, ref, phi_hat, fault, q_nom, bool(sd), branch)
         q = modified.q
+        fault = self._range_fault(q, state.q_command, branch, ref.tick)
+        if fault is not None:
+            return self._brake(state, ref, phi_hat, fault, q_nom, bool(sd), branch)
         j_inv = np.linalg.inv(model.jacobian(q))
         a_matrix, qd_nominal, qd = joint_velocity_terms(
             j_inv, o_r_t, ref.velocity_tool_in_base, ref.angular_velocity, phi, phi_dot
@@ -210,13 +299,14 @@ class SasCycle:
         j_dot_qd = model.jacobian_dot_qd(q, qd)
 
         status = SasStatus.OK
-        lp_status = lp_case = None
+        lp_status = lp_case = ebe_status = None
         lp_iterations = lp_ns = 0
         basis = state.basis
         bounds = EquivalentBounds.zero()
         terms = None
         lp_objective = float("nan")
         if active:
+            ebe_bounds = self._ebe_bounds
             terms = bound_terms(
                 j_inv,
                 j_dot_qd,
@@ -229,12 +319,13 @@ class SasCycle:
                 a_matrix,
                 qd_nominal,
                 qd,
-                params.joint_bounds,
+                ebe_bounds,
+                range_velocity_limits(q, model.lower, model.upper, ebe_bounds, params.dt),
             )
             start = time.perf_counter_ns()
             ebe = evaluate_bounds(terms, params.k, params.objective, state.basis)
             lp_ns = time.perf_counter_ns() - start
-            bounds = ebe.bounds
+            bounds, ebe_status = ebe.bounds, ebe.status
             lp_status, lp_case, lp_iterations = ebe.lp.status, ebe.lp.case, ebe.lp.iterations
             lp_objective = ebe.lp.objective
             basis = ebe.lp.basis if ebe.lp.basis is not None else state.basis
@@ -253,6 +344,24 @@ class SasCycle:
         )
         acc = np.concatenate([ref.acceleration_tool_in_base, mod.angular_acceleration])
         qdd = j_inv @ (acc - j_dot_qd)
+        before = state.q_command if state.q_command_before is None else state.q_command_before
+        if active:  # the controller's own checks, before the command leaves
+            reason = check_command(self.limits, ref.tick, q, qd, qdd, state.q_command, before)
+            if reason is not None:
+                fault = StopReason(
+                    kind=SasStatus.BOUND_STOP.value,
+                    tick=ref.tick,
+                    joint=reason.joint,
+                    quantity=reason.quantity,
+                    value=reason.value,
+                    bound=reason.bound,
+                    message=(
+                        f"SAS controlled stop at tick {ref.tick}: joint {reason.joint}"
+                        f" {reason.quantity} {reason.value:+.4f} would break its bound"
+                        f" {reason.bound:+.4f} (command not sent)"
+                    ),
+                )
+                return self._brake(state, ref, phi_hat, fault, q_nom, bool(sd), branch)
         command = JointCommand(tick=ref.tick, t=ref.t, q=q, qd=qd, qdd=qdd)
         output = SasOutput(
             status=status,
@@ -271,23 +380,132 @@ class SasCycle:
             lp_objective=lp_objective,
             terms=terms,
             oRtool=o_r_mod,
+            ebe_status=ebe_status,
         )
-        return output, SasState(next_filter, q_nom, q, basis, False)
+        return output, SasState(next_filter, q_nom, q, basis, False, state.q_command, branch)
 
-    def _hold(self, state, ref, q_nom, phi_hat, sd):
-        """IK failed: hold the previous position at rest and freeze the deviation."""
-        zeros = np.zeros(6)
-        command = JointCommand(tick=ref.tick, t=ref.t, q=state.q_command, qd=zeros, qdd=zeros)
+    def _nominal_as_command(
+        self, nominal: IkResult, p: np.ndarray, o_r_t: np.ndarray, q_near: np.ndarray, branch
+    ) -> IkResult:
+        """With Φ = 0 the command is the nominal solution, if it is in range and continuous."""
+        model = self.model
+        if nominal.ok:
+            q = nominal.q
+            in_range = bool(np.all(q >= model.lower) and np.all(q <= model.upper))
+            if in_range and bool(np.all(np.abs(q - q_near) <= self._max_step)):
+                return nominal
+        return model.inverse_on_branch(p, o_r_t, q_near, branch)
+
+    def _ik_fault(
+        self, modified: IkResult, nominal: IkResult, q_near: np.ndarray, branch, tick: int
+    ) -> StopReason | None:
+        """The reason to stop when the commanded pose has no continuous solution on the branch."""
+        model = self.model
+        if modified.status is IkStatus.UNREACHABLE or nominal.status is IkStatus.UNREACHABLE:
+            return StopReason(
+                kind=SasStatus.IK_FAILED.value,
+                tick=tick,
+                message=f"no inverse-kinematics solution at tick {tick}: the wrist centre is"
+                " out of the arm's reach",
+            )
+        if modified.status is IkStatus.JOINT_LIMIT:
+            joint = modified.joint
+            value = float(modified.q[joint - 1])
+            bound = model.limit_beyond(joint, value)
+            return position_stop(
+                SasStatus.BRANCH_LOST.value,
+                tick,
+                joint,
+                value,
+                bound,
+                f"IK branch {branch} lost at tick {tick}: joint {joint} would be at"
+                f" {value:+.4f} rad, beyond its range limit {bound:+.4f} rad",
+            )
+        step = np.abs(modified.q - q_near) - self._max_step
+        if np.any(step > 0.0):
+            j = int(np.argmax(step))
+            jump = float(modified.q[j] - q_near[j])
+            return position_stop(
+                SasStatus.IK_DISCONTINUOUS.value,
+                tick,
+                j + 1,
+                jump,
+                float(self._max_step[j]),
+                f"IK solution not continuous at tick {tick}: joint {j + 1} would jump"
+                f" by {jump:+.4f} rad in one tick on branch {branch}",
+            )
+        return None
+
+    def _range_fault(
+        self, q: np.ndarray, q_prev: np.ndarray, branch, tick: int
+    ) -> StopReason | None:
+        """The reason to stop now if, after commanding ``q``, a joint could not stop in range.
+
+        With v = (q - q_prev)/dt, braking at :data:`BRAKING_FRACTION` of the acceleration bound
+        from ``q_prev`` must end inside the range (:func:`stopping_velocity`); the previous tick
+        passed the same test, so stopping from it instead always can.
+        """
+        model, dt = self.model, self.params.dt
+        v = (q - q_prev) / dt
+        up = stopping_velocity(model.upper - q_prev, self._braking[0], dt)
+        down = stopping_velocity(q_prev - model.lower, self._braking[1], dt)
+        bad = (v > up) | (v < -down)
+        if not bad.any():
+            return None
+        j = int(np.flatnonzero(bad)[0])
+        limit = float(model.upper[j] if v[j] > up[j] else model.lower[j])
+        return position_stop(
+            SasStatus.RANGE_STOP.value,
+            tick,
+            j + 1,
+            float(q[j]),
+            limit,
+            f"SAS controlled stop at tick {tick}: joint {j + 1} moving at"
+            f" {v[j]:+.3f} rad/s at {q[j]:+.4f} rad could no longer stop before its range limit"
+            f" {limit:+.4f} rad on branch {branch}",
+        )
+
+    def _brake(
+        self,
+        state: SasState,
+        ref: CartesianReference,
+        phi_hat: np.ndarray | None,
+        fault: StopReason,
+        q_nom: np.ndarray | None = None,
+        sd: bool = False,
+        branch: Branch | None = None,
+    ) -> tuple[SasOutput, SasState]:
+        """One tick of the controlled stop: every joint brakes at its bound, then holds.
+
+        From the backward-difference velocity v of the last two commands, each joint's next
+        velocity is v reduced by at most :data:`BRAKING_FRACTION` of its acceleration bound
+        times dt, down to zero; the position moves by it. The command therefore passes the
+        controller's checks, backward differences included, and (by :meth:`_range_fault`)
+        every joint stops inside its range.
+        """
+        dt = self.params.dt
+        q_prev = state.q_command
+        before = q_prev if state.q_command_before is None else state.q_command_before
+        v_prev = (q_prev - before) / dt
+        moving = v_prev != 0.0
+        decel = np.where(v_prev > 0.0, self._braking[0], self._braking[1]) * dt
+        v_next = np.sign(v_prev) * np.maximum(np.abs(v_prev) - decel, 0.0)
+        q = q_prev + v_next * dt
+        qdd = (v_next - v_prev) / dt
+        if state.halt is None:
+            status = SasStatus(fault.kind)
+        else:
+            status = SasStatus.STOPPING if moving.any() else SasStatus.STOPPED
+        command = JointCommand(tick=ref.tick, t=ref.t, q=q, qd=v_next, qdd=qdd)
         filt = state.filter
-        frozen = FilterState(filt.position, np.zeros(3), np.zeros(3))
         output = SasOutput(
-            status=SasStatus.IK_FAILED,
+            status=status,
             command=command,
             sd_alarm=sd,
-            q5_nominal=float(q_nom[4]),
-            phi_hat=phi_hat,
+            q5_nominal=float(state.q_nominal[4] if q_nom is None else q_nom[4]),
+            phi_hat=_ZERO3 if phi_hat is None else phi_hat,
             phi=filt.position,
-            phi_dot=filt.velocity,
+            phi_dot=np.zeros(3),
             phi_ddot=np.zeros(3),
             bounds=EquivalentBounds.zero(),
             lp_status=None,
@@ -297,5 +515,17 @@ class SasCycle:
             lp_objective=float("nan"),
             terms=None,
             oRtool=ref.oRtool @ rpy_to_matrix(filt.position),
+            halt=fault,
         )
-        return output, SasState(frozen, state.q_nominal, state.q_command, state.basis, False)
+        frozen = FilterState(filt.position, np.zeros(3), np.zeros(3))
+        next_state = SasState(
+            frozen,
+            state.q_nominal,
+            q,
+            state.basis,
+            False,
+            q_prev,
+            branch or state.branch,
+            fault,
+        )
+        return output, next_state

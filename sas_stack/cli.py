@@ -39,6 +39,19 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--bounds", help="bound set of config/bounds.toml (overrides the scenario)")
     sim.add_argument("--trace", type=Path, metavar="FILE.csv", help="write the per-tick trace")
     sim.add_argument("--summary", type=Path, metavar="FILE.json", help="write the summary")
+    sim.add_argument(
+        "--no-stop",
+        action="store_true",
+        help="keep computing past the first command the controller would reject (for"
+        " comparisons; the verdict is the same)",
+    )
+
+    check = sub.add_parser(
+        "check", help="pre-flight a scenario (path, IK branch, ranges), then a dry run"
+    )
+    check.add_argument("scenario", help="built-in scenario name or path of a TOML file")
+    check.add_argument("--sas", choices=["on", "off"], default="on")
+    check.add_argument("--bounds", help="bound set of config/bounds.toml (overrides the scenario)")
 
     run = sub.add_parser("run", help="run a scenario through the distributed stack")
     run.add_argument("scenario", help="built-in scenario name or path of a TOML file")
@@ -104,6 +117,44 @@ def _writable(path: Path | None, option: str) -> None:
         raise UsageError(f"{option} {path}: folder {path.parent} does not exist")
 
 
+def print_counts(summary: dict, out=None) -> None:
+    """Ticks per SAS status and per LP case, one line each."""
+    out = out or sys.stdout
+    for label, key in (("SAS status", "sas_status_ticks"), ("LP case", "lp_case_ticks")):
+        counts = summary.get(key) or {}
+        text = ", ".join(f"{k} {v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1]))
+        print(f"  ticks per {label}: {text or '-'}", file=out)
+
+
+def _simulate_report(scenario, args, result) -> int:
+    s = result.summary
+    qd = " ".join(f"{v:.2f}" for v in s["max_abs_qd"])
+    qdd = " ".join(f"{v:.1f}" for v in s["max_abs_qdd"])
+    ratio = s["max_bound_ratio"]
+    print(
+        f"{scenario.name}: SAS {args.sas}, bounds {scenario.bounds_name}, {s['cycles']} cycles\n"
+        f"  max |qd|  per joint [rad/s]:   {qd}\n"
+        f"  max |qdd| per joint [rad/s^2]: {qdd}\n"
+        f"  worst ratio to bound: qd {max(ratio['qd']):.3f}, qdd {max(ratio['qdd']):.3f},"
+        f" backward differences qd {max(ratio['qd_difference']):.3f},"
+        f" qdd {max(ratio['qdd_difference']):.3f}\n"
+        f"  max deviation {s['max_deviation_deg']:.3f} deg,"
+        f" max position error {s['max_position_error_m']:.2e} m"
+    )
+    print_counts(s)
+    if result.verdict.held:
+        print(result.verdict.line())
+        return EXIT_OK
+    print(result.verdict.line(), file=sys.stderr)
+    for violation in s["violations"]:
+        print(
+            f"VIOLATION joint {violation['joint']} {violation['kind']} {violation['value']:+.4f}"
+            f" broke bound {violation['bound']:+.4f} at tick {violation['tick']}",
+            file=sys.stderr,
+        )
+    return EXIT_VIOLATION
+
+
 def _run_simulate(args: argparse.Namespace) -> int:
     from sas_service.kinematics import RobotModel
     from sas_stack.config import load_scenario, urdf_path
@@ -113,27 +164,36 @@ def _run_simulate(args: argparse.Namespace) -> int:
     _writable(args.summary, "--summary")
     scenario = load_scenario(args.scenario, bounds_name=args.bounds)
     model = RobotModel(urdf_path())
-    result = simulate(scenario, model, sas_enabled=args.sas == "on", trace_path=args.trace)
+    result = simulate(
+        scenario,
+        model,
+        sas_enabled=args.sas == "on",
+        trace_path=args.trace,
+        stop_on_violation=not args.no_stop,
+    )
     if args.summary:
         args.summary.write_text(json.dumps(result.summary, indent=2) + "\n")
-    s = result.summary
-    qd = " ".join(f"{v:.2f}" for v in s["max_abs_qd"])
-    qdd = " ".join(f"{v:.1f}" for v in s["max_abs_qdd"])
-    print(
-        f"{scenario.name}: SAS {args.sas}, bounds {scenario.bounds_name}, {s['cycles']} cycles\n"
-        f"  max |qd|  per joint [rad/s]:   {qd}\n"
-        f"  max |qdd| per joint [rad/s^2]: {qdd}\n"
-        f"  max deviation {s['max_deviation_deg']:.3f} deg,"
-        f" max position error {s['max_position_error_m']:.2e} m"
-    )
-    if not result.completed:
-        print(f"run stopped: {s['stop_reason']}", file=sys.stderr)
-    for violation in result.violations:
-        print(f"VIOLATION {violation.describe()}", file=sys.stderr)
-    if result.violations or not result.completed:
+    return _simulate_report(scenario, args, result)
+
+
+def _run_check(args: argparse.Namespace) -> int:
+    from sas_service.kinematics import RobotModel
+    from sas_stack.config import load_scenario, urdf_path
+    from sas_stack.simulate import references_of, run_preflight, simulate
+
+    scenario = load_scenario(args.scenario, bounds_name=args.bounds)
+    model = RobotModel(urdf_path())
+    references = references_of(scenario)
+    check = run_preflight(model, scenario, references)
+    print(f"pre-flight of {scenario.name} ({len(references)} ticks):")
+    for line in check.lines():
+        print(f"  {line}")
+    if not check.ok:
+        print(check.reason.message, file=sys.stderr)
         return EXIT_VIOLATION
-    print("every joint bound held at every tick")
-    return EXIT_OK
+    print(f"dry run (SAS {args.sas}, bounds {scenario.bounds_name}):")
+    result = simulate(scenario, model, sas_enabled=args.sas == "on", references=references)
+    return _simulate_report(scenario, args, result)
 
 
 def _run_stack(args: argparse.Namespace) -> int:
@@ -238,6 +298,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         handler = {
             "simulate": _run_simulate,
+            "check": _run_check,
             "run": _run_stack,
             "replay": _run_replay,
             "plot": _run_plot,

@@ -21,6 +21,7 @@ from planner.time_law import TimeLawError, TimeLawLimits
 from sas_service.bounds import JointBounds, Objective
 from sas_service.detector import DetectorParams
 from sas_service.errors import ParameterError
+from sas_service.kinematics import Branch
 from sas_service.modifier import ModifierParams
 from sas_service.rotations import rpy_to_matrix
 from sas_service.sas import SasParams
@@ -123,7 +124,7 @@ def _bounds_from_table(table: Any, where: str) -> JointBounds:
 _SAS_KEYS = {
     "detector": {"a1", "a2", "b"},
     "modifier": {"radius", "c1", "c2", "c3"},
-    "bounds_evaluator": {"k", "objective"},
+    "bounds_evaluator": {"k", "objective", "margin"},
     "cycle": {"dt"},
 }
 
@@ -166,6 +167,7 @@ def load_sas_params(
                 c3=_number(mod, "c3", where_of["modifier"], 17 / 1000),
             ),
             k=_number(ebe, "k", where_of["bounds_evaluator"], 10.0),
+            margin=_number(ebe, "margin", where_of["bounds_evaluator"], 0.02),
             objective=Objective(objective),
             dt=_number(cyc, "dt", where_of["cycle"], 0.002),
             joint_bounds=joint_bounds,
@@ -187,6 +189,9 @@ class Scenario:
         params: SAS parameters, bounds included.
         bounds_name: Name of the bound set (or "inline").
         initial_q: IK branch seed [rad], (6,).
+        branch: Start configuration: "seed" (the one nearest ``initial_q``), "auto" (the
+            feasible one nearest it, :mod:`sas_stack.preflight`) or a branch name such as
+            "front/up/q5+".
     """
 
     name: str
@@ -196,6 +201,7 @@ class Scenario:
     params: SasParams
     bounds_name: str
     initial_q: np.ndarray
+    branch: str = "seed"
 
 
 def scenario_names() -> list[str]:
@@ -270,7 +276,15 @@ def load_scenario(name_or_path: str, bounds_name: str | None = None) -> Scenario
     o_r_end = o_r_start if end is None else rpy_to_matrix(end)
 
     robot = table.get("robot", {})
-    _check_keys(robot, {"initial_q_deg"}, f"{where} [robot]")
+    _check_keys(robot, {"initial_q_deg", "branch"}, f"{where} [robot]")
+    branch = robot.get("branch", "seed")
+    if branch not in ("seed", "auto"):
+        try:
+            branch = Branch.parse(branch).name
+        except ValueError as exc:
+            raise ConfigError(
+                f'{where} [robot].branch: {exc}; or "seed" (default) or "auto"'
+            ) from None
     initial_q = (
         np.radians(_vector(robot, "initial_q_deg", f"{where} [robot]", 6))
         if "initial_q_deg" in robot
@@ -303,6 +317,7 @@ def load_scenario(name_or_path: str, bounds_name: str | None = None) -> Scenario
         params=params,
         bounds_name=bounds_name,
         initial_q=initial_q,
+        branch=branch,
     )
 
 

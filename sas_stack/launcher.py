@@ -26,10 +26,13 @@ from typing import Any
 import psutil
 import zenoh
 
+from planner.csv_replay import ReplayError, load_references
 from sas_service.kinematics import RobotModel
 from sas_stack import node, wire
+from sas_stack.checks import StopReason
 from sas_stack.config import Scenario, load_scenario, urdf_path
-from sas_stack.simulate import RunRecorder, initial_state
+from sas_stack.preflight import Preflight
+from sas_stack.simulate import RunRecorder, references_of, run_preflight, start_configurations
 
 log = logging.getLogger("sas_stack.launcher")
 PLANNER_EXAMPLE = (
@@ -352,9 +355,12 @@ def run_stack(
     """
     scenario = load_scenario(opts.scenario, bounds_name=opts.bounds)
     model = RobotModel(urdf_path())
+    check = _preflight(opts, scenario, model)  # before any process starts or anything moves
     run_dir = new_run_dir(opts.runs_dir)
     say = (lambda *a: None) if opts.quiet else (lambda *a: print(*a, flush=True))
     say(f"run folder: {run_dir}")
+    if check is not None and not check.ok:
+        return _refused(opts, scenario, model, check, run_dir, say)
     stop = stop or node.StopFlag()
     stack = Stack(opts, scenario, run_dir)
     failure: str | None = None
@@ -363,6 +369,7 @@ def run_stack(
     sas_report: dict[str, Any] = {}
     started = time.monotonic()
     cpu: dict[str, float] = {}
+    q_start = None
     try:
         if opts.monitor:
             stack.start_monitor()
@@ -376,7 +383,11 @@ def run_stack(
         if not answer or answer.get("enabled") != (opts.sas == "on"):
             raise StackFailure(f"sas_service did not switch the SAS {opts.sas}: {answer}")
         ref0 = _wait_first_reference(stack, stop)
-        seed = initial_state(model, scenario, ref0)
+        if check is not None:
+            seed = check.chosen.q_start
+        else:  # the planner's path is not known in advance: the start pose only
+            seed = start_configurations(model, ref0, scenario.initial_q, str(scenario.source))[0]
+        q_start = seed
         for request in ({"op": "reset", "q": seed.tolist()}, {"op": "start"}):
             answer = query(stack.session, stack.keys.robot_control, wire.encode_json(request))
             if not answer or not answer.get("ok"):
@@ -413,11 +424,49 @@ def run_stack(
         say("interrupted: every process stopped")
         failure = failure or "interrupted"
     summary = _summarize(
-        opts, scenario, model, stack, report, sas_report, failure, codes, cpu, run_dir
+        opts, scenario, model, stack, report, sas_report, failure, codes, cpu, run_dir, q_start
     )
+    summary["preflight"] = check.as_dict() if check is not None else None
+    _write_summary(opts, summary, run_dir)
     code = _exit_code(summary, failure)
     _print_outcome(summary, say)
     return StackResult(code, summary, run_dir)
+
+
+def _preflight(opts: StackOptions, scenario: Scenario, model: RobotModel) -> Preflight | None:
+    """The pre-flight of the path the planner will send, when it is known in advance."""
+    if opts.planner == "line":
+        references = references_of(scenario)
+    elif opts.planner.startswith("csv:"):
+        try:
+            references = load_references(Path(opts.planner[4:]), scenario.params.dt)
+        except ReplayError as exc:
+            raise node.NodeError(f"--planner {opts.planner}: {exc}") from None
+    else:
+        return None  # an external planner's path is not known before it is sent
+    return run_preflight(model, scenario, references)
+
+
+def _refused(opts, scenario, model, check: Preflight, run_dir: Path, say) -> StackResult:
+    """The pre-flight failed: nothing is started, the summary says why."""
+    recorder = RunRecorder(scenario, model, opts.sas, check.configured.q_start)
+    recorder.external = check.reason
+    recorder.preflight = check.as_dict()
+    summary = recorder.summary(False, check.reason.message)
+    summary.update({"timing": opts.timing, "planner": opts.planner, "run_dir": str(run_dir)})
+    summary.update({"controller_stop": None, "failure": None, "alarms": [], "exit_codes": {}})
+    _write_summary(opts, summary, run_dir)
+    print(summary["verdict"]["message"], file=sys.stderr, flush=True)
+    for line in check.lines():
+        say(f"  {line}")
+    return StackResult(node.EXIT_VIOLATION, summary, run_dir)
+
+
+def _write_summary(opts: StackOptions, summary: dict[str, Any], run_dir: Path) -> None:
+    text = json.dumps(summary, indent=2, default=str) + "\n"
+    if opts.summary:
+        opts.summary.write_text(text)
+    (run_dir / "summary.json").write_text(text)
 
 
 def _wait_first_reference(stack: Stack, stop: node.StopFlag):
@@ -469,12 +518,23 @@ def _wait_end(stack: Stack, stop: node.StopFlag) -> None:
             raise StackFailure(f"no progress for {stack.opts.hang_timeout:.0f} s (hung process?)")
 
 
-def _summarize(opts, scenario, model, stack, report, sas_report, failure, codes, cpu, run_dir):
-    recorder = RunRecorder(scenario, model, opts.sas, run_dir / "trace.csv")
+def _summarize(
+    opts, scenario, model, stack, report, sas_report, failure, codes, cpu, run_dir, q_start
+):
+    """Judge what the robot executed with the controller's checks; the summary content."""
     cap = stack.capture
     rejected = 0
+    q0 = q_start if q_start is not None else scenario.initial_q
+    recorder = RunRecorder(scenario, model, opts.sas, q0, run_dir / "trace.csv")
+    halt_info = (sas_report or {}).get("halt")
+    halt = StopReason.from_dict(halt_info) if isinstance(halt_info, dict) else None
+    # the robot executed the commands up to its last accepted one, not those after a stop
+    last = report.get("last_command_tick") if report else None
+    last = max(cap.commands, default=-1) if last is None else int(last)
     try:
         for tick in sorted(cap.commands):
+            if tick > last:
+                break
             if tick not in cap.references or tick not in cap.telemetry:
                 continue
             ref = wire.decode_reference(cap.references[tick])
@@ -483,10 +543,17 @@ def _summarize(opts, scenario, model, stack, report, sas_report, failure, codes,
             if any(isinstance(m, wire.Rejection) for m in (ref, cmd, tel)):
                 rejected += 1
                 continue
-            recorder.record(ref.reference, cmd.command, tel)
+            at_halt = halt if halt is not None and halt.tick == tick else None
+            if recorder.record(ref.reference, cmd.command, tel, at_halt) is not None:
+                break
     finally:
         recorder.close()
-    stop_reason = (report.get("stop_reason") or {}).get("message") if report else None
+    controller_stop = report.get("stop_reason") if report else None
+    if controller_stop:
+        recorder.external = StopReason.from_dict(controller_stop)
+    if halt is not None and recorder.halt is None:
+        recorder.halt = halt
+    stop_reason = controller_stop.get("message") if controller_stop else None
     completed = failure is None and report.get("status") == "finished"
     summary = recorder.summary(completed, stop_reason or failure)
     summary.update(
@@ -495,7 +562,7 @@ def _summarize(opts, scenario, model, stack, report, sas_report, failure, codes,
             "planner": opts.planner,
             "run_dir": str(run_dir),
             "controller": report,
-            "controller_stop": report.get("stop_reason") if report else None,
+            "controller_stop": controller_stop,
             "deadline_misses": report.get("deadline_misses"),
             "latency_us": report.get("latency_us"),
             "sas_service": sas_report,
@@ -508,16 +575,13 @@ def _summarize(opts, scenario, model, stack, report, sas_report, failure, codes,
     )
     if opts.trace:
         opts.trace.write_bytes((run_dir / "trace.csv").read_bytes())
-    if opts.summary:
-        opts.summary.write_text(json.dumps(summary, indent=2, default=str) + "\n")
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
     return summary
 
 
 def _exit_code(summary: dict[str, Any], failure: str | None) -> int:
     if failure is not None:
         return node.EXIT_STACK_FAILURE
-    if summary["violations"] or summary["controller_stop"] or not summary["completed"]:
+    if not summary["verdict"]["held"]:
         return node.EXIT_VIOLATION
     return node.EXIT_OK
 
@@ -539,5 +603,10 @@ def _print_outcome(summary: dict[str, Any], say) -> None:
             f"command latency [us]: p50 {lat['p50']:.0f} p99 {lat['p99']:.0f} "
             f"max {lat['max']:.0f}; deadline misses {summary['deadline_misses']}"
         )
-    if summary["completed"] and not summary["violations"] and not stop:
-        say("every joint bound held at every tick")
+    counts = summary.get("sas_status_ticks") or {}
+    say("ticks per SAS status: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
+    verdict = summary["verdict"]
+    if verdict["held"]:
+        say("every joint bound, range and the path held at every tick")
+    else:
+        print(f"NOT HELD ({verdict['kind']}): {verdict['message']}", file=sys.stderr, flush=True)

@@ -1,9 +1,10 @@
 """In-process lockstep runner: planner → SAS (or SAS off) → IK → joint commands.
 
 The same core the distributed stack wraps; here everything runs in one process, one tick after
-the other, so a run is deterministic. :class:`RunRecorder` turns the per-tick (reference,
-command, telemetry) into the trace and the summary, for this runner and for the stack's
-launcher alike.
+the other, so a run is deterministic. :class:`RunRecorder` judges every command with the
+controller's own checks (:mod:`sas_stack.checks`) and turns the per-tick (reference, command,
+telemetry) into the verdict, the trace and the summary, for this runner and for the stack's
+launcher alike, so both give the same verdict on the same commands.
 """
 
 from __future__ import annotations
@@ -21,105 +22,130 @@ import numpy as np
 from planner.planner import CartesianPlanner
 from sas_service.kinematics import RobotModel
 from sas_service.sas import SasCycle, SasOutput, SasState, SasStatus
+from sas_stack.checks import CommandChecker, StopReason, bound_ratios, differences
 from sas_stack.config import Scenario
 from sas_stack.messages import CartesianReference, JointCommand
+from sas_stack.preflight import Preflight, preflight, start_configurations
 from sas_stack.stats import percentiles_us
 from sas_stack.trace import TraceWriter, telemetry_of
 from sas_stack.wire import Telemetry
 
+PATH_TOLERANCE = 1e-6  # [m]: FK of the commanded joints against the reference position
+RATIO_NAMES = ("qd", "qdd", "qd_difference", "qdd_difference")
+
 
 @dataclass(frozen=True)
-class Violation:
-    """First tick at which a joint broke one of its bounds.
+class Verdict:
+    """What a run proved: every bound, range and the path held, or the first reason why not.
 
     Attributes:
-        joint: Joint number, 1..6.
-        kind: "position", "velocity" or "acceleration".
-        tick: Cycle index.
-        value: Commanded value [rad, rad/s or rad/s²].
-        bound: The bound it broke (signed).
-        ticks: How many ticks broke it in all.
+        held: True when every check passed on every executed command and the run completed.
+        reason: The first reason it did not (None when held): a controller check
+            (``kind = "violation"``), a SAS controlled stop, the pre-flight, the path, a
+            communication stop, or an incomplete run.
     """
 
-    joint: int
-    kind: str
-    tick: int
-    value: float
-    bound: float
-    ticks: int = 1
+    held: bool
+    reason: StopReason | None
 
-    def describe(self) -> str:
+    @property
+    def kind(self) -> str:
+        """The verdict kind: ``held``, or the reason's kind."""
+        return "held" if self.held else self.reason.kind
+
+    def as_dict(self) -> dict:
+        """For the summary."""
+        return {
+            "held": self.held,
+            "kind": self.kind,
+            **(self.reason.as_dict() if self.reason else {}),
+        }
+
+    def line(self) -> str:
         """One line for the terminal."""
-        unit = {"position": "rad", "velocity": "rad/s", "acceleration": "rad/s^2"}[self.kind]
-        return (
-            f"joint {self.joint} {self.kind} {self.value:+.4f} {unit} broke bound "
-            f"{self.bound:+.4f} at tick {self.tick} ({self.ticks} ticks in all)"
-        )
-
-
-class BoundChecker:
-    """Checks commanded joints against position ranges and the velocity/acceleration bounds."""
-
-    def __init__(self, model: RobotModel, scenario: Scenario) -> None:
-        jb = scenario.params.joint_bounds
-        self._limits = (
-            ("position", model.lower, model.upper),
-            ("velocity", jb.qd_lower, jb.qd_upper),
-            ("acceleration", jb.qdd_lower, jb.qdd_upper),
-        )
-        self.first: dict[tuple[int, str], Violation] = {}
-        self.counts: Counter[tuple[int, str]] = Counter()
-
-    def check(self, tick: int, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> None:
-        """Record the violations of one tick."""
-        for (kind, lower, upper), values in zip(self._limits, (q, qd, qdd), strict=True):
-            bad = (values < lower) | (values > upper)
-            if not bad.any():
-                continue
-            for j in np.flatnonzero(bad):
-                key = (int(j) + 1, kind)
-                self.counts[key] += 1
-                if key not in self.first:
-                    bound = lower[j] if values[j] < lower[j] else upper[j]
-                    self.first[key] = Violation(key[0], kind, tick, float(values[j]), float(bound))
-
-    def violations(self) -> list[Violation]:
-        """First violation per (joint, kind), with total counts, in tick order."""
-        out = [
-            Violation(v.joint, v.kind, v.tick, v.value, v.bound, self.counts[key])
-            for key, v in self.first.items()
-        ]
-        return sorted(out, key=lambda v: (v.tick, v.joint))
+        if self.held:
+            return "every joint bound, range and the path held at every tick"
+        return f"NOT HELD ({self.kind}): {self.reason.message}"
 
 
 class RunRecorder:
-    """Accumulates a run tick by tick: bound checks, maxima, statistics, trace rows."""
+    """Judges and accumulates a run tick by tick, for ``simulate`` and the stack's launcher.
+
+    Every command goes through the controller's own checks (:mod:`sas_stack.checks`), from
+    rest at ``q_start``. A command that fails them is not executed: it is not written to the
+    trace and ends the run (unless ``stop_on_violation`` is False, for comparisons).
+    """
 
     def __init__(
-        self, scenario: Scenario, model: RobotModel, sas: str, trace_path: Path | None = None
+        self,
+        scenario: Scenario,
+        model: RobotModel,
+        sas: str,
+        q_start: np.ndarray,
+        trace_path: Path | None = None,
+        stop_on_violation: bool = True,
     ) -> None:
         self.scenario, self.model, self.sas = scenario, model, sas
-        self.checker = BoundChecker(model, scenario)
+        self.stop_on_violation = stop_on_violation
+        self.checker = CommandChecker(
+            model.lower, model.upper, scenario.params.joint_bounds, scenario.params.dt
+        )
+        self.checker.reset(q_start)
         self.writer = TraceWriter(trace_path) if trace_path else None
         self.max_qd = np.zeros(6)
         self.max_qdd = np.zeros(6)
+        self.max_ratio = np.zeros((4, 6))
         self.max_dev = self.max_dev_angle = self.max_pos_err = 0.0
         self.statuses: Counter[str] = Counter()
+        self.lp_statuses: Counter[str] = Counter()
         self.cases: Counter[str] = Counter()
         self.sd_ticks = 0
         self.ticks = 0
         self.compute_ns: list[int] = []
+        self.violation: StopReason | None = None
+        self.violation_ticks = 0
+        self.halt: StopReason | None = None
+        self.path_error: StopReason | None = None
+        self.external: StopReason | None = None  # controller, pre-flight, failure
+        self.preflight: dict | None = None
 
-    def record(self, ref: CartesianReference, cmd: JointCommand, tel: Telemetry) -> None:
-        """One tick."""
+    def record(
+        self,
+        ref: CartesianReference,
+        cmd: JointCommand,
+        tel: Telemetry,
+        halt: StopReason | None = None,
+    ) -> StopReason | None:
+        """Judge and record one tick; the controller's reason if the command fails its checks.
+
+        ``halt`` is the SAS's reason for a controlled stop (the tick it starts, or later).
+        """
+        q_prev, q_before = self.checker.previous
+        velocity_fd, acceleration_fd = differences(cmd.q, q_prev, q_before, self.checker.dt)
+        reason = self.checker.peek(ref.tick, cmd.q, cmd.qd, cmd.qdd)
+        if reason is not None:
+            self.violation_ticks += 1
+            if self.violation is None:
+                self.violation = reason
+            if self.stop_on_violation:
+                return reason
+        self.checker.record(cmd.q)
         self.ticks += 1
         if self.writer:
             self.writer.write(ref, cmd, tel)
         self.statuses[tel.sas_status] += 1
+        self.lp_statuses[tel.lp_status] += 1
         self.compute_ns.append(tel.compute_ns)
-        if tel.sas_status == SasStatus.IK_FAILED.value:
-            return
-        self.checker.check(ref.tick, cmd.q, cmd.qd, cmd.qdd)
+        if halt is not None and self.halt is None:
+            self.halt = halt
+        elif self.halt is None and tel.sas_status in _HALT_STATUSES:
+            self.halt = StopReason(
+                tel.sas_status,
+                ref.tick,
+                f"SAS controlled stop at tick {ref.tick}: {tel.sas_status}",
+            )
+        ratios = bound_ratios(self.checker.limits, cmd.qd, cmd.qdd, velocity_fd, acceleration_fd)
+        np.maximum(self.max_ratio, ratios, out=self.max_ratio)
         np.maximum(self.max_qd, np.abs(cmd.qd), out=self.max_qd)
         np.maximum(self.max_qdd, np.abs(cmd.qdd), out=self.max_qdd)
         self.max_dev = max(self.max_dev, float(np.abs(tel.phi).max()))
@@ -127,9 +153,30 @@ class RunRecorder:
         position, _ = self.model.forward(cmd.q)
         error = float(np.linalg.norm(position - ref.position_tool_in_base))
         self.max_pos_err = max(self.max_pos_err, error)
+        if error > PATH_TOLERANCE and self.path_error is None and self.halt is None:
+            self.path_error = StopReason(
+                "path",
+                ref.tick,
+                f"the tool left the path at tick {ref.tick}: {error:.3g} m from the reference",
+                value=error,
+                bound=PATH_TOLERANCE,
+            )
         self.sd_ticks += tel.sd_alarm
         if tel.lp_case != "off":
             self.cases[tel.lp_case] += 1
+        return None
+
+    def verdict(self, completed: bool, stop_reason: str | None = None) -> Verdict:
+        """The run's verdict: the earliest reason it did not hold, if any."""
+        reasons = [
+            r for r in (self.external, self.violation, self.halt, self.path_error) if r is not None
+        ]
+        if reasons:
+            return Verdict(False, min(reasons, key=lambda r: r.tick))
+        if not completed:
+            message = stop_reason or "the run did not complete"
+            return Verdict(False, StopReason("incomplete", self.ticks, message))
+        return Verdict(True, None)
 
     def close(self) -> None:
         """Close the trace file."""
@@ -140,22 +187,44 @@ class RunRecorder:
     def summary(self, completed: bool, stop_reason: str | None) -> dict[str, Any]:
         """The summary JSON content."""
         n_lp = sum(self.cases.values())
+        verdict = self.verdict(completed, stop_reason)
+        violations = []
+        if self.violation is not None:
+            v = self.violation
+            violations.append(
+                {
+                    "joint": v.joint,
+                    "kind": v.quantity,
+                    "tick": v.tick,
+                    "value": v.value,
+                    "bound": v.bound,
+                    "ticks": self.violation_ticks,
+                }
+            )
         return {
             "scenario": self.scenario.name,
             "sas": self.sas,
             "bounds": self.scenario.bounds_name,
             "completed": completed,
             "stop_reason": stop_reason,
+            "verdict": verdict.as_dict(),
             "cycles": self.ticks,
             "dt": self.scenario.params.dt,
-            "violations": [v.__dict__ for v in self.checker.violations()],
+            "violations": violations,
+            "sas_halt": self.halt.as_dict() if self.halt else None,
+            "preflight": self.preflight,
             "max_abs_qd": self.max_qd.tolist(),
             "max_abs_qdd": self.max_qdd.tolist(),
+            "max_bound_ratio": {
+                name: row.tolist() for name, row in zip(RATIO_NAMES, self.max_ratio, strict=True)
+            },
             "max_deviation_deg": math.degrees(self.max_dev),
             "max_deviation_angle_deg": math.degrees(self.max_dev_angle),
             "max_position_error_m": self.max_pos_err,
             "sd_alarm_ticks": self.sd_ticks,
             "sas_status_ticks": dict(self.statuses),
+            "lp_status_ticks": dict(self.lp_statuses),
+            "lp_case_ticks": dict(self.cases),
             "sas_compute_us": percentiles_us(self.compute_ns),
             "warm_start": {
                 case: (self.cases.get(case, 0) / n_lp if n_lp else 0.0)
@@ -164,28 +233,64 @@ class RunRecorder:
         }
 
 
+_HALT_STATUSES = {
+    s.value
+    for s in (
+        SasStatus.IK_FAILED,
+        SasStatus.BRANCH_LOST,
+        SasStatus.IK_DISCONTINUOUS,
+        SasStatus.BOUND_STOP,
+        SasStatus.RANGE_STOP,
+    )
+}
+
+
 @dataclass
 class RunResult:
     """Outcome of :func:`simulate`.
 
     Attributes:
-        completed: Whether every tick ran (False if the IK failed).
-        violations: First violation per (joint, kind).
+        completed: Whether every tick ran.
+        verdict: What the run proved.
         summary: The summary JSON content.
         cycle_ns: SAS compute time of each cycle [ns].
         lp_ns: LP solve time of each cycle [ns].
     """
 
     completed: bool
-    violations: list[Violation]
+    verdict: Verdict
     summary: dict[str, Any]
     cycle_ns: list[int] = field(default_factory=list)
     lp_ns: list[int] = field(default_factory=list)
 
 
+def references_of(scenario: Scenario) -> list[CartesianReference]:
+    """Every nominal reference of the scenario's line planner, tick 0 first."""
+    planner = CartesianPlanner(scenario.planner)
+    return [planner.reference(tick) for tick in range(planner.n_ticks)]
+
+
+def run_preflight(
+    model: RobotModel, scenario: Scenario, references: Sequence[CartesianReference]
+) -> Preflight:
+    """:func:`sas_stack.preflight.preflight` with the scenario's seed and branch selection.
+
+    Raises:
+        StartPoseError: The start pose has no IK solution (exit code 2).
+    """
+    return preflight(
+        model, references, scenario.initial_q, scenario.branch, where=str(scenario.source)
+    )
+
+
 def initial_state(model: RobotModel, scenario: Scenario, ref0: CartesianReference) -> np.ndarray:
-    """The start pose [rad]: IK of the first reference on the branch seeded by the scenario."""
-    return model.inverse(ref0.position_tool_in_base, ref0.oRtool, scenario.initial_q).q
+    """The configured start configuration [rad]: the first reference's IK nearest the seed.
+
+    Raises:
+        StartPoseError: The start pose has no IK solution.
+    """
+    configs = start_configurations(model, ref0, scenario.initial_q, str(scenario.source))
+    return configs[0]
 
 
 def simulate(
@@ -194,8 +299,10 @@ def simulate(
     sas_enabled: bool = True,
     trace_path: Path | None = None,
     observers: Sequence[Callable[[CartesianReference, SasOutput], None]] = (),
+    stop_on_violation: bool = True,
+    references: Sequence[CartesianReference] | None = None,
 ) -> RunResult:
-    """Run ``scenario`` tick by tick.
+    """Run ``scenario`` tick by tick, after its pre-flight.
 
     Args:
         scenario: What to run.
@@ -203,29 +310,42 @@ def simulate(
         sas_enabled: SAS on, or plain IK of the nominal trajectory.
         trace_path: Write the trace CSV there, if given.
         observers: Called with (reference, output) after every cycle.
+        stop_on_violation: End the run at the first command the controller would reject, as
+            the controller does (default); False keeps computing, for comparisons.
+        references: The nominal trajectory (default: the scenario's line planner).
+
+    Raises:
+        StartPoseError: The start pose has no IK solution.
     """
-    planner = CartesianPlanner(scenario.planner)
+    references = references_of(scenario) if references is None else references
+    check = run_preflight(model, scenario, references)
+    q_start = (check.chosen or check.configured).q_start
     cycle = SasCycle(model, scenario.params, enabled=sas_enabled)
-    state = SasState.initial(initial_state(model, scenario, planner.reference(0)))
-    recorder = RunRecorder(scenario, model, "on" if sas_enabled else "off", trace_path)
+    state = SasState.initial(q_start)
+    recorder = RunRecorder(
+        scenario, model, "on" if sas_enabled else "off", q_start, trace_path, stop_on_violation
+    )
+    recorder.preflight = check.as_dict()
     lp_ns: list[int] = []
-    completed, stop_reason = True, None
+    completed, stop_reason = check.ok, None
     try:
-        for tick in range(planner.n_ticks):
-            ref = planner.reference(tick)
+        if not check.ok:
+            recorder.external = check.reason
+            stop_reason = check.reason.message
+        for ref in references if check.ok else ():
             start = time.perf_counter_ns()
             out, state = cycle.step(state, ref)
             elapsed = time.perf_counter_ns() - start
-            recorder.record(ref, out.command, telemetry_of(out, elapsed))
+            reason = recorder.record(ref, out.command, telemetry_of(out, elapsed), out.halt)
             for observer in observers:
                 observer(ref, out)
             if out.lp_case is not None:
                 lp_ns.append(out.lp_ns)
-            if out.status is SasStatus.IK_FAILED:
-                completed = False
-                stop_reason = f"no inverse-kinematics solution at tick {tick}"
+            if reason is not None and stop_on_violation:
+                completed, stop_reason = False, f"controller stop: {reason.message}"
                 break
     finally:
         recorder.close()
     summary = recorder.summary(completed, stop_reason)
-    return RunResult(completed, recorder.checker.violations(), summary, recorder.compute_ns, lp_ns)
+    verdict = recorder.verdict(completed, stop_reason)
+    return RunResult(completed, verdict, summary, recorder.compute_ns, lp_ns)

@@ -9,6 +9,7 @@ from typing import TextIO
 import numpy as np
 import pinocchio as pin
 
+from sas_service.bounds import EbeStatus
 from sas_service.sas import SasOutput
 from sas_stack.messages import CartesianReference, JointCommand
 from sas_stack.wire import Telemetry
@@ -95,12 +96,16 @@ def read_trace(path: Path) -> dict[str, np.ndarray]:
 def telemetry_of(out: SasOutput, compute_ns: int) -> Telemetry:
     """The telemetry sample of one SAS cycle."""
     b = out.bounds
+    if out.ebe_status is EbeStatus.RELAXED:
+        lp_status = "relaxed"  # the LP was solved, but only after relaxing it
+    else:
+        lp_status = out.lp_status.value if out.lp_status else "off"
     return Telemetry(
         tick=out.command.tick,
         t=out.command.t,
         sd_alarm=out.sd_alarm,
         sas_status=out.status.value,
-        lp_status=out.lp_status.value if out.lp_status else "off",
+        lp_status=lp_status,
         lp_case=out.lp_case.value if out.lp_case else "off",
         lp_iterations=out.lp_iterations,
         compute_ns=compute_ns,

@@ -285,8 +285,27 @@ class Telemetry:
     lp_objective: float
 
 
-SAS_STATUS_CODES = ("ok", "lp_relaxed", "lp_failed", "ik_failed")
-LP_STATUS_CODES = ("off", "optimal", "infeasible", "unbounded", "iteration_limit", "singular_basis")
+SAS_STATUS_CODES = (
+    "ok",
+    "lp_relaxed",
+    "lp_failed",
+    "ik_failed",
+    "branch_lost",
+    "ik_discontinuous",
+    "bound_stop",
+    "stopping",
+    "stopped",
+    "range_stop",
+)
+LP_STATUS_CODES = (
+    "off",
+    "optimal",
+    "infeasible",
+    "unbounded",
+    "iteration_limit",
+    "singular_basis",
+    "relaxed",  # optimal, after the EBE raised negative right-hand sides to 0
+)
 LP_CASE_CODES = ("off", "optimal", "primal_feasible", "dual_feasible", "two_phase")
 
 

@@ -80,15 +80,46 @@ def test_trace_has_the_documented_columns(sas_on):
     assert len(summary["max_abs_qd"]) == 6 == len(summary["max_abs_qdd"])
 
 
-def test_paper_test1_without_sas_breaks_joints_4_and_6(tmp_path):
+def test_paper_test1_without_sas_stops_at_the_first_violation(tmp_path):
     summary_path = tmp_path / "s.json"
     run = sas_stack("simulate", "paper-test1", "--sas", "off", "--summary", str(summary_path))
     assert run.returncode == 3
     summary = json.loads(summary_path.read_text())
-    broken = {(v["joint"], v["kind"]) for v in summary["violations"]}
-    assert broken == {(4, "velocity"), (6, "velocity"), (4, "acceleration"), (6, "acceleration")}
+    verdict = summary["verdict"]  # the controller's check, as sas-robot-sim applies it
+    assert not verdict["held"] and verdict["kind"] == "violation"
+    assert (verdict["joint"], verdict["quantity"], verdict["bound"]) == (4, "acceleration", -100.0)
+    assert summary["cycles"] == verdict["tick"]  # the rejected command is not executed
+    assert f"joint 4 acceleration {verdict['value']:+.4f}" in run.stderr
+    assert f"at tick {verdict['tick']}" in run.stderr
+
+
+def test_no_stop_keeps_computing_for_comparisons(tmp_path):
+    summary_path = tmp_path / "s.json"
+    run = sas_stack(
+        "simulate", "paper-test1", "--sas", "off", "--no-stop", "--summary", str(summary_path)
+    )
+    assert run.returncode == 3
+    summary = json.loads(summary_path.read_text())
+    assert summary["cycles"] == 1314 and summary["verdict"]["tick"] < 1314
     assert summary["max_abs_qd"][3] > 10.0 and summary["max_abs_qdd"][5] > 100.0
-    assert "VIOLATION joint 4" in run.stderr and "at tick" in run.stderr
+    ratio = summary["max_bound_ratio"]
+    assert max(ratio["qd_difference"]) > 1.0 and max(ratio["qdd_difference"]) > 1.0
+
+
+def test_summary_counts_ticks_per_status_and_case(tmp_path):
+    summary_path = tmp_path / "s.json"
+    run = sas_stack("simulate", "paper-test1", "--bounds", "B1", "--summary", str(summary_path))
+    assert run.returncode == 3
+    s = json.loads(summary_path.read_text())
+    statuses = s["sas_status_ticks"]
+    assert sum(statuses.values()) == s["cycles"] == 1314
+    assert statuses["lp_relaxed"] > 0 and statuses["bound_stop"] == 1 and statuses["stopped"] > 0
+    assert s["lp_status_ticks"]["relaxed"] == statuses["lp_relaxed"]
+    assert (
+        sum(s["lp_case_ticks"].values()) == s["lp_status_ticks"]["optimal"] + statuses["lp_relaxed"]
+    )
+    assert s["verdict"]["kind"] == "bound_stop" and s["verdict"]["joint"] in (4, 6)
+    assert "ticks per SAS status:" in run.stdout and "lp_relaxed" in run.stdout
 
 
 @pytest.mark.parametrize(

@@ -5,11 +5,14 @@ import dataclasses
 import numpy as np
 import pytest
 
+from planner.path import Polyline
 from planner.planner import CartesianPlanner
 from sas_service.bounds import JointBounds, build_lp
 from sas_service.highs_reference import solve_with_highs
 from sas_service.lp import LpStatus
+from sas_service.rotations import rpy_to_matrix
 from sas_service.sas import SasCycle, SasParams, SasState, SasStatus
+from sas_stack.checks import CommandChecker
 from sas_stack.config import load_scenario
 from sas_stack.messages import CartesianReference
 from sas_stack.simulate import initial_state
@@ -66,22 +69,43 @@ def test_paper_test1_core_results(model, paper_run):
         assert np.linalg.norm(position - ref.position_tool_in_base) < 1e-6
 
 
-def test_infeasible_nominal_raises_the_alarm_and_keeps_running(model):
+def run_core(model, scenario, params=None, references=None, q_start=None):
+    """SasCycle over a whole trajectory, every command judged by the controller's checks."""
+    params = params or scenario.params
+    planner = CartesianPlanner(scenario.planner)
+    references = references or [planner.reference(k) for k in range(planner.n_ticks)]
+    q0 = initial_state(model, scenario, references[0]) if q_start is None else q_start
+    cycle = SasCycle(model, params)
+    state = SasState.initial(q0)
+    checker = CommandChecker(model.lower, model.upper, params.joint_bounds, params.dt)
+    checker.reset(q0)
+    outs = []
+    for ref in references:
+        out, state = cycle.step(state, ref)
+        c = out.command
+        reason = checker.check(ref.tick, c.q, c.qd, c.qdd)
+        assert reason is None, (out.status, reason.message)
+        outs.append(out)
+    return outs
+
+
+def test_infeasible_nominal_relaxes_then_stops_in_a_controlled_way(model):
     scenario = load_scenario("paper-test1")
     params = dataclasses.replace(scenario.params, joint_bounds=JointBounds.symmetric(3.0, 100.0))
-    planner = CartesianPlanner(scenario.planner)
-    cycle = SasCycle(model, params)
-    state = SasState.initial(initial_state(model, scenario, planner.reference(0)))
-    statuses = []
-    for tick in range(planner.n_ticks):
-        out, state = cycle.step(state, planner.reference(tick))
-        statuses.append(out.status)
-        assert np.all(np.isfinite(out.command.q))
-    assert SasStatus.LP_RELAXED in statuses
-    assert all(s in (SasStatus.OK, SasStatus.LP_RELAXED) for s in statuses)
+    outs = run_core(model, scenario, params)  # every command passes the controller's checks
+    statuses = [o.status for o in outs]
+    assert SasStatus.LP_RELAXED in statuses  # the relaxation raises the alarm first
+    first_stop = statuses.index(SasStatus.BOUND_STOP)
+    halt = outs[first_stop].halt
+    assert halt.kind == "bound_stop" and halt.joint in (4, 6) and abs(halt.bound) == 3.0
+    assert f"at tick {first_stop}" in halt.message
+    after = statuses[first_stop + 1 :]
+    assert set(after) <= {SasStatus.STOPPING, SasStatus.STOPPED} and after[-1] is SasStatus.STOPPED
+    assert np.all(outs[-1].command.qd == 0) and all(o.halt == halt for o in outs[first_stop:])
+    assert all(o.status.stops and o.alarm for o in outs[first_stop:])
 
 
-def test_unreachable_reference_is_a_status(model):
+def test_unreachable_reference_is_a_controlled_stop(model):
     cycle = SasCycle(model, SasParams())
     state = SasState.initial(np.radians([36.0, 0.0, -4.0, 93.0, 54.0, -95.0]))
     ref = CartesianReference(
@@ -95,8 +119,67 @@ def test_unreachable_reference_is_a_status(model):
         angular_acceleration=[0, 0, 0],
     )
     out, new_state = cycle.step(state, ref)
-    assert out.status is SasStatus.IK_FAILED and out.alarm
-    np.testing.assert_array_equal(out.command.q, state.q_command)
+    assert (
+        out.status is SasStatus.IK_FAILED
+        and out.alarm
+        and "out of the arm's reach" in (out.halt.message)
+    )
+    np.testing.assert_array_equal(out.command.q, state.q_command)  # at rest: it holds
+    np.testing.assert_array_equal(out.command.qd, np.zeros(6))
+    out, _ = cycle.step(new_state, ref)
+    assert out.status is SasStatus.STOPPED
+
+
+def test_wrist_range_on_the_branch_is_a_status_and_a_controlled_stop(model):
+    """The line below p̄ from the q5+ start (no pre-flight): q4 nears its range, no flip."""
+    scenario = load_scenario("paper-test1")
+    spec = dataclasses.replace(
+        scenario.planner,
+        path=Polyline.through([[0.65, 0.83, 1.05], [-0.2, 0.83, 1.05]]),
+    )
+    scenario = dataclasses.replace(scenario, planner=spec)
+    for enabled in (True, False):
+        params = scenario.params
+        planner = CartesianPlanner(scenario.planner)
+        refs = [planner.reference(k) for k in range(planner.n_ticks)]
+        q0 = initial_state(model, scenario, refs[0])
+        cycle = SasCycle(model, params, enabled=enabled)
+        state = SasState.initial(q0)
+        checker = CommandChecker(model.lower, model.upper, params.joint_bounds, params.dt)
+        checker.reset(q0)
+        statuses, qs = [], []
+        for ref in refs:
+            out, state = cycle.step(state, ref)
+            reason = checker.check(ref.tick, out.command.q, out.command.qd, out.command.qdd)
+            statuses.append(out.status)
+            qs.append(out.command.q)
+            if reason is not None:  # SAS off: the nominal motion breaks the bounds first
+                assert not enabled and reason.quantity in ("velocity", "acceleration")
+                break
+        qs = np.array(qs)
+        assert np.all(np.sign(qs[:, 4]) == np.sign(q0[4]))  # q5 never changes sign
+        assert np.abs(np.diff(qs, axis=0)).max() < 10.0 * 0.002 * 1.01  # never a jump
+        if enabled:
+            lost = statuses.index(SasStatus.RANGE_STOP)  # stops before q4 reaches its range
+            assert state.halt.joint == 4 and state.halt.bound == pytest.approx(model.upper[3])
+            assert "front/up/q5+" in state.halt.message
+            assert statuses[-1] is SasStatus.STOPPED and lost > 800
+            assert qs[:, 3].max() <= model.upper[3]
+
+
+def test_a_jump_of_the_solution_is_a_status_not_a_command(model):
+    """A reference that turns the tool by π about its axis between two ticks."""
+    scenario = load_scenario("paper-test1")
+    planner = CartesianPlanner(scenario.planner)
+    ref0 = planner.reference(0)
+    cycle = SasCycle(model, scenario.params)
+    state = SasState.initial(initial_state(model, scenario, ref0))
+    out, state = cycle.step(state, ref0)
+    flipped = dataclasses.replace(
+        ref0, tick=1, t=0.002, oRtool=ref0.oRtool @ rpy_to_matrix([0, 0, np.pi])
+    )
+    out, state = cycle.step(state, flipped)
+    assert out.status is SasStatus.IK_DISCONTINUOUS and out.halt.joint == 6
     np.testing.assert_array_equal(out.command.qd, np.zeros(6))
 
 
@@ -105,12 +188,13 @@ def test_sas_off_is_plain_inverse_kinematics(model):
     planner = CartesianPlanner(scenario.planner)
     cycle = SasCycle(model, scenario.params, enabled=False)
     state = SasState.initial(initial_state(model, scenario, planner.reference(0)))
-    for tick in range(0, planner.n_ticks, 50):
+    for tick in range(planner.n_ticks):
         ref = planner.reference(tick)
         out, state = cycle.step(state, ref)
-        assert np.all(out.phi == 0) and out.lp_status is None
-        _, rotation = model.forward(out.command.q)
-        np.testing.assert_allclose(rotation, ref.oRtool, atol=1e-9)
+        assert np.all(out.phi == 0) and out.lp_status is None and out.status is SasStatus.OK
+        if tick % 50 == 0:
+            _, rotation = model.forward(out.command.q)
+            np.testing.assert_allclose(rotation, ref.oRtool, atol=1e-9)
 
 
 def test_switching_off_mid_run_brings_the_deviation_back_smoothly(model):

@@ -1,0 +1,229 @@
+"""The controller's checks of a joint command, shared by every runner and by the SAS.
+
+Like a real robot controller (libfranka's checks are the model), each tick the commanded
+position, velocity and acceleration are checked against the joint ranges and the velocity and
+acceleration bounds, and so are the backward differences of the commanded positions:
+
+    (q_k - q_{k-1}) / dt               against the velocity bounds,
+    (q_k - 2 q_{k-1} + q_{k-2}) / dt²  against the acceleration bounds.
+
+The emulated controller (``robot_sim``), ``sas-stack simulate``, ``run``, ``bench``, ``scan``
+and the SAS's own last-line check all call :func:`check_command`, so they cannot disagree about
+the same commands. The first failed check, in the order of :data:`QUANTITIES` and of the
+joints, is the verdict.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+QUANTITIES = (
+    "position",
+    "velocity",
+    "acceleration",
+    "velocity (difference)",
+    "acceleration (difference)",
+)
+UNITS = {
+    "position": "rad",
+    "velocity": "rad/s",
+    "acceleration": "rad/s^2",
+    "velocity (difference)": "rad/s",
+    "acceleration (difference)": "rad/s^2",
+}
+
+
+class _Bounds(Protocol):
+    qd_lower: np.ndarray
+    qd_upper: np.ndarray
+    qdd_lower: np.ndarray
+    qdd_upper: np.ndarray
+
+
+@dataclass(frozen=True)
+class StopReason:
+    """Why a run stopped (or would have): the controller's or the SAS's verdict.
+
+    Attributes:
+        kind: "violation" (a check of :data:`QUANTITIES` failed), "communication",
+            "first_command", or a SAS stop status ("branch_lost", "ik_discontinuous",
+            "ik_failed", "bound_stop"), or "preflight".
+        tick: Tick of the stop.
+        message: One line for people.
+        joint: Joint 1..6 (0 when not a joint's fault).
+        quantity: What broke, one of :data:`QUANTITIES`, or "" when not a bound.
+        value: The offending value.
+        bound: The bound it broke.
+    """
+
+    kind: str
+    tick: int
+    message: str
+    joint: int = 0
+    quantity: str = ""
+    value: float = 0.0
+    bound: float = 0.0
+
+    def as_dict(self) -> dict:
+        """For JSON alarms, reports and summaries."""
+        return dict(self.__dict__)
+
+    @classmethod
+    def from_dict(cls, table: dict) -> StopReason:
+        """Inverse of :meth:`as_dict` (from a report); unknown keys are ignored."""
+        return cls(
+            kind=str(table.get("kind", "")),
+            tick=int(table.get("tick", -1)),
+            message=str(table.get("message", "")),
+            joint=int(table.get("joint", 0)),
+            quantity=str(table.get("quantity", "")),
+            value=float(table.get("value", 0.0)),
+            bound=float(table.get("bound", 0.0)),
+        )
+
+
+def position_stop(
+    kind: str, tick: int, joint: int, value: float, bound: float, message: str
+) -> StopReason:
+    """A :class:`StopReason` about joint ``joint`` (1..6)'s position [rad] and a limit [rad]."""
+    return StopReason(kind, tick, message, joint, "position", float(value), float(bound))
+
+
+@dataclass(frozen=True)
+class CommandLimits:
+    """What a command is checked against: ranges [rad], bounds, tick dt [s]."""
+
+    q_lower: np.ndarray
+    q_upper: np.ndarray
+    qd_lower: np.ndarray
+    qd_upper: np.ndarray
+    qdd_lower: np.ndarray
+    qdd_upper: np.ndarray
+    dt: float
+
+    @classmethod
+    def of(cls, lower: np.ndarray, upper: np.ndarray, bounds: _Bounds, dt: float) -> CommandLimits:
+        """From joint ranges and a bound set (a ``JointBounds``)."""
+        return cls(
+            np.asarray(lower, dtype=float),
+            np.asarray(upper, dtype=float),
+            bounds.qd_lower,
+            bounds.qd_upper,
+            bounds.qdd_lower,
+            bounds.qdd_upper,
+            float(dt),
+        )
+
+
+def differences(
+    q: np.ndarray, q_prev: np.ndarray, q_prev2: np.ndarray, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Backward-difference velocity [rad/s] and acceleration [rad/s²] of commanded positions."""
+    return (q - q_prev) / dt, (q - 2.0 * q_prev + q_prev2) / (dt * dt)
+
+
+def check_command(
+    limits: CommandLimits,
+    tick: int,
+    q: np.ndarray,
+    qd: np.ndarray,
+    qdd: np.ndarray,
+    q_prev: np.ndarray,
+    q_prev2: np.ndarray,
+) -> StopReason | None:
+    """The first check the command of ``tick`` fails, or None; pure.
+
+    ``q_prev`` and ``q_prev2`` are the positions executed at the two ticks before.
+    """
+    velocity_fd, acceleration_fd = differences(q, q_prev, q_prev2, limits.dt)
+    checks = (
+        (q, limits.q_lower, limits.q_upper),
+        (qd, limits.qd_lower, limits.qd_upper),
+        (qdd, limits.qdd_lower, limits.qdd_upper),
+        (velocity_fd, limits.qd_lower, limits.qd_upper),
+        (acceleration_fd, limits.qdd_lower, limits.qdd_upper),
+    )
+    for quantity, (values, lower, upper) in zip(QUANTITIES, checks, strict=True):
+        bad = np.flatnonzero(~((values >= lower) & (values <= upper)))  # NaN fails too
+        if bad.size:
+            j = int(bad[0])
+            bound = float(lower[j] if not values[j] > lower[j] else upper[j])
+            value = float(values[j])
+            return StopReason(
+                kind="violation",
+                tick=tick,
+                joint=j + 1,
+                quantity=quantity,
+                value=value,
+                bound=bound,
+                message=(
+                    f"joint {j + 1} {quantity} {value:+.4f} {UNITS[quantity]} broke bound"
+                    f" {bound:+.4f} at tick {tick}"
+                ),
+            )
+    return None
+
+
+def bound_ratios(
+    limits: CommandLimits,
+    qd: np.ndarray,
+    qdd: np.ndarray,
+    velocity_fd: np.ndarray,
+    acceleration_fd: np.ndarray,
+) -> np.ndarray:
+    """|value| / bound on the value's side, (4, 6): q̇, q̈, and their backward differences."""
+    out = np.empty((4, 6))
+    for row, (values, lower, upper) in enumerate(
+        (
+            (qd, limits.qd_lower, limits.qd_upper),
+            (qdd, limits.qdd_lower, limits.qdd_upper),
+            (velocity_fd, limits.qd_lower, limits.qd_upper),
+            (acceleration_fd, limits.qdd_lower, limits.qdd_upper),
+        )
+    ):
+        out[row] = np.where(values >= 0.0, values / upper, values / lower)
+    return out
+
+
+class CommandChecker:
+    """:func:`check_command` with the history of executed positions.
+
+    Args:
+        lower: Joint position lower limits [rad], (6,).
+        upper: Joint position upper limits [rad], (6,).
+        bounds: Velocity and acceleration bounds (a ``JointBounds``).
+        dt: Tick [s].
+    """
+
+    def __init__(self, lower: np.ndarray, upper: np.ndarray, bounds: _Bounds, dt: float) -> None:
+        self.limits = CommandLimits.of(lower, upper, bounds, dt)
+        self.bounds, self.dt = bounds, dt
+        self._history: list[np.ndarray] = []
+
+    def reset(self, q: np.ndarray) -> None:
+        """Start over from rest at ``q``."""
+        self._history = [np.array(q, dtype=float), np.array(q, dtype=float)]
+
+    @property
+    def previous(self) -> tuple[np.ndarray, np.ndarray]:
+        """The positions executed at the last two ticks: (q_{k-1}, q_{k-2})."""
+        return self._history[-1], self._history[-2]
+
+    def peek(self, tick: int, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> StopReason | None:
+        """What :meth:`check` would say, without recording anything."""
+        previous, before = self.previous
+        return check_command(self.limits, tick, q, qd, qdd, previous, before)
+
+    def check(self, tick: int, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> StopReason | None:
+        """The first check the command fails, or None (then it is recorded as executed)."""
+        reason = self.peek(tick, q, qd, qdd)
+        if reason is None:
+            self.record(q)
+        return reason
+
+    def record(self, q: np.ndarray) -> None:
+        """Record a position the controller executed without a command (extrapolation)."""
+        self._history = [self._history[-1], np.array(q, dtype=float)]
