@@ -88,6 +88,31 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--view", action="store_true", help="monitor: spawn the Rerun viewer")
     run.add_argument("--serve-web", action="store_true", help="monitor: serve the web viewer")
 
+    scan = sub.add_parser(
+        "scan", help="run a family of lines near the wrist singularity, verify every run"
+    )
+    scan.add_argument("family", choices=["fig7", "random"], help="Fig. 7 heights or random lines")
+    scan.add_argument("--out", type=Path, required=True, metavar="FILE.csv", help="one row a run")
+    scan.add_argument("--scenario", default="paper-test1", help="base scenario (orientation, SAS)")
+    scan.add_argument("--speeds", default="0.4,0.1", help="fig7: speeds [m/s] (default 0.4,0.1)")
+    scan.add_argument("--z-min", type=float, default=1.05, help="fig7: lowest height [m]")
+    scan.add_argument("--z-max", type=float, default=1.12, help="fig7: highest height [m]")
+    scan.add_argument("--z-step", type=float, default=0.001, help="fig7: height step [m]")
+    scan.add_argument("--count", type=int, default=200, help="random: number of lines")
+    scan.add_argument("--seed", type=int, default=1, help="random: seed")
+    scan.add_argument(
+        "--distance-mm", default="2,60", help="random: distance range from p̄ [mm] (default 2,60)"
+    )
+    scan.add_argument(
+        "--speed-range", default="0.1,0.4", help="random: speed range [m/s] (default 0.1,0.4)"
+    )
+    scan.add_argument("--length", type=float, default=0.5, help="random: line length [m]")
+    scan.add_argument("--bounds", default="paper", help="bound sets, comma-separated")
+    scan.add_argument("--sas", choices=["on", "off", "both"], default="on")
+    scan.add_argument("--branch", help="start configuration: seed, auto or a branch name")
+    scan.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    scan.add_argument("--no-progress", action="store_true", help="no progress bar")
+
     replay = sub.add_parser("replay", help="rebuild the Rerun recording of a run offline")
     replay.add_argument("path", type=Path, help="run folder (runs/<time>/) or trace CSV")
     replay.add_argument("--out", type=Path, help="recording to write (default: replay.rrd beside)")
@@ -232,6 +257,70 @@ def _run_stack(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
 
 
+def _floats(text: str, option: str, count: int | None = None) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise UsageError(f"{option}: expected comma-separated numbers, got {text!r}") from None
+    if not values or (count is not None and len(values) != count):
+        raise UsageError(f"{option}: expected {count or 'some'} numbers, got {text!r}")
+    return values
+
+
+def _run_scan(args: argparse.Namespace) -> int:
+    from sas_stack import scan
+    from sas_stack.config import bound_set_names, load_scenario
+
+    _writable(args.out, "--out")
+    bounds = [b.strip() for b in args.bounds.split(",") if b.strip()]
+    unknown = sorted(set(bounds) - set(bound_set_names()))
+    if not bounds or unknown:
+        raise UsageError(
+            f"--bounds: unknown set {unknown or args.bounds!r} (allowed: {bound_set_names()})"
+        )
+    if not 1 <= args.jobs <= 64:
+        raise UsageError(f"--jobs: must be in [1, 64], got {args.jobs}")
+    if args.branch is not None and args.branch not in ("seed", "auto"):
+        from sas_service.kinematics import Branch
+
+        try:
+            Branch.parse(args.branch)
+        except ValueError as exc:
+            raise UsageError(f"--branch: {exc}") from None
+    load_scenario(args.scenario)  # a bad base scenario is an error here, not in the workers
+    sas = ["on", "off"] if args.sas == "both" else [args.sas]
+    if args.family == "fig7":
+        speeds = _floats(args.speeds, "--speeds")
+        if not (args.z_step > 0 and args.z_min <= args.z_max):
+            raise UsageError("--z-min/--z-max/--z-step: need z-min <= z-max and z-step > 0")
+        n = int(round((args.z_max - args.z_min) / args.z_step)) + 1
+        heights = [round(args.z_min + i * args.z_step, 9) for i in range(n)]
+        cases = scan.fig7_cases(heights, speeds, bounds, sas)
+    else:
+        d_min, d_max = _floats(args.distance_mm, "--distance-mm", 2)
+        v_min, v_max = _floats(args.speed_range, "--speed-range", 2)
+        if not (0 <= d_min <= d_max and 0 < v_min <= v_max and args.count >= 1):
+            raise UsageError(
+                "--distance-mm/--speed-range/--count: need 0 <= min <= max, count >= 1"
+            )
+        cases = scan.random_cases(
+            args.count,
+            args.seed,
+            (d_min / 1e3, d_max / 1e3),
+            (v_min, v_max),
+            bounds,
+            sas,
+            args.length,
+        )
+    rows = scan.run_scan(
+        cases, args.out, args.scenario, args.branch, args.jobs, progress=not args.no_progress
+    )
+    for line in scan.report(rows):
+        print(line)
+    print(f"{len(rows)} runs: {args.out}")
+    return EXIT_VIOLATION if any(r["silent"] for r in rows) else EXIT_OK
+
+
 def _run_replay(args: argparse.Namespace) -> int:
     from monitor.replay import ReplayError, replay
 
@@ -299,6 +388,7 @@ def main(argv: list[str] | None = None) -> int:
         handler = {
             "simulate": _run_simulate,
             "check": _run_check,
+            "scan": _run_scan,
             "run": _run_stack,
             "replay": _run_replay,
             "plot": _run_plot,

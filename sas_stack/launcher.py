@@ -531,20 +531,27 @@ def _summarize(
     # the robot executed the commands up to its last accepted one, not those after a stop
     last = report.get("last_command_tick") if report else None
     last = max(cap.commands, default=-1) if last is None else int(last)
+    expected = 0
     try:
         for tick in sorted(cap.commands):
             if tick > last:
                 break
-            if tick not in cap.references or tick not in cap.telemetry:
-                continue
-            ref = wire.decode_reference(cap.references[tick])
             cmd = wire.decode_command(cap.commands[tick])
-            tel = wire.decode_telemetry(cap.telemetry[tick])
-            if any(isinstance(m, wire.Rejection) for m in (ref, cmd, tel)):
+            if isinstance(cmd, wire.Rejection):
                 rejected += 1
                 continue
+            if tick != expected:  # lost on the way to the launcher (not to the robot)
+                recorder.gap(cmd.command, tick - expected)
+            expected = tick + 1
+            # telemetry is best effort (dropped under congestion): the command is judged anyway
+            ref = wire.decode_reference(cap.references[tick]) if tick in cap.references else None
+            tel = wire.decode_telemetry(cap.telemetry[tick]) if tick in cap.telemetry else None
+            if isinstance(ref, wire.Rejection) or isinstance(tel, wire.Rejection):
+                rejected += 1
+                ref = tel = None
             at_halt = halt if halt is not None and halt.tick == tick else None
-            if recorder.record(ref.reference, cmd.command, tel, at_halt) is not None:
+            reference = ref.reference if ref is not None else None
+            if recorder.record(reference, cmd.command, tel, at_halt) is not None:
                 break
     finally:
         recorder.close()

@@ -111,18 +111,20 @@ class RunRecorder:
 
     def record(
         self,
-        ref: CartesianReference,
+        ref: CartesianReference | None,
         cmd: JointCommand,
-        tel: Telemetry,
+        tel: Telemetry | None,
         halt: StopReason | None = None,
     ) -> StopReason | None:
         """Judge and record one tick; the controller's reason if the command fails its checks.
 
         ``halt`` is the SAS's reason for a controlled stop (the tick it starts, or later).
+        Every executed command is judged; a tick whose reference or telemetry was lost on the
+        way (the stack's launcher) is counted as ``missing`` and has no trace row.
         """
         q_prev, q_before = self.checker.previous
         velocity_fd, acceleration_fd = differences(cmd.q, q_prev, q_before, self.checker.dt)
-        reason = self.checker.peek(ref.tick, cmd.q, cmd.qd, cmd.qdd)
+        reason = self.checker.peek(cmd.tick, cmd.q, cmd.qd, cmd.qdd)
         if reason is not None:
             self.violation_ticks += 1
             if self.violation is None:
@@ -131,6 +133,11 @@ class RunRecorder:
                 return reason
         self.checker.record(cmd.q)
         self.ticks += 1
+        if ref is None or tel is None:
+            self.statuses["missing"] += 1
+            np.maximum(self.max_qd, np.abs(cmd.qd), out=self.max_qd)
+            np.maximum(self.max_qdd, np.abs(cmd.qdd), out=self.max_qdd)
+            return None
         if self.writer:
             self.writer.write(ref, cmd, tel)
         self.statuses[tel.sas_status] += 1
@@ -165,6 +172,18 @@ class RunRecorder:
         if tel.lp_case != "off":
             self.cases[tel.lp_case] += 1
         return None
+
+    def gap(self, cmd: JointCommand, missing: int) -> None:
+        """``missing`` commands before ``cmd`` never reached the recorder (stack only).
+
+        Their backward differences cannot be formed: the history restarts from ``cmd``, as if
+        it had been reached at its own velocity, and the gap is counted as ``missing`` ticks.
+        The controller, which received them, judged them itself.
+        """
+        self.statuses["missing"] += missing
+        step = cmd.qd * self.checker.dt
+        self.checker.reset(cmd.q - 2.0 * step)
+        self.checker.record(cmd.q - step)
 
     def verdict(self, completed: bool, stop_reason: str | None = None) -> Verdict:
         """The run's verdict: the earliest reason it did not hold, if any."""
