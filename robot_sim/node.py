@@ -39,6 +39,7 @@ from sas_stack.wire import RobotState, RobotStatus
 log = logging.getLogger("robot_sim")
 NAME = "robot_sim"
 STOP_TICKS = 100  # ticks simulated after a stop, while the arm brakes
+MAX_MISSED_REPORTED = 100_000  # missed ticks listed in the report (the count is exact)
 
 
 class RobotSimNode:
@@ -64,6 +65,7 @@ class RobotSimNode:
         self.last_command = (np.zeros(6), np.zeros(6), np.zeros(6))
         self.stop_reason: StopReason | None = None
         self.deadlines = DeadlineCounter()
+        self.missed_ticks: list[int] = []  # ticks run on an extrapolated command
         self.latencies_ns: list[int] = []
         self.rejected = 0
         self.received = 0
@@ -130,6 +132,7 @@ class RobotSimNode:
         self.tick = 0
         self.stop_reason = None
         self.deadlines = DeadlineCounter()
+        self.missed_ticks = []
         self.latencies_ns.clear()
         self._ready_repeats = 0
         self.last_command_tick = -1
@@ -246,6 +249,8 @@ class RobotSimNode:
                     )
                 )
                 return
+            if len(self.missed_ticks) < MAX_MISSED_REPORTED:
+                self.missed_ticks.append(self.tick)
             q, qd, qdd = self.last_command  # second-order hold of the last command
             dt = self.dt
             self.last_command = (q + qd * dt + 0.5 * qdd * dt * dt, qd + qdd * dt, qdd)
@@ -282,6 +287,7 @@ class RobotSimNode:
             "tick": self.tick,
             "stop_reason": self.stop_reason.as_dict() if self.stop_reason else None,
             "deadline_misses": self.deadlines.total,
+            "missed_ticks": list(self.missed_ticks),
             "last_command_tick": self.last_command_tick,
             "dt": self.dt,
             "commands_received": self.received,

@@ -345,6 +345,7 @@ class RobotModel:
         wrists = _wrist_solutions(_wrist_matrix(q1, q2 - q3, r6), near[3])
         q4, q5, q6 = wrists[0] if branch.wrist > 0 or len(wrists) == 1 else wrists[1]
         q = [_unwrap(a, n) for a, n in zip((q1, q2, q3, q4, q5, q6), near, strict=True)]
+        q[4] = q5  # in (-π, π): its sign is the wrist branch, never unwrapped
         if check_ranges:
             lo, hi = self._lower, self._upper
             for j in range(6):

@@ -531,11 +531,15 @@ def _summarize(
     # the robot executed the commands up to its last accepted one, not those after a stop
     last = report.get("last_command_tick") if report else None
     last = max(cap.commands, default=-1) if last is None else int(last)
+    # in realtime, a tick whose command came late ran on an extrapolated one: not executed
+    missed = set(report.get("missed_ticks") or []) if report else set()
     expected = 0
     try:
         for tick in sorted(cap.commands):
             if tick > last:
                 break
+            if tick in missed:
+                continue
             cmd = wire.decode_command(cap.commands[tick])
             if isinstance(cmd, wire.Rejection):
                 rejected += 1

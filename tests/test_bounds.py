@@ -12,6 +12,8 @@ from sas_service.bounds import (
     bound_terms,
     evaluate_bounds,
     joint_velocity_terms,
+    range_velocity_limits,
+    stopping_velocity,
 )
 from sas_service.errors import ParameterError
 from sas_service.rotations import rpy_rate_matrix, rpy_to_matrix
@@ -95,3 +97,34 @@ def test_joint_bounds_validation():
         JointBounds(np.ones(6), np.ones(6), -np.ones(6), np.ones(6))
     with pytest.raises(ParameterError, match="6 finite"):
         JointBounds(-np.ones(5), np.ones(6), -np.ones(6), np.ones(6))
+
+
+def test_stopping_velocity_stops_inside_the_distance_in_discrete_time(rng):
+    dt = 0.002
+    for _ in range(3000):
+        distance = rng.uniform(-0.01, 1.0)
+        decel = rng.uniform(1.0, 200.0)
+        v = float(stopping_velocity(np.array([distance]), np.array([decel]), dt)[0])
+        # the controller's view: q moves by v dt, then by (v - a dt) dt, ... down to rest
+        position, velocity = 0.0, v
+        while velocity > 0.0:
+            position += velocity * dt
+            velocity = max(velocity - decel * dt, 0.0)
+        if distance > decel * dt * dt / 8:
+            assert 0.0 < v and position <= distance + 1e-12
+            # and it is not needlessly small: a little faster would not stop in time at all
+            assert position >= distance - decel * dt * dt - v * dt
+        else:
+            assert v <= 0.0  # no room left: head back
+
+
+def test_range_limits_tighten_only_near_the_ranges(model):
+    bounds = JointBounds.symmetric(10.0, 100.0)
+    middle = 0.5 * (model.lower + model.upper)
+    lo, hi = range_velocity_limits(middle, model.lower, model.upper, bounds, 0.002)
+    np.testing.assert_array_equal(lo, bounds.qd_lower)
+    np.testing.assert_array_equal(hi, bounds.qd_upper)
+    near = model.upper - 0.01  # 10 mrad below every upper limit
+    lo, hi = range_velocity_limits(near, model.lower, model.upper, bounds, 0.002)
+    assert np.all(hi < 1.5) and np.all(hi > 0.0)  # sqrt(2 * 100 * 0.01) = 1.41 rad/s
+    np.testing.assert_array_equal(lo, bounds.qd_lower)  # moving away is not restricted

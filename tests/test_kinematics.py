@@ -7,7 +7,7 @@ import pinocchio as pin
 import pytest
 
 from sas_service.errors import ModelError
-from sas_service.kinematics import IkStatus, RobotModel
+from sas_service.kinematics import Branch, IkStatus, RobotModel
 from sas_service.rotations import rpy_to_matrix
 
 
@@ -107,3 +107,57 @@ def test_wrong_joint_names_are_rejected(tmp_path):
     path.write_text(text.replace('"joint_6"', '"wrist_roll"'))
     with pytest.raises(ModelError, match="joint_1"):
         RobotModel(path)
+
+
+def test_ik_on_branch_round_trip_and_never_changes_branch(model, rng):
+    for q in random_q(model, rng, 1500):
+        if abs(q[4]) < 1e-3:
+            continue
+        position, rotation = model.forward(q)
+        branch = model.branch_of(q)
+        result = model.inverse_on_branch(position, rotation, q + rng.normal(0, 0.01, 6), branch)
+        assert result.ok
+        np.testing.assert_allclose(result.q, q, atol=1e-7)
+        for other in Branch.every():  # any branch asked: that branch or a status, never another
+            r = model.inverse_on_branch(position, rotation, q, other, check_ranges=False)
+            if r.status is not IkStatus.UNREACHABLE:
+                assert model.branch_of(r.q) == other
+                p, rot = model.forward(r.q)
+                np.testing.assert_allclose(p, position, atol=1e-9)
+                np.testing.assert_allclose(rot, rotation, atol=1e-9)
+
+
+def test_ik_on_branch_reports_the_joint_out_of_range_instead_of_switching(model):
+    q = np.radians([36.0, 0.0, -4.0, 205.0, 54.0, -95.0])  # q4 near its +210 deg limit
+    branch = model.branch_of(q)
+    position, rotation = model.forward(q)
+    # the pose with q4 pushed 10 deg further: on this branch q4 is beyond its range
+    q_far = q.copy()
+    q_far[3] = np.radians(215.0)
+    p_far, r_far = model.forward(q_far)
+    result = model.inverse_on_branch(p_far, r_far, q, branch)
+    assert result.status is IkStatus.JOINT_LIMIT and result.joint == 4
+    assert result.q[3] == pytest.approx(np.radians(215.0))  # not the turn at -145 deg
+    assert model.limit_beyond(4, result.q[3]) == model.upper[3]
+    assert model.inverse_on_branch(position, rotation, q, branch).ok
+
+
+def test_branch_names_round_trip():
+    for branch in Branch.every():
+        assert Branch.parse(branch.name) == branch
+    assert len({b.name for b in Branch.every()}) == 8
+    with pytest.raises(ValueError, match="front/up/q5\\+"):
+        Branch.parse("front-up")
+
+
+def test_configurations_are_every_start_solution(model):
+    seed = np.radians([36.0, 0.0, -4.0, 93.0, 54.0, -95.0])
+    position, rotation = model.forward(seed)
+    configs = model.configurations(position, rotation, seed)
+    np.testing.assert_allclose(configs[0], seed, atol=1e-9)  # nearest the seed first
+    assert len({model.branch_of(c) for c in configs}) >= 2
+    for c in configs:
+        assert np.all(c >= model.lower) and np.all(c <= model.upper)
+        p, rot = model.forward(c)
+        np.testing.assert_allclose(p, position, atol=1e-9)
+        np.testing.assert_allclose(rot, rotation, atol=1e-9)

@@ -1,0 +1,67 @@
+"""The controller's checks, shared by every runner (sas_stack.checks)."""
+
+import numpy as np
+
+import robot_sim.controller
+from sas_service.bounds import JointBounds
+from sas_stack import checks
+from sas_stack.checks import CommandChecker, CommandLimits, bound_ratios, check_command
+
+DT = 0.002
+BOUNDS = JointBounds.symmetric(10.0, 100.0)
+
+
+def limits(model):
+    return CommandLimits.of(model.lower, model.upper, BOUNDS, DT)
+
+
+def test_the_emulated_controller_uses_this_very_code():
+    assert robot_sim.controller.CommandChecker is checks.CommandChecker
+    assert robot_sim.controller.StopReason is checks.StopReason
+
+
+def test_backward_differences_are_checked_not_only_the_commanded_derivatives(model):
+    q0 = np.zeros(6)
+    zero = np.zeros(6)
+    # analytic qd and qdd say "at rest", but q moved 0.03 rad in one tick: 15 rad/s
+    q = np.array([0.0, 0.0, 0.0, 0.03, 0.0, 0.0])
+    reason = check_command(limits(model), 7, q, zero, zero, q0, q0)
+    assert (reason.joint, reason.quantity, reason.tick) == (4, "velocity (difference)", 7)
+    assert reason.value == np.float64(15.0) and reason.bound == 10.0
+    # 0.015 rad after rest: 7.5 rad/s is fine, but (q - 2 q1 + q2)/dt² = 3750 rad/s² is not
+    q = np.array([0.0, 0.0, 0.0, 0.015, 0.0, 0.0])
+    reason = check_command(limits(model), 8, q, zero, zero, q0, q0)
+    assert reason.quantity == "acceleration (difference)" and reason.value > 100.0
+    assert "joint 4 acceleration (difference) +3750.0000 rad/s^2 broke bound +100.0000" in (
+        reason.message
+    )
+
+
+def test_nan_fails_and_order_is_position_first(model):
+    zero = np.zeros(6)
+    q = zero.copy()
+    q[2] = np.nan
+    assert check_command(limits(model), 0, q, zero, zero, zero, zero).quantity == "position"
+    qd = zero.copy()
+    qd[0] = np.nan
+    reason = check_command(limits(model), 0, zero, qd, zero, zero, zero)
+    assert (reason.joint, reason.quantity) == (1, "velocity")
+
+
+def test_peek_does_not_record_and_check_does(model):
+    checker = CommandChecker(model.lower, model.upper, BOUNDS, DT)
+    checker.reset(np.zeros(6))
+    q = np.full(6, 1e-4)  # 0.05 rad/s, 25 rad/s² from rest
+    assert checker.peek(1, q, np.full(6, 0.05), np.zeros(6)) is None
+    np.testing.assert_array_equal(checker.previous[0], np.zeros(6))
+    assert checker.check(1, q, np.full(6, 0.05), np.zeros(6)) is None
+    np.testing.assert_array_equal(checker.previous[0], q)
+
+
+def test_bound_ratios_on_each_side(model):
+    b = JointBounds(-np.full(6, 5.0), np.full(6, 10.0), -np.full(6, 50.0), np.full(6, 100.0))
+    lim = CommandLimits.of(model.lower, model.upper, b, DT)
+    qd = np.array([10.0, -5.0, 0.0, 2.0, -1.0, 0.0])
+    ratios = bound_ratios(lim, qd, -qd * 10, qd, qd * 10)
+    np.testing.assert_allclose(ratios[0], [1.0, 1.0, 0.0, 0.2, 0.2, 0.0])
+    np.testing.assert_allclose(ratios[1], [2.0, 0.5, 0.0, 0.4, 0.1, 0.0])

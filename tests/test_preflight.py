@@ -1,0 +1,49 @@
+"""Pre-flight: the path on the start configuration's IK branch, and the alternatives."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from planner.path import Polyline
+from sas_stack.config import load_scenario
+from sas_stack.preflight import StartPoseError, preflight
+from sas_stack.simulate import references_of
+
+
+def line(z, branch="seed"):
+    scenario = load_scenario("paper-test1")
+    spec = dataclasses.replace(
+        scenario.planner, path=Polyline.through([[0.65, 0.83, z], [-0.2, 0.83, z]])
+    )
+    return dataclasses.replace(scenario, planner=spec, branch=branch)
+
+
+def test_paper_test1_is_feasible_on_its_configured_branch(model):
+    scenario = line(1.12)
+    check = preflight(model, references_of(scenario), scenario.initial_q)
+    assert check.ok and check.chosen is check.configured and check.alternatives == []
+    assert check.chosen.branch.name == "front/up/q5+"
+
+
+@pytest.mark.parametrize("z", [1.05, 1.06, 1.07])
+def test_lines_below_the_singular_point_need_the_other_wrist(model, z):
+    scenario = line(z)
+    refs = references_of(scenario)
+    check = preflight(model, refs, scenario.initial_q)
+    assert not check.ok and check.chosen is None
+    problem = check.configured.problem
+    assert problem.joint == 4 and problem.bound == pytest.approx(model.upper[3])
+    feasible = [c.branch.name for c in check.alternatives if c.ok]
+    assert feasible == ["front/up/q5-"]
+    assert 'branch = "front/up/q5-"' in check.reason.message
+    auto = preflight(model, refs, scenario.initial_q, "auto")
+    assert auto.ok and auto.chosen.branch.name == "front/up/q5-"
+    named = preflight(model, refs, scenario.initial_q, "front/up/q5-")
+    assert named.ok and np.array_equal(named.chosen.q_start, auto.chosen.q_start)
+
+
+def test_a_branch_the_start_pose_does_not_have_is_bad_input(model):
+    scenario = line(1.12)
+    with pytest.raises(StartPoseError, match="no solution on branch front/down/q5\\+"):
+        preflight(model, references_of(scenario), scenario.initial_q, "front/down/q5+")
