@@ -33,6 +33,7 @@ the wrong way, and the other joints keep their guarantee.
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -208,7 +209,7 @@ def bound_terms(
     )
 
 
-def stopping_velocity(distance: np.ndarray, deceleration: np.ndarray, dt: float) -> np.ndarray:
+def stopping_speed(distance: float, deceleration: float, dt: float) -> float:
     """Largest velocity [rad/s] from which a joint stops within ``distance`` [rad], sampled.
 
     In discrete time, as the controller sees commands: a velocity v held over the next sample,
@@ -219,13 +220,14 @@ def stopping_velocity(distance: np.ndarray, deceleration: np.ndarray, dt: float)
         v_stop = a dt (sqrt(1/4 + 2 (d - a dt²/8) / (a dt²)) - 1/2),
 
     exact at the sampling grid's breakpoints and conservative between them. With no distance
-    left (d <= a dt²/8) it is d / dt - a dt/2 < 0 at most: the joint must head back.
+    left (d <= a dt²/8) it is min(d / dt, 0) - the joint must head back. Plain floats: it runs
+    for every joint in every 2 ms cycle.
     """
     a_dt = deceleration * dt
     reach = distance - 0.125 * a_dt * dt
-    inside = reach > 0.0
-    root = np.sqrt(0.25 + 2.0 * np.where(inside, reach, 0.0) / (a_dt * dt))
-    return np.where(inside, a_dt * (root - 0.5), np.minimum(reach / dt, 0.0))
+    if reach <= 0.0:
+        return min(reach / dt, 0.0)
+    return a_dt * (math.sqrt(0.25 + 2.0 * reach / (a_dt * dt)) - 0.5)
 
 
 def range_velocity_limits(
@@ -239,12 +241,23 @@ def range_velocity_limits(
 
     A joint at ``q`` [rad] moving toward its upper limit must brake with its lower
     acceleration bound, and toward its lower limit with its upper one; its velocity bound on
-    that side is tightened to :func:`stopping_velocity` of the distance left. Beyond the
+    that side is tightened to :func:`stopping_speed` of the distance left. Beyond the
     paper, which has no joint ranges.
     """
-    up = stopping_velocity(q_upper - q, -bounds.qdd_lower, dt)
-    down = stopping_velocity(q - q_lower, bounds.qdd_upper, dt)
-    return np.maximum(bounds.qd_lower, -down), np.minimum(bounds.qd_upper, up)
+    lower, upper = [], []
+    for qj, lo, hi, v_lo, v_hi, a_lo, a_hi in zip(
+        q.tolist(),
+        q_lower.tolist(),
+        q_upper.tolist(),
+        bounds.qd_lower.tolist(),
+        bounds.qd_upper.tolist(),
+        bounds.qdd_lower.tolist(),
+        bounds.qdd_upper.tolist(),
+        strict=True,
+    ):
+        upper.append(min(v_hi, stopping_speed(hi - qj, -a_lo, dt)))
+        lower.append(max(v_lo, -stopping_speed(qj - lo, a_hi, dt)))
+    return np.array(lower), np.array(upper)
 
 
 def build_lp(

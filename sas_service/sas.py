@@ -50,7 +50,7 @@ from sas_service.bounds import (
     evaluate_bounds,
     joint_velocity_terms,
     range_velocity_limits,
-    stopping_velocity,
+    stopping_speed,
 )
 from sas_service.detector import DetectorParams, singularity_alarm
 from sas_service.errors import ParameterError
@@ -252,6 +252,10 @@ class SasCycle:
         speed = np.maximum(-b.qd_lower, b.qd_upper)
         self._max_step = CONTINUITY_FACTOR * speed * params.dt  # [rad] per tick
         self._braking = (-BRAKING_FRACTION * b.qdd_lower, BRAKING_FRACTION * b.qdd_upper)
+        # the same as plain floats, for the per-joint checks of the cycle
+        self._brakes = (self._braking[0].tolist(), self._braking[1].tolist())
+        self._ranges = (model.lower.tolist(), model.upper.tolist())
+        self._steps = self._max_step.tolist()
 
     def step(self, state: SasState, ref: CartesianReference) -> tuple[SasOutput, SasState]:
         """Run one cycle for the reference of tick ``ref.tick``."""
@@ -388,13 +392,16 @@ class SasCycle:
         self, nominal: IkResult, p: np.ndarray, o_r_t: np.ndarray, q_near: np.ndarray, branch
     ) -> IkResult:
         """With Φ = 0 the command is the nominal solution, if it is in range and continuous."""
-        model = self.model
         if nominal.ok:
-            q = nominal.q
-            in_range = bool(np.all(q >= model.lower) and np.all(q <= model.upper))
-            if in_range and bool(np.all(np.abs(q - q_near) <= self._max_step)):
+            ok = all(
+                lo <= qj <= hi and abs(qj - nj) <= step
+                for qj, nj, lo, hi, step in zip(
+                    nominal.q.tolist(), q_near.tolist(), *self._ranges, self._steps, strict=True
+                )
+            )
+            if ok:
                 return nominal
-        return model.inverse_on_branch(p, o_r_t, q_near, branch)
+        return self.model.inverse_on_branch(p, o_r_t, q_near, branch)
 
     def _ik_fault(
         self, modified: IkResult, nominal: IkResult, q_near: np.ndarray, branch, tick: int
@@ -442,28 +449,32 @@ class SasCycle:
         """The reason to stop now if, after commanding ``q``, a joint could not stop in range.
 
         With v = (q - q_prev)/dt, braking at :data:`BRAKING_FRACTION` of the acceleration bound
-        from ``q_prev`` must end inside the range (:func:`stopping_velocity`); the previous tick
-        passed the same test, so stopping from it instead always can.
+        from ``q_prev`` must end inside the range (``sas_service.bounds.stopping_speed``); the
+        previous tick passed the same test, so stopping from it instead always can.
         """
-        model, dt = self.model, self.params.dt
-        v = (q - q_prev) / dt
-        up = stopping_velocity(model.upper - q_prev, self._braking[0], dt)
-        down = stopping_velocity(q_prev - model.lower, self._braking[1], dt)
-        bad = (v > up) | (v < -down)
-        if not bad.any():
-            return None
-        j = int(np.flatnonzero(bad)[0])
-        limit = float(model.upper[j] if v[j] > up[j] else model.lower[j])
-        return position_stop(
-            SasStatus.RANGE_STOP.value,
-            tick,
-            j + 1,
-            float(q[j]),
-            limit,
-            f"SAS controlled stop at tick {tick}: joint {j + 1} moving at"
-            f" {v[j]:+.3f} rad/s at {q[j]:+.4f} rad could no longer stop before its range limit"
-            f" {limit:+.4f} rad on branch {branch}",
-        )
+        dt = self.params.dt
+        brake_up, brake_down = self._brakes
+        for j, (qj, pj, lo, hi, a_up, a_down) in enumerate(
+            zip(q.tolist(), q_prev.tolist(), *self._ranges, brake_up, brake_down, strict=True)
+        ):
+            v = (qj - pj) / dt
+            if v > stopping_speed(hi - pj, a_up, dt):
+                limit = hi
+            elif v < -stopping_speed(pj - lo, a_down, dt):
+                limit = lo
+            else:
+                continue
+            return position_stop(
+                SasStatus.RANGE_STOP.value,
+                tick,
+                j + 1,
+                qj,
+                limit,
+                f"SAS controlled stop at tick {tick}: joint {j + 1} moving at"
+                f" {v:+.3f} rad/s at {qj:+.4f} rad could no longer stop before its range"
+                f" limit {limit:+.4f} rad on branch {branch}",
+            )
+        return None
 
     def _brake(
         self,

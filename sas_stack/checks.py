@@ -104,6 +104,21 @@ class CommandLimits:
     qdd_upper: np.ndarray
     dt: float
 
+    def __post_init__(self) -> None:
+        # the same limits as plain floats: six values are checked faster without numpy
+        pairs = (
+            (self.q_lower, self.q_upper),
+            (self.qd_lower, self.qd_upper),
+            (self.qdd_lower, self.qdd_upper),
+            (self.qd_lower, self.qd_upper),
+            (self.qdd_lower, self.qdd_upper),
+        )
+        rows = tuple(
+            tuple(zip(np.asarray(lo, float).tolist(), np.asarray(hi, float).tolist(), strict=True))
+            for lo, hi in pairs
+        )
+        object.__setattr__(self, "_rows", rows)
+
     @classmethod
     def of(cls, lower: np.ndarray, upper: np.ndarray, bounds: _Bounds, dt: float) -> CommandLimits:
         """From joint ranges and a bound set (a ``JointBounds``)."""
@@ -136,34 +151,30 @@ def check_command(
 ) -> StopReason | None:
     """The first check the command of ``tick`` fails, or None; pure.
 
-    ``q_prev`` and ``q_prev2`` are the positions executed at the two ticks before.
+    ``q_prev`` and ``q_prev2`` are the positions executed at the two ticks before. A NaN
+    fails every check.
     """
-    velocity_fd, acceleration_fd = differences(q, q_prev, q_prev2, limits.dt)
-    checks = (
-        (q, limits.q_lower, limits.q_upper),
-        (qd, limits.qd_lower, limits.qd_upper),
-        (qdd, limits.qdd_lower, limits.qdd_upper),
-        (velocity_fd, limits.qd_lower, limits.qd_upper),
-        (acceleration_fd, limits.qdd_lower, limits.qdd_upper),
-    )
-    for quantity, (values, lower, upper) in zip(QUANTITIES, checks, strict=True):
-        bad = np.flatnonzero(~((values >= lower) & (values <= upper)))  # NaN fails too
-        if bad.size:
-            j = int(bad[0])
-            bound = float(lower[j] if not values[j] > lower[j] else upper[j])
-            value = float(values[j])
-            return StopReason(
-                kind="violation",
-                tick=tick,
-                joint=j + 1,
-                quantity=quantity,
-                value=value,
-                bound=bound,
-                message=(
-                    f"joint {j + 1} {quantity} {value:+.4f} {UNITS[quantity]} broke bound"
-                    f" {bound:+.4f} at tick {tick}"
-                ),
-            )
+    dt = limits.dt
+    qs, q1, q2 = q.tolist(), q_prev.tolist(), q_prev2.tolist()
+    velocity_fd = [(a - b) / dt for a, b in zip(qs, q1, strict=True)]
+    acceleration_fd = [(a - 2.0 * b + c) / (dt * dt) for a, b, c in zip(qs, q1, q2, strict=True)]
+    values = (qs, qd.tolist(), qdd.tolist(), velocity_fd, acceleration_fd)
+    for quantity, row, bounds in zip(QUANTITIES, values, limits._rows, strict=True):
+        for j, (value, (lower, upper)) in enumerate(zip(row, bounds, strict=True)):
+            if not lower <= value <= upper:
+                bound = upper if value > upper else lower
+                return StopReason(
+                    kind="violation",
+                    tick=tick,
+                    joint=j + 1,
+                    quantity=quantity,
+                    value=value,
+                    bound=bound,
+                    message=(
+                        f"joint {j + 1} {quantity} {value:+.4f} {UNITS[quantity]} broke bound"
+                        f" {bound:+.4f} at tick {tick}"
+                    ),
+                )
     return None
 
 

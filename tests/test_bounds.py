@@ -13,7 +13,7 @@ from sas_service.bounds import (
     evaluate_bounds,
     joint_velocity_terms,
     range_velocity_limits,
-    stopping_velocity,
+    stopping_speed,
 )
 from sas_service.errors import ParameterError
 from sas_service.rotations import rpy_rate_matrix, rpy_to_matrix
@@ -104,7 +104,7 @@ def test_stopping_velocity_stops_inside_the_distance_in_discrete_time(rng):
     for _ in range(3000):
         distance = rng.uniform(-0.01, 1.0)
         decel = rng.uniform(1.0, 200.0)
-        v = float(stopping_velocity(np.array([distance]), np.array([decel]), dt)[0])
+        v = stopping_speed(distance, decel, dt)
         # the controller's view: q moves by v dt, then by (v - a dt) dt, ... down to rest
         position, velocity = 0.0, v
         while velocity > 0.0:
