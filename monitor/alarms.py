@@ -3,8 +3,8 @@
 Kinds: ``bound_violation`` (a commanded value beyond its bound), ``bound_warning`` (beyond a
 fraction of it, 90 % by default), ``controller_stop``, ``communication_loss``, ``node_lost``
 (a liveliness token disappeared), ``rejected_payload`` (a node or the monitor rejected a
-payload), ``sas_alarm`` (the SAS raised its flag) and ``monitor_behind`` (visualization
-dropped). Each excursion of a joint beyond a threshold gives one alarm, not one per tick.
+payload), ``sas_alarm`` (the SAS raised its flag), ``sas_stop`` (the SAS started a controlled
+stop; its message says why) and ``monitor_behind`` (visualization dropped). Each excursion of a joint beyond a threshold gives one alarm, not one per tick.
 """
 
 from __future__ import annotations
@@ -22,6 +22,12 @@ SEVERITY = {
     "monitor_behind": "warning",
     "sas_alarm": "warning",
 }
+
+
+# the SAS statuses that start a controlled stop (docs/wire.md)
+SAS_STOP_KINDS = frozenset(
+    ("ik_failed", "branch_lost", "ik_discontinuous", "bound_stop", "range_stop")
+)
 
 
 @dataclass(frozen=True)
@@ -154,6 +160,8 @@ class AlarmTracker:
             return [self._emit(Alarm(name, tick, f"controller stop: {message}", node, reason))]
         if kind == "rejected_payload":
             return [self._emit(Alarm("rejected_payload", tick, f"{node}: {message}", node))]
+        if kind in SAS_STOP_KINDS:  # the SAS started a controlled stop: say why, once
+            return [self._emit(Alarm("sas_stop", tick, message, node, {"kind": kind}))]
         return []  # SAS statuses arrive with the commands; other kinds are informational
 
     def on_liveliness(self, node: str, alive: bool, tick: int) -> list[Alarm]:

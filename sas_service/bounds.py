@@ -214,8 +214,8 @@ def stopping_speed(distance: float, deceleration: float, dt: float) -> float:
 
     In discrete time, as the controller sees commands: a velocity v held over the next sample,
     then v - a dt, v - 2a dt, ... down to zero (a = ``deceleration`` [rad/s²] > 0), covers
-    dt Σ_i max(v - i a dt, 0) >= v²/2a + v dt/2 - a dt²/8. Requiring that lower bound plus
-    a dt²/8 to fit in ``distance`` gives
+    dt Σ_i max(v - i a dt, 0) <= v²/2a + v dt/2 + a dt²/8. Requiring that upper bound to fit
+    in ``distance`` gives
 
         v_stop = a dt (sqrt(1/4 + 2 (d - a dt²/8) / (a dt²)) - 1/2),
 

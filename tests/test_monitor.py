@@ -50,6 +50,16 @@ def test_one_alarm_per_excursion_and_warnings_at_90_percent(model):
     assert "joint 4 velocity -10.500 broke bound -10.000 at tick 3" in tracker.table()
 
 
+def test_a_sas_controlled_stop_is_an_alarm_with_its_reason(model):
+    tracker = AlarmTracker(BOUNDS, model.lower, model.upper)
+    message = "SAS controlled stop at tick 990: joint 4 velocity -8.0049 would break its bound"
+    (alarm,) = tracker.on_node_alarm(
+        {"node": "sas_service", "kind": "bound_stop", "tick": 990, "message": message}
+    )
+    assert (alarm.kind, alarm.tick, alarm.severity) == ("sas_stop", 990, "alarm")
+    assert alarm.message == message and alarm.as_dict()["node"] == "sas_service"
+
+
 def test_node_alarms_and_liveliness(model):
     tracker = AlarmTracker(BOUNDS, model.lower, model.upper)
     stop = tracker.on_node_alarm(
