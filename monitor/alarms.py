@@ -4,7 +4,8 @@ Kinds: ``bound_violation`` (a commanded value beyond its bound), ``bound_warning
 fraction of it, 90 % by default), ``controller_stop``, ``communication_loss``, ``node_lost``
 (a liveliness token disappeared), ``rejected_payload`` (a node or the monitor rejected a
 payload), ``sas_alarm`` (the SAS raised its flag), ``sas_stop`` (the SAS started a controlled
-stop; its message says why) and ``monitor_behind`` (visualization dropped). Each excursion of a joint beyond a threshold gives one alarm, not one per tick.
+stop; its message says why) and ``monitor_behind`` (visualization dropped). Each excursion
+of a joint beyond a threshold gives one alarm, not one per tick.
 """
 
 from __future__ import annotations
