@@ -28,6 +28,7 @@ def bench(
     cycle_ns: list[int] = []
     lp_ns: list[int] = []
     warm: dict[str, float] = {}
+    verdict: dict[str, Any] = {}
     programs: list[LinearProgram] = []
 
     def keep_lp(_ref: CartesianReference, out: SasOutput) -> None:
@@ -42,12 +43,14 @@ def bench(
         cycle_ns += result.cycle_ns
         lp_ns += result.lp_ns
         warm = result.summary["warm_start"]  # identical each run: the run is deterministic
+        verdict = result.summary["verdict"]  # judged by the controller's checks, as every run
     report: dict[str, Any] = {
         "scenario": scenario.name,
         "repeat": repeat,
         "sas_cycle_us": percentiles_us(cycle_ns),
         "lp_us": percentiles_us(lp_ns),
         "warm_start": warm,
+        "verdict": verdict,
     }
     if programs:
         try:
@@ -82,4 +85,7 @@ def format_report(report: dict[str, Any]) -> str:
         )
     w = report["warm_start"]
     lines.append("  warm start: " + ", ".join(f"{name} {100 * w[name]:.2f} %" for name in w))
+    v = report.get("verdict") or {}
+    if v:
+        lines.append(f"  verdict: {'held' if v['held'] else v['kind'] + ': ' + v['message']}")
     return "\n".join(lines)

@@ -133,32 +133,18 @@ class CommandLimits:
         )
 
 
-def differences(
-    q: np.ndarray, q_prev: np.ndarray, q_prev2: np.ndarray, dt: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Backward-difference velocity [rad/s] and acceleration [rad/s²] of commanded positions."""
-    return (q - q_prev) / dt, (q - 2.0 * q_prev + q_prev2) / (dt * dt)
+def _measure(
+    dt: float, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, q1: np.ndarray, q2: np.ndarray
+) -> tuple[list[float], ...]:
+    """The five checked quantities of :data:`QUANTITIES`, as lists of six floats."""
+    qs, p1, p2 = q.tolist(), q1.tolist(), q2.tolist()
+    velocity_fd = [(a - b) / dt for a, b in zip(qs, p1, strict=True)]
+    dt2 = dt * dt
+    acceleration_fd = [(a - 2.0 * b + c) / dt2 for a, b, c in zip(qs, p1, p2, strict=True)]
+    return qs, qd.tolist(), qdd.tolist(), velocity_fd, acceleration_fd
 
 
-def check_command(
-    limits: CommandLimits,
-    tick: int,
-    q: np.ndarray,
-    qd: np.ndarray,
-    qdd: np.ndarray,
-    q_prev: np.ndarray,
-    q_prev2: np.ndarray,
-) -> StopReason | None:
-    """The first check the command of ``tick`` fails, or None; pure.
-
-    ``q_prev`` and ``q_prev2`` are the positions executed at the two ticks before. A NaN
-    fails every check.
-    """
-    dt = limits.dt
-    qs, q1, q2 = q.tolist(), q_prev.tolist(), q_prev2.tolist()
-    velocity_fd = [(a - b) / dt for a, b in zip(qs, q1, strict=True)]
-    acceleration_fd = [(a - 2.0 * b + c) / (dt * dt) for a, b, c in zip(qs, q1, q2, strict=True)]
-    values = (qs, qd.tolist(), qdd.tolist(), velocity_fd, acceleration_fd)
+def _first_failure(limits: CommandLimits, tick: int, values: tuple) -> StopReason | None:
     for quantity, row, bounds in zip(QUANTITIES, values, limits._rows, strict=True):
         for j, (value, (lower, upper)) in enumerate(zip(row, bounds, strict=True)):
             if not lower <= value <= upper:
@@ -178,25 +164,42 @@ def check_command(
     return None
 
 
-def bound_ratios(
+def check_command(
     limits: CommandLimits,
+    tick: int,
+    q: np.ndarray,
     qd: np.ndarray,
     qdd: np.ndarray,
-    velocity_fd: np.ndarray,
-    acceleration_fd: np.ndarray,
-) -> np.ndarray:
-    """|value| / bound on the value's side, (4, 6): q̇, q̈, and their backward differences."""
-    out = np.empty((4, 6))
-    for row, (values, lower, upper) in enumerate(
-        (
-            (qd, limits.qd_lower, limits.qd_upper),
-            (qdd, limits.qdd_lower, limits.qdd_upper),
-            (velocity_fd, limits.qd_lower, limits.qd_upper),
-            (acceleration_fd, limits.qdd_lower, limits.qdd_upper),
-        )
-    ):
-        out[row] = np.where(values >= 0.0, values / upper, values / lower)
-    return out
+    q_prev: np.ndarray,
+    q_prev2: np.ndarray,
+) -> StopReason | None:
+    """The first check the command of ``tick`` fails, or None; pure.
+
+    ``q_prev`` and ``q_prev2`` are the positions executed at the two ticks before. A NaN
+    fails every check.
+    """
+    return _first_failure(limits, tick, _measure(limits.dt, q, qd, qdd, q_prev, q_prev2))
+
+
+def assess(
+    limits: CommandLimits,
+    tick: int,
+    q: np.ndarray,
+    qd: np.ndarray,
+    qdd: np.ndarray,
+    q_prev: np.ndarray,
+    q_prev2: np.ndarray,
+) -> tuple[StopReason | None, list[list[float]]]:
+    """:func:`check_command`, and |value| / bound on the value's side for the four rates.
+
+    The ratios are four lists of six (q̇, q̈, and their backward differences): 1 is the bound.
+    """
+    values = _measure(limits.dt, q, qd, qdd, q_prev, q_prev2)
+    ratios = [
+        [v / hi if v >= 0.0 else v / lo for v, (lo, hi) in zip(row, bounds, strict=True)]
+        for row, bounds in zip(values[1:], limits._rows[1:], strict=True)
+    ]
+    return _first_failure(limits, tick, values), ratios
 
 
 class CommandChecker:
@@ -227,6 +230,13 @@ class CommandChecker:
         """What :meth:`check` would say, without recording anything."""
         previous, before = self.previous
         return check_command(self.limits, tick, q, qd, qdd, previous, before)
+
+    def assess(
+        self, tick: int, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray
+    ) -> tuple[StopReason | None, list[list[float]]]:
+        """:func:`assess` against the history, without recording anything."""
+        previous, before = self.previous
+        return assess(self.limits, tick, q, qd, qdd, previous, before)
 
     def check(self, tick: int, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> StopReason | None:
         """The first check the command fails, or None (then it is recorded as executed)."""

@@ -22,7 +22,7 @@ import numpy as np
 from planner.planner import CartesianPlanner
 from sas_service.kinematics import RobotModel
 from sas_service.sas import SasCycle, SasOutput, SasState, SasStatus
-from sas_stack.checks import CommandChecker, StopReason, bound_ratios, differences
+from sas_stack.checks import CommandChecker, StopReason
 from sas_stack.config import Scenario
 from sas_stack.messages import CartesianReference, JointCommand
 from sas_stack.preflight import Preflight, preflight, start_configurations
@@ -94,7 +94,7 @@ class RunRecorder:
         self.writer = TraceWriter(trace_path) if trace_path else None
         self.max_qd = np.zeros(6)
         self.max_qdd = np.zeros(6)
-        self.max_ratio = np.zeros((4, 6))
+        self.max_ratio = [[0.0] * 6 for _ in RATIO_NAMES]  # per RATIO_NAMES, per joint
         self.max_dev = self.max_dev_angle = self.max_pos_err = 0.0
         self.statuses: Counter[str] = Counter()
         self.lp_statuses: Counter[str] = Counter()
@@ -122,9 +122,7 @@ class RunRecorder:
         Every executed command is judged; a tick whose reference or telemetry was lost on the
         way (the stack's launcher) is counted as ``missing`` and has no trace row.
         """
-        q_prev, q_before = self.checker.previous
-        velocity_fd, acceleration_fd = differences(cmd.q, q_prev, q_before, self.checker.dt)
-        reason = self.checker.peek(cmd.tick, cmd.q, cmd.qd, cmd.qdd)
+        reason, ratios = self.checker.assess(cmd.tick, cmd.q, cmd.qd, cmd.qdd)
         if reason is not None:
             self.violation_ticks += 1
             if self.violation is None:
@@ -151,8 +149,8 @@ class RunRecorder:
                 ref.tick,
                 f"SAS controlled stop at tick {ref.tick}: {tel.sas_status}",
             )
-        ratios = bound_ratios(self.checker.limits, cmd.qd, cmd.qdd, velocity_fd, acceleration_fd)
-        np.maximum(self.max_ratio, ratios, out=self.max_ratio)
+        for row, values in zip(self.max_ratio, ratios, strict=True):
+            row[:] = [max(a, b) for a, b in zip(row, values, strict=True)]
         np.maximum(self.max_qd, np.abs(cmd.qd), out=self.max_qd)
         np.maximum(self.max_qdd, np.abs(cmd.qdd), out=self.max_qdd)
         self.max_dev = max(self.max_dev, float(np.abs(tel.phi).max()))
@@ -235,7 +233,7 @@ class RunRecorder:
             "max_abs_qd": self.max_qd.tolist(),
             "max_abs_qdd": self.max_qdd.tolist(),
             "max_bound_ratio": {
-                name: row.tolist() for name, row in zip(RATIO_NAMES, self.max_ratio, strict=True)
+                name: list(row) for name, row in zip(RATIO_NAMES, self.max_ratio, strict=True)
             },
             "max_deviation_deg": math.degrees(self.max_dev),
             "max_deviation_angle_deg": math.degrees(self.max_dev_angle),

@@ -5,7 +5,7 @@ import numpy as np
 import robot_sim.controller
 from sas_service.bounds import JointBounds
 from sas_stack import checks
-from sas_stack.checks import CommandChecker, CommandLimits, bound_ratios, check_command
+from sas_stack.checks import CommandChecker, CommandLimits, assess, check_command
 
 DT = 0.002
 BOUNDS = JointBounds.symmetric(10.0, 100.0)
@@ -58,10 +58,16 @@ def test_peek_does_not_record_and_check_does(model):
     np.testing.assert_array_equal(checker.previous[0], q)
 
 
-def test_bound_ratios_on_each_side(model):
+def test_ratios_to_bounds_on_each_side(model):
     b = JointBounds(-np.full(6, 5.0), np.full(6, 10.0), -np.full(6, 50.0), np.full(6, 100.0))
     lim = CommandLimits.of(model.lower, model.upper, b, DT)
     qd = np.array([10.0, -5.0, 0.0, 2.0, -1.0, 0.0])
-    ratios = bound_ratios(lim, qd, -qd * 10, qd, qd * 10)
+    q_prev = np.zeros(6)
+    q = q_prev + qd * DT  # from rest: backward velocity qd, backward acceleration qd / dt
+    reason, ratios = assess(lim, 1, q, qd, -qd * 10, q_prev, q_prev)
     np.testing.assert_allclose(ratios[0], [1.0, 1.0, 0.0, 0.2, 0.2, 0.0])
     np.testing.assert_allclose(ratios[1], [2.0, 0.5, 0.0, 0.4, 0.1, 0.0])
+    np.testing.assert_allclose(ratios[2], ratios[0])
+    np.testing.assert_allclose(ratios[3], np.abs(qd) / DT / np.where(qd >= 0, 100.0, 50.0))
+    assert reason == check_command(lim, 1, q, qd, -qd * 10, q_prev, q_prev)
+    assert reason.quantity == "acceleration" and reason.joint == 1
