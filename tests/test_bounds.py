@@ -128,3 +128,46 @@ def test_range_limits_tighten_only_near_the_ranges(model):
     lo, hi = range_velocity_limits(near, model.lower, model.upper, bounds, 0.002)
     assert np.all(hi < 1.5) and np.all(hi > 0.0)  # sqrt(2 * 100 * 0.01) = 1.41 rad/s
     np.testing.assert_array_equal(lo, bounds.qd_lower)  # moving away is not restricted
+
+
+def test_box_keeps_every_joint_able_to_stop_in_its_range(model, rng):
+    """With the range terms, no deviation in the box drives a joint near its limit too fast."""
+    position = np.array([0.1, 0.83, 1.12])
+    velocity = np.zeros(3)  # the tool at rest: only the deviation moves the wrist
+    phi, phi_dot = np.array([0.02, 0.03, 0.0]), np.zeros(3)
+    q, j_inv, _ = terms_at(model, position, velocity, phi, phi_dot)
+    t_matrix = rpy_rate_matrix(phi)
+    a, qd_nom, qd = joint_velocity_terms(j_inv, NOMINAL, velocity, np.zeros(3), phi, phi_dot)
+    j_dot_qd = model.jacobian_dot_qd(q, qd)
+    for joint in (3, 4, 5):  # the wrist: put each joint 2 mrad from both limits in turn
+        upper, lower = model.upper.copy(), model.lower.copy()
+        upper[joint], lower[joint] = q[joint] + 0.002, q[joint] - 0.002
+        stop = stopping_speed(0.002, 100.0, 0.002)  # 0.53 rad/s
+        fastest = {}
+        for limits in (range_velocity_limits(q, lower, upper, BOUNDS, 0.002), None):
+            zero = np.zeros(3)
+            terms = bound_terms(
+                j_inv,
+                j_dot_qd,
+                NOMINAL,
+                zero,
+                zero,
+                zero,
+                phi,
+                phi_dot,
+                a,
+                qd_nom,
+                qd,
+                BOUNDS,
+                limits,
+            )
+            result = evaluate_bounds(terms, 10.0, Objective.HALF_WIDTHS, None)
+            assert result.status is EbeStatus.OK
+            b = result.bounds
+            corners = np.array(np.meshgrid(*[[0, 1]] * 3)).T.reshape(-1, 3)
+            samples = [np.where(c, b.velocity_upper, b.velocity_lower) for c in corners]
+            samples += [rng.uniform(b.velocity_lower, b.velocity_upper) for _ in range(200)]
+            speeds = [abs((j_inv[:, 3:] @ NOMINAL @ t_matrix @ s)[joint]) for s in samples]
+            fastest[limits is None] = max(speeds)
+        assert fastest[False] <= stop + 1e-9  # with the range terms: it can always stop
+        assert fastest[True] > stop  # without them the same box would not let it
