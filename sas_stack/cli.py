@@ -153,6 +153,12 @@ def print_counts(summary: dict, out=None) -> None:
 
 def _simulate_report(scenario, args, result) -> int:
     s = result.summary
+    if result.preflight is not None and not result.preflight.ok:
+        print(f"{scenario.name}: the pre-flight refused the run, nothing moved")
+        for line in result.preflight.lines():
+            print(f"  {line}")
+        print(result.verdict.line(), file=sys.stderr)
+        return EXIT_VIOLATION
     qd = " ".join(f"{v:.2f}" for v in s["max_abs_qd"])
     qdd = " ".join(f"{v:.1f}" for v in s["max_abs_qdd"])
     ratio = s["max_bound_ratio"]

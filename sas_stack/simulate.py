@@ -272,6 +272,7 @@ class RunResult:
         summary: The summary JSON content.
         cycle_ns: SAS compute time of each cycle [ns].
         lp_ns: LP solve time of each cycle [ns].
+        preflight: The pre-flight the run started from (or was refused by).
     """
 
     completed: bool
@@ -279,6 +280,7 @@ class RunResult:
     summary: dict[str, Any]
     cycle_ns: list[int] = field(default_factory=list)
     lp_ns: list[int] = field(default_factory=list)
+    preflight: Preflight | None = None
 
 
 def references_of(scenario: Scenario) -> list[CartesianReference]:
@@ -365,4 +367,4 @@ def simulate(
         recorder.close()
     summary = recorder.summary(completed, stop_reason)
     verdict = recorder.verdict(completed, stop_reason)
-    return RunResult(completed, verdict, summary, recorder.compute_ns, lp_ns)
+    return RunResult(completed, verdict, summary, recorder.compute_ns, lp_ns, check)
