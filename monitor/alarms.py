@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from sas_service.bounds import JointBounds
+from sas_base.joint_bounds import JointBounds
 
 SEVERITY = {
     "bound_warning": "warning",

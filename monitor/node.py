@@ -20,9 +20,9 @@ import zenoh
 
 from monitor.alarms import Alarm, AlarmTracker
 from monitor.recorder import MonitorRecorder, RobotVisual
-from sas_service.kinematics import RobotModel
-from sas_stack import node, wire
-from sas_stack.config import urdf_path
+from sas_base import node, wire
+from sas_base.config import urdf_path
+from sas_base.kinematics import RobotModel
 
 log = logging.getLogger("monitor")
 NAME = "monitor"

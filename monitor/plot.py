@@ -15,7 +15,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sas_service.bounds import JointBounds  # noqa: E402
+from sas_base.joint_bounds import JointBounds  # noqa: E402
 
 
 def plot_trace(

@@ -23,10 +23,10 @@ import pinocchio as pin
 import rerun as rr
 import rerun.blueprint as rrb
 
-from sas_service.bounds import JointBounds
-from sas_service.kinematics import RobotModel
-from sas_stack.messages import CartesianReference, JointCommand
-from sas_stack.wire import LP_CASE_CODES, SAS_STATUS_CODES, Telemetry
+from sas_base.joint_bounds import JointBounds
+from sas_base.kinematics import RobotModel
+from sas_base.messages import CartesianReference, JointCommand
+from sas_base.wire import LP_CASE_CODES, SAS_STATUS_CODES, Telemetry
 
 SINGULAR_POINT = [0.0, 0.83, 1.077]  # the paper's wrist singularity [m]
 AXES = ("alpha", "beta", "gamma")

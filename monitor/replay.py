@@ -17,11 +17,11 @@ import rerun as rr
 
 from monitor.alarms import AlarmTracker
 from monitor.recorder import MonitorRecorder, RobotVisual
-from sas_service.kinematics import RobotModel
-from sas_stack.config import ConfigError, load_bounds, urdf_path
-from sas_stack.messages import CartesianReference, JointCommand
-from sas_stack.trace import COLUMNS, read_trace
-from sas_stack.wire import Telemetry
+from sas_base.config import ConfigError, load_bounds, urdf_path
+from sas_base.kinematics import RobotModel
+from sas_base.messages import CartesianReference, JointCommand
+from sas_base.trace import COLUMNS, read_trace
+from sas_base.wire import Telemetry
 
 
 class ReplayError(Exception):

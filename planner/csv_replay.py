@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from sas_stack.messages import CartesianReference
+from sas_base.messages import CartesianReference
 
 COLUMNS = [
     "t",

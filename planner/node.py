@@ -13,10 +13,11 @@ from pathlib import Path
 
 import zenoh
 
+from planner.config import planner_spec
 from planner.csv_replay import CsvReplay, ReplayError
 from planner.planner import CartesianPlanner
-from sas_stack import node, wire
-from sas_stack.config import ConfigError, load_scenario
+from sas_base import node, wire
+from sas_base.config import ConfigError, read_scenario, scenario_dt
 
 log = logging.getLogger("planner")
 NAME = "planner"
@@ -87,10 +88,11 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     node.setup_logging(args.verbose, NAME)
     try:
-        scenario = load_scenario(args.scenario)
+        scenario = read_scenario(args.scenario)
         keys = wire.Keys(args.prefix)
-        dt = scenario.params.dt
-        source = CsvReplay(args.csv, dt) if args.csv else CartesianPlanner(scenario.planner)
+        dt = scenario_dt(scenario)
+        spec = planner_spec(scenario, dt)
+        source = CsvReplay(args.csv, dt) if args.csv else CartesianPlanner(spec)
     except (ConfigError, ReplayError, ValueError) as exc:
         raise node.NodeError(str(exc)) from None
     if not 0.01 <= args.window <= 60:

@@ -15,7 +15,7 @@ import pinocchio as pin
 
 from planner.path import Polyline
 from planner.time_law import SegmentTimeLaw, TimeLawLimits
-from sas_stack.messages import CartesianReference
+from sas_base.messages import CartesianReference
 
 
 @dataclass(frozen=True)

@@ -3,13 +3,13 @@
 Like a real robot controller (libfranka's checks are the model), each tick the commanded
 position, velocity and acceleration are checked against the configured bounds, and so are the
 backward differences of the commanded positions. A violation means a controlled stop. The
-command checks themselves are :mod:`sas_stack.checks`, the same code every runner judges
+command checks themselves are :mod:`sas_base.checks`, the same code every runner judges
 commands with.
 """
 
 from __future__ import annotations
 
-from sas_stack.checks import CommandChecker, StopReason
+from sas_base.checks import CommandChecker, StopReason
 
 __all__ = ["CommandChecker", "DeadlineCounter", "StopReason"]
 

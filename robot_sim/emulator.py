@@ -14,7 +14,7 @@ import numpy as np
 import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
-from sas_service.kinematics import JOINT_NAMES
+from sas_base.kinematics import JOINT_NAMES
 
 
 class EmulatorError(Exception):

@@ -30,11 +30,11 @@ from robot_sim.controller import (
     DeadlineCounter,
     StopReason,
 )
-from sas_service.kinematics import RobotModel
-from sas_stack import node, wire
-from sas_stack.config import urdf_path
-from sas_stack.stats import percentiles_us
-from sas_stack.wire import RobotState, RobotStatus
+from sas_base import node, wire
+from sas_base.config import urdf_path
+from sas_base.kinematics import RobotModel
+from sas_base.stats import percentiles_us
+from sas_base.wire import RobotState, RobotStatus
 
 log = logging.getLogger("robot_sim")
 NAME = "robot_sim"

@@ -1,16 +1,13 @@
 """Exception hierarchy of the SAS core.
 
 Exceptions are raised at start-up or on programmer error only; inside the 2 ms cycle
-every block returns a typed status instead.
+every block returns a typed status instead. The robot model's errors are the base layer's
+(``sas_base.errors``).
 """
 
 
 class SasError(Exception):
     """Base class of every error raised by ``sas_service``."""
-
-
-class ModelError(SasError):
-    """The robot model (URDF) cannot be loaded or has an unexpected structure."""
 
 
 class ParameterError(SasError, ValueError):

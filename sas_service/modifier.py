@@ -17,9 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sas_base.kinematics import RobotModel
+from sas_base.rotations import rpy_to_matrix_batch
 from sas_service.errors import ParameterError
-from sas_service.kinematics import RobotModel
-from sas_service.rotations import rpy_to_matrix_batch
 
 
 def search_directions() -> np.ndarray:

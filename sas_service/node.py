@@ -20,13 +20,14 @@ import time
 
 import zenoh
 
-from sas_service.kinematics import RobotModel
+from sas_base import node, wire
+from sas_base.config import ConfigError, read_scenario, scenario_bounds, urdf_path
+from sas_base.kinematics import RobotModel
+from sas_base.messages import CartesianReference
+from sas_base.wire import RobotStatus
+from sas_service.config import sas_params
 from sas_service.sas import SasCycle, SasState
-from sas_stack import node, wire
-from sas_stack.config import ConfigError, load_scenario, urdf_path
-from sas_stack.messages import CartesianReference
-from sas_stack.trace import telemetry_of
-from sas_stack.wire import RobotStatus
+from sas_service.telemetry import telemetry_of
 
 log = logging.getLogger("sas_service")
 NAME = "sas_service"
@@ -269,12 +270,14 @@ def main(argv: list[str] | None = None) -> int:
     if not args.reference_timeout > 0:
         raise node.NodeError(f"--reference-timeout: must be > 0, got {args.reference_timeout}")
     try:
-        scenario = load_scenario(args.scenario, bounds_name=args.bounds)
+        scenario = read_scenario(args.scenario)
+        joint_bounds, bounds_name = scenario_bounds(scenario, args.bounds)
+        params = sas_params(scenario, joint_bounds)
         keys = wire.Keys(args.prefix)
     except (ConfigError, ValueError) as exc:
         raise node.NodeError(str(exc)) from None
     config = node.zenoh_config(args)
-    cycle = SasCycle(RobotModel(urdf_path()), scenario.params, enabled=args.sas == "on")
+    cycle = SasCycle(RobotModel(urdf_path()), params, enabled=args.sas == "on")
     node.realtime_priority(args.rt_priority)
     stop = node.StopFlag()
     session = node.open_session(config)
@@ -283,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     service.warm_up()
     node.freeze_heap()
-    log.info("sas_service up: SAS %s, bounds %s", args.sas, scenario.bounds_name)
+    log.info("sas_service up: SAS %s, bounds %s", args.sas, bounds_name)
     try:
         service.run(stop)
     finally:

@@ -24,7 +24,7 @@ Beyond the paper (docs/sas.md, "Guarantees"):
   joint can still stop inside its range, in discrete time) and a margin for the backward
   differences the controller checks;
 - with the SAS on, each command is checked with the controller's own checks
-  (:func:`sas_stack.checks.check_command`) before it leaves;
+  (:func:`sas_base.checks.check_command`) before it leaves;
 - a command after which a joint could no longer stop inside its range is not sent;
 - any of these faults starts a controlled stop: from the last command, every joint brakes
   with its acceleration bound to rest, then holds. The run's verdict names the cause
@@ -40,6 +40,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sas_base.checks import CommandLimits, StopReason, check_command, position_stop
+from sas_base.kinematics import Branch, IkResult, IkStatus, RobotModel
+from sas_base.messages import CartesianReference, JointCommand
+from sas_base.rotations import rpy_to_matrix
 from sas_service.bounds import (
     BoundTerms,
     EbeStatus,
@@ -55,13 +59,9 @@ from sas_service.bounds import (
 from sas_service.detector import DetectorParams, singularity_alarm
 from sas_service.errors import ParameterError
 from sas_service.filters import FilterState, filter_step
-from sas_service.kinematics import Branch, IkResult, IkStatus, RobotModel
 from sas_service.lp import LpStatus, WarmStartCase
 from sas_service.modifier import ModifierParams, OrientationModifier
-from sas_service.rotations import rpy_to_matrix
 from sas_service.synthesizer import synthesize
-from sas_stack.checks import CommandLimits, StopReason, check_command, position_stop
-from sas_stack.messages import CartesianReference, JointCommand
 
 CONTINUITY_FACTOR = 10.0  # a step beyond 10x the velocity bound over one tick is a jump
 BRAKING_FRACTION = 0.98  # the controlled stop brakes at 98 % of the acceleration bounds

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sas_service.rotations import cross3, rpy_rate_matrix, rpy_rate_matrix_dot, rpy_to_matrix
+from sas_base.rotations import cross3, rpy_rate_matrix, rpy_rate_matrix_dot, rpy_to_matrix
 
 
 @dataclass(frozen=True)

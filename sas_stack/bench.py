@@ -5,16 +5,16 @@ from __future__ import annotations
 import time
 from typing import Any
 
+from sas_base.kinematics import RobotModel
+from sas_base.messages import CartesianReference
+from sas_base.stats import percentiles_us
 from sas_service.bounds import build_lp
 from sas_service.errors import SasError
 from sas_service.highs_reference import solve_with_highs
-from sas_service.kinematics import RobotModel
 from sas_service.lp import LinearProgram
 from sas_service.sas import SasOutput
 from sas_stack.config import Scenario
-from sas_stack.messages import CartesianReference
 from sas_stack.simulate import simulate
-from sas_stack.stats import percentiles_us
 
 
 def bench(

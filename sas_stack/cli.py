@@ -142,16 +142,9 @@ def _writable(path: Path | None, option: str) -> None:
         raise UsageError(f"{option} {path}: folder {path.parent} does not exist")
 
 
-def print_counts(summary: dict, out=None) -> None:
-    """Ticks per SAS status and per LP case, one line each."""
-    out = out or sys.stdout
-    for label, key in (("SAS status", "sas_status_ticks"), ("LP case", "lp_case_ticks")):
-        counts = summary.get(key) or {}
-        text = ", ".join(f"{k} {v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1]))
-        print(f"  ticks per {label}: {text or '-'}", file=out)
-
-
 def _simulate_report(scenario, args, result) -> int:
+    from sas_stack.simulate import count_lines
+
     s = result.summary
     if result.preflight is not None and not result.preflight.ok:
         print(f"{scenario.name}: the pre-flight refused the run, nothing moved")
@@ -172,7 +165,8 @@ def _simulate_report(scenario, args, result) -> int:
         f"  max deviation {s['max_deviation_deg']:.3f} deg,"
         f" max position error {s['max_position_error_m']:.2e} m"
     )
-    print_counts(s)
+    for line in count_lines(s):
+        print(f"  {line}")
     if result.verdict.held:
         print(result.verdict.line())
         return EXIT_OK
@@ -187,8 +181,9 @@ def _simulate_report(scenario, args, result) -> int:
 
 
 def _run_simulate(args: argparse.Namespace) -> int:
-    from sas_service.kinematics import RobotModel
-    from sas_stack.config import load_scenario, urdf_path
+    from sas_base.config import urdf_path
+    from sas_base.kinematics import RobotModel
+    from sas_stack.config import load_scenario
     from sas_stack.simulate import simulate
 
     _writable(args.trace, "--trace")
@@ -208,8 +203,9 @@ def _run_simulate(args: argparse.Namespace) -> int:
 
 
 def _run_check(args: argparse.Namespace) -> int:
-    from sas_service.kinematics import RobotModel
-    from sas_stack.config import load_scenario, urdf_path
+    from sas_base.config import urdf_path
+    from sas_base.kinematics import RobotModel
+    from sas_stack.config import load_scenario
     from sas_stack.simulate import references_of, run_preflight, simulate
 
     scenario = load_scenario(args.scenario, bounds_name=args.bounds)
@@ -238,7 +234,7 @@ def _run_stack(args: argparse.Namespace) -> int:
         )
     if args.planner.startswith("csv:") and not Path(args.planner[4:]).is_file():
         raise UsageError(f"--planner {args.planner}: no such file")
-    from sas_stack.node import NodeError, StopFlag
+    from sas_base.node import NodeError, StopFlag
 
     stop = StopFlag()
     options = StackOptions(
@@ -274,8 +270,9 @@ def _floats(text: str, option: str, count: int | None = None) -> list[float]:
 
 
 def _run_scan(args: argparse.Namespace) -> int:
+    from sas_base.config import bound_set_names
     from sas_stack import scan
-    from sas_stack.config import bound_set_names, load_scenario
+    from sas_stack.config import load_scenario
 
     _writable(args.out, "--out")
     bounds = [b.strip() for b in args.bounds.split(",") if b.strip()]
@@ -287,7 +284,7 @@ def _run_scan(args: argparse.Namespace) -> int:
     if not 1 <= args.jobs <= 64:
         raise UsageError(f"--jobs: must be in [1, 64], got {args.jobs}")
     if args.branch is not None and args.branch not in ("seed", "auto"):
-        from sas_service.kinematics import Branch
+        from sas_base.kinematics import Branch
 
         try:
             Branch.parse(args.branch)
@@ -343,7 +340,7 @@ def _run_replay(args: argparse.Namespace) -> int:
 def _run_plot(args: argparse.Namespace) -> int:
     from monitor.plot import plot_trace
     from monitor.replay import ReplayError, load_run
-    from sas_stack.config import load_bounds
+    from sas_base.config import load_bounds
 
     try:
         columns, summary = load_run(args.trace)
@@ -359,9 +356,10 @@ def _run_plot(args: argparse.Namespace) -> int:
 
 
 def _run_bench(args: argparse.Namespace) -> int:
-    from sas_service.kinematics import RobotModel
+    from sas_base.config import urdf_path
+    from sas_base.kinematics import RobotModel
     from sas_stack.bench import bench, format_report
-    from sas_stack.config import load_scenario, urdf_path
+    from sas_stack.config import load_scenario
 
     if args.repeat < 1:
         raise UsageError(f"--repeat: must be >= 1, got {args.repeat}")
@@ -383,7 +381,7 @@ def _run_bench(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code."""
-    from sas_stack.config import ConfigError
+    from sas_base.errors import SasBaseError
 
     try:
         args = _parser().parse_args(argv)
@@ -401,7 +399,7 @@ def main(argv: list[str] | None = None) -> int:
             "bench": _run_bench,
         }[args.command]
         return handler(args)
-    except (UsageError, ConfigError, SasError) as exc:
+    except (UsageError, SasBaseError, SasError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except OSError as exc:

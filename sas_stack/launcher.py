@@ -27,12 +27,19 @@ import psutil
 import zenoh
 
 from planner.csv_replay import ReplayError, load_references
-from sas_service.kinematics import RobotModel
-from sas_stack import node, wire
-from sas_stack.checks import StopReason
-from sas_stack.config import Scenario, load_scenario, urdf_path
+from sas_base import node, wire
+from sas_base.checks import StopReason
+from sas_base.config import urdf_path
+from sas_base.kinematics import RobotModel
+from sas_stack.config import Scenario, load_scenario
 from sas_stack.preflight import Preflight
-from sas_stack.simulate import RunRecorder, references_of, run_preflight, start_configurations
+from sas_stack.simulate import (
+    RunRecorder,
+    count_lines,
+    references_of,
+    run_preflight,
+    start_configurations,
+)
 
 log = logging.getLogger("sas_stack.launcher")
 PLANNER_EXAMPLE = (
@@ -614,8 +621,8 @@ def _print_outcome(summary: dict[str, Any], say) -> None:
             f"command latency [us]: p50 {lat['p50']:.0f} p99 {lat['p99']:.0f} "
             f"max {lat['max']:.0f}; deadline misses {summary['deadline_misses']}"
         )
-    counts = summary.get("sas_status_ticks") or {}
-    say("ticks per SAS status: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
+    for line in count_lines(summary):
+        say(line)
     verdict = summary["verdict"]
     if verdict["held"]:
         say("every joint bound, range and the path held at every tick")

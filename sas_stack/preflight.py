@@ -20,10 +20,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sas_service.kinematics import Branch, IkStatus, RobotModel
-from sas_stack.checks import StopReason, position_stop
-from sas_stack.config import ConfigError
-from sas_stack.messages import CartesianReference
+from sas_base.checks import StopReason, position_stop
+from sas_base.config import ConfigError
+from sas_base.kinematics import Branch, IkStatus, RobotModel
+from sas_base.messages import CartesianReference
 
 SEED, AUTO = "seed", "auto"
 

@@ -32,16 +32,10 @@ from typing import Any
 import numpy as np
 
 from planner.path import Polyline
-from sas_service.kinematics import RobotModel
-from sas_stack import wire
-from sas_stack.config import (
-    ConfigError,
-    Scenario,
-    load_bounds,
-    load_scenario,
-    urdf_path,
-    with_bounds,
-)
+from sas_base import wire
+from sas_base.config import ConfigError, load_bounds, urdf_path
+from sas_base.kinematics import RobotModel
+from sas_stack.config import Scenario, load_scenario, with_bounds
 from sas_stack.simulate import PATH_TOLERANCE, simulate
 
 SINGULAR_POINT = np.array([0.0, 0.83, 1.077])  # p̄ of the paper [m]

@@ -2,7 +2,7 @@
 
 The same core the distributed stack wraps; here everything runs in one process, one tick after
 the other, so a run is deterministic. :class:`RunRecorder` judges every command with the
-controller's own checks (:mod:`sas_stack.checks`) and turns the per-tick (reference, command,
+controller's own checks (:mod:`sas_base.checks`) and turns the per-tick (reference, command,
 telemetry) into the verdict, the trace and the summary, for this runner and for the stack's
 launcher alike, so both give the same verdict on the same commands.
 """
@@ -20,15 +20,16 @@ from typing import Any
 import numpy as np
 
 from planner.planner import CartesianPlanner
-from sas_service.kinematics import RobotModel
+from sas_base.checks import CommandChecker, StopReason
+from sas_base.kinematics import RobotModel
+from sas_base.messages import CartesianReference, JointCommand
+from sas_base.stats import percentiles_us
+from sas_base.trace import TraceWriter
+from sas_base.wire import Telemetry
 from sas_service.sas import SasCycle, SasOutput, SasState, SasStatus
-from sas_stack.checks import CommandChecker, StopReason
+from sas_service.telemetry import telemetry_of
 from sas_stack.config import Scenario
-from sas_stack.messages import CartesianReference, JointCommand
 from sas_stack.preflight import Preflight, preflight, start_configurations
-from sas_stack.stats import percentiles_us
-from sas_stack.trace import TraceWriter, telemetry_of
-from sas_stack.wire import Telemetry
 
 PATH_TOLERANCE = 1e-6  # [m]: FK of the commanded joints against the reference position
 RATIO_NAMES = ("qd", "qdd", "qd_difference", "qdd_difference")
@@ -71,7 +72,7 @@ class Verdict:
 class RunRecorder:
     """Judges and accumulates a run tick by tick, for ``simulate`` and the stack's launcher.
 
-    Every command goes through the controller's own checks (:mod:`sas_stack.checks`), from
+    Every command goes through the controller's own checks (:mod:`sas_base.checks`), from
     rest at ``q_start``. A command that fails them is not executed: it is not written to the
     trace and ends the run (unless ``stop_on_violation`` is False, for comparisons).
     """
@@ -248,6 +249,16 @@ class RunRecorder:
                 for case in ("optimal", "primal_feasible", "dual_feasible", "two_phase")
             },
         }
+
+
+def count_lines(summary: dict[str, Any]) -> list[str]:
+    """Ticks per SAS status and per LP case, one line each, most frequent first."""
+    lines = []
+    for label, key in (("SAS status", "sas_status_ticks"), ("LP case", "lp_case_ticks")):
+        counts = summary.get(key) or {}
+        text = ", ".join(f"{k} {v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1]))
+        lines.append(f"ticks per {label}: {text or '-'}")
+    return lines
 
 
 _HALT_STATUSES = {

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from sas_service.kinematics import RobotModel
-from sas_stack.config import urdf_path
+from sas_base.config import urdf_path
+from sas_base.kinematics import RobotModel
 
 
 @pytest.fixture(scope="session")

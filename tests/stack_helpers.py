@@ -6,8 +6,8 @@ import sys
 
 import zenoh
 
+from sas_base.node import StopFlag
 from sas_stack.launcher import StackOptions, run_stack
-from sas_stack.node import StopFlag
 
 
 def free_port() -> int:

@@ -5,9 +5,11 @@ import math
 import numpy as np
 import pytest
 
+from sas_base.errors import ParameterError
+from sas_base.joint_bounds import JointBounds
+from sas_base.rotations import rpy_rate_matrix, rpy_to_matrix
 from sas_service.bounds import (
     EbeStatus,
-    JointBounds,
     Objective,
     bound_terms,
     evaluate_bounds,
@@ -15,8 +17,6 @@ from sas_service.bounds import (
     range_velocity_limits,
     stopping_speed,
 )
-from sas_service.errors import ParameterError
-from sas_service.rotations import rpy_rate_matrix, rpy_to_matrix
 
 NOMINAL = rpy_to_matrix(np.array([math.pi / 2, 0.0, math.pi / 2]))
 BOUNDS = JointBounds.symmetric(10.0, 100.0)

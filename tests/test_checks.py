@@ -1,11 +1,11 @@
-"""The controller's checks, shared by every runner (sas_stack.checks)."""
+"""The controller's checks, shared by every runner (sas_base.checks)."""
 
 import numpy as np
 
 import robot_sim.controller
-from sas_service.bounds import JointBounds
-from sas_stack import checks
-from sas_stack.checks import CommandChecker, CommandLimits, assess, check_command
+from sas_base.checks import CommandChecker, CommandLimits, assess, check_command
+from sas_base.joint_bounds import JointBounds
+from sas_base import checks
 
 DT = 0.002
 BOUNDS = JointBounds.symmetric(10.0, 100.0)

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from sas_stack.trace import read_trace
+from sas_base.trace import read_trace
 
 
 def sas_stack(*args, timeout=300):

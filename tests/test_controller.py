@@ -4,8 +4,8 @@ import numpy as np
 
 from robot_sim.controller import CommandChecker, DeadlineCounter
 from robot_sim.emulator import SmartSixEmulator, connect
-from sas_service.bounds import JointBounds
-from sas_stack.config import urdf_path
+from sas_base.config import urdf_path
+from sas_base.joint_bounds import JointBounds
 
 DT = 0.002
 

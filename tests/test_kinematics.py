@@ -6,9 +6,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from sas_service.errors import ModelError
-from sas_service.kinematics import Branch, IkStatus, RobotModel
-from sas_service.rotations import rpy_to_matrix
+from sas_base.errors import ModelError
+from sas_base.kinematics import Branch, IkStatus, RobotModel
+from sas_base.rotations import rpy_to_matrix
 
 
 def random_q(model, rng, n):

@@ -3,9 +3,9 @@ import math
 import numpy as np
 import pytest
 
+from sas_base.rotations import rpy_to_matrix
 from sas_service.errors import ParameterError
 from sas_service.modifier import ModifierParams, OrientationModifier, search_directions
-from sas_service.rotations import rpy_to_matrix
 
 NOMINAL = rpy_to_matrix(np.array([math.pi / 2, 0.0, math.pi / 2]))
 

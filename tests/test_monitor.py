@@ -12,8 +12,8 @@ from rerun.chunk import RrdReader
 from stack_helpers import cli, client_session, free_port, options, run
 
 from monitor.alarms import AlarmTracker
-from sas_service.bounds import JointBounds
-from sas_stack import wire
+from sas_base import wire
+from sas_base.joint_bounds import JointBounds
 
 BOUNDS = JointBounds.symmetric(10.0, 100.0)
 

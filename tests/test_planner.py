@@ -6,7 +6,7 @@ import pytest
 from planner.path import PathError, Polyline
 from planner.planner import CartesianPlanner, PlannerSpec
 from planner.time_law import TimeLawError, TimeLawLimits
-from sas_service.rotations import rpy_to_matrix
+from sas_base.rotations import rpy_to_matrix
 
 R0 = rpy_to_matrix(np.array([math.pi / 2, 0.0, math.pi / 2]))
 

@@ -7,7 +7,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from sas_service.rotations import rpy_to_matrix
+from sas_base.rotations import rpy_to_matrix
 
 PAPER_SINGULAR_POINT = np.array([0.0, 0.83, 1.077])
 NOMINAL = rpy_to_matrix(np.array([math.pi / 2, 0.0, math.pi / 2]))

@@ -1,7 +1,7 @@
 import numpy as np
 import pinocchio as pin
 
-from sas_service.rotations import (
+from sas_base.rotations import (
     cross3,
     matrix_to_rpy,
     rot_x,

@@ -13,10 +13,10 @@ from stack_helpers import cli, client_session, free_port, options, run
 
 from planner.csv_replay import write_references
 from planner.planner import CartesianPlanner
-from sas_stack import wire
+from sas_base import wire
+from sas_base.messages import JointCommand
+from sas_base.trace import read_trace
 from sas_stack.config import load_scenario
-from sas_stack.messages import JointCommand
-from sas_stack.trace import read_trace
 
 
 @pytest.fixture(scope="module")

@@ -3,7 +3,7 @@
 import numpy as np
 import pinocchio as pin
 
-from sas_service.rotations import rpy_to_matrix
+from sas_base.rotations import rpy_to_matrix
 from sas_service.synthesizer import synthesize
 
 

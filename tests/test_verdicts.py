@@ -5,7 +5,7 @@ import json
 import pytest
 from stack_helpers import cli, options, run
 
-from sas_stack.config import config_dir
+from sas_base.config import config_dir
 
 PAPER = (config_dir() / "scenarios" / "paper-test1.toml").read_text()
 BELOW = PAPER.replace("1.12]", "1.05]")  # the line 27 mm below p̄: the wrist flip of old

@@ -6,9 +6,9 @@ import struct
 import numpy as np
 import pytest
 
-from sas_stack import wire
-from sas_stack.messages import CartesianReference, JointCommand
-from sas_stack.wire import RobotState, RobotStatus, Telemetry
+from sas_base import wire
+from sas_base.messages import CartesianReference, JointCommand
+from sas_base.wire import RobotState, RobotStatus, Telemetry
 
 
 def reference(tick=7):

@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from sas_service.errors import ModelError
-from sas_service.rotations import rot_x, rot_y, rot_z
+from sas_base.errors import ModelError
+from sas_base.rotations import rot_x, rot_y, rot_z
 
 JOINT_NAMES = tuple(f"joint_{i}" for i in range(1, 7))
 TWO_PI = 2.0 * math.pi

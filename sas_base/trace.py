@@ -1,4 +1,7 @@
-"""Trace CSV of a run: one row per tick (columns in :data:`COLUMNS`)."""
+"""Trace CSV of a run: one row per tick (columns in :data:`COLUMNS`).
+
+Layer: base (the format the application writes and the monitor replays).
+"""
 
 from __future__ import annotations
 
@@ -9,10 +12,8 @@ from typing import TextIO
 import numpy as np
 import pinocchio as pin
 
-from sas_service.bounds import EbeStatus
-from sas_service.sas import SasOutput
-from sas_stack.messages import CartesianReference, JointCommand
-from sas_stack.wire import Telemetry
+from sas_base.messages import CartesianReference, JointCommand
+from sas_base.wire import Telemetry
 
 _AXES = ("alpha", "beta", "gamma")
 COLUMNS = (
@@ -91,31 +92,3 @@ def read_trace(path: Path) -> dict[str, np.ndarray]:
         except ValueError:
             columns[name] = np.array(values)
     return columns
-
-
-def telemetry_of(out: SasOutput, compute_ns: int) -> Telemetry:
-    """The telemetry sample of one SAS cycle."""
-    b = out.bounds
-    if out.ebe_status is EbeStatus.RELAXED:
-        lp_status = "relaxed"  # the LP was solved, but only after relaxing it
-    else:
-        lp_status = out.lp_status.value if out.lp_status else "off"
-    return Telemetry(
-        tick=out.command.tick,
-        t=out.command.t,
-        sd_alarm=out.sd_alarm,
-        sas_status=out.status.value,
-        lp_status=lp_status,
-        lp_case=out.lp_case.value if out.lp_case else "off",
-        lp_iterations=out.lp_iterations,
-        compute_ns=compute_ns,
-        phi_hat=out.phi_hat,
-        phi=out.phi,
-        phi_dot=out.phi_dot,
-        phi_ddot=out.phi_ddot,
-        bounds=np.concatenate(
-            [b.velocity_lower, b.velocity_upper, b.acceleration_lower, b.acceleration_upper]
-        ),
-        q5_nominal=out.q5_nominal,
-        lp_objective=out.lp_objective,
-    )

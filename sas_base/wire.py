@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from sas_stack.messages import CartesianReference, JointCommand
+from sas_base.messages import CartesianReference, JointCommand
 
 MAGIC = 0x5A53
 VERSION = 1

@@ -23,13 +23,15 @@ from typing import NoReturn
 
 import zenoh
 
+from sas_base.errors import SasBaseError
+
 EXIT_OK, EXIT_BAD_INPUT, EXIT_VIOLATION, EXIT_STACK_FAILURE = 0, 2, 3, 4
 MODES = ("peer", "client", "router")
 _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/\S+$")
-log = logging.getLogger("sas_stack.node")
+log = logging.getLogger("sas_base.node")
 
 
-class NodeError(Exception):
+class NodeError(SasBaseError):
     """A start-up error of a node (one-line message; exit code 2)."""
 
 
@@ -83,8 +85,8 @@ def check_rate(rate: float) -> float:
 
 def bounds_and_keys(bounds_name: str, prefix: str):
     """The bound set ``bounds_name`` and the keys under ``prefix``, as start-up errors."""
-    from sas_stack.config import ConfigError, load_bounds
-    from sas_stack.wire import Keys
+    from sas_base.config import ConfigError, load_bounds
+    from sas_base.wire import Keys
 
     try:
         return load_bounds(bounds_name), Keys(prefix)
@@ -166,7 +168,7 @@ def run(main: Callable[[list[str] | None], int], argv: list[str] | None = None) 
     """Run a node's ``main`` and exit with its code; start-up errors print one line, exit 2."""
     try:
         code = main(argv)
-    except NodeError as exc:
+    except SasBaseError as exc:  # NodeError, ConfigError, ModelError: bad input at start-up
         print(f"error: {exc}", file=sys.stderr)
         code = EXIT_BAD_INPUT
     sys.exit(code)

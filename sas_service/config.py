@@ -1,0 +1,64 @@
+"""The SAS's sections of the configuration: ``config/sas.toml`` and a scenario's ``[sas]``.
+
+The base reads and merges the files (``sas_base.config.merged_sections``); this module
+validates the SAS's own parameters, with one-line :class:`~sas_base.errors.ConfigError`
+messages. A new SAS parameter touches this package only.
+"""
+
+from __future__ import annotations
+
+from sas_base.config import (
+    CYCLE_KEYS,
+    ConfigError,
+    ScenarioFile,
+    config_dir,
+    merged_sections,
+    number,
+    scenario_dt,
+)
+from sas_base.joint_bounds import JointBounds
+from sas_service.bounds import Objective
+from sas_service.detector import DetectorParams
+from sas_service.errors import ParameterError
+from sas_service.modifier import ModifierParams
+from sas_service.sas import SasParams
+
+SECTIONS = {
+    "detector": {"a1", "a2", "b"},
+    "modifier": {"radius", "c1", "c2", "c3"},
+    "bounds_evaluator": {"k", "objective", "margin"},
+    "cycle": CYCLE_KEYS,  # the stack's tick, validated by the base
+}
+
+
+def sas_params(file: ScenarioFile, joint_bounds: JointBounds) -> SasParams:
+    """The SAS parameters of ``sas.toml`` with the scenario's ``[sas]`` overrides."""
+    merged, where_of = merged_sections(file, SECTIONS)
+    dt = scenario_dt(file)
+    det, mod, ebe = (merged[s] for s in ("detector", "modifier", "bounds_evaluator"))
+    objective = ebe.get("objective", "half_widths")
+    allowed = [o.value for o in Objective]
+    if objective not in allowed:
+        where = where_of["bounds_evaluator"]
+        raise ConfigError(f"{where}.objective: got {objective!r}, allowed: {allowed}")
+    try:
+        return SasParams(
+            detector=DetectorParams(
+                a1=number(det, "a1", where_of["detector"], 0.25),
+                a2=number(det, "a2", where_of["detector"], 0.16),
+                b=number(det, "b", where_of["detector"], 0.65),
+            ),
+            modifier=ModifierParams(
+                radius=number(mod, "radius", where_of["modifier"], 1e-3),
+                c1=number(mod, "c1", where_of["modifier"], 7 / 450),
+                c2=number(mod, "c2", where_of["modifier"], 2 / 4500),
+                c3=number(mod, "c3", where_of["modifier"], 17 / 1000),
+            ),
+            k=number(ebe, "k", where_of["bounds_evaluator"], 10.0),
+            margin=number(ebe, "margin", where_of["bounds_evaluator"], 0.02),
+            objective=Objective(objective),
+            dt=dt,
+            joint_bounds=joint_bounds,
+        )
+    except ParameterError as exc:
+        raise ConfigError(f"{config_dir() / 'sas.toml'}: {exc}") from None
