@@ -3,9 +3,9 @@
 import numpy as np
 
 import robot_sim.controller
+from sas_base import checks
 from sas_base.checks import CommandChecker, CommandLimits, assess, check_command
 from sas_base.joint_bounds import JointBounds
-from sas_base import checks
 
 DT = 0.002
 BOUNDS = JointBounds.symmetric(10.0, 100.0)
