@@ -212,8 +212,10 @@ def main(argv: list[str] | None = None) -> int:
     bounds, keys = node.bounds_and_keys(args.bounds, args.prefix)
     config = node.zenoh_config(args)
     model = RobotModel(urdf_path())
+    node.die_with_parent(args.parent_pid)
     stop = node.StopFlag()
     session = node.open_session(config)  # first: a bad endpoint fails before any viewer starts
+    watch = node.supervise(args, session, keys.alive(node.LAUNCHER), lambda _reason: stop.set())
     rec = open_recording(args.out, args.view, args.serve_web)
     recorder = MonitorRecorder(rec, RobotVisual(model), bounds, 1.0 / args.rate)
     tracker = AlarmTracker(bounds, model.lower, model.upper, args.warn)
@@ -222,6 +224,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         monitor.run(stop)
     finally:
+        if watch is not None:
+            watch.close()
         monitor.close()
         session.close()
         recorder.finish()

@@ -98,8 +98,10 @@ def main(argv: list[str] | None = None) -> int:
     if not 0.01 <= args.window <= 60:
         raise node.NodeError(f"--window: must be in [0.01, 60] s, got {args.window}")
     config = node.zenoh_config(args)
+    node.die_with_parent(args.parent_pid)
     stop = node.StopFlag()
     session = node.open_session(config)
+    watch = node.supervise(args, session, keys.alive(node.LAUNCHER), lambda _reason: stop.set())
     planner = PlannerNode(session, keys, source, max(1, round(args.window / dt)))
     log.info(
         "planner up: %d references (%s)", source.n_ticks, args.csv or f"scenario {scenario.name}"
@@ -107,6 +109,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         planner.run(stop)
     finally:
+        if watch is not None:
+            watch.close()
         planner.close()
         session.close()
         log.info("planner stopped")

@@ -64,6 +64,8 @@ class RobotSimNode:
         self.q_command = np.zeros(6)
         self.last_command = (np.zeros(6), np.zeros(6), np.zeros(6))
         self.stop_reason: StopReason | None = None
+        self.halt_request: str | None = None
+        self._stop_flag: node.StopFlag | None = None
         self.deadlines = DeadlineCounter()
         self.missed_ticks: list[int] = []  # ticks run on an extrapolated command
         self.latencies_ns: list[int] = []
@@ -98,33 +100,42 @@ class RobotSimNode:
             self._lock.notify_all()
 
     def _on_control(self, query: zenoh.Query) -> None:
-        request = wire.decode_json(query.payload.to_bytes() if query.payload else b"")
+        node.answer_query(query, self._control)
+
+    def _control(self, payload: bytes) -> dict:
+        request = wire.decode_json(payload)
         if isinstance(request, wire.Rejection):
-            query.reply(query.key_expr, wire.encode_json({"ok": False, "error": request.reason}))
-            return
+            return {"ok": False, "error": request.reason}
         op = request.get("op")
         if op == "reset":
-            q = np.asarray(request.get("q", []), dtype=float)
-            if q.shape != (6,) or not np.all(np.isfinite(q)):
-                answer = {"ok": False, "error": "reset: need 'q' with 6 finite values"}
-            elif self.started.is_set() and self.status is RobotStatus.RUNNING:
-                answer = {"ok": False, "error": "reset: robot is moving"}
-            else:
-                self._reset(q)
-                answer = {"ok": True}
-        elif op == "start":
+            raw = request.get("q")
+            if not (
+                isinstance(raw, list)
+                and len(raw) == 6
+                and all(isinstance(v, int | float) and not isinstance(v, bool) for v in raw)
+                and all(np.isfinite(raw))
+            ):
+                return {"ok": False, "error": "reset: need 'q' with 6 finite values"}
+            q = np.array(raw, dtype=float)
+            lower, upper = self.checker.limits.q_lower, self.checker.limits.q_upper
+            if np.any(q < lower) or np.any(q > upper):
+                return {"ok": False, "error": "reset: 'q' outside the joint ranges"}
+            if self.started.is_set() and self.status is RobotStatus.RUNNING:
+                return {"ok": False, "error": "reset: robot is moving"}
+            self._reset(q)
+            return {"ok": True}
+        if op == "start":
             if self.status is RobotStatus.READY:
                 self.started.set()
-                answer = {"ok": True}
-            else:
-                answer = {"ok": False, "error": f"start: status is {self.status.name}"}
-        elif op == "report":
-            answer = {"ok": True, **self.report()}
-        else:
-            answer = {"ok": False, "error": f"unknown op {op!r} (reset, start, report)"}
-        query.reply(query.key_expr, wire.encode_json(answer))
+                return {"ok": True}
+            return {"ok": False, "error": f"start: status is {self.status.name}"}
+        if op == "report":
+            return {"ok": True, **self.report()}
+        return {"ok": False, "error": f"unknown op {str(op)[:40]!r} (reset, start, report)"}
 
     def _reset(self, q: np.ndarray) -> None:
+        with self._lock:
+            self._commands.clear()  # nothing buffered before the reset may be executed
         self.emulator.reset(q)
         self.checker.reset(q)
         self.q_command = q.copy()
@@ -165,8 +176,17 @@ class RobotSimNode:
     def _wait_command(self, deadline_ns: int | None) -> tuple[wire.WireCommand, int] | None:
         tick = self.tick
         with self._lock:
-            if deadline_ns is None:
-                self._lock.wait_for(lambda: tick in self._commands, self.lockstep_timeout)
+            if deadline_ns is None:  # lockstep: wait, but never past a halt request or a signal
+                until = time.monotonic() + self.lockstep_timeout
+                stop = self._stop_flag
+
+                def ready() -> bool:
+                    halted = self.halt_request is not None or (stop is not None and stop.is_set())
+                    return tick in self._commands or halted
+
+                while not self._lock.wait_for(ready, min(0.05, until - time.monotonic())):
+                    if time.monotonic() >= until:
+                        break
             else:
                 remaining = (deadline_ns - time.perf_counter_ns()) / 1e9
                 if remaining > 0:
@@ -177,24 +197,44 @@ class RobotSimNode:
         return entry
 
     def run(self, stop: node.StopFlag) -> None:
-        """Tick until stopped by a signal."""
+        """Tick until stopped by a signal; a motion under way is braked to a stop first."""
+        self._stop_flag = stop
         while not stop.is_set():
             if not self.started.wait(0.05):
                 continue
             self._run_motion(stop)
             self.started.clear()
+        if self.stop_reason is not None and self.stop_reason.kind == "shutdown":
+            log.info("stopped the motion in a controlled way: %s", self.stop_reason.message)
         log.info("robot_sim stopped")
 
+    def request_halt(self, reason: str) -> None:
+        """Brake to a controlled stop at the next tick (SIGTERM, the launcher lost)."""
+        self.halt_request = reason
+        with self._lock:
+            self._lock.notify_all()
+
     def _run_motion(self, stop: node.StopFlag) -> None:
+        """One motion, to its end or its controlled stop (braking included, even on SIGTERM)."""
         start_ns = time.perf_counter_ns()
         dt_ns = int(round(self.dt * 1e9))
         after_stop = 0
-        while not stop.is_set():
+        while True:
+            if stop.is_set() and self.halt_request is None:
+                self.halt_request = "shutdown requested (signal)"
+            if self.halt_request is not None and self.status in (
+                RobotStatus.READY,
+                RobotStatus.RUNNING,
+            ):
+                message = f"controlled stop: {self.halt_request}"
+                self._stop(StopReason("shutdown", self.tick, message))
             self._publish_state()
             deadline = start_ns + (self.tick + 1) * dt_ns if self.timing == "realtime" else None
             entry = None
             if self.status in (RobotStatus.READY, RobotStatus.RUNNING):
                 entry = self._wait_command(deadline)
+                if entry is None and (self.halt_request is not None or stop.is_set()):
+                    continue  # woken by a halt request: brake at the top of the loop
                 self._handle(entry)
             q, qd, qdd = self.last_command
             self.emulator.step(q, qd, qdd)
@@ -338,6 +378,7 @@ def main(argv: list[str] | None = None) -> int:
     except EmulatorError as exc:
         raise node.NodeError(str(exc)) from None
     node.realtime_priority(args.rt_priority)
+    node.die_with_parent(args.parent_pid)
     stop = node.StopFlag()
     session = node.open_session(config)
     sim = RobotSimNode(
@@ -349,11 +390,21 @@ def main(argv: list[str] | None = None) -> int:
         dt,
         args.lockstep_timeout,
     )
+    watch = None
+    if args.supervised:
+
+        def launcher_lost(reason: str) -> None:
+            sim.request_halt(f"supervision: {reason}")
+            stop.set()
+
+        watch = node.LauncherWatch(session, keys.alive(node.LAUNCHER), launcher_lost)
     node.freeze_heap()
     log.info("robot_sim up: %s timing, %.0f Hz, bounds %s", args.timing, args.rate, args.bounds)
     try:
         sim.run(stop)
     finally:
+        if watch is not None:
+            watch.close()
         sim.close()
         session.close()
     return node.EXIT_OK

@@ -19,7 +19,7 @@ import sys
 import threading
 from collections.abc import Callable
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 import zenoh
 
@@ -74,6 +74,94 @@ def add_zenoh_arguments(p: argparse.ArgumentParser) -> None:
         help="run under SCHED_FIFO with this priority (1-99; needs CAP_SYS_NICE)",
     )
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    p.add_argument(
+        "--supervised",
+        action="store_true",
+        help=f"stop (robot_sim: brake, then stop) when the launcher's liveliness token"
+        f" <prefix>/alive/{LAUNCHER} goes away, or is not there within"
+        f" {SUPERVISION_GRACE:.0f} s",
+    )
+    p.add_argument(
+        "--parent-pid",
+        type=int,
+        metavar="PID",
+        help="the launcher's process: receive SIGTERM when it dies (Linux), refuse to start"
+        " if it is already gone",
+    )
+
+
+LAUNCHER = "launcher"  # the liveliness token of ``sas-stack run``: <prefix>/alive/launcher
+SUPERVISION_GRACE = 10.0  # [s]: how long a supervised node waits for the launcher's token
+_PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(parent_pid: int | None) -> None:
+    """Receive SIGTERM when ``parent_pid`` dies (Linux prctl), so no node outlives a launcher.
+
+    Raises:
+        NodeError: ``parent_pid`` is not this process's parent any more (it already died).
+    """
+    if parent_pid is None:
+        return
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    if os.getppid() != parent_pid:  # checked after prctl: no window where a death is missed
+        raise NodeError(f"--parent-pid {parent_pid}: the launcher is gone, not starting")
+
+
+class LauncherWatch:
+    """Calls ``on_lost`` once when the launcher's liveliness token goes away (or never comes).
+
+    Args:
+        session: Zenoh session.
+        key: The launcher's liveliness key, ``<prefix>/alive/launcher``.
+        on_lost: Called (from a Zenoh or timer thread) with a one-line reason.
+        grace: How long to wait for the token at start [s].
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        key: str,
+        on_lost: Callable[[str], None],
+        grace: float = SUPERVISION_GRACE,
+    ) -> None:
+        self._on_lost, self._fired, self._seen = on_lost, threading.Event(), threading.Event()
+        self._sub = session.liveliness().declare_subscriber(key, self._on_sample, history=True)
+        self._timer = threading.Timer(grace, self._check_seen)
+        self._timer.daemon = True
+        self._timer.start()
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            self._seen.set()
+        else:
+            self._lost("the launcher's liveliness token went away")
+
+    def _check_seen(self) -> None:
+        if not self._seen.is_set():
+            self._lost("no launcher came alive")
+
+    def _lost(self, reason: str) -> None:
+        if not self._fired.is_set():
+            self._fired.set()
+            log.warning("supervision: %s", reason)
+            self._on_lost(reason)
+
+    def close(self) -> None:
+        """Stop watching."""
+        self._timer.cancel()
+        self._sub.undeclare()
+
+
+def supervise(
+    args: argparse.Namespace, session: zenoh.Session, key: str, on_lost: Callable[[str], None]
+) -> LauncherWatch | None:
+    """A :class:`LauncherWatch` if the node runs ``--supervised``, else None."""
+    return LauncherWatch(session, key, on_lost) if args.supervised else None
 
 
 def check_rate(rate: float) -> float:
@@ -124,6 +212,24 @@ def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
     if args.listen:
         config.insert_json5("listen/endpoints", json.dumps(args.listen))
     return config
+
+
+def answer_query(query: zenoh.Query, handler: Callable[[bytes], dict[str, Any]]) -> None:
+    """Answer ``query`` with ``handler(payload)`` as JSON; a malformed query gets an error.
+
+    Every query gets exactly one answer: an exception in the handler (a wrong JSON type, a
+    deep nesting...) is an ``{"ok": false, "error": ...}`` reply, never a silent callback.
+    """
+    from sas_base import wire
+
+    try:
+        answer = handler(query.payload.to_bytes() if query.payload else b"")
+    except Exception as exc:  # noqa: BLE001 - a bad request must not kill the callback
+        answer = {"ok": False, "error": f"bad request ({type(exc).__name__})"}
+    try:
+        query.reply(query.key_expr, wire.encode_json(answer))
+    except zenoh.ZError as exc:
+        log.warning("could not answer a query on %s: %s", query.key_expr, exc)
 
 
 def open_session(config: zenoh.Config) -> zenoh.Session:

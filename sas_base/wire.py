@@ -362,6 +362,9 @@ def decode_telemetry(payload: bytes) -> Telemetry | Rejection:
 
 
 # ------------------------------------------------------------------ JSON messages
+MAX_JSON_BYTES = 65536  # a control message or an alarm is small; anything larger is rejected
+
+
 def encode_json(obj: dict[str, Any]) -> bytes:
     """UTF-8 JSON payload with the contract version."""
     return json.dumps({"version": VERSION, **obj}).encode()
@@ -369,10 +372,14 @@ def encode_json(obj: dict[str, Any]) -> bytes:
 
 def decode_json(payload: bytes) -> dict[str, Any] | Rejection:
     """Decode a JSON payload (an object of this contract version)."""
+    if len(payload) > MAX_JSON_BYTES:
+        return Rejection(f"json: {len(payload)} bytes, more than {MAX_JSON_BYTES}")
     try:
         obj = json.loads(payload.decode())
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (UnicodeDecodeError, ValueError) as exc:  # JSONDecodeError is a ValueError
         return Rejection(f"json: {exc}")
+    except RecursionError:
+        return Rejection("json: nested too deeply")
     if not isinstance(obj, dict) or obj.get("version") != VERSION:
         return Rejection(f"json: not an object of version {VERSION}")
     return obj

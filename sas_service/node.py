@@ -133,34 +133,30 @@ class SasServiceNode:
             self.command_pub.put(payload)  # answered from the pipeline buffer
 
     def _on_enabled(self, query: zenoh.Query) -> None:
-        request = query.payload.to_bytes().decode(errors="replace").strip() if query.payload else ""
-        if request in ("on", "off"):
-            self.cycle.enabled = request == "on"
-            log.info("SAS switched %s", request)
-        elif request:
-            query.reply(
-                query.key_expr,
-                wire.encode_json(
-                    {"ok": False, "error": f"expected 'on' or 'off', got {request!r}"}
-                ),
-            )
-            return
-        query.reply(query.key_expr, wire.encode_json({"ok": True, "enabled": self.cycle.enabled}))
+        node.answer_query(query, self._enabled)
+
+    def _enabled(self, payload: bytes) -> dict:
+        """``on`` or ``off`` switches the SAS (exactly these bytes); no payload reads it."""
+        if payload in (b"on", b"off"):
+            self.cycle.enabled = payload == b"on"
+            log.info("SAS switched %s", payload.decode())
+        elif payload:
+            shown = payload[:40].decode(errors="replace")
+            return {"ok": False, "error": f"expected 'on' or 'off', got {shown!r}"}
+        return {"ok": True, "enabled": self.cycle.enabled}
 
     def _on_report(self, query: zenoh.Query) -> None:
-        query.reply(
-            query.key_expr,
-            wire.encode_json(
-                {
-                    "ok": True,
-                    "enabled": self.cycle.enabled,
-                    "cycles": self.cycles,
-                    "rejected_payloads": self.rejected,
-                    "late_references": self.late_references,
-                    "halt": self.halt,
-                }
-            ),
-        )
+        node.answer_query(query, self._report)
+
+    def _report(self, _payload: bytes) -> dict:
+        return {
+            "ok": True,
+            "enabled": self.cycle.enabled,
+            "cycles": self.cycles,
+            "rejected_payloads": self.rejected,
+            "late_references": self.late_references,
+            "halt": self.halt,
+        }
 
     def _reference(self, tick: int, stop: node.StopFlag) -> tuple[CartesianReference, bool] | None:
         deadline = time.monotonic() + self.reference_timeout
@@ -279,8 +275,10 @@ def main(argv: list[str] | None = None) -> int:
     config = node.zenoh_config(args)
     cycle = SasCycle(RobotModel(urdf_path()), params, enabled=args.sas == "on")
     node.realtime_priority(args.rt_priority)
+    node.die_with_parent(args.parent_pid)
     stop = node.StopFlag()
     session = node.open_session(config)
+    watch = node.supervise(args, session, keys.alive(node.LAUNCHER), lambda _reason: stop.set())
     service = SasServiceNode(
         session, keys, cycle, args.reference_timeout, pipeline=not args.no_pipeline
     )
@@ -290,6 +288,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         service.run(stop)
     finally:
+        if watch is not None:
+            watch.close()
         service.close()
         session.close()
         log.info("sas_service stopped")

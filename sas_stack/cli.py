@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 from pathlib import Path
 from typing import NoReturn
@@ -138,8 +139,16 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _writable(path: Path | None, option: str) -> None:
-    if path is not None and not path.parent.resolve().is_dir():
+    """An output path must be writable before anything runs (not after a whole motion)."""
+    if path is None:
+        return
+    folder = path.parent.resolve()
+    if not folder.is_dir():
         raise UsageError(f"{option} {path}: folder {path.parent} does not exist")
+    if path.is_dir():
+        raise UsageError(f"{option} {path}: is a folder, expected a file")
+    if not os.access(path if path.exists() else folder, os.W_OK):
+        raise UsageError(f"{option} {path}: not writable")
 
 
 def _simulate_report(scenario, args, result) -> int:

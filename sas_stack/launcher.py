@@ -47,6 +47,9 @@ PLANNER_EXAMPLE = (
 )
 
 
+_LOOPBACK = {"127.0.0.1", "localhost", "::1"}
+
+
 class StackFailure(Exception):
     """A process crashed, hung or never came up (exit code 4)."""
 
@@ -152,6 +155,7 @@ class Stack:
         self.opts, self.scenario, self.run_dir = opts, scenario, run_dir
         self.keys = wire.Keys(opts.prefix)
         self.processes: dict[str, subprocess.Popen] = {}
+        self.monitor_lost = False
         self._logs: list = []
         config = zenoh.Config()
         config.insert_json5("mode", '"router"')
@@ -164,16 +168,24 @@ class Stack:
                 f"cannot start the zenoh router on {opts.listen}: {str(exc).splitlines()[0]}"
             ) from None
         self.capture = Capture(self.session, self.keys)
+        # the nodes it starts are supervised: they stop when this token goes away
+        self.token = self.session.liveliness().declare_token(self.keys.alive(node.LAUNCHER))
 
     def _connect_args(self) -> list[str]:
         endpoints = []
+        loopback_only = True
         for endpoint in self.opts.listen:
             proto, address = endpoint.split("/", 1)
             host, port = address.rsplit(":", 1)
+            loopback_only &= host.strip("[]") in _LOOPBACK or host.startswith("127.")
             host = "127.0.0.1" if host in ("0.0.0.0", "[::]") else host
             endpoints += ["-e", f"{proto}/{host}:{port}"]
-        # peers: they find each other through the router and then talk directly
-        return [*endpoints, "--mode", "peer", "--prefix", self.opts.prefix]
+        # peers: they find each other through the router and then talk directly; when the
+        # router is on loopback only, so are they (nothing listens on another interface, and
+        # a host whose only interface is loopback runs the stack)
+        listen = ["-l", "tcp/127.0.0.1:0"] if loopback_only else []
+        supervision = ["--supervised", "--parent-pid", str(os.getpid())]
+        return [*endpoints, *listen, "--mode", "peer", "--prefix", self.opts.prefix, *supervision]
 
     def spawn(self, name: str, command: list[str], to_terminal: bool = False) -> None:
         """Start one process with its log in the run folder.
@@ -254,17 +266,32 @@ class Stack:
                 [sys.executable, "-m", "planner.node", *common, *scen, "--csv", opts.planner[4:]],
             )
         elif opts.planner == "external":
-            self.spawn("planner", [sys.executable, str(PLANNER_EXAMPLE), *common])
+            # the example knows only Zenoh's flags, not the project's supervision flags
+            plain = common[: common.index("--supervised")]
+            self.spawn("planner", [sys.executable, str(PLANNER_EXAMPLE), *plain])
         # "none": the user runs their own planner, which must declare <prefix>/alive/planner
 
-    def check_processes(self) -> None:
-        """Raise :class:`StackFailure` if a process has exited."""
+    def check_processes(self, motion: bool = False) -> None:
+        """Raise :class:`StackFailure` if a process of the control path has exited.
+
+        The monitor is passive: once the motion runs, its death is an alarm
+        (``monitor_lost``) and the run goes on.
+        """
         for name, process in self.processes.items():
             code = process.poll()
-            if code is not None:
-                raise StackFailure(
-                    f"{name} exited with code {code} (log: {self.run_dir / (name + '.log')})"
-                )
+            if code is None:
+                continue
+            log_path = self.run_dir / (name + ".log")
+            if name == "monitor" and motion:
+                if not self.monitor_lost:
+                    self.monitor_lost = True
+                    message = f"the monitor exited with code {code}; the run goes on ({log_path})"
+                    log.warning("ALARM monitor_lost: %s", message)
+                    self.capture.alarms.append(
+                        {"node": "launcher", "kind": "monitor_lost", "message": message}
+                    )
+                continue
+            raise StackFailure(f"{name} exited with code {code} (log: {log_path})")
 
     def wait_alive(self, names: list[str], stop: node.StopFlag) -> None:
         """Wait for the liveliness tokens of ``names``."""
@@ -329,6 +356,7 @@ class Stack:
 
     def close(self) -> None:
         """Close the router."""
+        self.token.undeclare()
         self.capture.close()
         self.session.close()
 
@@ -382,7 +410,7 @@ def run_stack(
             stack.start_monitor()
             stack.wait_alive(["monitor"], stop)
         stack.start()
-        names = ["sas_service", "planner"] + (["robot_sim"] if opts.start_sim else [])
+        names = ["sas_service", "planner", "robot_sim"]  # with --no-sim: started elsewhere
         names += ["monitor"] if opts.monitor else []
         stack.wait_alive(names, stop)
         say(f"stack alive: {', '.join(sorted(names))}")
@@ -505,7 +533,7 @@ def _wait_end(stack: Stack, stop: node.StopFlag) -> None:
         if stop.is_set():
             raise KeyboardInterrupt
         try:
-            stack.check_processes()
+            stack.check_processes(motion=True)
         except StackFailure:
             # a node died: give the controller's watchdog time to stop the robot, then fail
             deadline = time.monotonic() + 0.5
@@ -567,6 +595,15 @@ def _summarize(
     finally:
         recorder.close()
     controller_stop = report.get("stop_reason") if report else None
+    if not report:  # robot_sim is gone (its report unanswered): its own stop alarm says why
+        stops = [
+            a.get("reason")
+            for a in cap.alarms
+            if a.get("node") == "robot_sim"
+            and a.get("kind") == "controller_stop"
+            and isinstance(a.get("reason"), dict)
+        ]
+        controller_stop = stops[-1] if stops else None
     if controller_stop:
         recorder.external = StopReason.from_dict(controller_stop)
     if halt is not None and recorder.halt is None:

@@ -73,6 +73,7 @@ def main():
     """Plan, then stream the references until SIGINT/SIGTERM."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("-e", "--connect", action="append", default=[])
+    parser.add_argument("-l", "--listen", action="append", default=[])
     parser.add_argument("--mode", default="peer")
     parser.add_argument("--prefix", default="sas")
     parser.add_argument("--window", type=int, default=250, help="ticks ahead of the robot")
@@ -86,6 +87,8 @@ def main():
     config.insert_json5("scouting/multicast/enabled", "false")
     if args.connect:
         config.insert_json5("connect/endpoints", json.dumps(args.connect))
+    if args.listen:
+        config.insert_json5("listen/endpoints", json.dumps(args.listen))
     session = zenoh.open(config)
     robot_tick = [0]
     consumer = threading.Event()

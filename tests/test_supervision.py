@@ -1,0 +1,151 @@
+"""Supervision and robustness of the stack: real processes, real Zenoh on loopback."""
+
+import json
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import psutil
+from stack_helpers import client_session, free_port, options, run
+
+from sas_base import wire
+
+
+def start_launcher(tmp_path, *extra):
+    port = free_port()
+    launcher = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sas_stack.cli",
+            "run",
+            "paper-test1",
+            "--listen",
+            f"tcp/127.0.0.1:{port}",
+            "--runs-dir",
+            str(tmp_path / "runs"),
+            *extra,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    for line in launcher.stdout:
+        if line.startswith("stack alive"):
+            break
+    return launcher, psutil.Process(launcher.pid).children()
+
+
+def test_a_killed_launcher_leaves_no_process_and_a_braked_robot(tmp_path):
+    launcher, children = start_launcher(tmp_path, "--mode", "realtime")
+    assert len(children) == 4
+    time.sleep(1.0)  # mid-motion
+    launcher.send_signal(signal.SIGKILL)
+    launcher.wait(timeout=5)
+    gone, alive = psutil.wait_procs(children, timeout=5)
+    assert not alive, [p.name() for p in alive]  # no orphan can join a later run
+    run_dir = next((tmp_path / "runs").iterdir())
+    sim_log = (run_dir / "robot_sim.log").read_text()
+    assert "controlled stop: shutdown requested" in sim_log, sim_log[-2000:]
+    assert "robot_sim stopped" in sim_log
+    for name in ("sas_service", "planner", "monitor"):
+        assert f"{name} stopped" in (run_dir / f"{name}.log").read_text()
+
+
+def test_sigterm_brakes_the_robot_in_lockstep_even_while_it_waits(tmp_path):
+    result = {}
+
+    def freeze_then_term(stack):
+        while stack.capture.state is None or stack.capture.state.tick < 100:
+            time.sleep(0.005)
+        stack.processes["sas_service"].send_signal(signal.SIGSTOP)  # robot_sim now waits
+        time.sleep(0.2)
+        start = time.monotonic()
+        stack.processes["robot_sim"].send_signal(signal.SIGTERM)
+        result["code"] = stack.processes["robot_sim"].wait(5)
+        result["seconds"] = time.monotonic() - start
+        stack.processes["sas_service"].send_signal(signal.SIGCONT)
+
+    outcome = run(options(tmp_path, lockstep_timeout=10.0, monitor=False), freeze_then_term)
+    assert result["code"] == 0 and result["seconds"] < 2.0  # not the 10 s lockstep timeout
+    sim_log = (outcome.run_dir / "robot_sim.log").read_text()
+    assert "controlled stop: shutdown requested (signal)" in sim_log
+    # the launcher saw the controlled stop (from robot_sim's own alarm), or robot_sim's exit
+    # first (a node of the control path gone): exit 3 or 4, and the verdict says why
+    assert outcome.exit_code in (3, 4)
+    verdict = outcome.summary["verdict"]
+    assert verdict["kind"] == "shutdown" and "shutdown requested" in verdict["message"]
+
+
+def test_the_monitor_dying_is_an_alarm_and_the_run_goes_on(tmp_path):
+    def kill_monitor(stack):
+        while stack.capture.state is None or stack.capture.state.tick < 100:
+            time.sleep(0.005)
+        stack.processes["monitor"].send_signal(signal.SIGKILL)
+
+    result = run(options(tmp_path), on_running=kill_monitor)
+    assert result.exit_code == 0, result.summary["failure"]
+    s = result.summary
+    assert s["completed"] and s["verdict"]["held"] and s["cycles"] == 1314
+    assert [a["kind"] for a in s["alarms"]].count("monitor_lost") == 1
+
+
+def test_every_malformed_query_gets_an_answer(tmp_path):
+    opts = options(tmp_path, monitor=False)
+    keys = wire.Keys(opts.prefix)
+    counts = {}
+
+    def fuzz(_stack):
+        session = client_session(opts)
+        rng = random.Random(7)
+        payloads = [
+            b"",
+            b"{",
+            b"[]",
+            b"null",
+            b'{"version": 1}',
+            b'{"version": 1, "op": 3}',
+            b'{"version": 1, "op": "reset", "q": "abc"}',
+            b'{"version": 1, "op": "reset", "q": {"a": 1}}',
+            b'{"version": 1, "op": "reset", "q": [10, 10, 10, 10, 10, 10]}',
+            b'{"version": 1, "op": "reset", "q": [true, 0, 0, 0, 0, 0]}',
+            b'{"version": 1, "op": ["start"]}',
+            ("[" * 100000).encode(),
+            b"\xff\xfe",
+            b" off\n",
+        ]
+        payloads += [bytes(rng.randrange(256) for _ in range(rng.randrange(64))) for _ in range(80)]
+        for key in (keys.robot_control, keys.sas_enabled, f"{keys.prefix}/sas/report"):
+            answered = 0
+            for payload in payloads:
+                replies = list(session.get(key, payload=payload, timeout=2.0))
+                oks = [r.ok for r in replies if r.ok is not None]
+                if len(oks) == 1:
+                    answer = json.loads(oks[0].payload.to_bytes())
+                    assert isinstance(answer.get("ok"), bool)
+                    answered += 1
+            counts[key] = (answered, len(payloads))
+        session.close()
+
+    result = run(opts, on_running=fuzz)
+    for key, (answered, sent) in counts.items():
+        assert answered == sent, key
+    # none of it moved the robot or switched the SAS: the run is the same as ever
+    assert result.exit_code == 0 and result.summary["verdict"]["held"]
+
+
+def test_nodes_listen_on_loopback_only(tmp_path):
+    listening = {}
+
+    def inspect(stack):
+        for name, process in stack.processes.items():
+            sockets = psutil.Process(process.pid).net_connections(kind="inet")
+            listening[name] = {c.laddr.ip for c in sockets if c.status == psutil.CONN_LISTEN}
+
+    result = run(options(tmp_path), on_running=inspect)
+    assert result.exit_code == 0
+    assert set(listening) == {"robot_sim", "sas_service", "planner", "monitor"}
+    for name, addresses in listening.items():
+        assert addresses <= {"127.0.0.1"}, (name, addresses)
