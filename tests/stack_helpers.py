@@ -4,6 +4,7 @@ import socket
 import subprocess
 import sys
 
+import psutil
 import zenoh
 
 from sas_base.node import StopFlag
@@ -47,3 +48,29 @@ def cli(*args, timeout=120, **kwargs):
         timeout=timeout,
         **kwargs,
     )
+
+
+def start_launcher(tmp_path, *extra):
+    """``sas-stack run paper-test1`` as a user starts it; returns once the stack is alive."""
+    port = free_port()
+    launcher = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sas_stack.cli",
+            "run",
+            "paper-test1",
+            "--listen",
+            f"tcp/127.0.0.1:{port}",
+            "--runs-dir",
+            str(tmp_path / "runs"),
+            *extra,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    for line in launcher.stdout:
+        if line.startswith("stack alive"):
+            break
+    return launcher, psutil.Process(launcher.pid).children()

@@ -9,7 +9,7 @@ import time
 import numpy as np
 import psutil
 import pytest
-from stack_helpers import cli, client_session, free_port, options, run
+from stack_helpers import cli, client_session, free_port, options, run, start_launcher
 
 from planner.csv_replay import write_references
 from planner.planner import CartesianPlanner
@@ -126,31 +126,7 @@ def test_bad_payloads_are_rejected_and_counted_while_the_run_goes_on(tmp_path):
 
 
 def test_sigint_to_the_launcher_stops_every_process_cleanly(tmp_path):
-    port = free_port()
-    launcher = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "sas_stack.cli",
-            "run",
-            "paper-test1",
-            "--mode",
-            "realtime",
-            "--listen",
-            f"tcp/127.0.0.1:{port}",
-            "--runs-dir",
-            str(tmp_path / "runs"),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    lines = []
-    for line in launcher.stdout:
-        lines.append(line)
-        if line.startswith("stack alive"):
-            break
-    children = psutil.Process(launcher.pid).children()
+    launcher, children = start_launcher(tmp_path, "--mode", "realtime")
     assert len(children) == 4  # simulator, SAS service, planner, monitor
     time.sleep(0.3)
     launcher.send_signal(signal.SIGINT)

@@ -3,39 +3,12 @@
 import json
 import random
 import signal
-import subprocess
-import sys
 import time
 
 import psutil
-from stack_helpers import client_session, free_port, options, run
+from stack_helpers import client_session, options, run, start_launcher
 
 from sas_base import wire
-
-
-def start_launcher(tmp_path, *extra):
-    port = free_port()
-    launcher = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "sas_stack.cli",
-            "run",
-            "paper-test1",
-            "--listen",
-            f"tcp/127.0.0.1:{port}",
-            "--runs-dir",
-            str(tmp_path / "runs"),
-            *extra,
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    for line in launcher.stdout:
-        if line.startswith("stack alive"):
-            break
-    return launcher, psutil.Process(launcher.pid).children()
 
 
 def test_a_killed_launcher_leaves_no_process_and_a_braked_robot(tmp_path):
