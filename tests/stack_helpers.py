@@ -3,6 +3,7 @@
 import socket
 import subprocess
 import sys
+import time
 
 import psutil
 import zenoh
@@ -74,3 +75,16 @@ def start_launcher(tmp_path, *extra):
         if line.startswith("stack alive"):
             break
     return launcher, psutil.Process(launcher.pid).children()
+
+
+def wait_for_motion(tmp_path, timeout=20.0):
+    """The run folder, once robot_sim has been reset and the motion is under way."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for run_dir in (tmp_path / "runs").glob("*"):
+            log = run_dir / "robot_sim.log"
+            if log.exists() and "reset at" in log.read_text():
+                time.sleep(0.5)
+                return run_dir
+        time.sleep(0.05)
+    raise AssertionError("the motion never started")

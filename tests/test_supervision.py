@@ -6,22 +6,24 @@ import signal
 import time
 
 import psutil
-from stack_helpers import client_session, options, run, start_launcher
+from stack_helpers import client_session, options, run, start_launcher, wait_for_motion
 
 from sas_base import wire
 
 
 def test_a_killed_launcher_leaves_no_process_and_a_braked_robot(tmp_path):
-    launcher, children = start_launcher(tmp_path, "--mode", "realtime")
+    launcher, children = start_launcher(tmp_path)  # lockstep: the motion is under way for sure
     assert len(children) == 4
-    time.sleep(1.0)  # mid-motion
+    wait_for_motion(tmp_path)
     launcher.send_signal(signal.SIGKILL)
     launcher.wait(timeout=5)
     gone, alive = psutil.wait_procs(children, timeout=5)
     assert not alive, [p.name() for p in alive]  # no orphan can join a later run
     run_dir = next((tmp_path / "runs").iterdir())
     sim_log = (run_dir / "robot_sim.log").read_text()
-    assert "controlled stop: shutdown requested" in sim_log, sim_log[-2000:]
+    # braked to a stop: on the parent-death SIGTERM or on the launcher's lost token, first wins
+    assert "stopped the motion in a controlled way" in sim_log, sim_log[-2000:]
+    assert "shutdown requested" in sim_log or "launcher's liveliness token went away" in sim_log
     assert "robot_sim stopped" in sim_log
     for name in ("sas_service", "planner", "monitor"):
         assert f"{name} stopped" in (run_dir / f"{name}.log").read_text()
