@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from sas_base.joint_bounds import JointBounds
+from sas_base.wire import MAX_TICK
 
 SEVERITY = {
     "bound_warning": "warning",
@@ -150,11 +151,14 @@ class AlarmTracker:
     def on_node_alarm(self, alarm: dict[str, Any]) -> list[Alarm]:
         """Alarms a node published on ``<prefix>/alarm/<node>``."""
         kind = alarm.get("kind", "")
-        node = str(alarm.get("node", "?"))
-        tick = int(alarm.get("tick", -1))
-        message = str(alarm.get("message", ""))
+        node = str(alarm.get("node", "?"))[:64]
+        raw_tick = alarm.get("tick", -1)
+        valid = isinstance(raw_tick, int) and not isinstance(raw_tick, bool)
+        tick = raw_tick if valid and -1 <= raw_tick <= MAX_TICK else -1
+        message = str(alarm.get("message", ""))[:500]
         if kind == "controller_stop":
-            reason = alarm.get("reason") or {}
+            reason = alarm.get("reason")
+            reason = reason if isinstance(reason, dict) else {}
             name = (
                 "communication_loss" if reason.get("kind") == "communication" else "controller_stop"
             )

@@ -95,7 +95,13 @@ class MonitorNode:
             self.raise_alarm(self.tracker.on_behind(dropped, self.tick))
         while self.buffer:
             kind, payload, received = self.buffer.popleft()
-            for alarm in self._handle(kind, payload, received):
+            try:
+                alarms = self._handle(kind, payload, received)
+            except Exception as exc:  # noqa: BLE001 - passive: no payload may take it down
+                self.rejected += 1
+                reason = f"{kind}: could not be handled ({type(exc).__name__})"
+                alarms = [self.tracker.on_rejected(reason, self.tick)]
+            for alarm in alarms:
                 self.raise_alarm(alarm)
         if flush:
             self.recorder.flush()

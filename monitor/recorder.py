@@ -371,3 +371,4 @@ class MonitorRecorder:
                     f"world/{name}", rr.LineStrips3D([np.array(path)], colors=[color]), static=True
                 )
         self.rec.flush()
+        self.rec.disconnect()  # the file sink writes its footer: the recording is complete

@@ -111,6 +111,9 @@ _LEADING_INTS = {  # integer fields before the float64 ones, per body
 }
 
 
+MAX_TICK = 2**40  # about 70 years at 500 Hz; a larger tick is a malformed payload
+
+
 def _header(kind: MessageType, tick: int, t: float) -> bytes:
     return HEADER.pack(MAGIC, VERSION, int(kind), tick, t)
 
@@ -127,6 +130,8 @@ def _split(payload: bytes, kind: MessageType) -> tuple[int, float, tuple] | Reje
         return Rejection(f"{kind.name.lower()}: version {version}, expected {VERSION}")
     if mtype != kind:
         return Rejection(f"{kind.name.lower()}: message type {mtype}, expected {int(kind)}")
+    if tick > MAX_TICK:
+        return Rejection(f"{kind.name.lower()}: tick {tick} beyond {MAX_TICK}")
     values = body.unpack_from(payload, HEADER.size)
     if not math.isfinite(t) or not all(math.isfinite(v) for v in values if isinstance(v, float)):
         return Rejection(f"{kind.name.lower()}: non-finite value at tick {tick}")

@@ -14,6 +14,7 @@ from stack_helpers import cli, client_session, free_port, options, run
 from monitor.alarms import AlarmTracker
 from sas_base import wire
 from sas_base.joint_bounds import JointBounds
+from sas_base.messages import JointCommand
 
 BOUNDS = JointBounds.symmetric(10.0, 100.0)
 
@@ -260,3 +261,59 @@ def test_vectorised_quaternions_match_pinocchio(rng):
     for q, r in zip(ours, rotations, strict=True):
         theirs = pin.Quaternion(r).coeffs()
         assert np.allclose(q, theirs, atol=1e-12) or np.allclose(q, -theirs, atol=1e-12)
+
+
+def test_no_payload_can_crash_the_monitor(model, tmp_path):
+    """Random and framed payloads (huge ticks, wrong JSON types, deep JSON) on every key."""
+    from monitor.node import MonitorNode, open_recording
+    from monitor.recorder import MonitorRecorder, RobotVisual
+
+    config = zenoh.Config()
+    config.insert_json5("mode", '"peer"')
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("listen/endpoints", '["tcp/127.0.0.1:0"]')
+    session = zenoh.open(config)
+    out = tmp_path / "fuzz.rrd"
+    recorder = MonitorRecorder(open_recording(out, False, False), RobotVisual(model), BOUNDS, 0.002)
+    tracker = AlarmTracker(BOUNDS, model.lower, model.upper)
+    monitor = MonitorNode(session, wire.Keys("fuzz"), recorder, tracker, 0.002, False)
+    rng = np.random.default_rng(3)
+    good = {
+        "state": wire.encode_state(
+            wire.RobotState(
+                5, 0.01, wire.RobotStatus.RUNNING, np.zeros(6), np.zeros(6), np.zeros(6)
+            )
+        ),
+        "command": wire.encode_command(JointCommand(5, 0.01, [0] * 6, [0] * 6, [0] * 6)),
+    }
+    jsons = [
+        b'{"version": 1, "kind": "controller_stop", "tick": "ten", "reason": "why"}',
+        b'{"version": 1, "kind": "controller_stop", "tick": 18446744073709551615}',
+        b'{"version": 1, "kind": "rejected_payload", "tick": [1], "node": {"a": 1}}',
+        b'{"version": 1, "kind": "bound_stop", "tick": 1e300, "message": null}',
+        b'{"version": 1, "kind": 7}',
+        ("[" * 50000).encode(),
+    ]
+    kinds = ["state", "command", "telemetry", "reference", "alarm"]
+    handled = 0
+    for i in range(60000):
+        kind = kinds[i % len(kinds)]
+        if kind == "alarm":
+            payload = jsons[i % len(jsons)] if i % 2 else rng.bytes(int(rng.integers(0, 80)))
+        elif kind in good and i % 3 == 0:  # framed: a valid header, random tick and values
+            raw = bytearray(good[kind])
+            raw[4:12] = rng.bytes(8)
+            raw[20:] = rng.bytes(len(raw) - 20)
+            payload = bytes(raw)
+        else:
+            payload = rng.bytes(int(rng.integers(0, 260)))
+        monitor.buffer.append((kind, payload, time.perf_counter()))
+        if len(monitor.buffer) > 500:
+            monitor.process(flush=False)
+        handled += 1
+    monitor.process()
+    assert handled == 60000 and monitor.rejected > 50000  # all counted, none crashed it
+    monitor.close()
+    session.close()
+    recorder.finish()
+    assert rows_per_entity(out)  # and the recording is still readable
