@@ -12,6 +12,7 @@ queryable) whose first command equals the reset pose.
 
 from __future__ import annotations
 
+import base64
 import logging
 import threading
 import time
@@ -40,6 +41,7 @@ log = logging.getLogger("robot_sim")
 NAME = "robot_sim"
 STOP_TICKS = 100  # ticks simulated after a stop, while the arm brakes
 MAX_MISSED_REPORTED = 100_000  # missed ticks listed in the report (the count is exact)
+RECORD_CHUNK = 250  # accepted commands per answer to {"op": "record"} (under 64 KiB of JSON)
 
 
 class RobotSimNode:
@@ -68,12 +70,13 @@ class RobotSimNode:
         self._stop_flag: node.StopFlag | None = None
         self.deadlines = DeadlineCounter()
         self.missed_ticks: list[int] = []  # ticks run on an extrapolated command
+        self.executed: list[bytes] = []  # every accepted command of the motion, as received
         self.latencies_ns: list[int] = []
         self.rejected = 0
         self.received = 0
         self.started = threading.Event()
         self._lock = threading.Condition()
-        self._commands: dict[int, tuple[wire.WireCommand, int]] = {}
+        self._commands: dict[int, tuple[wire.WireCommand, int, bytes]] = {}
         self._published_ns = 0
         control = dict(
             express=True,
@@ -89,14 +92,15 @@ class RobotSimNode:
     # ------------------------------------------------------------------ callbacks
     def _on_command(self, sample: zenoh.Sample) -> None:
         received_ns = time.perf_counter_ns()
-        decoded = wire.decode_command(sample.payload.to_bytes())
+        payload = sample.payload.to_bytes()
+        decoded = wire.decode_command(payload)
         if isinstance(decoded, wire.Rejection):
             self.rejected += 1
             self.alarm("rejected_payload", decoded.reason)
             return
         with self._lock:
             self.received += 1
-            self._commands[decoded.command.tick] = (decoded, received_ns)
+            self._commands[decoded.command.tick] = (decoded, received_ns, payload)
             self._lock.notify_all()
 
     def _on_control(self, query: zenoh.Query) -> None:
@@ -131,7 +135,22 @@ class RobotSimNode:
             return {"ok": False, "error": f"start: status is {self.status.name}"}
         if op == "report":
             return {"ok": True, **self.report()}
-        return {"ok": False, "error": f"unknown op {str(op)[:40]!r} (reset, start, report)"}
+        if op == "record":
+            return self._record(request)
+        return {"ok": False, "error": f"unknown op {str(op)[:40]!r} (reset, start, report, record)"}
+
+    def _record(self, request: dict) -> dict:
+        """Accepted commands ``from`` an index, at most ``RECORD_CHUNK``: what was executed."""
+        start = request.get("from", 0)
+        if not isinstance(start, int) or isinstance(start, bool) or start < 0:
+            return {"ok": False, "error": "record: 'from' must be an index >= 0"}
+        chunk = self.executed[start : start + RECORD_CHUNK]
+        return {
+            "ok": True,
+            "from": start,
+            "total": len(self.executed),
+            "commands": base64.b64encode(b"".join(chunk)).decode(),
+        }
 
     def _reset(self, q: np.ndarray) -> None:
         with self._lock:
@@ -144,6 +163,7 @@ class RobotSimNode:
         self.stop_reason = None
         self.deadlines = DeadlineCounter()
         self.missed_ticks = []
+        self.executed = []
         self.latencies_ns.clear()
         self._ready_repeats = 0
         self.last_command_tick = -1
@@ -173,7 +193,7 @@ class RobotSimNode:
         self.last_command = (q, np.zeros(6), np.zeros(6))  # brake to the current position
         self.alarm("controller_stop", reason.message, reason=reason.as_dict())
 
-    def _wait_command(self, deadline_ns: int | None) -> tuple[wire.WireCommand, int] | None:
+    def _wait_command(self, deadline_ns: int | None) -> tuple[wire.WireCommand, int, bytes] | None:
         tick = self.tick
         with self._lock:
             if deadline_ns is None:  # lockstep: wait, but never past a halt request or a signal
@@ -296,7 +316,7 @@ class RobotSimNode:
             self.last_command = (q + qd * dt + 0.5 * qdd * dt * dt, qd + qdd * dt, qdd)
             self.checker.record(self.last_command[0])
             return
-        wire_command, received_ns = entry
+        wire_command, received_ns, payload = entry
         self.deadlines.on_tick(True)
         self.latencies_ns.append(received_ns - self._published_ns)
         c = wire_command.command
@@ -316,6 +336,7 @@ class RobotSimNode:
         self.q_command = c.q
         self.last_command = (c.q, c.qd, c.qdd)
         self.last_command_tick = self.tick
+        self.executed.append(payload)  # the record of what the robot executed, as received
         if wire_command.last:
             self.status = RobotStatus.FINISHED
             log.info("trajectory finished at tick %d", self.tick)

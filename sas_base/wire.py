@@ -88,6 +88,7 @@ class Rejection:
 _REFERENCE = struct.Struct("<I24d")  # flags, p(3) v(3) a(3) R(9, row-major) ω(3) α(3)
 _STATE = struct.Struct("<I18d")  # status, q(6) measured, qd(6) measured, q(6) last command
 _COMMAND = struct.Struct("<I18d")  # flags, q(6) qd(6) qdd(6)
+COMMAND_BODY_SIZE = _COMMAND.size
 _TELEMETRY = struct.Struct("<IIIIIQ26d")
 # sd_alarm, sas_status, lp_status, lp_case, lp_iterations, compute_ns,
 # phi_hat(3) phi(3) phi_dot(3) phi_ddot(3) bounds(12: dphi_min dphi_max ddphi_min ddphi_max)

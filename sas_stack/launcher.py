@@ -10,6 +10,7 @@ no progress ends the run with a clear message and exit code 4; SIGINT/SIGTERM st
 
 from __future__ import annotations
 
+import base64
 import datetime
 import json
 import logging
@@ -18,6 +19,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,6 +50,9 @@ PLANNER_EXAMPLE = (
 
 
 _LOOPBACK = {"127.0.0.1", "localhost", "::1"}
+
+
+ALARMS_KEPT_PER_KIND = 100  # the summary keeps the first ones of each kind, and counts all
 
 
 class StackFailure(Exception):
@@ -89,6 +94,7 @@ class Capture:
         self.telemetry: dict[int, bytes] = {}
         self.state: wire.RobotState | None = None
         self.alarms: list[dict[str, Any]] = []
+        self.alarm_counts: Counter[str] = Counter()
         self.alive: set[str] = set()
         self.lost: set[str] = set()
         self.progress = threading.Event()
@@ -121,7 +127,11 @@ class Capture:
 
     def _on_alarm(self, sample: zenoh.Sample) -> None:
         alarm = wire.decode_json(sample.payload.to_bytes())
-        if not isinstance(alarm, wire.Rejection):
+        if isinstance(alarm, wire.Rejection):
+            return
+        kind = str(alarm.get("kind", ""))[:64]
+        self.alarm_counts[kind] += 1
+        if self.alarm_counts[kind] <= ALARMS_KEPT_PER_KIND:  # a flood cannot grow the summary
             self.alarms.append(alarm)
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
@@ -405,6 +415,7 @@ def run_stack(
     started = time.monotonic()
     cpu: dict[str, float] = {}
     q_start = None
+    executed: dict[int, bytes] | None = None
     try:
         if opts.monitor:
             stack.start_monitor()
@@ -439,6 +450,7 @@ def run_stack(
             query(stack.session, stack.keys.robot_control, wire.encode_json({"op": "report"})) or {}
         )
         sas_report = query(stack.session, f"{stack.keys.prefix}/sas/report", b"") or {}
+        executed = _executed(stack)
     except StackFailure as exc:
         failure = str(exc)
         report = (
@@ -459,7 +471,18 @@ def run_stack(
         say("interrupted: every process stopped")
         failure = failure or "interrupted"
     summary = _summarize(
-        opts, scenario, model, stack, report, sas_report, failure, codes, cpu, run_dir, q_start
+        opts,
+        scenario,
+        model,
+        stack,
+        report,
+        sas_report,
+        failure,
+        codes,
+        cpu,
+        run_dir,
+        q_start,
+        executed,
     )
     summary["preflight"] = check.as_dict() if check is not None else None
     _write_summary(opts, summary, run_dir)
@@ -502,6 +525,25 @@ def _write_summary(opts: StackOptions, summary: dict[str, Any], run_dir: Path) -
     if opts.summary:
         opts.summary.write_text(text)
     (run_dir / "summary.json").write_text(text)
+
+
+def _executed(stack: Stack) -> dict[int, bytes] | None:
+    """robot_sim's own record of the commands it accepted (tick → payload), or None."""
+    out: dict[int, bytes] = {}
+    size = wire.HEADER.size + wire.COMMAND_BODY_SIZE
+    start = 0
+    while True:
+        request = wire.encode_json({"op": "record", "from": start})
+        answer = query(stack.session, stack.keys.robot_control, request)
+        if not answer or not answer.get("ok") or not isinstance(answer.get("commands"), str):
+            return None  # an older or remote robot_sim: fall back to what the bus carried
+        blob = base64.b64decode(answer["commands"])
+        for i in range(0, len(blob) - size + 1, size):
+            payload = blob[i : i + size]
+            out[wire.HEADER.unpack_from(payload)[3]] = payload
+        start += len(blob) // size
+        if len(blob) < size or start >= int(answer.get("total", 0)):
+            return out
 
 
 def _wait_first_reference(stack: Stack, stop: node.StopFlag):
@@ -554,10 +596,26 @@ def _wait_end(stack: Stack, stop: node.StopFlag) -> None:
 
 
 def _summarize(
-    opts, scenario, model, stack, report, sas_report, failure, codes, cpu, run_dir, q_start
+    opts,
+    scenario,
+    model,
+    stack,
+    report,
+    sas_report,
+    failure,
+    codes,
+    cpu,
+    run_dir,
+    q_start,
+    executed=None,
 ):
-    """Judge what the robot executed with the controller's checks; the summary content."""
+    """Judge what the robot executed with the controller's checks; the summary content.
+
+    The commands are robot_sim's own record of what it accepted (``executed``), not the
+    first payload seen on the bus; without that record, the bus's, up to the last accepted.
+    """
     cap = stack.capture
+    commands = executed if executed is not None else cap.commands
     rejected = 0
     q0 = q_start if q_start is not None else scenario.initial_q
     recorder = RunRecorder(scenario, model, opts.sas, q0, run_dir / "trace.csv")
@@ -565,17 +623,17 @@ def _summarize(
     halt = StopReason.from_dict(halt_info) if isinstance(halt_info, dict) else None
     # the robot executed the commands up to its last accepted one, not those after a stop
     last = report.get("last_command_tick") if report else None
-    last = max(cap.commands, default=-1) if last is None else int(last)
+    last = max(commands, default=-1) if last is None else int(last)
     # in realtime, a tick whose command came late ran on an extrapolated one: not executed
     missed = set(report.get("missed_ticks") or []) if report else set()
     expected = 0
     try:
-        for tick in sorted(cap.commands):
+        for tick in sorted(commands):
             if tick > last:
                 break
             if tick in missed:
                 continue
-            cmd = wire.decode_command(cap.commands[tick])
+            cmd = wire.decode_command(commands[tick])
             if isinstance(cmd, wire.Rejection):
                 rejected += 1
                 continue
@@ -622,10 +680,12 @@ def _summarize(
             "latency_us": report.get("latency_us"),
             "sas_service": sas_report,
             "alarms": cap.alarms,
+            "alarm_counts": dict(cap.alarm_counts),
             "failure": failure,
             "exit_codes": codes,
             "cpu_percent": cpu,
             "launcher_rejected": rejected,
+            "record": "robot_sim" if executed is not None else "bus",
         }
     )
     if opts.trace:

@@ -6,7 +6,7 @@ import signal
 import time
 
 import psutil
-from stack_helpers import client_session, options, run, start_launcher, wait_for_motion
+from stack_helpers import cli, client_session, options, run, start_launcher, wait_for_motion
 
 from sas_base import wire
 
@@ -124,3 +124,29 @@ def test_nodes_listen_on_loopback_only(tmp_path):
     assert set(listening) == {"robot_sim", "sas_service", "planner", "monitor"}
     for name, addresses in listening.items():
         assert addresses <= {"127.0.0.1"}, (name, addresses)
+
+
+def test_the_trace_is_what_the_robot_executed_not_the_first_payload_on_the_bus(tmp_path):
+    simulated = tmp_path / "sim.csv"
+    assert cli("simulate", "paper-test1", "--trace", str(simulated)).returncode == 0
+    trace = tmp_path / "stack.csv"
+    opts = options(tmp_path, trace=trace, monitor=False)
+    keys = wire.Keys(opts.prefix)
+
+    def pre_empt(stack):
+        session = client_session(opts)
+        while stack.capture.state is None or stack.capture.state.tick < 50:
+            time.sleep(0.002)
+        for tick in range(100, 1314):  # a well-framed header, a truncated body: malformed
+            session.put(keys.command, wire.HEADER.pack(wire.MAGIC, wire.VERSION, 3, tick, 0.0))
+        session.close()
+
+    result = run(opts, on_running=pre_empt)
+    assert result.exit_code == 0, result.summary["verdict"]
+    assert result.summary["record"] == "robot_sim"
+    assert result.summary["controller"]["rejected_payloads"] == 1214  # every one counted
+    assert trace.read_text() == simulated.read_text()  # all 1,314 rows, bit for bit
+    # the flood of alarms is counted, not all kept: the summary stays small
+    assert result.summary["alarm_counts"]["rejected_payload"] == 1214
+    kept = [a for a in result.summary["alarms"] if a["kind"] == "rejected_payload"]
+    assert len(kept) == 100
