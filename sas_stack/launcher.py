@@ -470,20 +470,8 @@ def run_stack(
     if interrupted or stop.is_set():
         say("interrupted: every process stopped")
         failure = failure or "interrupted"
-    summary = _summarize(
-        opts,
-        scenario,
-        model,
-        stack,
-        report,
-        sas_report,
-        failure,
-        codes,
-        cpu,
-        run_dir,
-        q_start,
-        executed,
-    )
+    outcome = _Outcome(report, sas_report, failure, codes, cpu, q_start, executed)
+    summary = _summarize(opts, scenario, model, stack, outcome, run_dir)
     summary["preflight"] = check.as_dict() if check is not None else None
     _write_summary(opts, summary, run_dir)
     code = _exit_code(summary, failure)
@@ -595,25 +583,28 @@ def _wait_end(stack: Stack, stop: node.StopFlag) -> None:
             raise StackFailure(f"no progress for {stack.opts.hang_timeout:.0f} s (hung process?)")
 
 
-def _summarize(
-    opts,
-    scenario,
-    model,
-    stack,
-    report,
-    sas_report,
-    failure,
-    codes,
-    cpu,
-    run_dir,
-    q_start,
-    executed=None,
-):
+@dataclass
+class _Outcome:
+    """What the run left for its summary: reports, failure, exit codes, CPU, the record."""
+
+    report: dict[str, Any]
+    sas_report: dict[str, Any]
+    failure: str | None
+    codes: dict[str, int | None]
+    cpu: dict[str, float]
+    q_start: Any
+    executed: dict[int, bytes] | None
+
+
+def _summarize(opts, scenario, model, stack, outcome: _Outcome, run_dir: Path) -> dict[str, Any]:
     """Judge what the robot executed with the controller's checks; the summary content.
 
-    The commands are robot_sim's own record of what it accepted (``executed``), not the
-    first payload seen on the bus; without that record, the bus's, up to the last accepted.
+    The commands are robot_sim's own record of what it accepted (``outcome.executed``), not
+    the first payload seen on the bus; without that record, the bus's, up to the last one
+    accepted.
     """
+    report, sas_report, failure = outcome.report, outcome.sas_report, outcome.failure
+    codes, cpu, q_start, executed = outcome.codes, outcome.cpu, outcome.q_start, outcome.executed
     cap = stack.capture
     commands = executed if executed is not None else cap.commands
     rejected = 0
