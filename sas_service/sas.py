@@ -168,6 +168,11 @@ class SasState:
     branch: Branch | None = None
     halt: StopReason | None = None
 
+    @property
+    def q_before(self) -> np.ndarray:
+        """Commanded joints two ticks back [rad] (the last ones if not recorded)."""
+        return self.q_command if self.q_command_before is None else self.q_command_before
+
     @classmethod
     def initial(cls, q: np.ndarray, branch: Branch | None = None) -> SasState:
         """State before the first cycle, at rest at ``q`` [rad], which also sets the branch."""
@@ -348,8 +353,8 @@ class SasCycle:
         )
         acc = np.concatenate([ref.acceleration_tool_in_base, mod.angular_acceleration])
         qdd = j_inv @ (acc - j_dot_qd)
-        before = state.q_command if state.q_command_before is None else state.q_command_before
         if active:  # the controller's own checks, before the command leaves
+            before = state.q_before
             reason = check_command(self.limits, ref.tick, q, qd, qdd, state.q_command, before)
             if reason is not None:
                 fault = StopReason(
@@ -393,15 +398,18 @@ class SasCycle:
     ) -> IkResult:
         """With Φ = 0 the command is the nominal solution, if it is in range and continuous."""
         if nominal.ok:
-            ok = all(
-                lo <= qj <= hi and abs(qj - nj) <= step
-                for qj, nj, lo, hi, step in zip(
-                    nominal.q.tolist(), q_near.tolist(), *self._ranges, self._steps, strict=True
-                )
-            )
-            if ok:
+            q = nominal.q.tolist()
+            in_range = all(lo <= qj <= hi for qj, lo, hi in zip(q, *self._ranges, strict=True))
+            if in_range and self._jump(q, q_near.tolist()) is None:
                 return nominal
         return self.model.inverse_on_branch(p, o_r_t, q_near, branch)
+
+    def _jump(self, q: list[float], q_near: list[float]) -> int | None:
+        """The first joint (0-based) that moves more than its continuity step, or None."""
+        for j, (qj, nj, step) in enumerate(zip(q, q_near, self._steps, strict=True)):
+            if abs(qj - nj) > step:
+                return j
+        return None
 
     def _ik_fault(
         self, modified: IkResult, nominal: IkResult, q_near: np.ndarray, branch, tick: int
@@ -428,9 +436,8 @@ class SasCycle:
                 f"IK branch {branch} lost at tick {tick}: joint {joint} would be at"
                 f" {value:+.4f} rad, beyond its range limit {bound:+.4f} rad",
             )
-        step = np.abs(modified.q - q_near) - self._max_step
-        if np.any(step > 0.0):
-            j = int(np.argmax(step))
+        j = self._jump(modified.q.tolist(), q_near.tolist())
+        if j is not None:
             jump = float(modified.q[j] - q_near[j])
             return position_stop(
                 SasStatus.IK_DISCONTINUOUS.value,
@@ -496,7 +503,7 @@ class SasCycle:
         """
         dt = self.params.dt
         q_prev = state.q_command
-        before = q_prev if state.q_command_before is None else state.q_command_before
+        before = state.q_before
         v_prev = (q_prev - before) / dt
         moving = v_prev != 0.0
         decel = np.where(v_prev > 0.0, self._braking[0], self._braking[1]) * dt
