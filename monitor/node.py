@@ -174,8 +174,7 @@ class MonitorNode:
 
     def close(self) -> None:
         """Undeclare everything."""
-        for entity in [self.token, *self.subs, self.alarm_pub]:
-            entity.undeclare()
+        node.undeclare_all([self.token, *self.subs, self.alarm_pub])
 
 
 def open_recording(out: Path | None, view: bool, serve_web: bool) -> rr.RecordingStream:

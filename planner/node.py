@@ -74,8 +74,7 @@ class PlannerNode:
 
     def close(self) -> None:
         """Undeclare everything."""
-        for entity in (self.token, self.alive_sub, self.state_sub, self.pub):
-            entity.undeclare()
+        node.undeclare_all([self.token, self.alive_sub, self.state_sub, self.pub])
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -358,8 +358,7 @@ class RobotSimNode:
 
     def close(self) -> None:
         """Undeclare everything."""
-        for entity in (self.token, self.queryable, self.sub, self.state_pub, self.alarm_pub):
-            entity.undeclare()
+        node.undeclare_all([self.token, self.queryable, self.sub, self.state_pub, self.alarm_pub])
 
 
 def main(argv: list[str] | None = None) -> int:

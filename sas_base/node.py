@@ -17,6 +17,7 @@ import re
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NoReturn
@@ -154,7 +155,26 @@ class LauncherWatch:
     def close(self) -> None:
         """Stop watching."""
         self._timer.cancel()
-        self._sub.undeclare()
+        undeclare_all([self._sub])
+
+
+def undeclare_all(entities: list[Any]) -> None:
+    """Undeclare Zenoh entities at shutdown, tolerating one still in use by a callback thread.
+
+    zenoh-python refuses (``RuntimeError: Already borrowed``) to undeclare an entity while
+    another thread is inside it (a publisher's ``put`` from a callback); the entity is retried
+    for up to 0.5 s, then left to ``session.close()``, which undeclares everything anyway.
+    """
+    for entity in entities:
+        for _ in range(50):
+            try:
+                entity.undeclare()
+                break
+            except RuntimeError as exc:  # pyo3's borrow check, or zenoh's own error
+                last = exc
+                time.sleep(0.01)
+        else:
+            log.warning("left %s to the session's close: %s", type(entity).__name__, last)
 
 
 def supervise(

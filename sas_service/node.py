@@ -228,15 +228,16 @@ class SasServiceNode:
 
     def close(self) -> None:
         """Undeclare everything."""
-        for entity in [
-            self.token,
-            *self.queryables,
-            *self.subs,
-            self.command_pub,
-            self.telemetry_pub,
-            self.alarm_pub,
-        ]:
-            entity.undeclare()
+        node.undeclare_all(
+            [
+                self.token,
+                *self.queryables,
+                *self.subs,
+                self.command_pub,
+                self.telemetry_pub,
+                self.alarm_pub,
+            ]
+        )
 
 
 def main(argv: list[str] | None = None) -> int:
