@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import base64
 import logging
+import secrets
 import threading
 import time
 from pathlib import Path
@@ -73,7 +74,9 @@ class RobotSimNode:
         self.executed: list[bytes] = []  # every accepted command of the motion, as received
         self.latencies_ns: list[int] = []
         self.rejected = 0
+        self.stale = 0  # well-formed commands of another epoch: rejected, never executed
         self.received = 0
+        self.epoch = 0  # the run epoch: new (random, non-zero) at every reset
         self.started = threading.Event()
         self._lock = threading.Condition()
         self._commands: dict[int, tuple[wire.WireCommand, int, bytes]] = {}
@@ -84,7 +87,7 @@ class RobotSimNode:
             congestion_control=zenoh.CongestionControl.DROP,
         )
         self.state_pub = session.declare_publisher(keys.state, **control)
-        self.alarm_pub = session.declare_publisher(keys.alarm(NAME))
+        self.alarm_pub = node.AlarmPublisher(session, keys.alarm(NAME), NAME, log)
         self.sub = session.declare_subscriber(keys.command, self._on_command)
         self.queryable = session.declare_queryable(keys.robot_control, self._on_control)
         self.token = session.liveliness().declare_token(keys.alive(NAME))
@@ -99,9 +102,20 @@ class RobotSimNode:
             self.alarm("rejected_payload", decoded.reason)
             return
         with self._lock:
-            self.received += 1
-            self._commands[decoded.command.tick] = (decoded, received_ns, payload)
-            self._lock.notify_all()
+            if decoded.epoch != self.epoch or self.epoch == 0:
+                self.stale += 1
+                stale = True
+            else:
+                stale = False
+                self.received += 1
+                self._commands[decoded.command.tick] = (decoded, received_ns, payload)
+                self._lock.notify_all()
+        if stale:
+            self.alarm(
+                "stale_command",
+                f"command for tick {decoded.command.tick} of epoch {decoded.epoch}, not of the"
+                f" current epoch {self.epoch}: rejected",
+            )
 
     def _on_control(self, query: zenoh.Query) -> None:
         node.answer_query(query, self._control)
@@ -127,7 +141,7 @@ class RobotSimNode:
             if self.started.is_set() and self.status is RobotStatus.RUNNING:
                 return {"ok": False, "error": "reset: robot is moving"}
             self._reset(q)
-            return {"ok": True}
+            return {"ok": True, "epoch": self.epoch}
         if op == "start":
             if self.status is RobotStatus.READY:
                 self.started.set()
@@ -155,6 +169,10 @@ class RobotSimNode:
     def _reset(self, q: np.ndarray) -> None:
         with self._lock:
             self._commands.clear()  # nothing buffered before the reset may be executed
+            epoch = self.epoch
+            while epoch in (0, self.epoch):
+                epoch = secrets.randbits(63)
+            self.epoch = epoch  # commands of any earlier epoch are rejected from now on
         self.emulator.reset(q)
         self.checker.reset(q)
         self.q_command = q.copy()
@@ -168,21 +186,18 @@ class RobotSimNode:
         self._ready_repeats = 0
         self.last_command_tick = -1
         self.status = RobotStatus.READY
-        log.info("reset at q = %s", np.round(q, 6).tolist())
+        log.info("reset at q = %s, epoch %d", np.round(q, 6).tolist(), self.epoch)
 
     # ------------------------------------------------------------------ loop
     def alarm(self, kind: str, message: str, **extra: object) -> None:
-        """Publish an alarm (JSON) and log it."""
-        log.warning("ALARM %s: %s", kind, message)
-        self.alarm_pub.put(
-            wire.encode_json(
-                {"node": NAME, "kind": kind, "tick": self.tick, "message": message, **extra}
-            )
-        )
+        """Publish an alarm at the current tick (rate-limited per kind) and log it."""
+        self.alarm_pub(kind, message, self.tick, **extra)
 
     def _publish_state(self) -> None:
         q, qd = self.emulator.measured()
-        state = RobotState(self.tick, self.tick * self.dt, self.status, q, qd, self.q_command)
+        state = RobotState(
+            self.tick, self.tick * self.dt, self.status, q, qd, self.q_command, self.epoch
+        )
         self._published_ns = time.perf_counter_ns()
         self.state_pub.put(wire.encode_state(state))
 
@@ -353,6 +368,9 @@ class RobotSimNode:
             "dt": self.dt,
             "commands_received": self.received,
             "rejected_payloads": self.rejected,
+            "stale_commands": self.stale,
+            "epoch": self.epoch,
+            "alarm_counts": dict(self.alarm_pub.counts),
             "latency_us": percentiles_us(self.latencies_ns),
         }
 

@@ -24,6 +24,7 @@ from typing import Any, NoReturn
 
 import zenoh
 
+from sas_base import wire
 from sas_base.errors import SasBaseError
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_VIOLATION, EXIT_STACK_FAILURE = 0, 2, 3, 4
@@ -158,6 +159,62 @@ class LauncherWatch:
         undeclare_all([self._sub])
 
 
+class AlarmPublisher:
+    """A node's alarms on ``<prefix>/alarm/<node>``: logged, counted, rate-limited per kind.
+
+    The first ``burst`` alarms of a kind go out at once; after that at most one per
+    ``interval`` seconds per kind, carrying ``"suppressed"``: how many of that kind were
+    counted but not sent since the last one. A flood of bad payloads therefore costs the bus a
+    few messages a second, and :attr:`counts` still says how many there were.
+
+    Args:
+        session: Zenoh session.
+        key: The alarm key of the node.
+        node_name: Put in every alarm's ``node`` field.
+        logger: Where each sent alarm is logged (warning).
+        burst: Alarms of a kind sent before rate limiting starts.
+        interval: Minimum time between two alarms of a kind after the burst [s].
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        key: str,
+        node_name: str,
+        logger: logging.Logger,
+        burst: int = 20,
+        interval: float = 1.0,
+    ) -> None:
+        self._pub = session.declare_publisher(key)
+        self._node, self._log, self._burst, self._interval = node_name, logger, burst, interval
+        self.counts: dict[str, int] = {}  # every alarm raised, per kind (sent or not)
+        self._suppressed: dict[str, int] = {}
+        self._last_sent: dict[str, float] = {}
+        self._lock = threading.Lock()
+
+    def __call__(self, kind: str, message: str, tick: int = -1, **extra: Any) -> None:
+        """Raise an alarm of ``kind`` at ``tick`` (sent now, or counted and summarised later)."""
+        now = time.monotonic()
+        with self._lock:
+            count = self.counts[kind] = self.counts.get(kind, 0) + 1
+            if count > self._burst and now - self._last_sent.get(kind, 0.0) < self._interval:
+                self._suppressed[kind] = self._suppressed.get(kind, 0) + 1
+                return
+            suppressed = self._suppressed.pop(kind, 0)
+            self._last_sent[kind] = now
+        if suppressed:
+            extra["suppressed"] = suppressed
+        self._log.warning(
+            "ALARM %s: %s%s", kind, message, f" (+{suppressed} not sent)" * bool(suppressed)
+        )
+        body = {"node": self._node, "kind": kind, "tick": tick, "message": message, **extra}
+        self._pub.put(wire.encode_json(body))
+
+    def undeclare(self) -> None:
+        """Undeclare the publisher."""
+        self._pub.undeclare()
+
+
 def undeclare_all(entities: list[Any]) -> None:
     """Undeclare Zenoh entities at shutdown, tolerating one still in use by a callback thread.
 
@@ -194,10 +251,9 @@ def check_rate(rate: float) -> float:
 def bounds_and_keys(bounds_name: str, prefix: str):
     """The bound set ``bounds_name`` and the keys under ``prefix``, as start-up errors."""
     from sas_base.config import ConfigError, load_bounds
-    from sas_base.wire import Keys
 
     try:
-        return load_bounds(bounds_name), Keys(prefix)
+        return load_bounds(bounds_name), wire.Keys(prefix)
     except (ConfigError, ValueError) as exc:
         raise NodeError(str(exc)) from None
 
@@ -240,8 +296,6 @@ def answer_query(query: zenoh.Query, handler: Callable[[bytes], dict[str, Any]])
     Every query gets exactly one answer: an exception in the handler (a wrong JSON type, a
     deep nesting...) is an ``{"ok": false, "error": ...}`` reply, never a silent callback.
     """
-    from sas_base import wire
-
     try:
         answer = handler(query.payload.to_bytes() if query.payload else b"")
     except Exception as exc:  # noqa: BLE001 - a bad request must not kill the callback

@@ -30,7 +30,8 @@ import numpy as np
 from sas_base.messages import CartesianReference, JointCommand
 
 MAGIC = 0x5A53
-VERSION = 1
+VERSION = 2  # 2: STATE carries the run epoch, COMMAND echoes it
+JSON_VERSION = 1  # JSON alarms, queries and answers (fields are only ever added)
 HEADER = struct.Struct("<HBBQd")
 
 
@@ -86,8 +87,8 @@ class Rejection:
 
 
 _REFERENCE = struct.Struct("<I24d")  # flags, p(3) v(3) a(3) R(9, row-major) ω(3) α(3)
-_STATE = struct.Struct("<I18d")  # status, q(6) measured, qd(6) measured, q(6) last command
-_COMMAND = struct.Struct("<I18d")  # flags, q(6) qd(6) qdd(6)
+_STATE = struct.Struct("<IQ18d")  # status, epoch, q(6) measured, qd(6) measured, q(6) command
+_COMMAND = struct.Struct("<IQ18d")  # flags, epoch, q(6) qd(6) qdd(6)
 COMMAND_BODY_SIZE = _COMMAND.size
 _TELEMETRY = struct.Struct("<IIIIIQ26d")
 # sd_alarm, sas_status, lp_status, lp_case, lp_iterations, compute_ns,
@@ -104,11 +105,13 @@ _BODIES = {
 }
 
 
-_LEADING_INTS = {  # integer fields before the float64 ones, per body
-    MessageType.REFERENCE: 1,
-    MessageType.STATE: 1,
-    MessageType.COMMAND: 1,
-    MessageType.TELEMETRY: 6,
+# versions a receiver accepts per type: those whose layout of that type is the current one
+# (REFERENCE and TELEMETRY did not change in version 2, so version-1 planners still work)
+ACCEPTED_VERSIONS = {
+    MessageType.REFERENCE: (1, 2),
+    MessageType.STATE: (2,),
+    MessageType.COMMAND: (2,),
+    MessageType.TELEMETRY: (1, 2),
 }
 
 
@@ -127,8 +130,9 @@ def _split(payload: bytes, kind: MessageType) -> tuple[int, float, tuple] | Reje
     magic, version, mtype, tick, t = HEADER.unpack_from(payload)
     if magic != MAGIC:
         return Rejection(f"{kind.name.lower()}: bad magic 0x{magic:04x}")
-    if version != VERSION:
-        return Rejection(f"{kind.name.lower()}: version {version}, expected {VERSION}")
+    if version not in ACCEPTED_VERSIONS[kind]:
+        accepted = " or ".join(map(str, ACCEPTED_VERSIONS[kind]))
+        return Rejection(f"{kind.name.lower()}: version {version}, expected {accepted}")
     if mtype != kind:
         return Rejection(f"{kind.name.lower()}: message type {mtype}, expected {int(kind)}")
     if tick > MAX_TICK:
@@ -198,6 +202,7 @@ class RobotState:
         q: Measured joint positions [rad], (6,).
         qd: Measured joint velocities [rad/s], (6,).
         q_command: Last accepted command (or the reset pose) [rad], (6,).
+        epoch: The run epoch, new at every reset (0 before the first); commands must echo it.
     """
 
     tick: int
@@ -206,12 +211,14 @@ class RobotState:
     q: np.ndarray
     qd: np.ndarray
     q_command: np.ndarray
+    epoch: int = 0
 
 
 def encode_state(state: RobotState) -> bytes:
     """Payload of a robot state."""
     values = np.concatenate([state.q, state.qd, state.q_command]).tolist()
-    return _header(MessageType.STATE, state.tick, state.t) + _STATE.pack(int(state.status), *values)
+    body = _STATE.pack(int(state.status), state.epoch, *values)
+    return _header(MessageType.STATE, state.tick, state.t) + body
 
 
 def decode_state(payload: bytes) -> RobotState | Rejection:
@@ -219,29 +226,34 @@ def decode_state(payload: bytes) -> RobotState | Rejection:
     split = _split(payload, MessageType.STATE)
     if isinstance(split, Rejection):
         return split
-    tick, t, (status, *v) = split
+    tick, t, (status, epoch, *v) = split
     try:
         status = RobotStatus(status)
     except ValueError:
         return Rejection(f"state: unknown status {status}")
-    return RobotState(tick, t, status, np.array(v[0:6]), np.array(v[6:12]), np.array(v[12:18]))
+    q, qd, q_command = np.array(v[0:6]), np.array(v[6:12]), np.array(v[12:18])
+    return RobotState(tick, t, status, q, qd, q_command, epoch)
 
 
 # ------------------------------------------------------------------ command
-def encode_command(command: JointCommand, last: bool = False, alarm: bool = False) -> bytes:
-    """Payload of a joint command."""
+def encode_command(
+    command: JointCommand, epoch: int, last: bool = False, alarm: bool = False
+) -> bytes:
+    """Payload of a joint command for the run ``epoch`` (the one of the STATE it answers)."""
     flags = (FLAG_LAST if last else 0) | (FLAG_SAS_ALARM if alarm else 0)
     values = np.concatenate([command.q, command.qd, command.qdd]).tolist()
-    return _header(MessageType.COMMAND, command.tick, command.t) + _COMMAND.pack(flags, *values)
+    body = _COMMAND.pack(flags, epoch, *values)
+    return _header(MessageType.COMMAND, command.tick, command.t) + body
 
 
 @dataclass(frozen=True)
 class WireCommand:
-    """A decoded command with its flags."""
+    """A decoded command with its flags and the run epoch it echoes."""
 
     command: JointCommand
     last: bool
     alarm: bool
+    epoch: int = 0
 
 
 def decode_command(payload: bytes) -> WireCommand | Rejection:
@@ -249,9 +261,9 @@ def decode_command(payload: bytes) -> WireCommand | Rejection:
     split = _split(payload, MessageType.COMMAND)
     if isinstance(split, Rejection):
         return split
-    tick, t, (flags, *v) = split
+    tick, t, (flags, epoch, *v) = split
     command = JointCommand(tick=tick, t=t, q=v[0:6], qd=v[6:12], qdd=v[12:18])
-    return WireCommand(command, bool(flags & FLAG_LAST), bool(flags & FLAG_SAS_ALARM))
+    return WireCommand(command, bool(flags & FLAG_LAST), bool(flags & FLAG_SAS_ALARM), epoch)
 
 
 # ------------------------------------------------------------------ telemetry
@@ -373,7 +385,7 @@ MAX_JSON_BYTES = 65536  # a control message or an alarm is small; anything large
 
 def encode_json(obj: dict[str, Any]) -> bytes:
     """UTF-8 JSON payload with the contract version."""
-    return json.dumps({"version": VERSION, **obj}).encode()
+    return json.dumps({"version": JSON_VERSION, **obj}).encode()
 
 
 def decode_json(payload: bytes) -> dict[str, Any] | Rejection:
@@ -386,6 +398,6 @@ def decode_json(payload: bytes) -> dict[str, Any] | Rejection:
         return Rejection(f"json: {exc}")
     except RecursionError:
         return Rejection("json: nested too deeply")
-    if not isinstance(obj, dict) or obj.get("version") != VERSION:
-        return Rejection(f"json: not an object of version {VERSION}")
+    if not isinstance(obj, dict) or obj.get("version") != JSON_VERSION:
+        return Rejection(f"json: not an object of version {JSON_VERSION}")
     return obj

@@ -56,7 +56,8 @@ class SasServiceNode:
         self.late_references = 0
         self.sas_state: SasState | None = None
         self.halt: dict | None = None  # why the current motion's controlled stop started
-        self.motion_active = False
+        self.epoch = 0  # the run epoch of the motion under way (from its READY state)
+        self._new_epoch = 0
         self._lock = threading.Condition()
         control = dict(
             express=True,
@@ -69,7 +70,7 @@ class SasServiceNode:
             priority=zenoh.Priority.DATA,
             congestion_control=zenoh.CongestionControl.DROP,
         )
-        self.alarm_pub = session.declare_publisher(keys.alarm(NAME))
+        self.alarm_pub = node.AlarmPublisher(session, keys.alarm(NAME), NAME, log)
         self.subs = [
             session.declare_subscriber(keys.reference, self._on_reference),
             session.declare_subscriber(keys.state, self._on_state),
@@ -93,11 +94,8 @@ class SasServiceNode:
             _, state = self.cycle.step(state, ref)
 
     def alarm(self, kind: str, message: str, tick: int = -1) -> None:
-        """Publish an alarm (JSON) and log it."""
-        log.warning("ALARM %s: %s", kind, message)
-        self.alarm_pub.put(
-            wire.encode_json({"node": NAME, "kind": kind, "tick": tick, "message": message})
-        )
+        """Publish an alarm (rate-limited per kind) and log it."""
+        self.alarm_pub(kind, message, tick)
 
     def _reject(self, reason: str) -> None:
         self.rejected += 1
@@ -118,14 +116,15 @@ class SasServiceNode:
             self._reject(decoded.reason)
             return
         if decoded.status not in (RobotStatus.READY, RobotStatus.RUNNING):
-            self.motion_active = False  # stopped, finished or idle: the next READY is new
             return
         with self._lock:
-            if decoded.status is RobotStatus.READY:
-                if not self.motion_active:  # a new motion: the main thread starts over
-                    self.motion_active = True
+            if decoded.epoch != self._new_epoch:
+                if decoded.status is RobotStatus.READY:  # a reset: the main thread starts over
+                    self._new_epoch = decoded.epoch
                     self.states.put(decoded)
-                    return
+                return  # a motion of another epoch, already under way: not ours to answer
+            if decoded.epoch != self.epoch:
+                return  # the new motion is being set up by the main thread
             self.requested = max(self.requested, decoded.tick)
             payload = self.ready.pop(decoded.tick, None)
             self._lock.notify_all()
@@ -155,6 +154,8 @@ class SasServiceNode:
             "cycles": self.cycles,
             "rejected_payloads": self.rejected,
             "late_references": self.late_references,
+            "epoch": self.epoch,
+            "alarm_counts": dict(self.alarm_pub.counts),
             "halt": self.halt,
         }
 
@@ -182,6 +183,8 @@ class SasServiceNode:
                 with self._lock:
                     self.ready.clear()
                     self.requested = 0
+                    self.epoch = state.epoch
+                log.info("new motion from tick 0 at epoch %d", state.epoch)
                 next_tick = 0
             except queue.Empty:
                 pass
@@ -210,7 +213,7 @@ class SasServiceNode:
     def _compute(self, tick: int, ref: CartesianReference, last: bool) -> None:
         start = time.perf_counter_ns()
         out, self.sas_state = self.cycle.step(self.sas_state, ref)
-        payload = wire.encode_command(out.command, last=last, alarm=out.alarm)
+        payload = wire.encode_command(out.command, self.epoch, last=last, alarm=out.alarm)
         elapsed = time.perf_counter_ns() - start
         with self._lock:
             requested = self.requested >= tick

@@ -130,7 +130,9 @@ class Capture:
         if isinstance(alarm, wire.Rejection):
             return
         kind = str(alarm.get("kind", ""))[:64]
-        self.alarm_counts[kind] += 1
+        suppressed = alarm.get("suppressed", 0)  # counted by the node, not sent (rate limit)
+        valid = isinstance(suppressed, int) and not isinstance(suppressed, bool)
+        self.alarm_counts[kind] += 1 + (suppressed if valid and 0 <= suppressed < 2**40 else 0)
         if self.alarm_counts[kind] <= ALARMS_KEPT_PER_KIND:  # a flood cannot grow the summary
             self.alarms.append(alarm)
 

@@ -284,7 +284,7 @@ def test_no_payload_can_crash_the_monitor(model, tmp_path):
                 5, 0.01, wire.RobotStatus.RUNNING, np.zeros(6), np.zeros(6), np.zeros(6)
             )
         ),
-        "command": wire.encode_command(JointCommand(5, 0.01, [0] * 6, [0] * 6, [0] * 6)),
+        "command": wire.encode_command(JointCommand(5, 0.01, [0] * 6, [0] * 6, [0] * 6), 1),
     }
     jsons = [
         b'{"version": 1, "kind": "controller_stop", "tick": "ten", "reason": "why"}',

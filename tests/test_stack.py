@@ -104,7 +104,7 @@ def test_bad_payloads_are_rejected_and_counted_while_the_run_goes_on(tmp_path):
 
     def inject(_stack):
         session = client_session(opts)
-        good = wire.encode_command(JointCommand(100000, 200.0, [0] * 6, [0] * 6, [0] * 6))
+        good = wire.encode_command(JointCommand(100000, 200.0, [0] * 6, [0] * 6, [0] * 6), epoch=1)
         nan = good[:-8] + np.float64("nan").tobytes()
         wrong_version = good[:2] + bytes([7]) + good[3:]
         for payload in (b"garbage", nan, wrong_version):

@@ -146,7 +146,8 @@ def test_the_trace_is_what_the_robot_executed_not_the_first_payload_on_the_bus(t
     assert result.summary["record"] == "robot_sim"
     assert result.summary["controller"]["rejected_payloads"] == 1214  # every one counted
     assert trace.read_text() == simulated.read_text()  # all 1,314 rows, bit for bit
-    # the flood of alarms is counted, not all kept: the summary stays small
-    assert result.summary["alarm_counts"]["rejected_payload"] == 1214
+    # the flood of alarms is rate-limited at its source and counted: the summary stays small
+    assert result.summary["controller"]["alarm_counts"]["rejected_payload"] == 1214
+    assert 20 <= result.summary["alarm_counts"]["rejected_payload"] <= 1214
     kept = [a for a in result.summary["alarms"] if a["kind"] == "rejected_payload"]
-    assert len(kept) == 100
+    assert 20 <= len(kept) <= 100

@@ -31,11 +31,14 @@ def test_round_trips_are_exact():
     for name in ("position_tool_in_base", "oRtool", "angular_acceleration"):
         np.testing.assert_array_equal(getattr(decoded.reference, name), getattr(ref, name))
     cmd = JointCommand(3, 0.006, [0.1] * 6, [1.0 / 3.0] * 6, [math.pi] * 6)
-    back = wire.decode_command(wire.encode_command(cmd, alarm=True))
-    assert back.alarm and not back.last
+    back = wire.decode_command(wire.encode_command(cmd, 2**63 - 1, alarm=True))
+    assert back.alarm and not back.last and back.epoch == 2**63 - 1
     np.testing.assert_array_equal(back.command.qd, cmd.qd)
-    state = RobotState(5, 0.01, RobotStatus.RUNNING, np.arange(6.0), -np.arange(6.0), np.ones(6))
-    assert wire.decode_state(wire.encode_state(state)).status is RobotStatus.RUNNING
+    state = RobotState(
+        5, 0.01, RobotStatus.RUNNING, np.arange(6.0), -np.arange(6.0), np.ones(6), epoch=42
+    )
+    back_state = wire.decode_state(wire.encode_state(state))
+    assert back_state.status is RobotStatus.RUNNING and back_state.epoch == 42
     tel = Telemetry(
         1,
         0.002,
@@ -59,7 +62,18 @@ def test_sizes_are_fixed_and_documented():
     assert wire.HEADER.size == 20
     assert len(wire.encode_reference(reference())) == 20 + 4 + 24 * 8
     cmd = JointCommand(0, 0.0, [0] * 6, [0] * 6, [0] * 6)
-    assert len(wire.encode_command(cmd)) == 20 + 4 + 18 * 8
+    assert len(wire.encode_command(cmd, 1)) == 20 + 4 + 8 + 18 * 8  # 176: docs/wire.md
+    state = RobotState(0, 0.0, RobotStatus.IDLE, np.zeros(6), np.zeros(6), np.zeros(6))
+    assert len(wire.encode_state(state)) == 20 + 4 + 8 + 18 * 8
+
+
+def test_a_version_1_reference_is_still_accepted_but_not_a_version_1_command():
+    old = wire.encode_reference(reference())
+    old = old[:2] + bytes([1]) + old[3:]
+    assert not isinstance(wire.decode_reference(old), wire.Rejection)
+    cmd = wire.encode_command(JointCommand(0, 0.0, [0] * 6, [0] * 6, [0] * 6), 1)
+    rejected = wire.decode_command(cmd[:2] + bytes([1]) + cmd[3:])
+    assert isinstance(rejected, wire.Rejection) and "version 1, expected 2" in rejected.reason
 
 
 @pytest.mark.parametrize(
@@ -75,7 +89,7 @@ def test_sizes_are_fixed_and_documented():
 )
 def test_bad_payloads_are_rejected_not_raised(mutate, reason):
     cmd = JointCommand(0, 0.0, [0.5] * 6, [0] * 6, [0] * 6)
-    result = wire.decode_command(mutate(wire.encode_command(cmd)))
+    result = wire.decode_command(mutate(wire.encode_command(cmd, 7)))
     assert isinstance(result, wire.Rejection) and reason in result.reason
 
 
