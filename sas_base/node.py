@@ -307,11 +307,47 @@ def answer_query(query: zenoh.Query, handler: Callable[[bytes], dict[str, Any]])
 
 
 def open_session(config: zenoh.Config) -> zenoh.Session:
-    """Open a Zenoh session; a failure is a :class:`NodeError`."""
+    """Open a Zenoh session; a failure is a :class:`NodeError`.
+
+    Zenoh's own log goes to stderr (the node's log file) at the level of ``RUST_LOG``, if set.
+    Returns once connected to every endpoint of the config (:func:`wait_connected`).
+    """
+    zenoh.try_init_log_from_env()
     try:
-        return zenoh.open(config)
+        session = zenoh.open(config)
     except zenoh.ZError as exc:
         raise NodeError(f"cannot open zenoh session: {str(exc).splitlines()[0]}") from None
+    wait_connected(session, config)
+    return session
+
+
+def wait_connected(session: zenoh.Session, config: zenoh.Config, timeout: float = 10.0) -> bool:
+    """Wait until the session has a transport per endpoint of ``connect/endpoints``.
+
+    A peer's links to endpoints that were not up at start are retried in the background, and
+    traffic to a peer reached only through such a link does not flow until it is up: a node
+    declares itself alive only once connected. Returns False (and logs) after ``timeout`` [s].
+    """
+    try:
+        endpoints = json.loads(config.get_json("connect/endpoints"))
+    except (zenoh.ZError, ValueError, TypeError):
+        return True
+    wanted = len(endpoints) if isinstance(endpoints, list) else 0
+    deadline = time.monotonic() + timeout
+    while True:
+        connected = {str(t.zid) for t in session.info.transports()}
+        if len(connected) >= wanted:
+            return True
+        if time.monotonic() >= deadline:
+            log.warning(
+                "connected to %d of the %d endpoints %s after %.0f s; going on",
+                len(connected),
+                wanted,
+                endpoints,
+                timeout,
+            )
+            return False
+        time.sleep(0.05)
 
 
 class StopFlag:

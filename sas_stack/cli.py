@@ -80,6 +80,25 @@ def _parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--prefix", default="sas", help="key-expression prefix (default sas)")
     run.add_argument(
+        "--keys",
+        type=Path,
+        metavar="DIR",
+        help="mutual TLS with the certificates of `sas-stack keys DIR` (default: fresh"
+        " user/password credentials per run, in the run folder)",
+    )
+    run.add_argument(
+        "--config",
+        type=Path,
+        metavar="FILE",
+        help="the router's Zenoh JSON5 config (its credentials and access control are added)",
+    )
+    run.add_argument(
+        "--robot-endpoint",
+        metavar="ENDPOINT",
+        help="with --no-sim: robot_sim's own listener, dialled by the SAS service for the"
+        " control loop (default: through the router)",
+    )
+    run.add_argument(
         "--no-sim",
         action="store_true",
         help="do not start sas-robot-sim: wait for one started elsewhere",
@@ -88,6 +107,31 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--no-monitor", action="store_true", help="do not start sas-monitor")
     run.add_argument("--view", action="store_true", help="monitor: spawn the Rerun viewer")
     run.add_argument("--serve-web", action="store_true", help="monitor: serve the web viewer")
+
+    keys = sub.add_parser(
+        "keys", help="make a CA, a certificate per node and their Zenoh configs (mutual TLS)"
+    )
+    keys.add_argument("dir", type=Path, help="folder to write (must hold no keys yet)")
+    keys.add_argument(
+        "--host",
+        action="append",
+        default=[],
+        metavar="NAME_OR_IP",
+        help="a host the router or robot_sim is reached at (repeatable; localhost is included)",
+    )
+    keys.add_argument(
+        "--router",
+        action="append",
+        metavar="ENDPOINT",
+        help="where nodes reach the router (default tls/127.0.0.1:7447)",
+    )
+    keys.add_argument(
+        "--robot",
+        metavar="ENDPOINT",
+        help="robot_sim's own listener, dialled by the SAS service (e.g. tls/192.0.2.1:7448)",
+    )
+    keys.add_argument("--days", type=int, default=365, help="validity [days] (default 365)")
+    keys.add_argument("--prefix", default="sas", help="key-expression prefix (default sas)")
 
     scan = sub.add_parser(
         "scan", help="run a family of lines near the wrist singularity, verify every run"
@@ -232,6 +276,18 @@ def _run_check(args: argparse.Namespace) -> int:
     return _simulate_report(scenario, args, result)
 
 
+def _run_keys(args: argparse.Namespace) -> int:
+    from sas_stack.keys import generate_keys
+
+    router = args.router or ["tls/127.0.0.1:7447"]
+    written = generate_keys(args.dir, args.host, args.days, router, args.robot, args.prefix)
+    print(f"wrote {len(written)} files to {args.dir} (private keys mode 0600):")
+    for path in written:
+        print(f"  {path.name}")
+    print(f"run with: sas-stack run SCENARIO --keys {args.dir}")
+    return EXIT_OK
+
+
 def _run_stack(args: argparse.Namespace) -> int:
     from sas_stack.launcher import StackOptions, run_stack
 
@@ -254,13 +310,16 @@ def _run_stack(args: argparse.Namespace) -> int:
         bounds=args.bounds,
         trace=args.trace,
         summary=args.summary,
-        listen=args.listen or ["tcp/127.0.0.1:7447"],
+        listen=args.listen or [f"{'tls' if args.keys else 'tcp'}/127.0.0.1:7447"],
         prefix=args.prefix,
         start_sim=not args.no_sim,
         runs_dir=args.runs_dir,
         monitor=not args.no_monitor,
         view=args.view,
         serve_web=args.serve_web,
+        keys_dir=args.keys,
+        zenoh_config=args.config,
+        robot_endpoint=args.robot_endpoint,
     )
     try:
         return run_stack(options, stop).exit_code
@@ -403,6 +462,7 @@ def main(argv: list[str] | None = None) -> int:
             "check": _run_check,
             "scan": _run_scan,
             "run": _run_stack,
+            "keys": _run_keys,
             "replay": _run_replay,
             "plot": _run_plot,
             "bench": _run_bench,

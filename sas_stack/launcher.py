@@ -33,7 +33,9 @@ from sas_base import node, wire
 from sas_base.checks import StopReason
 from sas_base.config import urdf_path
 from sas_base.kinematics import RobotModel
+from sas_stack.access import Access, local_access
 from sas_stack.config import Scenario, load_scenario
+from sas_stack.keys import keyed_access
 from sas_stack.preflight import Preflight
 from sas_stack.simulate import (
     RunRecorder,
@@ -49,9 +51,25 @@ PLANNER_EXAMPLE = (
 )
 
 
-_LOOPBACK = {"127.0.0.1", "localhost", "::1"}
+def _free_port() -> int:
+    """A TCP port free on 127.0.0.1 now (for robot_sim's private listener)."""
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
 
 
+ROUTER_QUEUES = {  # batches per priority queue of the router's links (Zenoh allows 1-16)
+    "control": 2,
+    "real_time": 16,
+    "interactive_high": 2,
+    "interactive_low": 2,
+    "data_high": 16,
+    "data": 16,
+    "data_low": 2,
+    "background": 2,
+}
 ALARMS_KEPT_PER_KIND = 100  # the summary keeps the first ones of each kind, and counts all
 
 
@@ -83,6 +101,9 @@ class StackOptions:
     view: bool = False
     serve_web: bool = False
     extra_env: dict[str, str] = field(default_factory=dict)
+    keys_dir: Path | None = None  # certificates of ``sas-stack keys``: mutual TLS
+    zenoh_config: Path | None = None  # the router's base Zenoh config (``run --config``)
+    robot_endpoint: str | None = None  # with --no-sim: robot_sim's private listener
 
 
 class Capture:
@@ -169,10 +190,8 @@ class Stack:
         self.processes: dict[str, subprocess.Popen] = {}
         self.monitor_lost = False
         self._logs: list = []
-        config = zenoh.Config()
-        config.insert_json5("mode", '"router"')
-        config.insert_json5("listen/endpoints", json.dumps(opts.listen))
-        config.insert_json5("scouting/multicast/enabled", "false")
+        self.access = self._access()
+        config = self._router_config()
         try:
             self.session = zenoh.open(config)
         except zenoh.ZError as exc:
@@ -180,24 +199,63 @@ class Stack:
                 f"cannot start the zenoh router on {opts.listen}: {str(exc).splitlines()[0]}"
             ) from None
         self.capture = Capture(self.session, self.keys)
+        self.alarm = node.AlarmPublisher(self.session, self.keys.alarm("launcher"), "launcher", log)
+        self.foreign: dict[str, int] = {}  # Zenoh ids of sessions that are not the run's
+        self._transports = self.session.info.declare_transport_events_listener(
+            self._on_transport, history=True
+        )
         # the nodes it starts are supervised: they stop when this token goes away
         self.token = self.session.liveliness().declare_token(self.keys.alive(node.LAUNCHER))
 
-    def _connect_args(self) -> list[str]:
+    def _access(self) -> Access:
+        """The run's credentials and node configs, in ``<run>/zenoh/`` (see :mod:`access`)."""
+        opts = self.opts
         endpoints = []
-        loopback_only = True
-        for endpoint in self.opts.listen:
+        for endpoint in opts.listen:  # where the local nodes reach the router
             proto, address = endpoint.split("/", 1)
             host, port = address.rsplit(":", 1)
-            loopback_only &= host.strip("[]") in _LOOPBACK or host.startswith("127.")
             host = "127.0.0.1" if host in ("0.0.0.0", "[::]") else host
-            endpoints += ["-e", f"{proto}/{host}:{port}"]
-        # peers: they find each other through the router and then talk directly; when the
-        # router is on loopback only, so are they (nothing listens on another interface, and
-        # a host whose only interface is loopback runs the stack)
-        listen = ["-l", "tcp/127.0.0.1:0"] if loopback_only else []
+            endpoints.append(f"{proto}/{host}:{port}")
+        robot = opts.robot_endpoint
+        if opts.start_sim:  # the control loop's private link, on loopback
+            proto = "tls" if opts.keys_dir is not None else "tcp"
+            robot = f"{proto}/127.0.0.1:{_free_port()}"
+        directory = self.run_dir / "zenoh"
+        if opts.keys_dir is not None:
+            return keyed_access(opts.keys_dir, directory, opts.prefix, endpoints, robot)
+        return local_access(directory, opts.prefix, endpoints, robot)
+
+    def _router_config(self) -> zenoh.Config:
+        opts = self.opts
+        if opts.zenoh_config is not None:
+            try:
+                config = zenoh.Config.from_file(str(opts.zenoh_config))
+            except (zenoh.ZError, ValueError) as exc:
+                message = str(exc).splitlines()[0]
+                raise node.NodeError(f"--config {opts.zenoh_config}: {message}") from None
+        else:
+            config = zenoh.Config()
+            config.insert_json5("listen/endpoints", json.dumps(opts.listen))
+        config.insert_json5("mode", '"router"')
+        config.insert_json5("scouting/multicast/enabled", "false")
+        config.insert_json5("scouting/gossip/enabled", "false")
+        # the router is not on the control path (state and command have their own link) but it
+        # fans them out to the monitor and the launcher: deep queues, so a moment of a slow
+        # reader does not drop its express samples (Zenoh's default is 2 batches per priority)
+        config.insert_json5("transport/link/tx/queue/size", json.dumps(ROUTER_QUEUES))
+        for key, value in self.access.router.items():
+            try:
+                config.insert_json5(key, json.dumps(value))
+            except zenoh.ZError as exc:
+                message = str(exc).splitlines()[0]
+                raise node.NodeError(f"zenoh router config {key}: {message}") from None
+        return config
+
+    def _connect_args(self, role: str) -> list[str]:
+        """A node's Zenoh config (its credentials, endpoints, access control) and supervision."""
+        config = ["-c", str(self.access.node_configs[role])]
         supervision = ["--supervised", "--parent-pid", str(os.getpid())]
-        return [*endpoints, *listen, "--mode", "peer", "--prefix", self.opts.prefix, *supervision]
+        return [*config, "--prefix", self.opts.prefix, *supervision]
 
     def spawn(self, name: str, command: list[str], to_terminal: bool = False) -> None:
         """Start one process with its log in the run folder.
@@ -213,16 +271,17 @@ class Stack:
             command, stdout=stdout, stderr=stderr, stdin=subprocess.DEVNULL, env=env
         )
 
-    def _node_args(self) -> tuple[list[str], list[str], list[str]]:
-        """Arguments every node gets: endpoints and prefix, bound set, tick rate."""
+    def _node_args(self) -> tuple[list[str], list[str]]:
+        """Arguments every node gets besides its Zenoh config: bound set, tick rate."""
         scenario = self.scenario
         bounds = ["--bounds", scenario.bounds_name] if scenario.bounds_name != "inline" else []
         rate = ["--rate", repr(1.0 / scenario.params.dt)]  # the tick of the scenario, for all
-        return self._connect_args(), bounds, rate
+        return bounds, rate
 
     def start_monitor(self) -> None:
         """Start the monitor (first, so it records from the first reference on)."""
-        common, bounds, rate = self._node_args()
+        bounds, rate = self._node_args()
+        common = self._connect_args("monitor")
         opts = self.opts
         view = (["--view"] if opts.view else []) + (["--serve-web"] if opts.serve_web else [])
         out = ["--out", str(self.run_dir / "recording.rrd")]
@@ -235,7 +294,7 @@ class Stack:
     def start(self) -> None:
         """Start the simulator, the SAS service and the planner."""
         opts, scenario = self.opts, self.scenario
-        common, bounds, rate = self._node_args()
+        bounds, rate = self._node_args()
         # the control loop (robot and SAS) under SCHED_FIFO in realtime timing, if permitted
         rt = ["--rt-priority", str(opts.rt_priority)] if opts.timing == "realtime" else []
         if opts.start_sim:
@@ -245,7 +304,7 @@ class Stack:
                     sys.executable,
                     "-m",
                     "robot_sim.node",
-                    *common,
+                    *self._connect_args("robot_sim"),
                     "--timing",
                     opts.timing,
                     "--lockstep-timeout",
@@ -262,7 +321,7 @@ class Stack:
                 sys.executable,
                 "-m",
                 "sas_service.node",
-                *common,
+                *self._connect_args("sas_service"),
                 *scen,
                 *bounds,
                 "--sas",
@@ -270,6 +329,7 @@ class Stack:
                 *rt,
             ],
         )
+        common = self._connect_args("planner")
         if opts.planner == "line":
             self.spawn("planner", [sys.executable, "-m", "planner.node", *common, *scen])
         elif opts.planner.startswith("csv:"):
@@ -281,7 +341,8 @@ class Stack:
             # the example knows only Zenoh's flags, not the project's supervision flags
             plain = common[: common.index("--supervised")]
             self.spawn("planner", [sys.executable, str(PLANNER_EXAMPLE), *plain])
-        # "none": the user runs their own planner, which must declare <prefix>/alive/planner
+        # "none": the user runs their own planner, which must declare <prefix>/alive/planner,
+        # with the planner's Zenoh config (printed by run_stack)
 
     def check_processes(self, motion: bool = False) -> None:
         """Raise :class:`StackFailure` if a process of the control path has exited.
@@ -366,9 +427,28 @@ class Stack:
             log_file.close()
         return codes
 
+    def _on_transport(self, event: zenoh.TransportEvent) -> None:
+        """A session that authenticated to the router but is none of the run's: an alarm.
+
+        Zenoh itself refuses a session without valid credentials (never seen here) and its
+        access control drops whatever a valid identity sends on keys it does not own.
+        """
+        if event.kind != zenoh.SampleKind.PUT:
+            return
+        zid = str(event.transport.zid)
+        if zid in self.access.zids.values():
+            return
+        self.foreign[zid] = self.foreign.get(zid, 0) + 1
+        self.alarm(
+            "foreign_session",
+            f"a session that is not one of this run's nodes joined the router (zid {zid});"
+            " the access control limits it to its identity's keys",
+            zid=zid,
+        )
+
     def close(self) -> None:
         """Close the router."""
-        self.token.undeclare()
+        node.undeclare_all([self.token, self._transports, self.alarm])
         self.capture.close()
         self.session.close()
 
@@ -410,6 +490,9 @@ def run_stack(
         return _refused(opts, scenario, model, check, run_dir, say)
     stop = stop or node.StopFlag()
     stack = Stack(opts, scenario, run_dir)
+    if opts.planner == "none":
+        planner_config = stack.access.node_configs["planner"]
+        say(f"waiting for your planner; give it the Zenoh config {planner_config}")
     failure: str | None = None
     interrupted = False
     report: dict[str, Any] = {}
@@ -679,6 +762,12 @@ def _summarize(opts, scenario, model, stack, outcome: _Outcome, run_dir: Path) -
             "cpu_percent": cpu,
             "launcher_rejected": rejected,
             "record": "robot_sim" if executed is not None else "bus",
+            "access": {
+                "authentication": "mutual TLS" if stack.access.tls else "user/password",
+                "access_control": "router and robot_sim",
+                "config_dir": str(stack.access.directory),
+                "foreign_sessions": dict(stack.foreign),
+            },
         }
     )
     if opts.trace:

@@ -1,9 +1,11 @@
 """Helpers for the tests that run the real stack (processes, Zenoh on loopback)."""
 
+import json
 import socket
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import psutil
 import zenoh
@@ -33,12 +35,51 @@ def run(opts, on_running=None):
     return run_stack(opts, StopFlag(install_signals=False), on_running)
 
 
-def client_session(opts) -> zenoh.Session:
+def outsider_config(endpoint: str, mode: str = "client") -> zenoh.Config:
+    """A session that knows the wire contract and the endpoint, but has no credentials."""
     config = zenoh.Config()
-    config.insert_json5("mode", '"client"')
+    config.insert_json5("mode", json.dumps(mode))
     config.insert_json5("scouting/multicast/enabled", "false")
-    config.insert_json5("connect/endpoints", f'["{opts.listen[0]}"]')
-    return zenoh.open(config)
+    config.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    config.insert_json5("listen/endpoints", "[]")
+    return config
+
+
+def role_session(config_path: Path, timeout: float = 30.0) -> zenoh.Session:
+    """A second session with the credentials of one of a run's identities (a stolen config).
+
+    Its Zenoh id and listeners are dropped (they belong to the real node); it is a client of
+    the router. Waits for the file and the router.
+    """
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            data = json.loads(config_path.read_text())
+            data.pop("id", None)
+            data["listen"] = {"endpoints": []}
+            data["mode"] = "client"  # through the router, like any planner a user writes
+            data["connect"] = {"endpoints": data["connect"]["endpoints"][:1]}
+            return zenoh.open(zenoh.Config.from_json5(json.dumps(data)))
+        except (OSError, ValueError, zenoh.ZError):
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.1)
+
+
+def stack_session(stack, role: str) -> zenoh.Session:
+    """A second session with the credentials of ``role`` in the running ``stack``."""
+    return role_session(stack.access.node_configs[role])
+
+
+def run_config(runs_dir: Path, role: str, timeout: float = 30.0) -> Path:
+    """The Zenoh config of ``role`` in the (only) run folder under ``runs_dir``, once written."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        found = list(runs_dir.glob(f"*/zenoh/{role}.json5"))
+        if found:
+            return found[0]
+        time.sleep(0.1)
+    raise TimeoutError(f"no {role}.json5 under {runs_dir}")
 
 
 def cli(*args, timeout=120, **kwargs):
@@ -88,3 +129,30 @@ def wait_for_motion(tmp_path, timeout=20.0):
                 return run_dir
         time.sleep(0.05)
     raise AssertionError("the motion never started")
+
+
+def simulated_and_stack_traces(tmp_path, **kwargs):
+    """paper-test1's trace from ``simulate`` and options for a run writing its own trace.
+
+    Returns:
+        (simulated trace path, stack trace path, options without the monitor).
+    """
+    simulated = tmp_path / "sim.csv"
+    done = cli("simulate", "paper-test1", "--trace", str(simulated))
+    assert done.returncode == 0, done.stderr
+    trace = tmp_path / "stack.csv"
+    return simulated, trace, options(tmp_path, trace=trace, monitor=False, **kwargs)
+
+
+def latest_state(session: zenoh.Session, key: str, after: int = 20):
+    """The robot state as any subscriber sees it on the wire, once ``after`` have arrived."""
+    from sas_base import wire
+
+    states = []
+    sub = session.declare_subscriber(
+        key, lambda s: states.append(wire.decode_state(s.payload.to_bytes()))
+    )
+    while len(states) < after:
+        time.sleep(0.01)
+    sub.undeclare()
+    return states[-1]

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import zenoh
 from rerun.chunk import RrdReader
-from stack_helpers import cli, client_session, free_port, options, run
+from stack_helpers import cli, free_port, options, role_session, run, run_config, stack_session
 
 from monitor.alarms import AlarmTracker
 from sas_base import wire
@@ -89,10 +89,6 @@ def sas_off_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("off")
     port = free_port()
     received = []
-    config = zenoh.Config()
-    config.insert_json5("mode", '"client"')
-    config.insert_json5("scouting/multicast/enabled", "false")
-    config.insert_json5("connect/endpoints", f'["tcp/127.0.0.1:{port}"]')
     done = {}
 
     def launch():
@@ -110,13 +106,8 @@ def sas_off_run(tmp_path_factory):
 
     thread = threading.Thread(target=launch)
     thread.start()
-    session = None
-    for _ in range(100):  # the router comes up with the launcher
-        try:
-            session = zenoh.open(config)
-            break
-        except zenoh.ZError:
-            time.sleep(0.1)
+    # an alarm consumer: the run's read-only identity (the router comes up with the launcher)
+    session = role_session(run_config(tmp / "runs", "observer"))
     sub = session.declare_subscriber(
         "sas/monitor/alarm", lambda s: received.append(wire.decode_json(s.payload.to_bytes()))
     )
@@ -210,15 +201,22 @@ def test_monitor_survives_malformed_payloads_and_reports_a_lost_node(tmp_path):
     lost_at = {}
 
     def inject_then_kill(stack):
-        session = client_session(opts)
+        session = stack_session(stack, "observer")
         alarms = []
         session.declare_subscriber(
             f"{keys.prefix}/monitor/alarm",
             lambda s: alarms.append((time.monotonic(), wire.decode_json(s.payload.to_bytes()))),
         )
         time.sleep(0.2)
-        for key in (keys.state, keys.command, keys.telemetry):
-            session.put(key, b"\x00 not a payload")
+        # each malformed payload from the identity that owns its key (the only one let through)
+        for role, key in (
+            ("robot_sim", keys.state),
+            ("sas_service", keys.command),
+            ("sas_service", keys.telemetry),
+        ):
+            owner = stack_session(stack, role)
+            owner.put(key, b"\x00 not a payload")
+            owner.close()
         time.sleep(0.3)
         killed = time.monotonic()
         stack.processes["planner"].send_signal(signal.SIGKILL)

@@ -54,8 +54,20 @@ def two_hosts():
 
 
 def test_sim_on_one_host_planner_and_sas_on_another(two_hosts, tmp_path):
+    """As the README's several-hosts section: mutual TLS with the certificates of
+    ``sas-stack keys``, robot_sim on host A with its own listener for the SAS's control link."""
     sim_ns, ctl_ns = two_hosts
-    endpoint = f"tcp/{SUBNET}.2:7447"
+    endpoint, robot = f"tls/{SUBNET}.2:7447", f"tls/{SUBNET}.1:7448"
+    keys = tmp_path / "keys"
+    hosts = ["--host", f"{SUBNET}.1", "--host", f"{SUBNET}.2"]
+    made = subprocess.run(
+        [sys.executable, "-m", "sas_stack.cli", "keys", str(keys), *hosts]
+        + ["--router", endpoint, "--robot", robot],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert made.returncode == 0, made.stderr
     summary = tmp_path / "summary.json"
     launcher = subprocess.Popen(
         [
@@ -69,8 +81,12 @@ def test_sim_on_one_host_planner_and_sas_on_another(two_hosts, tmp_path):
             "run",
             "paper-test1",
             "--no-sim",
+            "--keys",
+            str(keys),
             "--listen",
             endpoint,
+            "--robot-endpoint",
+            robot,
             "--runs-dir",
             str(tmp_path / "runs"),
             "--summary",
@@ -92,10 +108,9 @@ def test_sim_on_one_host_planner_and_sas_on_another(two_hosts, tmp_path):
             sys.executable,
             "-m",
             "robot_sim.node",
-            "-e",
-            endpoint,
-            "--mode",
-            "peer",
+            "-c",
+            str(keys / "robot_sim.json5"),
+            "--supervised",
         ],
         stdout=sim_log,
         stderr=subprocess.STDOUT,
@@ -109,4 +124,5 @@ def test_sim_on_one_host_planner_and_sas_on_another(two_hosts, tmp_path):
     assert launcher.returncode == 0, out + err
     s = json.loads(summary.read_text())
     assert s["completed"] and s["violations"] == [] and s["cycles"] > 1000
+    assert s["access"]["authentication"] == "mutual TLS" and s["access"]["foreign_sessions"] == {}
     assert "robot_sim stopped" in (tmp_path / "robot_sim.log").read_text()

@@ -9,7 +9,7 @@ import time
 import numpy as np
 import psutil
 import pytest
-from stack_helpers import cli, client_session, free_port, options, run, start_launcher
+from stack_helpers import cli, free_port, options, run, stack_session, start_launcher
 
 from planner.csv_replay import write_references
 from planner.planner import CartesianPlanner
@@ -102,18 +102,22 @@ def test_bad_payloads_are_rejected_and_counted_while_the_run_goes_on(tmp_path):
     opts = options(tmp_path)
     keys = wire.Keys(opts.prefix)
 
-    def inject(_stack):
-        session = client_session(opts)
+    def inject(stack):
+        # from the identities that own the keys (anyone else is stopped by the access control)
+        sas, planner, robot = (
+            stack_session(stack, r) for r in ("sas_service", "planner", "robot_sim")
+        )
         good = wire.encode_command(JointCommand(100000, 200.0, [0] * 6, [0] * 6, [0] * 6), epoch=1)
         nan = good[:-8] + np.float64("nan").tobytes()
         wrong_version = good[:2] + bytes([7]) + good[3:]
         for payload in (b"garbage", nan, wrong_version):
-            session.put(keys.command, payload)  # the robot's controller must reject these
+            sas.put(keys.command, payload)  # the robot's controller must reject these
         for payload in (b"\x00" * 10, wrong_version):
-            session.put(keys.reference, payload)  # and the SAS service these
-            session.put(keys.state, payload)
+            planner.put(keys.reference, payload)  # and the SAS service these
+            robot.put(keys.state, payload)
         time.sleep(0.5)
-        session.close()
+        for session in (sas, planner, robot):
+            session.close()
 
     result = run(opts, on_running=inject)
     s = result.summary

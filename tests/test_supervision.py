@@ -6,7 +6,14 @@ import signal
 import time
 
 import psutil
-from stack_helpers import cli, client_session, options, run, start_launcher, wait_for_motion
+from stack_helpers import (
+    options,
+    run,
+    simulated_and_stack_traces,
+    stack_session,
+    start_launcher,
+    wait_for_motion,
+)
 
 from sas_base import wire
 
@@ -72,8 +79,8 @@ def test_every_malformed_query_gets_an_answer(tmp_path):
     keys = wire.Keys(opts.prefix)
     counts = {}
 
-    def fuzz(_stack):
-        session = client_session(opts)
+    def fuzz(stack):
+        session = stack.session  # the launcher's own: the only identity allowed to query
         rng = random.Random(7)
         payloads = [
             b"",
@@ -102,7 +109,6 @@ def test_every_malformed_query_gets_an_answer(tmp_path):
                     assert isinstance(answer.get("ok"), bool)
                     answered += 1
             counts[key] = (answered, len(payloads))
-        session.close()
 
     result = run(opts, on_running=fuzz)
     for key, (answered, sent) in counts.items():
@@ -122,19 +128,21 @@ def test_nodes_listen_on_loopback_only(tmp_path):
     result = run(options(tmp_path), on_running=inspect)
     assert result.exit_code == 0
     assert set(listening) == {"robot_sim", "sas_service", "planner", "monitor"}
-    for name, addresses in listening.items():
-        assert addresses <= {"127.0.0.1"}, (name, addresses)
+    # only robot_sim listens (the SAS's private link), on loopback; the others only dial
+    assert listening == {
+        "robot_sim": {"127.0.0.1"},
+        "sas_service": set(),
+        "planner": set(),
+        "monitor": set(),
+    }
 
 
 def test_the_trace_is_what_the_robot_executed_not_the_first_payload_on_the_bus(tmp_path):
-    simulated = tmp_path / "sim.csv"
-    assert cli("simulate", "paper-test1", "--trace", str(simulated)).returncode == 0
-    trace = tmp_path / "stack.csv"
-    opts = options(tmp_path, trace=trace, monitor=False)
+    simulated, trace, opts = simulated_and_stack_traces(tmp_path)
     keys = wire.Keys(opts.prefix)
 
     def pre_empt(stack):
-        session = client_session(opts)
+        session = stack_session(stack, "sas_service")  # the only identity let through
         while stack.capture.state is None or stack.capture.state.tick < 50:
             time.sleep(0.002)
         for tick in range(100, 1314):  # a well-framed header, a truncated body: malformed

@@ -6,7 +6,10 @@ constant orientation RPY [pi/2, 0, pi/2]) and streams it to the SAS service, a w
 the robot. Copy it to start your own planner: everything it needs is eclipse-zenoh, ``struct``
 and ``math``, and the layouts of docs/wire.md.
 
-    python planner/examples/external_planner.py -e tcp/127.0.0.1:7447 [--prefix sas]
+    python planner/examples/external_planner.py -c runs/<time>/zenoh/planner.json5 [--prefix sas]
+
+The Zenoh config (``-c``) carries the planner's credentials: ``sas-stack run`` writes one per
+run, ``sas-stack keys`` one per certificate (docs/wire.md, "Joining a run").
 """
 
 import argparse
@@ -72,9 +75,10 @@ def rotation_rpy(alpha, beta, gamma):
 def main():
     """Plan, then stream the references until SIGINT/SIGTERM."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("-c", "--config", help="Zenoh JSON5 config (credentials, endpoints)")
     parser.add_argument("-e", "--connect", action="append", default=[])
     parser.add_argument("-l", "--listen", action="append", default=[])
-    parser.add_argument("--mode", default="peer")
+    parser.add_argument("--mode")
     parser.add_argument("--prefix", default="sas")
     parser.add_argument("--window", type=int, default=250, help="ticks ahead of the robot")
     args = parser.parse_args()
@@ -82,8 +86,9 @@ def main():
     samples = list(plan([0.65, 0.83, 1.12], [-0.2, 0.83, 1.12], speed=0.4, accel=2.0))
     rotation = rotation_rpy(math.pi / 2, 0.0, math.pi / 2)
 
-    config = zenoh.Config()
-    config.insert_json5("mode", json.dumps(args.mode))
+    config = zenoh.Config.from_file(args.config) if args.config else zenoh.Config()
+    if args.mode:
+        config.insert_json5("mode", json.dumps(args.mode))
     config.insert_json5("scouting/multicast/enabled", "false")
     if args.connect:
         config.insert_json5("connect/endpoints", json.dumps(args.connect))

@@ -1,0 +1,257 @@
+"""Who may do what on the bus: credentials, Zenoh access control and each node's Zenoh config.
+
+Everything here is Zenoh's own mechanism (``transport/auth/usrpwd``, mutual TLS,
+``access_control``); nothing is home-made. The topology a run uses:
+
+- The launcher's router is the only public listener. Every node authenticates to it (user and
+  password by default, a per-node certificate with ``sas-stack keys``), and its access control
+  lets each identity publish only the keys it owns (:func:`owned_keys`): only ``sas_service``
+  puts ``sas/command``, only ``robot_sim`` puts ``robot/state``, planners put references only,
+  and nobody but the launcher itself (the router's own session) queries ``robot/control`` or
+  ``sas/enabled``.
+- The control loop has one private link: ``sas_service`` connects straight to robot_sim's own
+  listener (loopback by default), which only ``sas_service`` can authenticate to, and whose
+  access control refuses that identity everything but what the SAS owns.
+- No other node listens; gossip and multicast scouting are off, so no peer mesh can bypass the
+  router's access control (zenoh issue 2137). planner and monitor are clients of the router.
+
+Per run, :func:`local_access` draws fresh passwords into ``<run>/zenoh/`` (mode 0600);
+:func:`keyed_access` uses the certificates of ``sas-stack keys`` instead (:mod:`sas_stack.keys`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+ROLES = ("robot_sim", "sas_service", "planner", "monitor", "observer")
+# observer: an operator's or a tool's read-only identity (dashboards, alarm consumers, tests)
+LAUNCHER = "launcher"  # the router's own identity (its certificate's common name with TLS)
+SUBSCRIBE = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"]
+ALL_MESSAGES = [
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "reply",
+    "declare_queryable",
+    "liveliness_token",
+    "liveliness_query",
+    "declare_liveliness_subscriber",
+]
+
+
+def owned_keys(prefix: str) -> dict[str, dict[str, list[str]]]:
+    """Per role, the keys it may publish (``put``), declare a token on, or serve and answer."""
+    p = prefix
+    return {
+        "robot_sim": {
+            "put": [f"{p}/robot/state", f"{p}/alarm/robot_sim"],
+            "liveliness_token": [f"{p}/alive/robot_sim"],
+            "serve": [f"{p}/robot/control"],
+        },
+        "sas_service": {
+            "put": [f"{p}/sas/command", f"{p}/sas/telemetry", f"{p}/alarm/sas_service"],
+            "liveliness_token": [f"{p}/alive/sas_service"],
+            "serve": [f"{p}/sas/enabled", f"{p}/sas/report"],
+        },
+        "planner": {
+            "put": [f"{p}/planner/reference", f"{p}/alarm/planner"],
+            "liveliness_token": [f"{p}/alive/planner"],
+            "serve": [],
+        },
+        "monitor": {
+            "put": [f"{p}/monitor/alarm", f"{p}/alarm/monitor"],
+            "liveliness_token": [f"{p}/alive/monitor"],
+            "serve": [],
+        },
+        "observer": {"put": [], "liveliness_token": [], "serve": []},
+    }
+
+
+def _rule(rule_id: str, messages: list[str], keys: list[str], flow: str, allow: bool) -> dict:
+    return {
+        "id": rule_id,
+        "messages": messages,
+        "flows": [flow],
+        "permission": "allow" if allow else "deny",
+        "key_exprs": keys,
+    }
+
+
+def _subject(role: str, tls: bool) -> dict[str, Any]:
+    return {"id": role, ("cert_common_names" if tls else "usernames"): [role]}
+
+
+def _grants(owned: dict[str, list[str]]) -> list[tuple[str, list[str]]]:
+    grants = [("put", owned["put"]), ("liveliness_token", owned["liveliness_token"])]
+    grants += [("declare_queryable", owned["serve"]), ("reply", owned["serve"])]
+    return [(message, keys) for message, keys in grants if keys]
+
+
+def router_acl(prefix: str, tls: bool) -> dict[str, Any]:
+    """The router's access control: default deny; each role allowed only what it owns.
+
+    Every role may subscribe to anything under the prefix; only the router's own session (the
+    launcher) sends queries, so no identity is allowed ``query`` at all.
+    """
+    rules = [_rule("subscribe", SUBSCRIBE, [f"{prefix}/**"], "ingress", True)]
+    rules.append(_rule("egress", ALL_MESSAGES, ["**"], "egress", True))
+    policies = [
+        {"rules": ["subscribe"], "subjects": list(ROLES)},
+        {"rules": ["egress"], "subjects": list(ROLES)},
+    ]
+    for role, owned in owned_keys(prefix).items():
+        ids = []
+        for message, keys in _grants(owned):
+            ids.append(f"{role}_{message}")
+            rules.append(_rule(ids[-1], [message], keys, "ingress", True))
+        if ids:
+            policies.append({"rules": ids, "subjects": [role]})
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": [_subject(role, tls) for role in ROLES],
+        "policies": policies,
+    }
+
+
+def robot_acl(prefix: str, tls: bool) -> dict[str, Any]:
+    """robot_sim's own access control, for its private listener.
+
+    Only the SAS service's identity can reach that listener with user and password (the
+    dictionary holds it alone); with certificates any CA-signed one could, so every other role
+    is denied everything there. The SAS itself is denied the launcher's controls and
+    robot_sim's own keys. The router link (robot_sim dials it) stays allowed: the router
+    already enforced :func:`router_acl` on whatever it forwards.
+    """
+    robot = owned_keys(prefix)["robot_sim"]
+    own = [*robot["put"], *robot["liveliness_token"], *robot["serve"]]
+    rules = [
+        _rule("sas_not_control", ["query", "put", "liveliness_token"], own, "ingress", False),
+        _rule("others_nothing", ALL_MESSAGES, ["**"], "ingress", False),
+    ]
+    others = [role for role in ROLES if role not in ("sas_service", "robot_sim")]
+    return {
+        "enabled": True,
+        "default_permission": "allow",
+        "rules": rules,
+        "subjects": [_subject(role, tls) for role in ("sas_service", *others)],
+        "policies": [
+            {"rules": ["sas_not_control"], "subjects": ["sas_service"]},
+            {"rules": ["others_nothing"], "subjects": others},
+        ],
+    }
+
+
+@dataclass(frozen=True)
+class Access:
+    """The Zenoh settings of one run: the router's and one config file per node.
+
+    Attributes:
+        directory: Where the files are (mode 0700).
+        router: Settings for the router, as ``key path → JSON value`` for ``insert_json5``.
+        node_configs: Per role, the path of its Zenoh JSON5 config (pass it with ``-c``).
+        zids: Per role, the Zenoh id its config gives it (any other session is foreign).
+        robot_endpoint: robot_sim's private listener, dialled by the SAS service.
+        tls: Certificates (``sas-stack keys``) rather than user and password.
+    """
+
+    directory: Path
+    router: dict[str, Any]
+    node_configs: dict[str, Path] = field(default_factory=dict)
+    zids: dict[str, str] = field(default_factory=dict)
+    robot_endpoint: str | None = None
+    tls: bool = False
+
+
+def write_private(path: Path, text: str) -> None:
+    """Write ``text`` to ``path``, readable by this user only (mode 0600)."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+
+
+def new_zid() -> str:
+    """A random Zenoh id: 32 hex digits, the first non-zero (Zenoh refuses leading zeros)."""
+    return f"{secrets.randbelow(15) + 1:x}{secrets.token_hex(16)[1:]}"
+
+
+def _node_config(
+    role: str, connect: list[str], listen: list[str], auth: dict[str, Any], acl: dict | None
+) -> dict[str, Any]:
+    config: dict[str, Any] = {
+        "id": new_zid(),
+        "mode": "peer" if role in ("robot_sim", "sas_service") else "client",
+        "connect": {"endpoints": connect},
+        "listen": {"endpoints": listen},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+        "transport": auth,
+    }
+    if acl is not None:
+        config["access_control"] = acl
+    return config
+
+
+def write_node_configs(
+    directory: Path,
+    prefix: str,
+    router_endpoints: list[str],
+    robot_endpoint: str | None,
+    auth_of: dict[str, dict[str, Any]],
+    tls: bool,
+) -> tuple[dict[str, Path], dict[str, str]]:
+    """One Zenoh config file per role in ``directory``; returns their paths and Zenoh ids."""
+    paths, zids = {}, {}
+    for role in ROLES:
+        connect = list(router_endpoints)
+        listen: list[str] = []
+        acl = None
+        if role == "robot_sim" and robot_endpoint is not None:
+            listen = [robot_endpoint]
+            acl = robot_acl(prefix, tls)
+        if role == "sas_service" and robot_endpoint is not None:
+            connect.append(robot_endpoint)
+        paths[role] = directory / f"{role}.json5"
+        config = _node_config(role, connect, listen, auth_of[role], acl)
+        zids[role] = config["id"]
+        write_private(paths[role], json.dumps(config, indent=2) + "\n")
+    return paths, zids
+
+
+def local_access(
+    directory: Path, prefix: str, router_endpoints: list[str], robot_endpoint: str | None
+) -> Access:
+    """Fresh user/password credentials for one run, in ``directory`` (created, mode 0700).
+
+    Args:
+        directory: Where to write the dictionaries and the node configs.
+        prefix: The run's key prefix.
+        router_endpoints: Where the nodes reach the router.
+        robot_endpoint: robot_sim's private listener (None: the SAS reaches it via the router).
+    """
+    directory.mkdir(mode=0o700, parents=True, exist_ok=True)
+    passwords = {role: secrets.token_urlsafe(24) for role in ROLES}
+    router_dict = directory / "router.dictionary"
+    write_private(router_dict, "".join(f"{r}:{pw}\n" for r, pw in passwords.items()))
+    robot_dict = directory / "robot_sim.dictionary"
+    write_private(robot_dict, f"sas_service:{passwords['sas_service']}\n")
+    auth_of = {}
+    for role in ROLES:
+        usrpwd: dict[str, Any] = {"user": role, "password": passwords[role]}
+        if role == "robot_sim":
+            usrpwd["dictionary_file"] = str(robot_dict)
+        auth_of[role] = {"auth": {"usrpwd": usrpwd}}
+    paths, zids = write_node_configs(
+        directory, prefix, router_endpoints, robot_endpoint, auth_of, tls=False
+    )
+    router = {
+        "transport/auth/usrpwd": {"dictionary_file": str(router_dict)},
+        "access_control": router_acl(prefix, tls=False),
+    }
+    return Access(directory, router, paths, zids, robot_endpoint, tls=False)

@@ -1,0 +1,229 @@
+"""Only the stack commands the robot: authentication, access control and run epochs.
+
+The attacks come from real second Zenoh sessions on loopback, against the real processes of a
+run; the verdicts come from robot_sim's own record and report.
+"""
+
+import json
+import stat
+import threading
+import time
+
+import numpy as np
+import pytest
+import zenoh
+from stack_helpers import (
+    cli,
+    latest_state,
+    options,
+    outsider_config,
+    run,
+    simulated_and_stack_traces,
+    stack_session,
+)
+
+from sas_base import wire
+from sas_base.messages import JointCommand
+from sas_stack.access import ROLES, local_access, new_zid, owned_keys, router_acl
+from sas_stack.keys import generate_keys
+
+
+def test_each_key_is_granted_to_its_owner_only():
+    acl = router_acl("sas", tls=False)
+    assert acl["default_permission"] == "deny"
+    rules = {rule["id"]: rule for rule in acl["rules"]}
+    granted: dict[tuple[str, str], set[str]] = {}
+    for policy in acl["policies"]:
+        for rule_id in policy["rules"]:
+            rule = rules[rule_id]
+            if rule["flows"] != ["ingress"] or rule["permission"] != "allow":
+                continue
+            for message in rule["messages"]:
+                for key in rule["key_exprs"]:
+                    granted.setdefault((message, key), set()).update(policy["subjects"])
+    assert granted[("put", "sas/sas/command")] == {"sas_service"}
+    assert granted[("put", "sas/robot/state")] == {"robot_sim"}
+    assert granted[("put", "sas/planner/reference")] == {"planner"}
+    assert granted[("declare_queryable", "sas/robot/control")] == {"robot_sim"}
+    assert not [k for k in granted if k[0] == "query"]  # only the launcher's own session asks
+    puts = {key for (message, key) in granted if message == "put"}
+    owned = {key for o in owned_keys("sas").values() for key in o["put"]}
+    assert puts == owned and "observer" not in set().union(*granted.values()) - {"observer"}
+
+
+def test_run_credentials_are_private_and_every_config_is_valid_zenoh(tmp_path):
+    access = local_access(tmp_path / "z", "sas", ["tcp/127.0.0.1:7447"], "tcp/127.0.0.1:7448")
+    assert stat.S_IMODE((tmp_path / "z").stat().st_mode) == 0o700
+    for path in (tmp_path / "z").iterdir():
+        assert stat.S_IMODE(path.stat().st_mode) == 0o600, path
+    for role in ROLES:
+        zenoh.Config.from_file(str(access.node_configs[role]))  # raises if Zenoh refuses it
+    robot = json.loads(access.node_configs["robot_sim"].read_text())
+    assert robot["listen"]["endpoints"] == ["tcp/127.0.0.1:7448"]
+    assert "robot_sim.dictionary" in robot["transport"]["auth"]["usrpwd"]["dictionary_file"]
+    dictionary = (tmp_path / "z" / "robot_sim.dictionary").read_text()
+    assert dictionary.startswith("sas_service:") and dictionary.count("\n") == 1
+    for role in ("sas_service", "planner", "monitor", "observer"):
+        assert json.loads(access.node_configs[role].read_text())["listen"]["endpoints"] == []
+    assert len(set(access.zids.values())) == len(ROLES)
+    assert all(new_zid()[0] != "0" for _ in range(200))  # Zenoh refuses a leading zero
+
+
+def test_keys_makes_a_ca_and_one_certificate_per_node_and_refuses_to_overwrite(tmp_path):
+    written = generate_keys(tmp_path / "k", ["robot-host"], 30, ["tls/127.0.0.1:7447"], None)
+    names = {p.name for p in written}
+    assert {"ca.pem", "launcher.pem", "sas_service.key", "planner.json5"} <= names
+    from cryptography import x509
+
+    cert = x509.load_pem_x509_certificate((tmp_path / "k" / "planner.pem").read_bytes())
+    assert cert.subject.rfc4514_string() == "CN=planner"
+    san = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert "robot-host" in san.get_values_for_type(x509.DNSName)
+    assert stat.S_IMODE((tmp_path / "k" / "planner.key").stat().st_mode) == 0o600
+    again = cli("keys", str(tmp_path / "k"))
+    assert again.returncode == 2 and "already holds keys" in again.stderr
+    bad = cli("keys", str(tmp_path / "other"), "--router", "tcp/127.0.0.1:7447")
+    assert bad.returncode == 2 and "tls/HOST:PORT" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def _transports_after(config: zenoh.Config, wait: float = 0.5) -> int | str:
+    try:
+        session = zenoh.open(config)
+    except zenoh.ZError as exc:
+        return str(exc).splitlines()[0]
+    time.sleep(wait)
+    count = len(list(session.info.transports()))
+    session.close()
+    return count
+
+
+def test_an_outsider_without_credentials_reaches_nothing(tmp_path):
+    simulated, trace, opts = simulated_and_stack_traces(tmp_path)
+    seen = {}
+
+    def attack(stack):
+        router, robot = opts.listen[0], stack.access.robot_endpoint
+        targets = {"router": (router, "client"), "router_peer": (router, "peer")}
+        targets["robot"] = (robot, "peer")
+        threads = [
+            threading.Thread(
+                target=lambda n=name, t=target: seen.update(
+                    {n: _transports_after(outsider_config(*t))}
+                )
+            )
+            for name, target in targets.items()
+        ]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join()
+
+    result = run(opts, on_running=attack)
+    assert isinstance(seen["router"], str)  # a client is refused at the handshake
+    assert seen["router_peer"] == 0 and seen["robot"] == 0  # a peer never gets a transport
+    assert result.exit_code == 0 and trace.read_text() == simulated.read_text()
+
+
+def intruder(stack, role: str, keys: wire.Keys):
+    """A session with ``role``'s stolen credentials, and the latest robot state it sees."""
+    session = stack_session(stack, role)
+    return session, latest_state(session, keys.state)
+
+
+def test_an_insider_with_the_planners_credentials_cannot_command_reset_or_switch(tmp_path):
+    """A stolen planner config: it may publish references, nothing else reaches a node."""
+    simulated, trace, opts = simulated_and_stack_traces(tmp_path)
+    keys = wire.Keys(opts.prefix)
+    answers = {}
+
+    def attack(stack):
+        # the epoch and the tick, as the wire shows them to the planner
+        session, state = intruder(stack, "planner", keys)
+        bump = np.array([0.05, 0, 0, 0, 0, 0])
+        for k in range(state.tick + 20, state.tick + 220):
+            command = JointCommand(k, k * 0.002, state.q_command + bump, [0] * 6, [0] * 6)
+            session.put(keys.command, wire.encode_command(command, state.epoch))
+            session.put(keys.state, wire.encode_state(state))
+        for key, payload in (
+            (keys.robot_control, wire.encode_json({"op": "reset", "q": [0.0] * 6})),
+            (keys.robot_control, wire.encode_json({"op": "start"})),
+            (keys.sas_enabled, b"off"),
+        ):
+            answers[payload] = list(session.get(key, payload=payload, timeout=1.0))
+        token = session.liveliness().declare_token(keys.alive("robot_sim"))
+        time.sleep(0.2)
+        token.undeclare()
+        session.close()
+
+    result = run(opts, on_running=attack)
+    s = result.summary
+    assert result.exit_code == 0, s["verdict"]
+    assert trace.read_text() == simulated.read_text()  # not one forged command executed
+    assert s["controller"]["commands_received"] == 1314  # only the SAS's reached the robot
+    assert s["controller"]["stale_commands"] == 0 and s["sas_service"]["enabled"] is True
+    assert all(replies == [] for replies in answers.values())  # no query got through
+    assert s["access"]["authentication"] == "user/password"
+    assert len(s["access"]["foreign_sessions"]) == 1  # the intruder was seen and alarmed
+    assert s["alarm_counts"]["foreign_session"] == 1
+
+
+def test_commands_of_another_epoch_are_rejected_counted_and_never_executed(tmp_path):
+    """Even with the SAS's own credentials, a command must echo the current epoch."""
+    simulated, trace, opts = simulated_and_stack_traces(tmp_path)
+    keys = wire.Keys(opts.prefix)
+    sent = {}
+
+    def replay(stack):
+        session, state = intruder(stack, "sas_service", keys)
+        n = 0
+        for epoch in (0, state.epoch + 1, state.epoch ^ 0xFFFF):  # earlier runs, orphans
+            for k in range(state.tick + 30, state.tick + 130):
+                command = JointCommand(k, k * 0.002, state.q_command, [0] * 6, [0] * 6)
+                session.put(keys.command, wire.encode_command(command, epoch))
+                n += 1
+        sent["n"] = n
+        time.sleep(0.3)
+        session.close()
+
+    result = run(opts, on_running=replay)
+    s = result.summary
+    assert result.exit_code == 0, s["verdict"]
+    assert trace.read_text() == simulated.read_text()
+    assert s["controller"]["stale_commands"] == sent["n"] == 300
+    assert s["controller"]["alarm_counts"]["stale_command"] == 300  # counted exactly
+    assert 1 <= s["alarm_counts"]["stale_command"] <= 300  # announced, rate-limited
+    assert s["controller"]["epoch"] != 0
+
+
+@pytest.mark.parametrize("role", ["planner", "monitor"])
+def test_mutual_tls_run_holds_and_other_identities_cannot_reach_robot_sim(tmp_path, role):
+    keys_dir = tmp_path / "keys"
+    assert cli("keys", str(keys_dir)).returncode == 0
+    opts = options(tmp_path, keys_dir=keys_dir, monitor=False)
+    opts.listen[0] = opts.listen[0].replace("tcp/", "tls/")
+    keys = wire.Keys(opts.prefix)
+    reached = {}
+
+    def attack(stack):
+        # a CA-signed certificate of another role, dialling robot_sim's private listener
+        config = json.loads(stack.access.node_configs[role].read_text())
+        config.pop("id")
+        config["mode"] = "peer"
+        config["connect"] = {"endpoints": [stack.access.robot_endpoint]}
+        session = zenoh.open(zenoh.Config.from_json5(json.dumps(config)))
+        time.sleep(1.0)
+        reached["transports"] = len(list(session.info.transports()))
+        command = JointCommand(10**6, 0.0, [0] * 6, [0] * 6, [0] * 6)
+        for _ in range(50):
+            session.put(keys.command, wire.encode_command(command, 1))
+        time.sleep(0.2)
+        session.close()
+
+    result = run(opts, on_running=attack)
+    s = result.summary
+    assert result.exit_code == 0, s["verdict"]
+    assert s["access"]["authentication"] == "mutual TLS"
+    assert reached["transports"] == 1  # TLS lets a CA-signed certificate in...
+    c = s["controller"]
+    assert c["stale_commands"] == 0 and c["rejected_payloads"] == 0  # ...its ACL drops it all
+    assert c["commands_received"] == s["cycles"] == 1314
