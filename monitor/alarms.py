@@ -10,6 +10,7 @@ of a joint beyond a threshold gives one alarm, not one per tick.
 
 from __future__ import annotations
 
+import time
 from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
@@ -19,6 +20,7 @@ import numpy as np
 from sas_base.joint_bounds import JointBounds
 from sas_base.wire import MAX_TICK
 
+REJECTED_BURST = 20  # rejected payloads alarmed one by one before rate limiting starts
 SEVERITY = {
     "bound_warning": "warning",
     "monitor_behind": "warning",
@@ -92,6 +94,9 @@ class AlarmTracker:
         self._armed = {"velocity": False, "acceleration": False}  # some joint above warning
         self.counts: Counter[str] = Counter()
         self.first: dict[str, Alarm] = {}
+        self.rejected_total = 0  # every payload the monitor rejected, alarmed or not
+        self._rejected_sent = float("-inf")
+        self._rejected_suppressed = 0
         self.worst_fraction = 0.0
         self.worst_joint = 0
         self.sas_alarm_active = False
@@ -175,9 +180,23 @@ class AlarmTracker:
             return []
         return [self._emit(Alarm("node_lost", tick, f"node lost: {node}", details={"lost": node}))]
 
-    def on_rejected(self, reason: str, tick: int) -> Alarm:
-        """The monitor itself rejected a payload."""
-        return self._emit(Alarm("rejected_payload", tick, f"monitor: {reason}"))
+    def on_rejected(self, reason: str, tick: int, now: float | None = None) -> list[Alarm]:
+        """The monitor itself rejected a payload: counted always, alarmed rate-limited.
+
+        The first :data:`REJECTED_BURST` are alarms at once; then at most one a second (at
+        ``now`` [s], monotonic), saying how many were counted since the previous one.
+        """
+        self.rejected_total += 1
+        now = time.monotonic() if now is None else now
+        if self.rejected_total > REJECTED_BURST and now - self._rejected_sent < 1.0:
+            self._rejected_suppressed += 1
+            return []
+        self._rejected_sent = now
+        message = f"monitor: {reason}"
+        if self._rejected_suppressed:
+            message += f" (and {self._rejected_suppressed} more since the last alarm)"
+            self._rejected_suppressed = 0
+        return [self._emit(Alarm("rejected_payload", tick, message))]
 
     def on_behind(self, dropped: int, tick: int) -> Alarm:
         """The monitor dropped visualization samples."""

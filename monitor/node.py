@@ -47,6 +47,7 @@ class MonitorNode:
         self.dt, self.status_line = dt, status_line
         self.buffer: collections.deque = collections.deque(maxlen=BUFFER)
         self.dropped = 0
+        self.dropped_total = 0
         self.rejected = 0
         self.tick = 0
         self.status = "-"
@@ -60,6 +61,7 @@ class MonitorNode:
             def callback(sample: zenoh.Sample) -> None:
                 if len(self.buffer) == self.buffer.maxlen:
                     self.dropped += 1
+                    self.dropped_total += 1
                 self.buffer.append((kind, sample.payload.to_bytes(), time.perf_counter()))
 
             return callback
@@ -100,7 +102,7 @@ class MonitorNode:
             except Exception as exc:  # noqa: BLE001 - passive: no payload may take it down
                 self.rejected += 1
                 reason = f"{kind}: could not be handled ({type(exc).__name__})"
-                alarms = [self.tracker.on_rejected(reason, self.tick)]
+                alarms = self.tracker.on_rejected(reason, self.tick)
             for alarm in alarms:
                 self.raise_alarm(alarm)
         if flush:
@@ -120,7 +122,7 @@ class MonitorNode:
         message = decoder(payload)
         if isinstance(message, wire.Rejection):
             self.rejected += 1
-            return [self.tracker.on_rejected(message.reason, self.tick)]
+            return self.tracker.on_rejected(message.reason, self.tick)
         if kind == "state":
             self.tick, self.status = message.tick, message.status.name
             self._state_seen.setdefault(message.tick, received)
@@ -235,6 +237,11 @@ def main(argv: list[str] | None = None) -> int:
         session.close()
         recorder.finish()
         print(f"\n{tracker.table()}", flush=True)
+        log.info(
+            "payloads: %d rejected, %d dropped while behind (visualization only)",
+            monitor.rejected,
+            monitor.dropped_total,
+        )
         if args.out is not None:
             print(f"recording: {args.out}  (open it with: rerun {args.out})", flush=True)
         log.info("monitor stopped")

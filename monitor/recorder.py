@@ -16,6 +16,7 @@ Timelines: ``tick`` (sequence) and ``sim_time`` (duration, seconds). Entities:
 
 from __future__ import annotations
 
+import logging
 from collections import defaultdict
 
 import numpy as np
@@ -28,6 +29,8 @@ from sas_base.kinematics import RobotModel
 from sas_base.messages import CartesianReference, JointCommand
 from sas_base.wire import LP_CASE_CODES, SAS_STATUS_CODES, Telemetry
 
+log = logging.getLogger("monitor.recorder")
+DURABLE_FLUSH_TIMEOUT = 0.5  # [s] to wait for the recording's sinks at each flush
 SINGULAR_POINT = [0.0, 0.83, 1.077]  # the paper's wrist singularity [m]
 AXES = ("alpha", "beta", "gamma")
 
@@ -358,6 +361,12 @@ class MonitorRecorder:
                 "world/tool/actual", indexes=indexes, columns=rr.Points3D.columns(positions=tool_p)
             )
             self.actual_path.extend(tool_p)
+        # down to the file now: after a SIGKILL the recording still holds everything sent up
+        # to here (the monitor flushes every 0.5 s), only its footer is missing
+        try:
+            rec.flush(timeout_sec=DURABLE_FLUSH_TIMEOUT)
+        except Exception as exc:  # noqa: BLE001 - a slow sink must never stop the monitor
+            log.warning("recording flush did not complete: %s", exc)
 
     def finish(self) -> None:
         """Flush, draw the whole nominal and actual paths, and close the stream."""

@@ -170,6 +170,52 @@ class Access:
     tls: bool = False
 
 
+def router_config(access: Access, listen: list[str], base: Path | None = None):
+    """The router's Zenoh config: ``base`` (or ``listen``), no scouting, ``access`` applied.
+
+    Raises:
+        ValueError: Zenoh refused ``base`` or a setting (the message names it).
+    """
+    import zenoh
+
+    if base is not None:
+        try:
+            config = zenoh.Config.from_file(str(base))
+        except (zenoh.ZError, ValueError) as exc:
+            raise ValueError(f"--config {base}: {str(exc).splitlines()[0]}") from None
+    else:
+        config = zenoh.Config()
+        config.insert_json5("listen/endpoints", json.dumps(listen))
+    settings = {
+        "mode": "router",
+        "scouting/multicast/enabled": False,
+        "scouting/gossip/enabled": False,
+        # the router is not on the control path (state and command have their own link) but
+        # it fans them out to the monitor and the launcher: deep queues, so a moment of a slow
+        # reader does not drop its express samples (Zenoh's default: 2 batches per priority)
+        "transport/link/tx/queue/size": ROUTER_QUEUES,
+        **access.router,
+    }
+    for key, value in settings.items():
+        try:
+            config.insert_json5(key, json.dumps(value))
+        except zenoh.ZError as exc:
+            raise ValueError(f"zenoh router config {key}: {str(exc).splitlines()[0]}") from None
+    return config
+
+
+ROUTER_QUEUES = {  # batches per priority queue of the router's links (Zenoh allows 1-16)
+    "control": 2,
+    "real_time": 16,
+    "interactive_high": 2,
+    "interactive_low": 2,
+    "data_high": 16,
+    "data": 16,
+    "data_low": 2,
+    "background": 2,
+}
+
+
 def write_private(path: Path, text: str) -> None:
     """Write ``text`` to ``path``, readable by this user only (mode 0600)."""
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)

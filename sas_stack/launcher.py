@@ -33,7 +33,7 @@ from sas_base import node, wire
 from sas_base.checks import StopReason
 from sas_base.config import urdf_path
 from sas_base.kinematics import RobotModel
-from sas_stack.access import Access, local_access
+from sas_stack.access import Access, local_access, router_config
 from sas_stack.config import Scenario, load_scenario
 from sas_stack.keys import keyed_access
 from sas_stack.preflight import Preflight
@@ -60,16 +60,6 @@ def _free_port() -> int:
         return sock.getsockname()[1]
 
 
-ROUTER_QUEUES = {  # batches per priority queue of the router's links (Zenoh allows 1-16)
-    "control": 2,
-    "real_time": 16,
-    "interactive_high": 2,
-    "interactive_low": 2,
-    "data_high": 16,
-    "data": 16,
-    "data_low": 2,
-    "background": 2,
-}
 ALARMS_KEPT_PER_KIND = 100  # the summary keeps the first ones of each kind, and counts all
 
 
@@ -226,30 +216,10 @@ class Stack:
         return local_access(directory, opts.prefix, endpoints, robot)
 
     def _router_config(self) -> zenoh.Config:
-        opts = self.opts
-        if opts.zenoh_config is not None:
-            try:
-                config = zenoh.Config.from_file(str(opts.zenoh_config))
-            except (zenoh.ZError, ValueError) as exc:
-                message = str(exc).splitlines()[0]
-                raise node.NodeError(f"--config {opts.zenoh_config}: {message}") from None
-        else:
-            config = zenoh.Config()
-            config.insert_json5("listen/endpoints", json.dumps(opts.listen))
-        config.insert_json5("mode", '"router"')
-        config.insert_json5("scouting/multicast/enabled", "false")
-        config.insert_json5("scouting/gossip/enabled", "false")
-        # the router is not on the control path (state and command have their own link) but it
-        # fans them out to the monitor and the launcher: deep queues, so a moment of a slow
-        # reader does not drop its express samples (Zenoh's default is 2 batches per priority)
-        config.insert_json5("transport/link/tx/queue/size", json.dumps(ROUTER_QUEUES))
-        for key, value in self.access.router.items():
-            try:
-                config.insert_json5(key, json.dumps(value))
-            except zenoh.ZError as exc:
-                message = str(exc).splitlines()[0]
-                raise node.NodeError(f"zenoh router config {key}: {message}") from None
-        return config
+        try:
+            return router_config(self.access, self.opts.listen, self.opts.zenoh_config)
+        except ValueError as exc:
+            raise node.NodeError(str(exc)) from None
 
     def _connect_args(self, role: str) -> list[str]:
         """A node's Zenoh config (its credentials, endpoints, access control) and supervision."""

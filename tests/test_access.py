@@ -14,6 +14,7 @@ import pytest
 import zenoh
 from stack_helpers import (
     cli,
+    free_port,
     latest_state,
     options,
     outsider_config,
@@ -227,3 +228,18 @@ def test_mutual_tls_run_holds_and_other_identities_cannot_reach_robot_sim(tmp_pa
     c = s["controller"]
     assert c["stale_commands"] == 0 and c["rejected_payloads"] == 0  # ...its ACL drops it all
     assert c["commands_received"] == s["cycles"] == 1314
+
+
+def test_run_config_gives_the_router_its_zenoh_config_and_bad_ones_are_one_line_errors(tmp_path):
+    bad = tmp_path / "bad.json5"
+    bad.write_text("{ mode: ")
+    done = cli("run", "paper-test1", "--config", str(bad), "--runs-dir", str(tmp_path / "r"))
+    assert done.returncode == 2 and "--config" in done.stderr
+    assert "Traceback" not in done.stderr and len(done.stderr.strip().splitlines()) == 1
+    port = free_port()
+    good = tmp_path / "router.json5"
+    good.write_text(json.dumps({"listen": {"endpoints": [f"tcp/127.0.0.1:{port}"]}}))
+    opts = options(tmp_path, zenoh_config=good, monitor=False)
+    opts.listen[0] = f"tcp/127.0.0.1:{port}"  # where the nodes dial: the config's listener
+    result = run(opts)
+    assert result.exit_code == 0 and result.summary["access"]["foreign_sessions"] == {}

@@ -1,7 +1,10 @@
 """The monitor: alarms (pure), recordings read back with the Rerun SDK, replay, plots, and the
 live process in the stack."""
 
+import re
 import signal
+import subprocess
+import sys
 import threading
 import time
 
@@ -315,3 +318,86 @@ def test_no_payload_can_crash_the_monitor(model, tmp_path):
     session.close()
     recorder.finish()
     assert rows_per_entity(out)  # and the recording is still readable
+
+
+def test_a_million_payloads_on_every_key_it_hears_crash_no_monitor(tmp_path):
+    """The real sas-monitor process, behind a router with the run's access control; each key
+    fuzzed by the identity allowed to publish it (anyone else is dropped before the monitor).
+    """
+    from sas_stack.access import local_access, router_config
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    access = local_access(tmp_path / "z", "fz", [endpoint], None)
+    router = zenoh.open(router_config(access, [endpoint]))
+    out, log_path = tmp_path / "fuzz.rrd", tmp_path / "monitor.log"
+    with open(log_path, "w") as log_file:
+        monitor = subprocess.Popen(
+            [sys.executable, "-m", "monitor.node", "-c", str(access.node_configs["monitor"])]
+            + ["--prefix", "fz", "--out", str(out)],
+            stdout=log_file,
+            stderr=subprocess.STDOUT,
+        )
+    try:
+        deadline = time.monotonic() + 60
+        while not list(router.liveliness().get("fz/alive/monitor", timeout=1.0)):
+            assert time.monotonic() < deadline and monitor.poll() is None, log_path.read_text()
+        keys = wire.Keys("fz")
+        owners = {
+            keys.state: "robot_sim",
+            keys.command: "sas_service",
+            keys.telemetry: "sas_service",
+            keys.reference: "planner",
+            keys.alarm("robot_sim"): "robot_sim",
+            keys.alarm("planner"): "planner",
+        }
+        sessions = {role: role_session(access.node_configs[role]) for role in set(owners.values())}
+        publishers = [sessions[role].declare_publisher(key) for key, role in owners.items()]
+        rng = np.random.default_rng(11)
+        framed = {
+            0: wire.encode_state(
+                wire.RobotState(5, 0.01, wire.RobotStatus.RUNNING, *np.zeros((3, 6)), epoch=3)
+            ),
+            1: wire.encode_command(JointCommand(5, 0.01, [0] * 6, [0] * 6, [0] * 6), 3),
+        }
+        jsons = [
+            b'{"version": 1, "kind": "controller_stop", "tick": "ten", "reason": "why"}',
+            b'{"version": 1, "kind": "bound_stop", "tick": 18446744073709551615}',
+            b'{"version": 1, "kind": "sas_stop", "tick": [1], "node": {"a": 1}, "message": 7}',
+            ("[" * 20000).encode(),
+            b'{"version": 1, "kind": "rejected_payload", "suppressed": -5, "tick": 1e300}',
+        ]
+        blob = rng.bytes(1 << 20)
+        sent = 0
+        for i in range(1_000_000):
+            which = i % len(publishers)
+            if which >= 4:  # an alarm key
+                payload = jsons[i % len(jsons)] if i % 2 else blob[i % 4096 : i % 4096 + i % 90]
+            elif which in framed and i % 3 == 0:  # a valid header, random tick and values
+                raw = bytearray(framed[which])
+                start = (i * 7) % (len(blob) - 200)
+                raw[4:12] = blob[start : start + 8]
+                raw[20:] = blob[start + 8 : start + 8 + len(raw) - 20]
+                payload = bytes(raw)
+            else:
+                start = (i * 13) % (len(blob) - 300)
+                payload = blob[start : start + i % 260]
+            publishers[which].put(payload)
+            sent += 1
+        time.sleep(2.0)
+        assert monitor.poll() is None, log_path.read_text()[-3000:]  # still up
+        monitor.send_signal(signal.SIGTERM)
+        assert monitor.wait(30) == 0
+        for session in sessions.values():
+            session.close()
+    finally:
+        if monitor.poll() is None:
+            monitor.kill()
+        router.close()
+    text = log_path.read_text()
+    assert sent == 1_000_000 and "Traceback" not in text
+    counted = re.search(r"payloads: (\d+) rejected, (\d+) dropped", text)
+    assert counted, text[-2000:]
+    rejected, dropped = int(counted.group(1)), int(counted.group(2))
+    print(f"monitor fuzz: {sent} sent, {rejected} rejected, {dropped} dropped while behind")
+    assert rejected > 10_000, (rejected, dropped)  # a large share reached the decoders
+    assert rows_per_entity(out) is not None  # the recording is complete and readable

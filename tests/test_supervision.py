@@ -6,6 +6,7 @@ import signal
 import time
 
 import psutil
+from rerun.chunk import RrdReader
 from stack_helpers import (
     options,
     run,
@@ -61,10 +62,14 @@ def test_sigterm_brakes_the_robot_in_lockstep_even_while_it_waits(tmp_path):
     assert verdict["kind"] == "shutdown" and "shutdown requested" in verdict["message"]
 
 
-def test_the_monitor_dying_is_an_alarm_and_the_run_goes_on(tmp_path):
+def test_the_monitor_dying_is_an_alarm_the_run_goes_on_and_its_recording_reads(tmp_path):
+    seen = [(time.monotonic(), 0)]  # (wall time, robot tick) as the motion goes
+
     def kill_monitor(stack):
-        while stack.capture.state is None or stack.capture.state.tick < 100:
+        while stack.capture.state is None or stack.capture.state.tick < 1000:
+            seen.append((time.monotonic(), stack.capture.state.tick if stack.capture.state else 0))
             time.sleep(0.005)
+        seen.append((time.monotonic(), stack.capture.state.tick))
         stack.processes["monitor"].send_signal(signal.SIGKILL)
 
     result = run(options(tmp_path), on_running=kill_monitor)
@@ -72,6 +77,16 @@ def test_the_monitor_dying_is_an_alarm_and_the_run_goes_on(tmp_path):
     s = result.summary
     assert s["completed"] and s["verdict"]["held"] and s["cycles"] == 1314
     assert [a["kind"] for a in s["alarms"]].count("monitor_lost") == 1
+    # the killed monitor's recording opens, with the data up to at most 1 s before the kill
+    killed_at = seen[-1][0]
+    tick_1s_before = max(tick for t, tick in seen if t <= killed_at - 1.0 or tick == 0)
+    recorded = 0
+    store = RrdReader(str(result.run_dir / "recording.rrd")).stream().collect()  # no footer
+    for chunk in store.stream().to_chunks():
+        if str(chunk.entity_path) == "/joints/j4/velocity" and not chunk.is_static:
+            batch = chunk.to_record_batch()
+            recorded = max(recorded, max(batch.column("tick").to_pylist()))
+    assert recorded >= tick_1s_before and recorded > 0, (recorded, tick_1s_before)
 
 
 def test_every_malformed_query_gets_an_answer(tmp_path):
