@@ -234,7 +234,7 @@ def main(argv: list[str] | None = None) -> int:
         if watch is not None:
             watch.close()
         monitor.close()
-        session.close()
+        node.close_session(session)
         recorder.finish()
         print(f"\n{tracker.table()}", flush=True)
         log.info(

@@ -111,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
         if watch is not None:
             watch.close()
         planner.close()
-        session.close()
+        node.close_session(session)
         log.info("planner stopped")
     return node.EXIT_OK
 

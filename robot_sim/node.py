@@ -444,7 +444,7 @@ def main(argv: list[str] | None = None) -> int:
         if watch is not None:
             watch.close()
         sim.close()
-        session.close()
+        node.close_session(session)
     return node.EXIT_OK
 
 

@@ -350,6 +350,26 @@ def wait_connected(session: zenoh.Session, config: zenoh.Config, timeout: float 
         time.sleep(0.05)
 
 
+def close_session(session: zenoh.Session, timeout: float = 1.0) -> None:
+    """Close ``session``, waiting at most ``timeout`` [s].
+
+    A frozen peer can hold Zenoh's close for 10 s; whatever is left is torn down when the
+    process exits.
+    """
+
+    def close() -> None:
+        try:
+            session.close()
+        except zenoh.ZError as exc:
+            log.warning("zenoh session close: %s", str(exc).splitlines()[0])
+
+    closer = threading.Thread(target=close, name="zenoh-close", daemon=True)
+    closer.start()
+    closer.join(timeout)
+    if closer.is_alive():
+        log.warning("zenoh session close still waiting after %.1f s; exiting anyway", timeout)
+
+
 class StopFlag:
     """Set by SIGINT/SIGTERM (handlers installed on construction, main thread only).
 
@@ -387,7 +407,12 @@ def run(main: Callable[[list[str] | None], int], argv: list[str] | None = None) 
     except SasBaseError as exc:  # NodeError, ConfigError, ModelError: bad input at start-up
         print(f"error: {exc}", file=sys.stderr)
         code = EXIT_BAD_INPUT
-    sys.exit(code)
+    # the node has released everything it owns; exit now rather than let the interpreter's
+    # finalizers wait on a Zenoh runtime whose peer is frozen (a stopped launcher)
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 SWITCH_INTERVAL = float(os.environ.get("SAS_SWITCH_INTERVAL", "2e-4"))  # [s]

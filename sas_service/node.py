@@ -295,7 +295,7 @@ def main(argv: list[str] | None = None) -> int:
         if watch is not None:
             watch.close()
         service.close()
-        session.close()
+        node.close_session(session)
         log.info("sas_service stopped")
     return node.EXIT_OK
 

@@ -194,6 +194,7 @@ def router_config(access: Access, listen: list[str], base: Path | None = None):
         # it fans them out to the monitor and the launcher: deep queues, so a moment of a slow
         # reader does not drop its express samples (Zenoh's default: 2 batches per priority)
         "transport/link/tx/queue/size": ROUTER_QUEUES,
+        "transport/link/tx/lease": LEASE_MS,
         **access.router,
     }
     for key, value in settings.items():
@@ -223,6 +224,16 @@ def write_private(path: Path, text: str) -> None:
         f.write(text)
 
 
+LEASE_MS = 2000  # a frozen peer's links (and liveliness tokens) expire after this [ms]
+
+
+def _merged(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
+    out = dict(a)
+    for key, value in b.items():
+        out[key] = _merged(out[key], value) if isinstance(out.get(key), dict) else value
+    return out
+
+
 def new_zid() -> str:
     """A random Zenoh id: 32 hex digits, the first non-zero (Zenoh refuses leading zeros)."""
     return f"{secrets.randbelow(15) + 1:x}{secrets.token_hex(16)[1:]}"
@@ -237,7 +248,7 @@ def _node_config(
         "connect": {"endpoints": connect},
         "listen": {"endpoints": listen},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-        "transport": auth,
+        "transport": _merged(auth, {"link": {"tx": {"lease": LEASE_MS}}}),
     }
     if acl is not None:
         config["access_control"] = acl
@@ -265,6 +276,8 @@ def write_node_configs(
             connect.append(robot_endpoint)
         paths[role] = directory / f"{role}.json5"
         config = _node_config(role, connect, listen, auth_of[role], acl)
+        if role == "sas_service" and robot_endpoint is None:
+            config["mode"] = "client"  # no private link: the router must route the control loop
         zids[role] = config["id"]
         write_private(paths[role], json.dumps(config, indent=2) + "\n")
     return paths, zids

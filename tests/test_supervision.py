@@ -19,6 +19,29 @@ from stack_helpers import (
 from sas_base import wire
 
 
+def test_a_frozen_launcher_brakes_the_robot_and_every_node_exits(tmp_path):
+    """SIGSTOP: no parent-death signal, the router freezes; the links' lease (2 s) expires."""
+    launcher, children = start_launcher(tmp_path)
+    wait_for_motion(tmp_path)
+    launcher.send_signal(signal.SIGSTOP)
+    try:
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            running = [p for p in children if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+            if not running:
+                break
+            time.sleep(0.1)
+        assert not running, [p.cmdline()[2] for p in running]
+    finally:
+        launcher.send_signal(signal.SIGCONT)
+        launcher.kill()
+        launcher.wait(10)
+    run_dir = next((tmp_path / "runs").iterdir())
+    sim_log = (run_dir / "robot_sim.log").read_text()
+    assert "the launcher's liveliness token went away" in sim_log
+    assert "stopped the motion in a controlled way" in sim_log
+
+
 def test_a_killed_launcher_leaves_no_process_and_a_braked_robot(tmp_path):
     launcher, children = start_launcher(tmp_path)  # lockstep: the motion is under way for sure
     assert len(children) == 4
