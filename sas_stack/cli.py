@@ -11,6 +11,7 @@ import json
 import logging
 import os
 import sys
+import time
 from pathlib import Path
 from typing import NoReturn
 
@@ -132,6 +133,14 @@ def _parser() -> argparse.ArgumentParser:
     )
     keys.add_argument("--days", type=int, default=365, help="validity [days] (default 365)")
     keys.add_argument("--prefix", default="sas", help="key-expression prefix (default sas)")
+
+    paper = sub.add_parser(
+        "paper", help="reproduce a table of the paper beside its numbers (table1)"
+    )
+    paper.add_argument("what", choices=["table1"], help="which table")
+    paper.add_argument("--out", type=Path, default=Path("results"), help="folder for CSV and .md")
+    paper.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    paper.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     scan = sub.add_parser(
         "scan", help="run a family of lines near the wrist singularity, verify every run"
@@ -274,6 +283,24 @@ def _run_check(args: argparse.Namespace) -> int:
     print(f"dry run (SAS {args.sas}, bounds {scenario.bounds_name}):")
     result = simulate(scenario, model, sas_enabled=args.sas == "on", references=references)
     return _simulate_report(scenario, args, result)
+
+
+def _run_paper(args: argparse.Namespace) -> int:
+    from sas_stack.paper import run_table1
+
+    if not 1 <= args.jobs <= 64:
+        raise UsageError(f"--jobs: must be in [1, 64], got {args.jobs}")
+    if args.out.exists() and not args.out.is_dir():
+        raise UsageError(f"--out {args.out}: not a folder")
+    started = time.monotonic()
+    table = run_table1(args.out, jobs=args.jobs, progress=not args.no_progress)
+    print((args.out / "table1.md").read_text(), end="")
+    print(
+        f"wrote {args.out / 'table1.csv'}, {args.out / 'table1.md'} and the runs' CSV"
+        f" ({time.monotonic() - started:.0f} s)"
+    )
+    silent = [r for r in table if r["verdict"] == "held" and not r["independent_ok"]]
+    return EXIT_VIOLATION if silent else EXIT_OK
 
 
 def _run_keys(args: argparse.Namespace) -> int:
@@ -463,6 +490,7 @@ def main(argv: list[str] | None = None) -> int:
             "scan": _run_scan,
             "run": _run_stack,
             "keys": _run_keys,
+            "paper": _run_paper,
             "replay": _run_replay,
             "plot": _run_plot,
             "bench": _run_bench,

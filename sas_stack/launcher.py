@@ -326,15 +326,21 @@ class Stack:
                 continue
             log_path = self.run_dir / (name + ".log")
             if name == "monitor" and motion:
-                if not self.monitor_lost:
-                    self.monitor_lost = True
-                    message = f"the monitor exited with code {code}; the run goes on ({log_path})"
-                    log.warning("ALARM monitor_lost: %s", message)
-                    self.capture.alarms.append(
-                        {"node": "launcher", "kind": "monitor_lost", "message": message}
-                    )
+                self.check_monitor()
                 continue
             raise StackFailure(f"{name} exited with code {code} (log: {log_path})")
+
+    def check_monitor(self) -> None:
+        """A monitor that has exited is one ``monitor_lost`` alarm (it is passive)."""
+        process = self.processes.get("monitor")
+        code = process.poll() if process is not None else None
+        if code is None or self.monitor_lost:
+            return
+        self.monitor_lost = True
+        log_path = self.run_dir / "monitor.log"
+        message = f"the monitor exited with code {code}; the run goes on ({log_path})"
+        log.warning("ALARM monitor_lost: %s", message)
+        self.capture.alarms.append({"node": "launcher", "kind": "monitor_lost", "message": message})
 
     def wait_alive(self, names: list[str], stop: node.StopFlag) -> None:
         """Wait for the liveliness tokens of ``names``."""
@@ -498,6 +504,7 @@ def run_stack(
         if on_running is not None:
             threading.Thread(target=on_running, args=(stack,), daemon=True).start()
         _wait_end(stack, stop)
+        stack.check_monitor()  # a monitor that died near the end is still an alarm
         elapsed = time.monotonic() - started
         cpu1 = stack.cpu_seconds()
         cpu = {k: 100.0 * (cpu1[k] - cpu0.get(k, 0.0)) / elapsed for k in cpu1}

@@ -89,7 +89,7 @@ def test_the_monitor_dying_is_an_alarm_the_run_goes_on_and_its_recording_reads(t
     seen = [(time.monotonic(), 0)]  # (wall time, robot tick) as the motion goes
 
     def kill_monitor(stack):
-        while stack.capture.state is None or stack.capture.state.tick < 1000:
+        while stack.capture.state is None or stack.capture.state.tick < 800:
             seen.append((time.monotonic(), stack.capture.state.tick if stack.capture.state else 0))
             time.sleep(0.005)
         seen.append((time.monotonic(), stack.capture.state.tick))

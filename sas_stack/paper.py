@@ -1,0 +1,211 @@
+"""``sas-stack paper table1``: the paper's Table I on this model, beside the paper's numbers.
+
+Table I (Section VII) runs two lines in the plane y = 0.83 m near the wrist singular point
+p̄ = [0, 0.83, 1.077] m: a vertical one 5 mm from p̄ and a horizontal one 3.5 mm from it, SAS off
+at low speed and SAS on at three speeds with the bound sets B1 and B2. Here each case runs in
+the in-process core (the same code as ``sas-stack run``), is judged by the controller's checks
+and verified independently from its commanded q (:func:`sas_stack.scan.verify_commands`).
+
+Baseline in the same command: **time scaling**, the path and orientation kept and the time law
+slowed just enough for the bounds to hold with the SAS off (what KUKA, Doosan's
+``DR_VAR_VEL`` and MoveIt Servo do). Its speed is found by bisection over SAS-off runs of the
+same line and bound set; the table gives the time it loses against the case's speed.
+"""
+
+from __future__ import annotations
+
+import csv
+import multiprocessing
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sas_stack import scan
+from sas_stack.config import load_scenario
+from sas_stack.simulate import references_of
+
+P_BAR = scan.SINGULAR_POINT
+LINES = {  # start, end [m]; the vertical 5 mm from p̄ in x, the horizontal 3.5 mm above it
+    "vertical": ((0.005, 0.83, 0.90), (0.005, 0.83, 1.25)),
+    "horizontal": ((0.65, 0.83, 1.0805), (-0.2, 0.83, 1.0805)),
+}
+
+
+@dataclass(frozen=True)
+class PaperRow:
+    """One row of the paper's Table I.
+
+    Attributes:
+        experiment: The paper's label ("3-B1", ...).
+        line: "vertical" or "horizontal".
+        sas: "on" or "off".
+        bounds: Bound set (the SAS-off experiments name none: B1 is used here).
+        speed: ‖v_T‖ [m/s].
+        error_1e4_m: The paper's measured max path tracking error [1e-4 m].
+        deviation_deg: The paper's max |α, β, γ| [deg] (None with the SAS off).
+    """
+
+    experiment: str
+    line: str
+    sas: str
+    bounds: str
+    speed: float
+    error_1e4_m: float
+    deviation_deg: float | None
+
+
+PAPER_TABLE1 = [
+    PaperRow("1", "vertical", "off", "B1", 0.07, 1.31, None),
+    PaperRow("2", "vertical", "off", "B1", 0.1, 2.76, None),
+    PaperRow("3-B1", "vertical", "on", "B1", 0.1, 2.99, 1.04),
+    PaperRow("3-B2", "vertical", "on", "B2", 0.1, 1.93, 1.04),
+    PaperRow("4-B1", "vertical", "on", "B1", 0.2, 6.28, 3.00),
+    PaperRow("4-B2", "vertical", "on", "B2", 0.2, 5.26, 2.99),
+    PaperRow("5-B1", "vertical", "on", "B1", 0.4, 15.9, 6.58),
+    PaperRow("5-B2", "vertical", "on", "B2", 0.4, 10.5, 6.22),
+    PaperRow("7", "horizontal", "off", "B1", 0.02, 1.32, None),
+    PaperRow("8", "horizontal", "off", "B1", 0.03, 1.93, None),
+    PaperRow("9-B1", "horizontal", "on", "B1", 0.03, 4.65, 0.391),
+    PaperRow("9-B2", "horizontal", "on", "B2", 0.03, 5.28, 0.391),
+    PaperRow("10-B1", "horizontal", "on", "B1", 0.2, 13.5, 2.86),
+    PaperRow("10-B2", "horizontal", "on", "B2", 0.2, 10.6, 3.02),
+    PaperRow("11-B1", "horizontal", "on", "B1", 0.4, 21.9, 4.57),
+    PaperRow("11-B2", "horizontal", "on", "B2", 0.4, 16.4, 5.07),
+]
+# the paper's CSAS rows (6: vertical 0.4 m/s, 4.23e-4 m, 15.61°; 12: horizontal, 2.54e-4 m,
+# 17.33°) have no counterpart here yet: the CSAS-like baseline is not modelled
+
+
+def _case(index: int, line: str, speed: float, bounds: str, sas: str) -> scan.ScanCase:
+    start, end = (np.array(p) for p in LINES[line])
+    return scan.ScanCase(
+        index,
+        f"table1-{line}",
+        tuple(start.tolist()),
+        tuple(end.tolist()),
+        float(speed),
+        bounds,
+        sas,
+        scan.distance_to_singular_point(start, end),
+    )
+
+
+def table1_cases(rows: Sequence[PaperRow] = PAPER_TABLE1) -> list[scan.ScanCase]:
+    """One case per row of Table I, in order."""
+    return [_case(i, r.line, r.speed, r.bounds, r.sas) for i, r in enumerate(rows)]
+
+
+def _held(line: str, speed: float, bounds: str) -> tuple[bool, int]:
+    row = scan.run_case(_case(0, line, speed, bounds, "off"))
+    return row["verdict"] == "held" and bool(row["independent_ok"]), int(row.get("cycles") or 0)
+
+
+def time_scaling(job: tuple[str, str, float, float, int]) -> dict[str, Any]:
+    """The fastest SAS-off speed [m/s] at which ``line`` holds ``bounds``, by bisection.
+
+    ``job`` is (line, bounds, low, high, steps): ``low`` is assumed held, ``high`` is the
+    fastest speed of interest; each step halves the bracket (in log scale) with one SAS-off
+    run, so 10 steps from [0.01, 0.4] m/s find it within 0.4 %.
+    """
+    line, bounds, low, high, steps = job
+    held, cycles = _held(line, high, bounds)
+    if held:
+        return {"line": line, "bounds": bounds, "speed": high, "cycles": cycles, "runs": 1}
+    ok_low, low_cycles = _held(line, low, bounds)
+    runs = 2
+    if not ok_low:
+        return {"line": line, "bounds": bounds, "speed": None, "cycles": None, "runs": runs}
+    for _ in range(steps):
+        mid = float(np.sqrt(low * high))  # geometric: the same relative precision at any speed
+        held, cycles = _held(line, mid, bounds)
+        runs += 1
+        if held:
+            low, low_cycles = mid, cycles
+        else:
+            high = mid
+    return {"line": line, "bounds": bounds, "speed": low, "cycles": low_cycles, "runs": runs}
+
+
+def run_table1(out_dir: Path, jobs: int = 2, progress: bool = True) -> list[dict[str, Any]]:
+    """Run Table I and its time-scaling baseline; write ``table1.csv`` and ``table1.md``."""
+    from tqdm import tqdm
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rows = scan.run_scan(table1_cases(), out_dir / "table1_runs.csv", jobs=jobs, progress=progress)
+    scaling_jobs = [(line, b, 0.01, 0.4, 10) for line in LINES for b in ("B1", "B2")]
+    context = multiprocessing.get_context("spawn")
+    with context.Pool(jobs, initializer=scan._init_worker, initargs=("paper-test1", None)) as pool:
+        results = list(
+            tqdm(
+                pool.imap(time_scaling, scaling_jobs),
+                total=len(scaling_jobs),
+                disable=not progress,
+                unit="line",
+                desc="time scaling",
+            )
+        )
+    scaling = {(r["line"], r["bounds"]): r for r in results}
+    table = []
+    base_scenario = load_scenario("paper-test1")
+    dt = base_scenario.params.dt
+    for paper, row, case in zip(PAPER_TABLE1, rows, table1_cases(), strict=True):
+        base = scaling[(paper.line, paper.bounds)]
+        # the nominal duration at the case's speed, against the time-scaled one
+        nominal_ticks = len(references_of(scan.scenario_of(base_scenario, case)))
+        lost = None
+        if paper.sas == "on" and base["cycles"]:
+            lost = (base["cycles"] - nominal_ticks) * dt
+        table.append(
+            {
+                "experiment": paper.experiment,
+                "line": paper.line,
+                "sas": paper.sas,
+                "bounds": paper.bounds,
+                "speed": paper.speed,
+                "paper_deviation_deg": paper.deviation_deg,
+                "paper_error_1e4_m": paper.error_1e4_m,
+                "verdict": row["verdict"],
+                "independent_ok": row["independent_ok"],
+                "deviation_deg": row.get("max_deviation_deg"),
+                "message": row.get("message", ""),
+                "time_scaling_speed": base["speed"],
+                "time_scaling_lost_s": lost,
+            }
+        )
+    with open(out_dir / "table1.csv", "w", newline="") as stream:
+        writer = csv.DictWriter(stream, fieldnames=list(table[0]))
+        writer.writeheader()
+        writer.writerows(table)
+    (out_dir / "table1.md").write_text(markdown(table))
+    return table
+
+
+def _fmt(value: Any, digits: int = 2) -> str:
+    if value is None or value == "":
+        return "—"
+    if isinstance(value, float):
+        return f"{value:.{digits}f}"
+    return str(value)
+
+
+def markdown(table: Sequence[dict[str, Any]]) -> str:
+    """Table I, paper beside this project, with the time-scaling baseline."""
+    lines = [
+        "| exp. | line | SAS | bounds | ‖v_T‖ [m/s] | paper max \\|α,β,γ\\| [°] | ours [°] "
+        "| ours: verdict | time scaling: speed [m/s], time lost [s] |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in table:
+        verdict = r["verdict"] if r["verdict"] == "held" else f"{r['verdict']}: {r['message']}"
+        scaling = "—"
+        if r["sas"] == "on" and r["time_scaling_speed"] is not None:
+            scaling = f"{r['time_scaling_speed']:.3f}, {_fmt(r['time_scaling_lost_s'])}"
+        deviation = r["deviation_deg"] if r["sas"] == "on" else None
+        lines.append(
+            f"| {r['experiment']} | {r['line']} | {r['sas']} | {r['bounds']} | {r['speed']} "
+            f"| {_fmt(r['paper_deviation_deg'])} | {_fmt(deviation)} | {verdict} | {scaling} |"
+        )
+    return "\n".join(lines) + "\n"

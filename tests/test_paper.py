@@ -1,0 +1,62 @@
+"""``sas-stack paper table1``: the paper's Table I beside ours, with the time-scaling baseline."""
+
+import csv
+
+import pytest
+from stack_helpers import cli
+
+from sas_stack import paper, scan
+
+
+def test_table1_cases_are_the_papers_lines_and_speeds():
+    cases = paper.table1_cases()
+    assert len(cases) == len(paper.PAPER_TABLE1) == 16
+    vertical = [c for c in cases if c.family == "table1-vertical"]
+    horizontal = [c for c in cases if c.family == "table1-horizontal"]
+    assert {round(c.distance * 1e3, 6) for c in vertical} == {5.0}  # Section VII: 5 mm
+    assert {round(c.distance * 1e3, 6) for c in horizontal} == {3.5}  # and 3.5 mm
+    assert all(c.start[1] == c.end[1] == 0.83 for c in cases)  # in the plane y = 0.83
+    on = sorted({(c.family, c.speed) for c in cases if c.sas == "on"})
+    assert on == [
+        ("table1-horizontal", 0.03),
+        ("table1-horizontal", 0.2),
+        ("table1-horizontal", 0.4),
+        ("table1-vertical", 0.1),
+        ("table1-vertical", 0.2),
+        ("table1-vertical", 0.4),
+    ]
+
+
+@pytest.fixture(scope="module")
+def table1(tmp_path_factory):
+    out = tmp_path_factory.mktemp("table1")
+    done = cli("paper", "table1", "--out", str(out), "--no-progress", timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    with open(out / "table1.csv") as stream:
+        rows = list(csv.DictReader(stream))
+    return out, rows, done.stdout
+
+
+def test_every_row_is_verified_independently_and_printed_beside_the_paper(table1):
+    out, rows, stdout = table1
+    assert [r["experiment"] for r in rows] == [p.experiment for p in paper.PAPER_TABLE1]
+    for row in rows:
+        assert row["verdict"] in ("held", "violation", "bound_stop", "range_stop", "branch_lost")
+        if row["verdict"] == "held":
+            assert row["independent_ok"] == "True"  # no silent pass
+    text = (out / "table1.md").read_text()
+    assert "| 5-B1 | vertical | on | B1 | 0.4 | 6.58 |" in text and text in stdout
+
+
+def test_the_time_scaling_baseline_is_the_fastest_held_speed(table1):
+    _, rows, _ = table1
+    scan._init_worker("paper-test1", None)  # this process runs the checks itself
+    speeds = {(r["line"], r["bounds"]): float(r["time_scaling_speed"]) for r in rows}
+    for (line, bounds), speed in speeds.items():
+        assert 0.01 <= speed < 0.4
+        # the speed found holds with the SAS off; 2 % faster does not
+        assert paper._held(line, speed, bounds)[0]
+        assert not paper._held(line, speed * 1.02, bounds)[0]
+    for row in rows:
+        if row["sas"] == "on":
+            assert float(row["time_scaling_lost_s"]) > 0  # slower than the case's speed
