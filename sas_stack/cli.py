@@ -137,7 +137,9 @@ def _parser() -> argparse.ArgumentParser:
     paper = sub.add_parser(
         "paper", help="reproduce a table of the paper beside its numbers (table1)"
     )
-    paper.add_argument("what", choices=["table1"], help="which table")
+    paper.add_argument("what", choices=["table1", "fig7"], help="which table or figure")
+    paper.add_argument("--speeds", default="0.4,0.1", help="fig7: speeds [m/s] (default 0.4,0.1)")
+    paper.add_argument("--z-step", type=float, default=0.001, help="fig7: height step [m]")
     paper.add_argument("--out", type=Path, default=Path("results"), help="folder for CSV and .md")
     paper.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     paper.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -286,13 +288,24 @@ def _run_check(args: argparse.Namespace) -> int:
 
 
 def _run_paper(args: argparse.Namespace) -> int:
-    from sas_stack.paper import run_table1
+    from sas_stack.paper import run_fig7, run_table1
 
     if not 1 <= args.jobs <= 64:
         raise UsageError(f"--jobs: must be in [1, 64], got {args.jobs}")
     if args.out.exists() and not args.out.is_dir():
         raise UsageError(f"--out {args.out}: not a folder")
     started = time.monotonic()
+    if args.what == "fig7":
+        speeds = _floats(args.speeds, "--speeds")
+        if not all(0 < v <= 2.0 for v in speeds) or not 1e-4 <= args.z_step <= 0.07:
+            raise UsageError("--speeds in (0, 2] m/s and --z-step in [1e-4, 0.07] m, please")
+        run_fig7(args.out, speeds, (1.05, 1.12, args.z_step), args.jobs, not args.no_progress)
+        print((args.out / "fig7.md").read_text(), end="")
+        print(
+            f"wrote {args.out / 'fig7.md'}, fig7.png and fig7_runs.csv"
+            f" ({time.monotonic() - started:.0f} s)"
+        )
+        return EXIT_OK
     table = run_table1(args.out, jobs=args.jobs, progress=not args.no_progress)
     print((args.out / "table1.md").read_text(), end="")
     print(

@@ -1,4 +1,4 @@
-"""``sas-stack paper table1``: the paper's Table I on this model, beside the paper's numbers.
+"""``sas-stack paper table1|fig7``: the paper's Table I and Fig. 7 on this model, beside it.
 
 Table I (Section VII) runs two lines in the plane y = 0.83 m near the wrist singular point
 p̄ = [0, 0.83, 1.077] m: a vertical one 5 mm from p̄ and a horizontal one 3.5 mm from it, SAS off
@@ -6,7 +6,12 @@ at low speed and SAS on at three speeds with the bound sets B1 and B2. Here each
 the in-process core (the same code as ``sas-stack run``), is judged by the controller's checks
 and verified independently from its commanded q (:func:`sas_stack.scan.verify_commands`).
 
-Baseline in the same command: **time scaling**, the path and orientation kept and the time law
+Fig. 7 (Section VI) runs the lines [0.65, 0.83, z] → [−0.2, 0.83, z] for z in [1.05, 1.12] m;
+at 0.4 m/s the paper reports z in [1.065, 1.092] still precluded, and p̄ crossed at 0.1 m/s.
+``fig7`` scans the heights (1 mm steps by default) with the SAS on and off, with the paper's
+bounds, and reports the precluded heights per speed.
+
+Baseline of ``table1``: **time scaling**, the path and orientation kept and the time law
 slowed just enough for the bounds to hold with the SAS off (what KUKA, Doosan's
 ``DR_VAR_VEL`` and MoveIt Servo do). Its speed is found by bisection over SAS-off runs of the
 same line and bound set; the table gives the time it loses against the case's speed.
@@ -209,3 +214,98 @@ def markdown(table: Sequence[dict[str, Any]]) -> str:
             f"| {_fmt(r['paper_deviation_deg'])} | {_fmt(deviation)} | {verdict} | {scaling} |"
         )
     return "\n".join(lines) + "\n"
+
+
+PAPER_FIG7_PRECLUDED = {0.4: (1.065, 1.092), 0.1: None}  # [m]; None: p̄ "can even be crossed"
+
+
+def precluded(rows: Sequence[dict[str, Any]]) -> list[tuple[float, float]]:
+    """The maximal runs of consecutive heights [m] that did not hold, in order."""
+    runs: list[tuple[float, float]] = []
+    for row in sorted(rows, key=lambda r: r["z"]):
+        if row["held"]:
+            continue
+        if runs and row["z"] - runs[-1][1] < row["step"] * 1.5:
+            runs[-1] = (runs[-1][0], row["z"])
+        else:
+            runs.append((row["z"], row["z"]))
+    return runs
+
+
+def run_fig7(
+    out_dir: Path,
+    speeds: Sequence[float] = (0.4, 0.1),
+    z_range: tuple[float, float, float] = (1.05, 1.12, 0.001),
+    jobs: int = 2,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Scan the Fig. 7 heights at ``speeds``, SAS on and off; write CSV, PNG and markdown."""
+    z_min, z_max, step = z_range
+    n = int(round((z_max - z_min) / step)) + 1
+    heights = [round(z_min + i * step, 9) for i in range(n)]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cases = scan.fig7_cases(heights, speeds, ["paper"], ["on", "off"])
+    rows = scan.run_scan(cases, out_dir / "fig7_runs.csv", jobs=jobs, progress=progress)
+    results: dict[str, Any] = {}
+    table = []
+    for speed in speeds:
+        for mode in ("on", "off"):
+            picked = [
+                {
+                    "z": float(row["start"].split()[2]),
+                    "held": row["verdict"] == "held" and bool(row["independent_ok"]),
+                    "step": step,
+                }
+                for row in rows
+                if row["speed"] == speed and row["sas"] == mode
+            ]
+            bands = precluded(picked)
+            results[f"{speed}/{mode}"] = bands
+            table.append((speed, mode, bands, picked))
+    (out_dir / "fig7.md").write_text(_fig7_markdown(table))
+    _fig7_plot(table, out_dir / "fig7.png")
+    return results
+
+
+def _bands(bands: Sequence[tuple[float, float]]) -> str:
+    return ", ".join(f"[{a:.3f}, {b:.3f}]" for a, b in bands) if bands else "none"
+
+
+def _fig7_markdown(table) -> str:
+    lines = [
+        "| ‖v_T‖ [m/s] | SAS | paper: precluded z [m] | ours: precluded z [m] | held / run |",
+        "|---|---|---|---|---|",
+    ]
+    for speed, mode, bands, picked in table:
+        paper_band = PAPER_FIG7_PRECLUDED.get(speed, "—") if mode == "on" else "—"
+        if paper_band is None:
+            paper_text = "none (p̄ crossed)"
+        elif isinstance(paper_band, tuple):
+            paper_text = _bands([paper_band])
+        else:
+            paper_text = paper_band
+        held = sum(p["held"] for p in picked)
+        lines.append(
+            f"| {speed} | {mode} | {paper_text} | {_bands(bands)} | {held} / {len(picked)} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _fig7_plot(table, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 0.6 + 0.5 * len(table)))
+    for i, (_, _, _, picked) in enumerate(table):
+        z = [p["z"] for p in picked]
+        colors = ["tab:green" if p["held"] else "tab:red" for p in picked]
+        ax.scatter(z, [i] * len(z), c=colors, s=12, marker="s")
+    ax.axvline(P_BAR[2], color="k", lw=0.8, ls="--")
+    ax.set_yticks(range(len(table)), [f"{s} m/s, SAS {m}" for s, m, _, _ in table])
+    ax.set_xlabel("z of the line [m] (green: held, red: not; dashed: p̄)")
+    ax.set_title("Fig. 7 lines [0.65, 0.83, z] → [-0.2, 0.83, z], paper bounds")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

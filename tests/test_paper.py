@@ -60,3 +60,32 @@ def test_the_time_scaling_baseline_is_the_fastest_held_speed(table1):
     for row in rows:
         if row["sas"] == "on":
             assert float(row["time_scaling_lost_s"]) > 0  # slower than the case's speed
+
+
+def test_precluded_heights_are_the_runs_of_consecutive_failures():
+    rows = [{"z": 1.05 + 0.001 * i, "held": h, "step": 0.001} for i, h in enumerate("yynnnyny")]
+    rows = [{**r, "held": r["held"] == "y"} for r in rows]
+    assert paper.precluded(rows) == [(1.052, 1.054), (1.056, 1.056)]
+    assert paper.precluded([{**r, "held": True} for r in rows]) == []
+
+
+def test_fig7_writes_the_band_beside_the_papers(tmp_path):
+    done = cli(
+        "paper",
+        "fig7",
+        "--speeds",
+        "0.4",
+        "--z-step",
+        "0.035",
+        "--out",
+        str(tmp_path),
+        "--no-progress",
+        timeout=600,
+    )  # z = 1.05, 1.085, 1.12: below p̄ fails (wrist range), above holds with the SAS
+    assert done.returncode == 0, done.stderr[-2000:]
+    text = (tmp_path / "fig7.md").read_text()
+    assert "| 0.4 | on | [1.065, 1.092] |" in text and text in done.stdout
+    assert (tmp_path / "fig7.png").stat().st_size > 1000
+    with open(tmp_path / "fig7_runs.csv") as stream:
+        rows = list(csv.DictReader(stream))
+    assert len(rows) == 6 and all(r["silent"] == "False" for r in rows)
