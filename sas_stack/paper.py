@@ -33,6 +33,9 @@ from sas_stack.config import load_scenario
 from sas_stack.simulate import references_of
 
 P_BAR = scan.SINGULAR_POINT
+# every line starts on the IK branch whose pre-flight passes (``[robot] branch = "auto"``), as a
+# user sets it: below p̄ the seed's wrist (q5 > 0) would take joint 4 past its 210° range
+BRANCH = "auto"
 LINES = {  # start, end [m]; the vertical 5 mm from p̄ in x, the horizontal 3.5 mm above it
     "vertical": ((0.005, 0.83, 0.90), (0.005, 0.83, 1.25)),
     "horizontal": ((0.65, 0.83, 1.0805), (-0.2, 0.83, 1.0805)),
@@ -139,10 +142,14 @@ def run_table1(out_dir: Path, jobs: int = 2, progress: bool = True) -> list[dict
     from tqdm import tqdm
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    rows = scan.run_scan(table1_cases(), out_dir / "table1_runs.csv", jobs=jobs, progress=progress)
+    rows = scan.run_scan(
+        table1_cases(), out_dir / "table1_runs.csv", branch=BRANCH, jobs=jobs, progress=progress
+    )
     scaling_jobs = [(line, b, 0.01, 0.4, 10) for line in LINES for b in ("B1", "B2")]
     context = multiprocessing.get_context("spawn")
-    with context.Pool(jobs, initializer=scan._init_worker, initargs=("paper-test1", None)) as pool:
+    with context.Pool(
+        jobs, initializer=scan._init_worker, initargs=("paper-test1", BRANCH)
+    ) as pool:
         results = list(
             tqdm(
                 pool.imap(time_scaling, scaling_jobs),
@@ -245,7 +252,9 @@ def run_fig7(
     heights = [round(z_min + i * step, 9) for i in range(n)]
     out_dir.mkdir(parents=True, exist_ok=True)
     cases = scan.fig7_cases(heights, speeds, ["paper"], ["on", "off"])
-    rows = scan.run_scan(cases, out_dir / "fig7_runs.csv", jobs=jobs, progress=progress)
+    rows = scan.run_scan(
+        cases, out_dir / "fig7_runs.csv", branch=BRANCH, jobs=jobs, progress=progress
+    )
     results: dict[str, Any] = {}
     table = []
     for speed in speeds:

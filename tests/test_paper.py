@@ -50,7 +50,7 @@ def test_every_row_is_verified_independently_and_printed_beside_the_paper(table1
 
 def test_the_time_scaling_baseline_is_the_fastest_held_speed(table1):
     _, rows, _ = table1
-    scan._init_worker("paper-test1", None)  # this process runs the checks itself
+    scan._init_worker("paper-test1", paper.BRANCH)  # this process runs the checks itself
     speeds = {(r["line"], r["bounds"]): float(r["time_scaling_speed"]) for r in rows}
     for (line, bounds), speed in speeds.items():
         assert 0.01 <= speed < 0.4
@@ -81,7 +81,7 @@ def test_fig7_writes_the_band_beside_the_papers(tmp_path):
         str(tmp_path),
         "--no-progress",
         timeout=600,
-    )  # z = 1.05, 1.085, 1.12: below p̄ fails (wrist range), above holds with the SAS
+    )  # z = 1.05, 1.085, 1.12
     assert done.returncode == 0, done.stderr[-2000:]
     text = (tmp_path / "fig7.md").read_text()
     assert "| 0.4 | on | [1.065, 1.092] |" in text and text in done.stdout
