@@ -25,7 +25,7 @@ from sas_service.sas import SasParams
 
 SECTIONS = {
     "detector": {"a1", "a2", "b"},
-    "modifier": {"radius", "c1", "c2", "c3"},
+    "modifier": {"radius", "c1", "c2", "c3", "preview"},
     "bounds_evaluator": {"k", "objective", "margin"},
     "cycle": CYCLE_KEYS,  # the stack's tick, validated by the base
 }
@@ -53,6 +53,7 @@ def sas_params(file: ScenarioFile, joint_bounds: JointBounds) -> SasParams:
                 c1=number(mod, "c1", where_of["modifier"], 7 / 450),
                 c2=number(mod, "c2", where_of["modifier"], 2 / 4500),
                 c3=number(mod, "c3", where_of["modifier"], 17 / 1000),
+                preview=_ticks(mod, "preview", where_of["modifier"]),
             ),
             k=number(ebe, "k", where_of["bounds_evaluator"], 10.0),
             margin=number(ebe, "margin", where_of["bounds_evaluator"], 0.02),
@@ -62,3 +63,12 @@ def sas_params(file: ScenarioFile, joint_bounds: JointBounds) -> SasParams:
         )
     except ParameterError as exc:
         raise ConfigError(f"{config_dir() / 'sas.toml'}: {exc}") from None
+
+
+def _ticks(section: dict, key: str, where: str) -> tuple[int, ...]:
+    value = section.get(key, [])
+    if not isinstance(value, list) or not all(
+        isinstance(v, int) and not isinstance(v, bool) for v in value
+    ):
+        raise ConfigError(f"{where}.{key}: expected a list of whole ticks, got {value!r}")
+    return tuple(value)

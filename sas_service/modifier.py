@@ -37,20 +37,43 @@ class ModifierParams:
         c1: Speed gain [rad²·s/m]; c_max = (c1 ‖v_max‖ + c2)/c3, eq. (9).
         c2: Minimum-deviation gain [rad²]; c_min = c2/c3, eq. (10).
         c3: Softening of 1/|q5| [rad]. With these units c(q) is a deviation in [rad].
+        preview: Look-ahead (beyond the paper), in ticks, strictly increasing: the SD and the
+            OM also run on the references of those later ticks, and Φ̂ is per component the
+            largest of the candidates, so the deviation starts before the tool gets close.
+            Empty (default): the paper's SAS, which reacts to the current reference only.
     """
 
     radius: float = 1e-3
     c1: float = 7.0 / 450.0
     c2: float = 2.0 / 4500.0
     c3: float = 17.0 / 1000.0
+    preview: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
+        ticks = list(self.preview)
+        valid = all(
+            isinstance(t, int) and not isinstance(t, bool) and 1 <= t <= 1000 for t in ticks
+        )
+        if not valid or ticks != sorted(set(ticks)):
+            raise ParameterError(
+                f"modifier.preview: need strictly increasing whole ticks in [1, 1000], got {ticks}"
+            )
         for name in ("radius", "c3"):
             if not getattr(self, name) > 0.0:
                 raise ParameterError(f"modifier.{name}: must be > 0, got {getattr(self, name)}")
         for name in ("c1", "c2"):
             if not getattr(self, name) >= 0.0:
                 raise ParameterError(f"modifier.{name}: must be >= 0, got {getattr(self, name)}")
+
+    def preview_ticks(self, tick: int, last: int | None) -> list[int]:
+        """The later ticks whose references the cycle of ``tick`` looks at.
+
+        ``last`` is the path's last tick, if known: a preview past it is the last one.
+        """
+        ahead = [tick + t for t in self.preview]
+        if last is not None:
+            ahead = sorted({min(t, last) for t in ahead if min(t, last) > tick})
+        return ahead
 
     def gain(self, speed: float, q5: float) -> float:
         """c(q) of eq. (8) for tool speed ‖v_T‖ [m/s] and q5 [rad]; a deviation [rad]."""

@@ -50,6 +50,7 @@ class SasServiceNode:
         self.ready: dict[int, bytes] = {}  # computed commands not yet requested
         self.requested = -1  # latest tick the robot asked for
         self.references: dict[int, tuple[CartesianReference, bool]] = {}
+        self.last_tick: int | None = None  # of the path, once its last reference arrived
         self.states: queue.Queue[wire.RobotState] = queue.Queue()
         self.rejected = 0
         self.cycles = 0
@@ -108,6 +109,8 @@ class SasServiceNode:
             return
         with self._lock:
             self.references[decoded.reference.tick] = (decoded.reference, decoded.last)
+            if decoded.last:
+                self.last_tick = decoded.reference.tick
             self._lock.notify_all()
 
     def _on_state(self, sample: zenoh.Sample) -> None:
@@ -159,18 +162,36 @@ class SasServiceNode:
             "halt": self.halt,
         }
 
-    def _reference(self, tick: int, stop: node.StopFlag) -> tuple[CartesianReference, bool] | None:
+    def _reference(
+        self, tick: int, stop: node.StopFlag
+    ) -> tuple[CartesianReference, bool, list[CartesianReference]] | None:
+        """The reference of ``tick``, its last flag, and the later ones the SAS previews.
+
+        With a preview (``[modifier] preview``) the cycle waits for those later references
+        too, as ``simulate`` has them: the planner's window must reach that far ahead.
+        """
+        modifier = self.cycle.params.modifier
         deadline = time.monotonic() + self.reference_timeout
+
+        def ready() -> bool:
+            needed = [tick, *modifier.preview_ticks(tick, self.last_tick)]
+            return all(t in self.references for t in needed)
+
         with self._lock:
-            while tick not in self.references and not stop.is_set():
+            while not ready() and not stop.is_set():
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     break
                 self._lock.wait(min(remaining, 0.05))
+            ahead = [
+                self.references[t][0]
+                for t in modifier.preview_ticks(tick, self.last_tick)
+                if t in self.references
+            ]
             entry = self.references.pop(tick, None)
             for old in [k for k in self.references if k < tick]:
                 del self.references[old]
-        return entry
+        return None if entry is None else (*entry, ahead)
 
     def run(self, stop: node.StopFlag) -> None:
         """Compute commands tick by tick until stopped."""
@@ -210,9 +231,11 @@ class SasServiceNode:
             self._compute(next_tick, *entry)
             next_tick += 1
 
-    def _compute(self, tick: int, ref: CartesianReference, last: bool) -> None:
+    def _compute(
+        self, tick: int, ref: CartesianReference, last: bool, preview: list[CartesianReference]
+    ) -> None:
         start = time.perf_counter_ns()
-        out, self.sas_state = self.cycle.step(self.sas_state, ref)
+        out, self.sas_state = self.cycle.step(self.sas_state, ref, preview)
         payload = wire.encode_command(out.command, self.epoch, last=last, alarm=out.alarm)
         elapsed = time.perf_counter_ns() - start
         with self._lock:

@@ -36,6 +36,7 @@ from __future__ import annotations
 import enum
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -235,6 +236,11 @@ class SasOutput:
 _ZERO3 = np.zeros(3)
 
 
+def _larger(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Per component, the one of ``a`` and ``b`` with the larger magnitude."""
+    return np.where(np.abs(b) > np.abs(a), b, a)
+
+
 class SasCycle:
     """The SAS chain for one robot model and one parameter set.
 
@@ -262,8 +268,18 @@ class SasCycle:
         self._ranges = (model.lower.tolist(), model.upper.tolist())
         self._steps = self._max_step.tolist()
 
-    def step(self, state: SasState, ref: CartesianReference) -> tuple[SasOutput, SasState]:
-        """Run one cycle for the reference of tick ``ref.tick``."""
+    def step(
+        self,
+        state: SasState,
+        ref: CartesianReference,
+        preview: Sequence[CartesianReference] = (),
+    ) -> tuple[SasOutput, SasState]:
+        """Run one cycle for the reference of tick ``ref.tick``.
+
+        ``preview``, later references of the same path, lets the SD and the OM act on where
+        the tool will be: the candidate Φ̂ is, per component, the largest in magnitude of the
+        one for ``ref`` and those for ``preview``, so the deviation starts earlier.
+        """
         model, params = self.model, self.params
         if state.halt is not None:
             return self._brake(state, ref, None, state.halt)
@@ -284,6 +300,10 @@ class SasCycle:
             if sd:
                 speed = math.hypot(*ref.velocity_tool_in_base.tolist())
                 phi_hat = self.modifier(p, o_r_t, q_nom, speed).phi_hat
+            for later in preview:
+                ahead = self._candidate_ahead(later, ref, q_nom, branch)
+                if ahead is not None:
+                    phi_hat = ahead if phi_hat is None else _larger(phi_hat, ahead)
         if phi_hat is None:
             phi_hat = _ZERO3
 
@@ -392,6 +412,24 @@ class SasCycle:
             ebe_status=ebe_status,
         )
         return output, SasState(next_filter, q_nom, q, basis, False, state.q_command, branch)
+
+    def _candidate_ahead(
+        self, preview: CartesianReference, ref: CartesianReference, q_nom: np.ndarray, branch
+    ) -> np.ndarray | None:
+        """The OM's Φ̂ at the ``preview`` pose if the SD would alarm there, else None."""
+        model, params = self.model, self.params
+        if preview.tick <= ref.tick:
+            return None
+        p, o_r_t = preview.position_tool_in_base, preview.oRtool
+        ahead = model.inverse_on_branch(p, o_r_t, q_nom, branch, check_ranges=False)
+        if not ahead.ok:
+            return None
+        span = (preview.tick - ref.tick) * params.dt
+        q5_dot = (ahead.q[4] - q_nom[4]) / span
+        if not singularity_alarm(ahead.q[4], q5_dot, params.detector):
+            return None
+        speed = math.hypot(*preview.velocity_tool_in_base.tolist())
+        return self.modifier(p, o_r_t, ahead.q, speed).phi_hat
 
     def _nominal_as_command(
         self, nominal: IkResult, p: np.ndarray, o_r_t: np.ndarray, q_near: np.ndarray, branch

@@ -102,8 +102,12 @@ def _case(index: int, line: str, speed: float, bounds: str, sas: str) -> scan.Sc
 
 
 def table1_cases(rows: Sequence[PaperRow] = PAPER_TABLE1) -> list[scan.ScanCase]:
-    """One case per row of Table I, in order."""
-    return [_case(i, r.line, r.speed, r.bounds, r.sas) for i, r in enumerate(rows)]
+    """One case per row of Table I, in order; then each SAS-on row with the look-ahead."""
+    cases = [_case(i, r.line, r.speed, r.bounds, r.sas) for i, r in enumerate(rows)]
+    for r in rows:
+        if r.sas == "on":
+            cases.append(_case(len(cases), r.line, r.speed, r.bounds, "preview"))
+    return cases
 
 
 def _held(line: str, speed: float, bounds: str) -> tuple[bool, int]:
@@ -163,18 +167,19 @@ def run_table1(out_dir: Path, jobs: int = 2, progress: bool = True) -> list[dict
     table = []
     base_scenario = load_scenario("paper-test1")
     dt = base_scenario.params.dt
-    for paper, row, case in zip(PAPER_TABLE1, rows, table1_cases(), strict=True):
+    papers = [*PAPER_TABLE1, *(r for r in PAPER_TABLE1 if r.sas == "on")]
+    for paper, row, case in zip(papers, rows, table1_cases(), strict=True):
         base = scaling[(paper.line, paper.bounds)]
         # the nominal duration at the case's speed, against the time-scaled one
         nominal_ticks = len(references_of(scan.scenario_of(base_scenario, case)))
         lost = None
-        if paper.sas == "on" and base["cycles"]:
+        if case.sas != "off" and base["cycles"]:
             lost = (base["cycles"] - nominal_ticks) * dt
         table.append(
             {
                 "experiment": paper.experiment,
                 "line": paper.line,
-                "sas": paper.sas,
+                "sas": case.sas,
                 "bounds": paper.bounds,
                 "speed": paper.speed,
                 "paper_deviation_deg": paper.deviation_deg,
@@ -213,9 +218,9 @@ def markdown(table: Sequence[dict[str, Any]]) -> str:
     for r in table:
         verdict = r["verdict"] if r["verdict"] == "held" else f"{r['verdict']}: {r['message']}"
         scaling = "—"
-        if r["sas"] == "on" and r["time_scaling_speed"] is not None:
+        if r["sas"] != "off" and r["time_scaling_speed"] is not None:
             scaling = f"{r['time_scaling_speed']:.3f}, {_fmt(r['time_scaling_lost_s'])}"
-        deviation = r["deviation_deg"] if r["sas"] == "on" else None
+        deviation = r["deviation_deg"] if r["sas"] != "off" else None
         lines.append(
             f"| {r['experiment']} | {r['line']} | {r['sas']} | {r['bounds']} | {r['speed']} "
             f"| {_fmt(r['paper_deviation_deg'])} | {_fmt(deviation)} | {verdict} | {scaling} |"
@@ -223,6 +228,7 @@ def markdown(table: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+FIG7_MODES = ("on", "preview", "off")  # the paper's SAS, with the look-ahead, none
 PAPER_FIG7_PRECLUDED = {0.4: (1.065, 1.092), 0.1: None}  # [m]; None: p̄ "can even be crossed"
 
 
@@ -251,14 +257,14 @@ def run_fig7(
     n = int(round((z_max - z_min) / step)) + 1
     heights = [round(z_min + i * step, 9) for i in range(n)]
     out_dir.mkdir(parents=True, exist_ok=True)
-    cases = scan.fig7_cases(heights, speeds, ["paper"], ["on", "off"])
+    cases = scan.fig7_cases(heights, speeds, ["paper"], list(FIG7_MODES))
     rows = scan.run_scan(
         cases, out_dir / "fig7_runs.csv", branch=BRANCH, jobs=jobs, progress=progress
     )
     results: dict[str, Any] = {}
     table = []
     for speed in speeds:
-        for mode in ("on", "off"):
+        for mode in FIG7_MODES:
             picked = [
                 {
                     "z": float(row["start"].split()[2]),
@@ -286,7 +292,7 @@ def _fig7_markdown(table) -> str:
         "|---|---|---|---|---|",
     ]
     for speed, mode, bands, picked in table:
-        paper_band = PAPER_FIG7_PRECLUDED.get(speed, "—") if mode == "on" else "—"
+        paper_band = PAPER_FIG7_PRECLUDED.get(speed, "—") if mode != "off" else "—"
         if paper_band is None:
             paper_text = "none (p̄ crossed)"
         elif isinstance(paper_band, tuple):

@@ -41,6 +41,7 @@ from sas_stack.simulate import PATH_TOLERANCE, simulate
 SINGULAR_POINT = np.array([0.0, 0.83, 1.077])  # p̄ of the paper [m]
 FIG7_X = (0.65, -0.2)  # [m]
 FIG7_Y = 0.83  # [m]
+PREVIEW = (50, 100, 150)  # [ticks] the look-ahead of the "preview" SAS mode (docs/sas.md)
 _ROUND = 1e-9  # [rad/s, rad/s²]: the independent check's allowance for float rounding
 
 
@@ -55,7 +56,7 @@ class ScanCase:
         end: End point [m], (3,).
         speed: Cruise speed [m/s].
         bounds: Bound-set name.
-        sas: "on" or "off".
+        sas: "on", "off" or "preview" (on, with the look-ahead :data:`PREVIEW`).
         distance: Distance of the line from p̄ [m].
     """
 
@@ -148,6 +149,10 @@ def scenario_of(base: Scenario, case: ScanCase) -> Scenario:
         limits=dataclasses.replace(base.planner.limits, speed=case.speed),
     )
     scenario = dataclasses.replace(base, planner=spec, name=f"{case.family}-{case.index}")
+    if case.sas == "preview":  # the SAS with the look-ahead, beyond the paper
+        modifier = dataclasses.replace(base.params.modifier, preview=PREVIEW)
+        params = dataclasses.replace(base.params, modifier=modifier)
+        scenario = dataclasses.replace(scenario, params=params)
     return with_bounds(scenario, load_bounds(case.bounds), case.bounds)
 
 
@@ -213,7 +218,7 @@ def run_case(case: ScanCase) -> dict[str, Any]:
         positions.append(ref.position_tool_in_base)
 
     try:
-        result = simulate(scenario, model, sas_enabled=case.sas == "on", observers=[keep])
+        result = simulate(scenario, model, sas_enabled=case.sas != "off", observers=[keep])
     except ConfigError as exc:  # the start pose has no IK solution
         row.update(verdict="start_unreachable", message=str(exc), independent_ok=True, silent=False)
         return row

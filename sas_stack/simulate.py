@@ -362,9 +362,13 @@ def simulate(
         if not check.ok:
             recorder.external = check.reason
             stop_reason = check.reason.message
+        by_tick = {ref.tick: ref for ref in references}
+        last = references[-1].tick if references else None
+        modifier = scenario.params.modifier
         for ref in references if check.ok else ():
             start = time.perf_counter_ns()
-            out, state = cycle.step(state, ref)
+            preview = [by_tick[t] for t in modifier.preview_ticks(ref.tick, last) if t in by_tick]
+            out, state = cycle.step(state, ref, preview)
             elapsed = time.perf_counter_ns() - start
             reason = recorder.record(ref, out.command, telemetry_of(out, elapsed), out.halt)
             for observer in observers:

@@ -10,7 +10,7 @@ from sas_stack import paper, scan
 
 def test_table1_cases_are_the_papers_lines_and_speeds():
     cases = paper.table1_cases()
-    assert len(cases) == len(paper.PAPER_TABLE1) == 16
+    assert len(paper.PAPER_TABLE1) == 16 and len(cases) == 16 + 12  # + each SAS-on row, preview
     vertical = [c for c in cases if c.family == "table1-vertical"]
     horizontal = [c for c in cases if c.family == "table1-horizontal"]
     assert {round(c.distance * 1e3, 6) for c in vertical} == {5.0}  # Section VII: 5 mm
@@ -39,7 +39,12 @@ def table1(tmp_path_factory):
 
 def test_every_row_is_verified_independently_and_printed_beside_the_paper(table1):
     out, rows, stdout = table1
-    assert [r["experiment"] for r in rows] == [p.experiment for p in paper.PAPER_TABLE1]
+    on = [p.experiment for p in paper.PAPER_TABLE1 if p.sas == "on"]
+    assert [r["experiment"] for r in rows] == [p.experiment for p in paper.PAPER_TABLE1] + on
+    assert [r["sas"] for r in rows[16:]] == ["preview"] * 12
+    # the look-ahead holds every vertical row of Table I, B1 and B2 at every speed
+    vertical = [r for r in rows[16:] if r["line"] == "vertical"]
+    assert len(vertical) == 6 and all(r["verdict"] == "held" for r in vertical)
     for row in rows:
         assert row["verdict"] in ("held", "violation", "bound_stop", "range_stop", "branch_lost")
         if row["verdict"] == "held":
@@ -58,7 +63,7 @@ def test_the_time_scaling_baseline_is_the_fastest_held_speed(table1):
         assert paper._held(line, speed, bounds)[0]
         assert not paper._held(line, speed * 1.02, bounds)[0]
     for row in rows:
-        if row["sas"] == "on":
+        if row["sas"] != "off":
             assert float(row["time_scaling_lost_s"]) > 0  # slower than the case's speed
 
 
@@ -88,4 +93,4 @@ def test_fig7_writes_the_band_beside_the_papers(tmp_path):
     assert (tmp_path / "fig7.png").stat().st_size > 1000
     with open(tmp_path / "fig7_runs.csv") as stream:
         rows = list(csv.DictReader(stream))
-    assert len(rows) == 6 and all(r["silent"] == "False" for r in rows)
+    assert len(rows) == 9 and all(r["silent"] == "False" for r in rows)  # 3 heights × 3 modes
