@@ -38,8 +38,8 @@ class ModifierParams:
         c2: Minimum-deviation gain [rad²]; c_min = c2/c3, eq. (10).
         c3: Softening of 1/|q5| [rad]. With these units c(q) is a deviation in [rad].
         preview: Look-ahead (beyond the paper), in ticks, strictly increasing: the SD and the
-            OM also run on the references of those later ticks, and Φ̂ is per component the
-            largest of the candidates, so the deviation starts before the tool gets close.
+            OM also run on the references of those later ticks, and Φ̂ is the candidate of
+            largest norm, so the deviation starts before the tool gets close.
             Empty (default): the paper's SAS, which reacts to the current reference only.
     """
 

@@ -237,8 +237,11 @@ _ZERO3 = np.zeros(3)
 
 
 def _larger(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Per component, the one of ``a`` and ``b`` with the larger magnitude."""
-    return np.where(np.abs(b) > np.abs(a), b, a)
+    """The one of the candidates ``a`` and ``b`` with the larger norm (``a`` on a tie).
+
+    A whole candidate of the OM, never a mix of components chosen for different poses.
+    """
+    return b if float(b @ b) > float(a @ a) else a
 
 
 class SasCycle:
@@ -277,8 +280,8 @@ class SasCycle:
         """Run one cycle for the reference of tick ``ref.tick``.
 
         ``preview``, later references of the same path, lets the SD and the OM act on where
-        the tool will be: the candidate Φ̂ is, per component, the largest in magnitude of the
-        one for ``ref`` and those for ``preview``, so the deviation starts earlier.
+        the tool will be: Φ̂ is the candidate of largest norm among the one for ``ref`` and
+        those for ``preview``, so the deviation starts earlier.
         """
         model, params = self.model, self.params
         if state.halt is not None:
