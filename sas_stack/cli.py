@@ -137,8 +137,15 @@ def _parser() -> argparse.ArgumentParser:
     paper = sub.add_parser(
         "paper", help="reproduce a table of the paper beside its numbers (table1)"
     )
-    paper.add_argument("what", choices=["table1", "fig7"], help="which table or figure")
-    paper.add_argument("--speeds", default="0.4,0.1", help="fig7: speeds [m/s] (default 0.4,0.1)")
+    paper.add_argument("what", choices=["table1", "fig7", "fig9"], help="which table or figure")
+    paper.add_argument(
+        "--speeds",
+        help="fig7/fig9: speeds [m/s] (default 0.4,0.1 for fig7, 0.4,0.3,0.2,0.1 for fig9)",
+    )
+    paper.add_argument(
+        "--slopes", help="fig9: slopes m, 'inf' for the vertical (default: the paper's 10)"
+    )
+    paper.add_argument("--preview", action="store_true", help="fig9: also with the look-ahead")
     paper.add_argument("--z-step", type=float, default=0.001, help="fig7: height step [m]")
     paper.add_argument("--out", type=Path, default=Path("results"), help="folder for CSV and .md")
     paper.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
@@ -288,6 +295,7 @@ def _run_check(args: argparse.Namespace) -> int:
 
 
 def _run_paper(args: argparse.Namespace) -> int:
+    from sas_stack import paper
     from sas_stack.paper import run_fig7, run_table1
 
     if not 1 <= args.jobs <= 64:
@@ -295,8 +303,22 @@ def _run_paper(args: argparse.Namespace) -> int:
     if args.out.exists() and not args.out.is_dir():
         raise UsageError(f"--out {args.out}: not a folder")
     started = time.monotonic()
+    if args.what == "fig9":
+        speeds = _floats(args.speeds, "--speeds") if args.speeds else list(paper.FIG9_SPEEDS)
+        slopes = _floats(args.slopes, "--slopes") if args.slopes else list(paper.FIG9_SLOPES)
+        if not all(0 < v <= 2.0 for v in speeds):
+            raise UsageError(f"--speeds: each in (0, 2] m/s, got {speeds}")
+        modes = ["on", "off", *(["preview"] if args.preview else [])]
+        results = paper.run_fig9(args.out, speeds, slopes, modes, args.jobs, not args.no_progress)
+        print((args.out / "fig9.md").read_text(), end="")
+        runs = sum(r["runs"] for r in results)
+        print(
+            f"wrote {args.out / 'fig9.md'} and fig9.csv ({runs} runs,"
+            f" {time.monotonic() - started:.0f} s)"
+        )
+        return EXIT_OK
     if args.what == "fig7":
-        speeds = _floats(args.speeds, "--speeds")
+        speeds = _floats(args.speeds or "0.4,0.1", "--speeds")
         if not all(0 < v <= 2.0 for v in speeds) or not 1e-4 <= args.z_step <= 0.07:
             raise UsageError("--speeds in (0, 2] m/s and --z-step in [1e-4, 0.07] m, please")
         run_fig7(args.out, speeds, (1.05, 1.12, args.z_step), args.jobs, not args.no_progress)

@@ -20,6 +20,7 @@ same line and bound set; the table gives the time it loses against the case's sp
 from __future__ import annotations
 
 import csv
+import math
 import multiprocessing
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -324,3 +325,106 @@ def _fig7_plot(table, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+# ------------------------------------------------------------------ Fig. 9
+FIG9_SLOPES = (0.0, -0.5, -1.0, -2.0, -4.0, math.inf, 4.0, 2.0, 1.0, 0.5)  # the paper's (1)-(10)
+FIG9_SPEEDS = (0.4, 0.3, 0.2, 0.1)  # [m/s], Fig. 9 (a)-(d)
+FIG9_LENGTH = 0.4  # [m] of each line, centred on its closest point to p̄
+FIG9_START_MM, FIG9_COARSE_MM = 80, 5  # the scan starts there and first steps by that
+
+
+def fig9_line(slope: float, side: int, distance: float) -> tuple[np.ndarray, np.ndarray]:
+    """The line of ``slope`` (z = m x + c, in the plane y = 0.83) at ``distance`` [m] from p̄.
+
+    ``side`` +1 passes above p̄ (the vertical: on its +x side), -1 below. The tool moves
+    towards -x (+z for the vertical), as on the Fig. 7 lines.
+    """
+    u = np.array([0.0, 0.0, 1.0]) if math.isinf(slope) else np.array([-1.0, 0.0, -slope])
+    u /= np.linalg.norm(u)
+    normal = np.array([-u[2], 0.0, u[0]])  # in the plane, perpendicular to u
+    if normal[2] < 0 or (normal[2] == 0 and normal[0] < 0):
+        normal = -normal  # side +1: above p̄ (for the vertical, towards +x)
+    centre = P_BAR + side * distance * normal
+    return centre - 0.5 * FIG9_LENGTH * u, centre + 0.5 * FIG9_LENGTH * u
+
+
+def _fig9_held(slope: float, side: int, mm: int, speed: float, sas: str) -> bool:
+    start, end = fig9_line(slope, side, mm / 1e3)
+    case = scan.ScanCase(0, "fig9", tuple(start), tuple(end), speed, "paper", sas, mm / 1e3)
+    row = scan.run_case(case)
+    return row["verdict"] == "held" and bool(row["independent_ok"])
+
+
+def fig9_approach(job: tuple[float, int, float, str]) -> dict[str, Any]:
+    """One approach of Fig. 8: parallel lines ever closer to p̄ until one does not hold.
+
+    From ``FIG9_START_MM`` down by ``FIG9_COARSE_MM``, then by 1 mm below the last held
+    distance; the result is the smallest held distance before the first that does not hold
+    (0: p̄ crossed; None: not even the first held).
+    """
+    slope, side, speed, sas = job
+    runs, held_mm = 0, None
+    mm = FIG9_START_MM
+    while mm >= 0:
+        runs += 1
+        if not _fig9_held(slope, side, mm, speed, sas):
+            break
+        held_mm, mm = mm, mm - FIG9_COARSE_MM
+    if held_mm is not None and held_mm > 0:
+        for fine in range(held_mm - 1, max(held_mm - FIG9_COARSE_MM, -1), -1):
+            runs += 1
+            if not _fig9_held(slope, side, fine, speed, sas):
+                break
+            held_mm = fine
+    return {"slope": slope, "side": side, "speed": speed, "sas": sas, "mm": held_mm, "runs": runs}
+
+
+def run_fig9(
+    out_dir: Path,
+    speeds: Sequence[float] = FIG9_SPEEDS,
+    slopes: Sequence[float] = FIG9_SLOPES,
+    modes: Sequence[str] = ("on", "off"),
+    jobs: int = 2,
+    progress: bool = True,
+) -> list[dict[str, Any]]:
+    """Scan Fig. 9's approaches (both sides of p̄) on ``jobs`` processes; CSV and markdown."""
+    from tqdm import tqdm
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    work = [(m, s, v, mode) for v in speeds for m in slopes for s in (1, -1) for mode in modes]
+    context = multiprocessing.get_context("spawn")
+    with context.Pool(
+        jobs, initializer=scan._init_worker, initargs=("paper-test1", BRANCH)
+    ) as pool:
+        results = list(
+            tqdm(
+                pool.imap(fig9_approach, work),
+                total=len(work),
+                disable=not progress,
+                unit="approach",
+            )
+        )
+    with open(out_dir / "fig9.csv", "w", newline="") as stream:
+        writer = csv.DictWriter(stream, fieldnames=list(results[0]))
+        writer.writeheader()
+        writer.writerows(results)
+    (out_dir / "fig9.md").write_text(_fig9_markdown(results, speeds, slopes, modes))
+    return results
+
+
+def _mm(value: int | None) -> str:
+    return f"> {FIG9_START_MM}" if value is None else str(value)
+
+
+def _fig9_markdown(results, speeds, slopes, modes) -> str:
+    by = {(r["speed"], r["slope"], r["side"], r["sas"]): r["mm"] for r in results}
+    head = " | ".join(f"SAS {m}: d above / below p̄ [mm]" for m in modes)
+    lines = [f"| ‖v_T‖ [m/s] | slope m | {head} |", "|---" * (2 + len(modes)) + "|"]
+    for v in speeds:
+        for m in slopes:
+            cells = " | ".join(
+                f"{_mm(by[(v, m, 1, mode)])} / {_mm(by[(v, m, -1, mode)])}" for mode in modes
+            )
+            lines.append(f"| {v} | {'∞' if math.isinf(m) else m} | {cells} |")
+    return "\n".join(lines) + "\n"

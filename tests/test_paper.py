@@ -94,3 +94,30 @@ def test_fig7_writes_the_band_beside_the_papers(tmp_path):
     with open(tmp_path / "fig7_runs.csv") as stream:
         rows = list(csv.DictReader(stream))
     assert len(rows) == 9 and all(r["silent"] == "False" for r in rows)  # 3 heights × 3 modes
+
+
+def test_fig9_stops_each_approach_at_its_first_line_that_does_not_hold(tmp_path):
+    done = cli(
+        "paper",
+        "fig9",
+        "--speeds",
+        "0.4",
+        "--slopes",
+        "inf",
+        "--out",
+        str(tmp_path),
+        "--no-progress",
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    with open(tmp_path / "fig9.csv") as stream:
+        rows = list(csv.DictReader(stream))
+    assert len(rows) == 4  # the vertical, above and below p̄, SAS on and off
+    scan._init_worker("paper-test1", paper.BRANCH)
+    for row in rows:
+        if row["mm"] in ("", "0"):
+            continue
+        slope, side, mm, sas = float(row["slope"]), int(row["side"]), int(row["mm"]), row["sas"]
+        assert paper._fig9_held(slope, side, mm, 0.4, sas)  # the distance reported holds
+        assert not paper._fig9_held(slope, side, mm - 1, 0.4, sas)  # 1 mm closer does not
+    assert "| 0.4 | ∞ |" in (tmp_path / "fig9.md").read_text()
