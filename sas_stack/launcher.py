@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import psutil
 import zenoh
 
@@ -60,6 +61,7 @@ def _free_port() -> int:
         return sock.getsockname()[1]
 
 
+MAX_MEASURED = 10_000_000  # measured states kept for the tracking error (far beyond any run)
 ALARMS_KEPT_PER_KIND = 100  # the summary keeps the first ones of each kind, and counts all
 
 
@@ -104,6 +106,7 @@ class Capture:
         self.commands: dict[int, bytes] = {}
         self.telemetry: dict[int, bytes] = {}
         self.state: wire.RobotState | None = None
+        self.measured: dict[int, np.ndarray] = {}  # tick → measured q [rad], as published
         self.alarms: list[dict[str, Any]] = []
         self.alarm_counts: Counter[str] = Counter()
         self.alive: set[str] = set()
@@ -133,6 +136,8 @@ class Capture:
         state = wire.decode_state(sample.payload.to_bytes())
         if not isinstance(state, wire.Rejection):
             self.state = state
+            if state.status is not wire.RobotStatus.IDLE and len(self.measured) < MAX_MEASURED:
+                self.measured.setdefault(state.tick, state.q)  # the emulator's measured joints
             self.progress.set()
             self.changed.set()
 
@@ -739,6 +744,7 @@ def _summarize(opts, scenario, model, stack, outcome: _Outcome, run_dir: Path) -
             "cpu_percent": cpu,
             "launcher_rejected": rejected,
             "record": "robot_sim" if executed is not None else "bus",
+            "max_tracking_error_m": _tracking_error(model, cap),
             "access": {
                 "authentication": "mutual TLS" if stack.access.tls else "user/password",
                 "access_control": "router and robot_sim",
@@ -750,6 +756,23 @@ def _summarize(opts, scenario, model, stack, outcome: _Outcome, run_dir: Path) -
     if opts.trace:
         opts.trace.write_bytes((run_dir / "trace.csv").read_bytes())
     return summary
+
+
+def _tracking_error(model: RobotModel, cap: Capture) -> float | None:
+    """Largest distance [m] of the tool at the emulator's measured joints from the path.
+
+    The reference position of the same tick is the nominal path; this is the path tracking
+    error of the paper's Table I (the servo loop lags the command). None when no tick has both.
+    """
+    worst = None
+    for tick, q in list(cap.measured.items()):
+        payload = cap.references.get(tick)
+        ref = wire.decode_reference(payload) if payload is not None else None
+        if ref is None or isinstance(ref, wire.Rejection):
+            continue
+        error = float(np.linalg.norm(model.forward(q)[0] - ref.reference.position_tool_in_base))
+        worst = error if worst is None else max(worst, error)
+    return worst
 
 
 def _exit_code(summary: dict[str, Any], failure: str | None) -> int:

@@ -34,6 +34,8 @@ def test_lockstep_reproduces_simulate_bit_for_bit(tmp_path, simulated):
     s = json.loads((tmp_path / "s.json").read_text())
     assert s["completed"] and s["deadline_misses"] == 0 and s["latency_us"]["n"] == s["cycles"]
     assert set(s["exit_codes"].values()) == {0}
+    # the servo loop lags the command: the measured tool is off the path, by less than 1 cm
+    assert 1e-6 < s["max_tracking_error_m"] < 0.01
     for name in ("robot_sim", "sas_service", "planner"):
         assert (result.run_dir / f"{name}.log").stat().st_size > 0
 
