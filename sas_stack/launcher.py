@@ -744,7 +744,7 @@ def _summarize(opts, scenario, model, stack, outcome: _Outcome, run_dir: Path) -
             "cpu_percent": cpu,
             "launcher_rejected": rejected,
             "record": "robot_sim" if executed is not None else "bus",
-            "max_tracking_error_m": _tracking_error(model, cap),
+            "max_tracking_error_m": _tracking_error(model, cap, last),
             "access": {
                 "authentication": "mutual TLS" if stack.access.tls else "user/password",
                 "access_control": "router and robot_sim",
@@ -758,14 +758,18 @@ def _summarize(opts, scenario, model, stack, outcome: _Outcome, run_dir: Path) -
     return summary
 
 
-def _tracking_error(model: RobotModel, cap: Capture) -> float | None:
+def _tracking_error(model: RobotModel, cap: Capture, last: int) -> float | None:
     """Largest distance [m] of the tool at the emulator's measured joints from the path.
 
     The reference position of the same tick is the nominal path; this is the path tracking
-    error of the paper's Table I (the servo loop lags the command). None when no tick has both.
+    error of the paper's Table I (the servo loop lags the command), up to the ``last`` tick
+    the robot executed a command of (not while it brakes after a stop). None when no tick has
+    both.
     """
     worst = None
     for tick, q in list(cap.measured.items()):
+        if tick > last:
+            continue
         payload = cap.references.get(tick)
         ref = wire.decode_reference(payload) if payload is not None else None
         if ref is None or isinstance(ref, wire.Rejection):
