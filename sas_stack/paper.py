@@ -331,7 +331,8 @@ def _fig7_plot(table, path: Path) -> None:
 FIG9_SLOPES = (0.0, -0.5, -1.0, -2.0, -4.0, math.inf, 4.0, 2.0, 1.0, 0.5)  # the paper's (1)-(10)
 FIG9_SPEEDS = (0.4, 0.3, 0.2, 0.1)  # [m/s], Fig. 9 (a)-(d)
 FIG9_LENGTH = 0.4  # [m] of each line, centred on its closest point to p̄
-FIG9_START_MM, FIG9_COARSE_MM = 80, 5  # the scan starts there and first steps by that
+FIG9_START_MM = {"off": 80, "on": 40, "preview": 40}  # [mm] where each mode's scan starts
+FIG9_COARSE_MM = 5  # [mm] its first steps (then 1 mm)
 
 
 def fig9_line(slope: float, side: int, distance: float) -> tuple[np.ndarray, np.ndarray]:
@@ -359,13 +360,13 @@ def _fig9_held(slope: float, side: int, mm: int, speed: float, sas: str) -> bool
 def fig9_approach(job: tuple[float, int, float, str]) -> dict[str, Any]:
     """One approach of Fig. 8: parallel lines ever closer to p̄ until one does not hold.
 
-    From ``FIG9_START_MM`` down by ``FIG9_COARSE_MM``, then by 1 mm below the last held
+    From ``FIG9_START_MM[sas]`` down by ``FIG9_COARSE_MM``, then by 1 mm below the last held
     distance; the result is the smallest held distance before the first that does not hold
     (0: p̄ crossed; None: not even the first held).
     """
     slope, side, speed, sas = job
     runs, held_mm = 0, None
-    mm = FIG9_START_MM
+    mm = FIG9_START_MM[sas]
     while mm >= 0:
         runs += 1
         if not _fig9_held(slope, side, mm, speed, sas):
@@ -413,8 +414,8 @@ def run_fig9(
     return results
 
 
-def _mm(value: int | None) -> str:
-    return f"> {FIG9_START_MM}" if value is None else str(value)
+def _mm(value: int | None, mode: str) -> str:
+    return f"> {FIG9_START_MM[mode]}" if value is None else str(value)
 
 
 def _fig9_markdown(results, speeds, slopes, modes) -> str:
@@ -424,7 +425,8 @@ def _fig9_markdown(results, speeds, slopes, modes) -> str:
     for v in speeds:
         for m in slopes:
             cells = " | ".join(
-                f"{_mm(by[(v, m, 1, mode)])} / {_mm(by[(v, m, -1, mode)])}" for mode in modes
+                f"{_mm(by[(v, m, 1, mode)], mode)} / {_mm(by[(v, m, -1, mode)], mode)}"
+                for mode in modes
             )
             lines.append(f"| {v} | {'∞' if math.isinf(m) else m} | {cells} |")
     return "\n".join(lines) + "\n"
