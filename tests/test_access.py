@@ -5,6 +5,7 @@ run; the verdicts come from robot_sim's own record and report.
 """
 
 import json
+import signal
 import stat
 import threading
 import time
@@ -140,6 +141,14 @@ def test_an_insider_with_the_planners_credentials_cannot_command_reset_or_switch
     def attack(stack):
         # the epoch and the tick, as the wire shows them to the planner
         session, state = intruder(stack, "planner", keys)
+        # the motion waits (lockstep, the SAS frozen) until every attempt has been made
+        stack.processes["sas_service"].send_signal(signal.SIGSTOP)
+        try:
+            attempts(session, state)
+        finally:
+            stack.processes["sas_service"].send_signal(signal.SIGCONT)
+
+    def attempts(session, state):
         bump = np.array([0.05, 0, 0, 0, 0, 0])
         for k in range(state.tick + 20, state.tick + 220):
             command = JointCommand(k, k * 0.002, state.q_command + bump, [0] * 6, [0] * 6)
@@ -162,7 +171,7 @@ def test_an_insider_with_the_planners_credentials_cannot_command_reset_or_switch
     assert trace.read_text() == simulated.read_text()  # not one forged command executed
     assert s["controller"]["commands_received"] == 1314  # only the SAS's reached the robot
     assert s["controller"]["stale_commands"] == 0 and s["sas_service"]["enabled"] is True
-    assert all(replies == [] for replies in answers.values())  # no query got through
+    assert len(answers) == 3 and all(replies == [] for replies in answers.values())  # refused
     assert s["access"]["authentication"] == "user/password"
     assert len(s["access"]["foreign_sessions"]) == 1  # the intruder was seen and alarmed
     assert s["alarm_counts"]["foreign_session"] == 1
@@ -206,19 +215,26 @@ def test_mutual_tls_run_holds_and_other_identities_cannot_reach_robot_sim(tmp_pa
     reached = {}
 
     def attack(stack):
-        # a CA-signed certificate of another role, dialling robot_sim's private listener
-        config = json.loads(stack.access.node_configs[role].read_text())
-        config.pop("id")
-        config["mode"] = "peer"
-        config["connect"] = {"endpoints": [stack.access.robot_endpoint]}
-        session = zenoh.open(zenoh.Config.from_json5(json.dumps(config)))
-        time.sleep(1.0)
-        reached["transports"] = len(list(session.info.transports()))
-        command = JointCommand(10**6, 0.0, [0] * 6, [0] * 6, [0] * 6)
-        for _ in range(50):
-            session.put(keys.command, wire.encode_command(command, 1))
-        time.sleep(0.2)
-        session.close()
+        # the motion waits (lockstep, the SAS frozen) while the intruder connects and sends
+        stack.processes["sas_service"].send_signal(signal.SIGSTOP)
+        try:
+            # a CA-signed certificate of another role, dialling robot_sim's private listener
+            config = json.loads(stack.access.node_configs[role].read_text())
+            config.pop("id")
+            config["mode"] = "peer"
+            config["connect"] = {"endpoints": [stack.access.robot_endpoint]}
+            session = zenoh.open(zenoh.Config.from_json5(json.dumps(config)))
+            deadline = time.monotonic() + 5.0
+            while not list(session.info.transports()) and time.monotonic() < deadline:
+                time.sleep(0.05)
+            reached["transports"] = len(list(session.info.transports()))
+            command = JointCommand(10**6, 0.0, [0] * 6, [0] * 6, [0] * 6)
+            for _ in range(50):
+                session.put(keys.command, wire.encode_command(command, 1))
+            time.sleep(0.2)
+            session.close()
+        finally:
+            stack.processes["sas_service"].send_signal(signal.SIGCONT)
 
     result = run(opts, on_running=attack)
     s = result.summary
