@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import datetime
 import ipaddress
+import json
 from pathlib import Path
 from typing import Any
 
@@ -189,8 +190,6 @@ def keyed_access(
 
 def _fixed_zids(keys_dir: Path) -> dict[str, str]:
     """The Zenoh ids in the node configs ``sas-stack keys`` wrote (``<role>@keys``)."""
-    import json
-
     out = {}
     for role in ROLES:
         path = keys_dir / f"{role}.json5"

@@ -19,9 +19,7 @@ same line and bound set; the table gives the time it loses against the case's sp
 
 from __future__ import annotations
 
-import csv
 import math
-import multiprocessing
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -144,26 +142,14 @@ def time_scaling(job: tuple[str, str, float, float, int]) -> dict[str, Any]:
 
 def run_table1(out_dir: Path, jobs: int = 2, progress: bool = True) -> list[dict[str, Any]]:
     """Run Table I and its time-scaling baseline; write ``table1.csv`` and ``table1.md``."""
-    from tqdm import tqdm
-
     out_dir.mkdir(parents=True, exist_ok=True)
     rows = scan.run_scan(
         table1_cases(), out_dir / "table1_runs.csv", branch=BRANCH, jobs=jobs, progress=progress
     )
     scaling_jobs = [(line, b, 0.01, 0.4, 10) for line in LINES for b in ("B1", "B2")]
-    context = multiprocessing.get_context("spawn")
-    with context.Pool(
-        jobs, initializer=scan._init_worker, initargs=("paper-test1", BRANCH)
-    ) as pool:
-        results = list(
-            tqdm(
-                pool.imap(time_scaling, scaling_jobs),
-                total=len(scaling_jobs),
-                disable=not progress,
-                unit="line",
-                desc="time scaling",
-            )
-        )
+    results = scan.parallel_map(
+        time_scaling, scaling_jobs, "paper-test1", BRANCH, jobs, progress, "line"
+    )
     scaling = {(r["line"], r["bounds"]): r for r in results}
     table = []
     base_scenario = load_scenario("paper-test1")
@@ -193,10 +179,7 @@ def run_table1(out_dir: Path, jobs: int = 2, progress: bool = True) -> list[dict
                 "time_scaling_lost_s": lost,
             }
         )
-    with open(out_dir / "table1.csv", "w", newline="") as stream:
-        writer = csv.DictWriter(stream, fieldnames=list(table[0]))
-        writer.writeheader()
-        writer.writerows(table)
+    scan.write_csv(out_dir / "table1.csv", table, list(table[0]))
     (out_dir / "table1.md").write_text(markdown(table))
     return table
 
@@ -390,26 +373,12 @@ def run_fig9(
     progress: bool = True,
 ) -> list[dict[str, Any]]:
     """Scan Fig. 9's approaches (both sides of p̄) on ``jobs`` processes; CSV and markdown."""
-    from tqdm import tqdm
-
     out_dir.mkdir(parents=True, exist_ok=True)
     work = [(m, s, v, mode) for v in speeds for m in slopes for s in (1, -1) for mode in modes]
-    context = multiprocessing.get_context("spawn")
-    with context.Pool(
-        jobs, initializer=scan._init_worker, initargs=("paper-test1", BRANCH)
-    ) as pool:
-        results = list(
-            tqdm(
-                pool.imap(fig9_approach, work),
-                total=len(work),
-                disable=not progress,
-                unit="approach",
-            )
-        )
-    with open(out_dir / "fig9.csv", "w", newline="") as stream:
-        writer = csv.DictWriter(stream, fieldnames=list(results[0]))
-        writer.writeheader()
-        writer.writerows(results)
+    results = scan.parallel_map(
+        fig9_approach, work, "paper-test1", BRANCH, jobs, progress, "approach"
+    )
+    scan.write_csv(out_dir / "fig9.csv", results, list(results[0]))
     (out_dir / "fig9.md").write_text(_fig9_markdown(results, speeds, slopes, modes))
     return results
 

@@ -24,7 +24,7 @@ import dataclasses
 import math
 import multiprocessing
 from collections import Counter
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -275,20 +275,40 @@ def run_scan(
     progress: bool = True,
 ) -> list[dict[str, Any]]:
     """Run every case on ``jobs`` processes, write the CSV to ``out``; the rows, in order."""
+    rows = parallel_map(run_case, cases, base, branch, jobs, progress, "run")
+    rows.sort(key=lambda r: r["index"])
+    write_csv(out, rows, columns())
+    return rows
+
+
+def parallel_map(
+    function: Callable[[Any], dict[str, Any]],
+    items: Sequence[Any],
+    base: str,
+    branch: str | None,
+    jobs: int,
+    progress: bool,
+    unit: str,
+) -> list[dict[str, Any]]:
+    """``function`` over ``items`` on ``jobs`` worker processes, with a progress bar.
+
+    Each worker loads the base scenario and the robot model once; the results come in the
+    order of ``items``.
+    """
     from tqdm import tqdm
 
-    rows: list[dict[str, Any]] = []
     context = multiprocessing.get_context("spawn")
     with context.Pool(jobs, initializer=_init_worker, initargs=(base, branch)) as pool:
-        results: Iterable[dict[str, Any]] = pool.imap_unordered(run_case, cases)
-        for row in tqdm(results, total=len(cases), disable=not progress, unit="run"):
-            rows.append(row)
-    rows.sort(key=lambda r: r["index"])
-    with open(out, "w", newline="") as stream:
-        writer = csv.DictWriter(stream, fieldnames=columns(), restval="")
+        results: Iterable[dict[str, Any]] = pool.imap(function, items)
+        return list(tqdm(results, total=len(items), disable=not progress, unit=unit))
+
+
+def write_csv(path: Path, rows: Sequence[dict[str, Any]], fieldnames: Sequence[str]) -> None:
+    """``rows`` as CSV with a header (missing fields empty)."""
+    with open(path, "w", newline="") as stream:
+        writer = csv.DictWriter(stream, fieldnames=list(fieldnames), restval="")
         writer.writeheader()
         writer.writerows(rows)
-    return rows
 
 
 def report(rows: Sequence[dict[str, Any]]) -> list[str]:

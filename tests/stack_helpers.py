@@ -1,6 +1,8 @@
 """Helpers for the tests that run the real stack (processes, Zenoh on loopback)."""
 
+import contextlib
 import json
+import signal
 import socket
 import subprocess
 import sys
@@ -156,3 +158,13 @@ def latest_state(session: zenoh.Session, key: str, after: int = 20):
         time.sleep(0.01)
     sub.undeclare()
     return states[-1]
+
+
+@contextlib.contextmanager
+def motion_held(stack):
+    """Freeze the SAS service: in lockstep, robot_sim waits for its next command meanwhile."""
+    stack.processes["sas_service"].send_signal(signal.SIGSTOP)
+    try:
+        yield
+    finally:
+        stack.processes["sas_service"].send_signal(signal.SIGCONT)

@@ -5,7 +5,6 @@ run; the verdicts come from robot_sim's own record and report.
 """
 
 import json
-import signal
 import stat
 import threading
 import time
@@ -17,6 +16,7 @@ from stack_helpers import (
     cli,
     free_port,
     latest_state,
+    motion_held,
     options,
     outsider_config,
     run,
@@ -141,12 +141,8 @@ def test_an_insider_with_the_planners_credentials_cannot_command_reset_or_switch
     def attack(stack):
         # the epoch and the tick, as the wire shows them to the planner
         session, state = intruder(stack, "planner", keys)
-        # the motion waits (lockstep, the SAS frozen) until every attempt has been made
-        stack.processes["sas_service"].send_signal(signal.SIGSTOP)
-        try:
+        with motion_held(stack):  # the motion waits until every attempt has been made
             attempts(session, state)
-        finally:
-            stack.processes["sas_service"].send_signal(signal.SIGCONT)
 
     def attempts(session, state):
         bump = np.array([0.05, 0, 0, 0, 0, 0])
@@ -216,8 +212,7 @@ def test_mutual_tls_run_holds_and_other_identities_cannot_reach_robot_sim(tmp_pa
 
     def attack(stack):
         # the motion waits (lockstep, the SAS frozen) while the intruder connects and sends
-        stack.processes["sas_service"].send_signal(signal.SIGSTOP)
-        try:
+        with motion_held(stack):
             # a CA-signed certificate of another role, dialling robot_sim's private listener
             config = json.loads(stack.access.node_configs[role].read_text())
             config.pop("id")
@@ -233,8 +228,6 @@ def test_mutual_tls_run_holds_and_other_identities_cannot_reach_robot_sim(tmp_pa
                 session.put(keys.command, wire.encode_command(command, 1))
             time.sleep(0.2)
             session.close()
-        finally:
-            stack.processes["sas_service"].send_signal(signal.SIGCONT)
 
     result = run(opts, on_running=attack)
     s = result.summary
