@@ -135,9 +135,11 @@ def _parser() -> argparse.ArgumentParser:
     keys.add_argument("--prefix", default="sas", help="key-expression prefix (default sas)")
 
     paper = sub.add_parser(
-        "paper", help="reproduce a table of the paper beside its numbers (table1)"
+        "paper", help="reproduce a table or figure of the paper beside its numbers"
     )
-    paper.add_argument("what", choices=["table1", "fig7", "fig9"], help="which table or figure")
+    paper.add_argument(
+        "what", choices=["table1", "fig3-6", "fig7", "fig9"], help="which table or figure"
+    )
     paper.add_argument(
         "--speeds",
         help="fig7/fig9: speeds [m/s] (default 0.4,0.1 for fig7, 0.4,0.3,0.2,0.1 for fig9)",
@@ -308,7 +310,7 @@ def _run_paper(args: argparse.Namespace) -> int:
         slopes = _floats(args.slopes, "--slopes") if args.slopes else list(paper.FIG9_SLOPES)
         if not all(0 < v <= 2.0 for v in speeds):
             raise UsageError(f"--speeds: each in (0, 2] m/s, got {speeds}")
-        modes = ["on", "off", *(["preview"] if args.preview else [])]
+        modes = ["on", "off", "csas", *(["preview"] if args.preview else [])]
         results = paper.run_fig9(args.out, speeds, slopes, modes, args.jobs, not args.no_progress)
         print((args.out / "fig9.md").read_text(), end="")
         runs = sum(r["runs"] for r in results)
@@ -326,6 +328,14 @@ def _run_paper(args: argparse.Namespace) -> int:
         print(
             f"wrote {args.out / 'fig7.md'}, fig7.png and fig7_runs.csv"
             f" ({time.monotonic() - started:.0f} s)"
+        )
+        return EXIT_OK
+    if args.what == "fig3-6":
+        paper.run_fig3_6(args.out)
+        print((args.out / "fig3_6.md").read_text(), end="")
+        print(
+            f"wrote {args.out / 'fig3_6.md'}, fig3_6.csv and fig3_joint4/6, fig4_alpha,"
+            f" fig5_beta, fig6_gamma .png ({time.monotonic() - started:.0f} s)"
         )
         return EXIT_OK
     table = run_table1(args.out, jobs=args.jobs, progress=not args.no_progress)

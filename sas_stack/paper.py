@@ -81,9 +81,15 @@ PAPER_TABLE1 = [
     PaperRow("10-B2", "horizontal", "on", "B2", 0.2, 10.6, 3.02),
     PaperRow("11-B1", "horizontal", "on", "B1", 0.4, 21.9, 4.57),
     PaperRow("11-B2", "horizontal", "on", "B2", 0.4, 16.4, 5.07),
+    # the paper's CSAS rows name no bound set: the CSAS-like baseline runs with both
+    PaperRow("6-B1", "vertical", "csas", "B1", 0.4, 4.23, 15.61),
+    PaperRow("6-B2", "vertical", "csas", "B2", 0.4, 4.23, 15.61),
+    PaperRow("12-B1", "horizontal", "csas", "B1", 0.4, 2.54, 17.33),
+    PaperRow("12-B2", "horizontal", "csas", "B2", 0.4, 2.54, 17.33),
 ]
-# the paper's CSAS rows (6: vertical 0.4 m/s, 4.23e-4 m, 15.61°; 12: horizontal, 2.54e-4 m,
-# 17.33°) have no counterpart here yet: the CSAS-like baseline is not modelled
+# the extra modes each paper row also runs in: the look-ahead beside the paper's SAS, the
+# CSAS-like baseline's other end choice beside its default (sas_stack.csas)
+_ALSO = {"on": "preview", "csas": "csas-continuous"}
 
 
 def _case(index: int, line: str, speed: float, bounds: str, sas: str) -> scan.ScanCase:
@@ -100,13 +106,16 @@ def _case(index: int, line: str, speed: float, bounds: str, sas: str) -> scan.Sc
     )
 
 
+def table1_rows(rows: Sequence[PaperRow] = PAPER_TABLE1) -> list[tuple[PaperRow, str]]:
+    """(paper row, mode) of every Table I case: each row in its own mode, then in ``_ALSO``."""
+    return [(r, r.sas) for r in rows] + [(r, _ALSO[r.sas]) for r in rows if r.sas in _ALSO]
+
+
 def table1_cases(rows: Sequence[PaperRow] = PAPER_TABLE1) -> list[scan.ScanCase]:
-    """One case per row of Table I, in order; then each SAS-on row with the look-ahead."""
-    cases = [_case(i, r.line, r.speed, r.bounds, r.sas) for i, r in enumerate(rows)]
-    for r in rows:
-        if r.sas == "on":
-            cases.append(_case(len(cases), r.line, r.speed, r.bounds, "preview"))
-    return cases
+    """One case per :func:`table1_rows` entry, in order."""
+    return [
+        _case(i, r.line, r.speed, r.bounds, mode) for i, (r, mode) in enumerate(table1_rows(rows))
+    ]
 
 
 def _held(line: str, speed: float, bounds: str) -> tuple[bool, int]:
@@ -154,13 +163,13 @@ def run_table1(out_dir: Path, jobs: int = 2, progress: bool = True) -> list[dict
     table = []
     base_scenario = load_scenario("paper-test1")
     dt = base_scenario.params.dt
-    papers = [*PAPER_TABLE1, *(r for r in PAPER_TABLE1 if r.sas == "on")]
+    papers = [paper for paper, _ in table1_rows()]
     for paper, row, case in zip(papers, rows, table1_cases(), strict=True):
         base = scaling[(paper.line, paper.bounds)]
         # the nominal duration at the case's speed, against the time-scaled one
         nominal_ticks = len(references_of(scan.scenario_of(base_scenario, case)))
         lost = None
-        if case.sas != "off" and base["cycles"]:
+        if case.sas in ("on", "preview") and base["cycles"]:
             lost = (base["cycles"] - nominal_ticks) * dt
         table.append(
             {
@@ -202,7 +211,7 @@ def markdown(table: Sequence[dict[str, Any]]) -> str:
     for r in table:
         verdict = r["verdict"] if r["verdict"] == "held" else f"{r['verdict']}: {r['message']}"
         scaling = "—"
-        if r["sas"] != "off" and r["time_scaling_speed"] is not None:
+        if r["sas"] in ("on", "preview") and r["time_scaling_speed"] is not None:
             scaling = f"{r['time_scaling_speed']:.3f}, {_fmt(r['time_scaling_lost_s'])}"
         deviation = r["deviation_deg"] if r["sas"] != "off" else None
         lines.append(
@@ -212,7 +221,7 @@ def markdown(table: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-FIG7_MODES = ("on", "preview", "off")  # the paper's SAS, with the look-ahead, none
+FIG7_MODES = ("on", "preview", "csas", "off")  # the paper's SAS, look-ahead, baseline, none
 PAPER_FIG7_PRECLUDED = {0.4: (1.065, 1.092), 0.1: None}  # [m]; None: p̄ "can even be crossed"
 
 
@@ -254,6 +263,7 @@ def run_fig7(
                     "z": float(row["start"].split()[2]),
                     "held": row["verdict"] == "held" and bool(row["independent_ok"]),
                     "step": step,
+                    "deviation_deg": row.get("max_deviation_deg"),
                 }
                 for row in rows
                 if row["speed"] == speed and row["sas"] == mode
@@ -296,15 +306,35 @@ def _fig7_plot(table, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(8, 0.6 + 0.5 * len(table)))
-    for i, (_, _, _, picked) in enumerate(table):
+    fig, (ax, ax_dev) = plt.subplots(
+        2, 1, figsize=(8, 3.6 + 0.5 * len(table)), height_ratios=(0.6 + 0.5 * len(table), 3.0)
+    )
+    styles = {"on": "k-", "preview": "b-", "csas": "k-.", "csas-continuous": "g-."}
+    for i, (speed, mode, _, picked) in enumerate(table):
         z = [p["z"] for p in picked]
         colors = ["tab:green" if p["held"] else "tab:red" for p in picked]
         ax.scatter(z, [i] * len(z), c=colors, s=12, marker="s")
-    ax.axvline(P_BAR[2], color="k", lw=0.8, ls="--")
+        if mode in styles and speed == table[0][0]:  # the paper's Fig. 7 is at one speed
+            held = [p for p in picked if p["held"] and p["deviation_deg"] is not None]
+            ax_dev.plot(
+                [p["z"] for p in held],
+                [p["deviation_deg"] for p in held],
+                styles[mode],
+                marker=".",
+                ms=3,
+                lw=0.8,
+                label=f"SAS {mode}" if not mode.startswith("csas") else f"{mode}-like",
+            )
+    for axis in (ax, ax_dev):
+        axis.axvline(P_BAR[2], color="k", lw=0.8, ls="--")
     ax.set_yticks(range(len(table)), [f"{s} m/s, SAS {m}" for s, m, _, _ in table])
     ax.set_xlabel("z of the line [m] (green: held, red: not; dashed: p̄)")
     ax.set_title("Fig. 7 lines [0.65, 0.83, z] → [-0.2, 0.83, z], paper bounds")
+    ax_dev.set_xlim(ax.get_xlim())
+    ax_dev.set_xlabel(f"z of the line [m], held lines at {table[0][0]} m/s")
+    ax_dev.set_ylabel("max |α, β, γ| [deg]")
+    ax_dev.grid(alpha=0.3)
+    ax_dev.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -314,7 +344,9 @@ def _fig7_plot(table, path: Path) -> None:
 FIG9_SLOPES = (0.0, -0.5, -1.0, -2.0, -4.0, math.inf, 4.0, 2.0, 1.0, 0.5)  # the paper's (1)-(10)
 FIG9_SPEEDS = (0.4, 0.3, 0.2, 0.1)  # [m/s], Fig. 9 (a)-(d)
 FIG9_LENGTH = 0.4  # [m] of each line, centred on its closest point to p̄
-FIG9_START_MM = {"off": 80, "on": 40, "preview": 40}  # [mm] where each mode's scan starts
+# [mm] where each mode's scan starts; the CSAS-like baseline, which crosses p̄ on every line
+# tried (docs/results.md), at 20 mm to keep the full scan within 10 min on 2 cores
+FIG9_START_MM = {"off": 80, "on": 40, "preview": 40, "csas": 20}
 FIG9_COARSE_MM = 5  # [mm] its first steps (then 1 mm)
 
 
@@ -368,7 +400,7 @@ def run_fig9(
     out_dir: Path,
     speeds: Sequence[float] = FIG9_SPEEDS,
     slopes: Sequence[float] = FIG9_SLOPES,
-    modes: Sequence[str] = ("on", "off"),
+    modes: Sequence[str] = ("on", "off", "csas"),
     jobs: int = 2,
     progress: bool = True,
 ) -> list[dict[str, Any]]:
@@ -399,3 +431,268 @@ def _fig9_markdown(results, speeds, slopes, modes) -> str:
             )
             lines.append(f"| {v} | {'∞' if math.isinf(m) else m} | {cells} |")
     return "\n".join(lines) + "\n"
+
+
+# ------------------------------------------------------------------ Figs. 3-6
+FIG3_6_MODES = ("on", "off", "csas")  # the paper's SAS (solid), none (dashed), CSAS (dash-dot)
+_STYLE = {"on": "k-", "off": "r--", "csas": "b-."}
+_LABEL = {"on": "SAS", "off": "SAS off", "csas": "CSAS-like"}
+DEVIATED_DEG = 0.05  # [deg]: |Φ| above this counts as "orientation changed"
+
+
+@dataclass(frozen=True)
+class Fig36Trace:
+    """One run of the paper's first test, as plotted in Figs. 3-6.
+
+    Attributes:
+        mode: "on", "off" or "csas".
+        verdict: The run's verdict line.
+        t: Time [s], (n,).
+        position: Reference tool position [m], (n, 3).
+        q: Commanded joints [rad], (n, 6), every tick (SAS off: also past its violation).
+        qd: Backward differences of ``q`` [rad/s], (n, 6).
+        qdd: Second backward differences of ``q`` [rad/s²], (n, 6).
+        phi: Deviation Φ [rad], (n, 3).
+        phi_dot: Φ̇ [rad/s], (n, 3) (CSAS-like: backward differences of Φ).
+        phi_ddot: Φ̈ [rad/s²], (n, 3) (CSAS-like: second backward differences).
+        phi_hat: The OM's Φ̂ [rad], (n, 3) (zero for the others).
+        bounds: The EBE's bounds [Φ̇⁻, Φ̇⁺, Φ̈⁻, Φ̈⁺], (n, 12) (NaN for the others).
+    """
+
+    mode: str
+    verdict: str
+    t: np.ndarray
+    position: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    phi: np.ndarray
+    phi_dot: np.ndarray
+    phi_ddot: np.ndarray
+    phi_hat: np.ndarray
+    bounds: np.ndarray
+
+
+def _differences(x: np.ndarray, x0: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    padded = np.vstack([x0, x0, x])
+    return np.diff(padded, axis=0)[1:] / dt, np.diff(padded, n=2, axis=0) / (dt * dt)
+
+
+def fig3_6_traces(scenario_name: str = "paper-test1") -> list[Fig36Trace]:
+    """Run the paper's first test with the SAS, without it and with the CSAS-like baseline.
+
+    Every tick is kept (``stop_on_violation=False``), as the paper's dashed SAS-off curves
+    go past the bounds; the verdicts are the controller's, at the first failing command.
+    """
+    import dataclasses
+
+    from sas_base.config import urdf_path
+    from sas_base.kinematics import RobotModel
+
+    scenario = dataclasses.replace(load_scenario(scenario_name), branch=BRANCH)
+    model = RobotModel(urdf_path())
+    dt = scenario.params.dt
+    traces = []
+    for mode in FIG3_6_MODES:
+        rows, result = _fig3_6_run(mode, scenario, model)
+        chosen = result.preflight.chosen or result.preflight.configured
+        q = np.array([r[2] for r in rows])
+        qd, qdd = _differences(q, chosen.q_start, dt)
+        phi = np.array([r[3] for r in rows])
+        if mode == "csas":
+            phi_dot, phi_ddot = _differences(phi, np.zeros(3), dt)
+            phi_hat = np.zeros_like(phi)
+            bounds = np.full((len(rows), 12), np.nan)
+        else:
+            phi_dot = np.array([r[4].phi_dot for r in rows])
+            phi_ddot = np.array([r[4].phi_ddot for r in rows])
+            phi_hat = np.array([r[4].phi_hat for r in rows])
+            bounds = np.array([r[5] for r in rows])
+        traces.append(
+            Fig36Trace(
+                mode,
+                result.verdict.line(),
+                np.array([r[0] for r in rows]),
+                np.array([r[1] for r in rows]),
+                q,
+                qd,
+                qdd,
+                phi,
+                phi_dot,
+                phi_ddot,
+                phi_hat,
+                bounds,
+            )
+        )
+    return traces
+
+
+def _fig3_6_run(mode: str, scenario, model) -> tuple[list[tuple], Any]:
+    """Every tick of one Figs. 3-6 run: (t, position, q, Φ, SAS output, EBE box) rows."""
+    from sas_stack.csas import simulate_csas
+    from sas_stack.simulate import simulate
+
+    rows: list[tuple] = []
+    if mode == "csas":
+
+        def keep_csas(ref, cmd, phi) -> None:
+            rows.append((ref.t, ref.position_tool_in_base, cmd.q, phi, None, None))
+
+        return rows, simulate_csas(scenario, model, [keep_csas], stop_on_violation=False)
+
+    def keep(ref, out) -> None:
+        b = out.bounds
+        box = np.concatenate(
+            [b.velocity_lower, b.velocity_upper, b.acceleration_lower, b.acceleration_upper]
+        )
+        rows.append((ref.t, ref.position_tool_in_base, out.command.q, out.phi, out, box))
+
+    result = simulate(
+        scenario, model, sas_enabled=mode == "on", observers=[keep], stop_on_violation=False
+    )
+    return rows, result
+
+
+def fig3_6_summary(trace: Fig36Trace) -> dict[str, Any]:
+    """The figures' numbers for one trace: peak joint rates, deviations, when it deviates."""
+    deviated = np.degrees(np.abs(trace.phi).max(axis=1)) > DEVIATED_DEG
+    distance = np.linalg.norm(trace.position - P_BAR, axis=1)
+    first = int(np.argmax(deviated)) if deviated.any() else None
+    return {
+        "mode": trace.mode,
+        "verdict": trace.verdict,
+        "max_qd4": float(np.abs(trace.qd[:, 3]).max()),
+        "max_qdd4": float(np.abs(trace.qdd[:, 3]).max()),
+        "max_qd6": float(np.abs(trace.qd[:, 5]).max()),
+        "max_qdd6": float(np.abs(trace.qdd[:, 5]).max()),
+        "max_alpha_deg": float(np.degrees(np.abs(trace.phi[:, 0]).max())),
+        "max_beta_deg": float(np.degrees(np.abs(trace.phi[:, 1]).max())),
+        "max_gamma_deg": float(np.degrees(np.abs(trace.phi[:, 2]).max())),
+        "deviated_s": float(deviated.sum() * (trace.t[1] - trace.t[0]))
+        if len(trace.t) > 1
+        else 0.0,
+        "deviates_from_mm": None if first is None else float(1e3 * distance[first]),
+    }
+
+
+def run_fig3_6(out_dir: Path, scenario_name: str = "paper-test1") -> list[dict[str, Any]]:
+    """Figs. 3-6 of the paper's first test: CSV, PNGs and a markdown table in ``out_dir``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    traces = fig3_6_traces(scenario_name)
+    bounds = load_scenario(scenario_name).params.joint_bounds
+    rows = []
+    for tr in traces:
+        for k in range(len(tr.t)):
+            row = {"mode": tr.mode, "t": tr.t[k]}
+            row.update({f"q{j + 1}": tr.q[k, j] for j in range(6)})
+            for j in (4, 6):
+                row[f"qd{j}"], row[f"qdd{j}"] = tr.qd[k, j - 1], tr.qdd[k, j - 1]
+            for i, name in enumerate(("alpha", "beta", "gamma")):
+                row[name], row[f"{name}_hat"] = tr.phi[k, i], tr.phi_hat[k, i]
+                row[f"d{name}"], row[f"dd{name}"] = tr.phi_dot[k, i], tr.phi_ddot[k, i]
+                row[f"d{name}_min"], row[f"d{name}_max"] = tr.bounds[k, i], tr.bounds[k, 3 + i]
+                row[f"dd{name}_min"], row[f"dd{name}_max"] = (
+                    tr.bounds[k, 6 + i],
+                    tr.bounds[k, 9 + i],
+                )
+            rows.append(row)
+    scan.write_csv(out_dir / "fig3_6.csv", rows, list(rows[0]))
+    summaries = [fig3_6_summary(tr) for tr in traces]
+    (out_dir / "fig3_6.md").write_text(_fig3_6_markdown(summaries, bounds))
+    _fig3_plot(traces, bounds, out_dir)
+    _fig4_6_plot(traces, out_dir)
+    return summaries
+
+
+_PAPER_FIG3_6 = {
+    "on": "feasible; γ = 0 throughout; deviation only near p̄",
+    "off": "joint 4 (and 6) velocity and acceleration bounds violated",
+    "csas": "lower joint rates, but the orientation changed far from p̄, more and for longer",
+}
+
+
+def _fig3_6_markdown(summaries: Sequence[dict[str, Any]], bounds) -> str:
+    lines = [
+        f"Bounds: ±{bounds.qd_upper[3]:g} rad/s, ±{bounds.qdd_upper[3]:g} rad/s²; joint rates are "
+        "backward differences of the commanded q.",
+        "",
+        "| run | paper (Section VI, Figs. 3-6) | verdict | max \\|q̇4\\| [rad/s] "
+        "| max \\|q̈4\\| [rad/s²] | max \\|q̇6\\| | max \\|q̈6\\| | max \\|α\\|, \\|β\\|, \\|γ\\| [°] "
+        "| deviated for [s] | deviates from [mm from p̄] |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for s in summaries:
+        start = "—" if s["deviates_from_mm"] is None else f"{s['deviates_from_mm']:.0f}"
+        lines.append(
+            f"| {_LABEL[s['mode']]} | {_PAPER_FIG3_6[s['mode']]} | {s['verdict']} "
+            f"| {s['max_qd4']:.2f} | {s['max_qdd4']:.1f} | {s['max_qd6']:.2f} "
+            f"| {s['max_qdd6']:.1f} | {s['max_alpha_deg']:.2f}, {s['max_beta_deg']:.2f}, "
+            f"{s['max_gamma_deg']:.2f} | {s['deviated_s']:.2f} | {start} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _fig3_plot(traces: Sequence[Fig36Trace], bounds, out_dir: Path) -> None:
+    plt = _pyplot()
+    for joint in (4, 6):
+        j = joint - 1
+        fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+        for ax, values, hi, unit in (
+            (axes[0], "qd", bounds.qd_upper[j], "rad/s"),
+            (axes[1], "qdd", bounds.qdd_upper[j], "rad/s²"),
+        ):
+            for tr in traces:
+                ax.plot(
+                    tr.t, getattr(tr, values)[:, j], _STYLE[tr.mode], lw=1.0, label=_LABEL[tr.mode]
+                )
+            ax.axhline(hi, color="grey", ls=":", lw=1.0)
+            ax.axhline(-hi, color="grey", ls=":", lw=1.0)
+            ax.set_ylim(-2.5 * hi, 2.5 * hi)  # SAS off leaves the plot: clipped at 2.5x
+            ax.set_ylabel(f"{values}{joint} [{unit}]")
+            ax.grid(alpha=0.3)
+        axes[0].legend(loc="upper right", fontsize=8)
+        axes[0].set_title(f"Fig. 3: joint {joint}, paper test 1 (dotted: bounds)")
+        axes[1].set_xlabel("t [s]")
+        fig.tight_layout()
+        fig.savefig(out_dir / f"fig3_joint{joint}.png", dpi=110)
+        plt.close(fig)
+
+
+def _fig4_6_plot(traces: Sequence[Fig36Trace], out_dir: Path) -> None:
+    plt = _pyplot()
+    shown = [tr for tr in traces if tr.mode != "off"]  # SAS off does not deviate
+    for number, (i, name) in zip((4, 5, 6), enumerate(("alpha", "beta", "gamma")), strict=True):
+        fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+        for tr in shown:
+            axes[0].plot(
+                tr.t, np.degrees(tr.phi[:, i]), _STYLE[tr.mode], lw=1.0, label=_LABEL[tr.mode]
+            )
+            axes[1].plot(tr.t, tr.phi_dot[:, i], _STYLE[tr.mode], lw=1.0)
+            axes[2].plot(tr.t, tr.phi_ddot[:, i], _STYLE[tr.mode], lw=1.0)
+            if tr.mode == "on":
+                axes[0].plot(
+                    tr.t, np.degrees(tr.phi_hat[:, i]), "k--", lw=0.6, label="OM's Φ̂ (SAS)"
+                )
+                for ax, lo in ((axes[1], 0), (axes[2], 6)):
+                    ax.plot(tr.t, tr.bounds[:, lo + i], color="grey", ls=":", lw=1.0)
+                    ax.plot(tr.t, tr.bounds[:, lo + 3 + i], color="grey", ls=":", lw=1.0)
+        axes[0].set_ylabel(f"{name} [deg]")
+        axes[1].set_ylabel(f"d{name} [rad/s]")
+        axes[2].set_ylabel(f"dd{name} [rad/s²]")
+        for ax in axes:
+            ax.grid(alpha=0.3)
+        axes[0].legend(loc="upper right", fontsize=8)
+        axes[0].set_title(f"Fig. {number}: {name}, its derivatives and the EBE's bounds (dotted)")
+        axes[2].set_xlabel("t [s]")
+        fig.tight_layout()
+        fig.savefig(out_dir / f"fig{number}_{name}.png", dpi=110)
+        plt.close(fig)

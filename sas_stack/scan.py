@@ -36,12 +36,14 @@ from sas_base import wire
 from sas_base.config import ConfigError, load_bounds, urdf_path
 from sas_base.kinematics import RobotModel
 from sas_stack.config import Scenario, load_scenario, with_bounds
+from sas_stack.csas import simulate_csas
 from sas_stack.simulate import PATH_TOLERANCE, simulate
 
 SINGULAR_POINT = np.array([0.0, 0.83, 1.077])  # p̄ of the paper [m]
 FIG7_X = (0.65, -0.2)  # [m]
 FIG7_Y = 0.83  # [m]
 PREVIEW = (50, 100, 150)  # [ticks] the look-ahead of the "preview" SAS mode (docs/sas.md)
+CSAS_MODES = {"csas": "nearest", "csas-continuous": "continuous"}  # mode -> csas end choice
 _ROUND = 1e-9  # [rad/s, rad/s²]: the independent check's allowance for float rounding
 
 
@@ -56,7 +58,8 @@ class ScanCase:
         end: End point [m], (3,).
         speed: Cruise speed [m/s].
         bounds: Bound-set name.
-        sas: "on", "off" or "preview" (on, with the look-ahead :data:`PREVIEW`).
+        sas: "on", "off", "preview" (on, with the look-ahead :data:`PREVIEW`), or a baseline:
+            "csas" / "csas-continuous" (:mod:`sas_stack.csas`, nearest / continuous end).
         distance: Distance of the line from p̄ [m].
     """
 
@@ -217,8 +220,16 @@ def run_case(case: ScanCase) -> dict[str, Any]:
         commands.append(out.command.q)
         positions.append(ref.position_tool_in_base)
 
+    def keep_csas(ref, cmd, phi) -> None:
+        commands.append(cmd.q)
+        positions.append(ref.position_tool_in_base)
+
     try:
-        result = simulate(scenario, model, sas_enabled=case.sas != "off", observers=[keep])
+        if case.sas in CSAS_MODES:
+            end = CSAS_MODES[case.sas]
+            result = simulate_csas(scenario, model, observers=[keep_csas], end=end)
+        else:
+            result = simulate(scenario, model, sas_enabled=case.sas != "off", observers=[keep])
     except ConfigError as exc:  # the start pose has no IK solution
         row.update(verdict="start_unreachable", message=str(exc), independent_ok=True, silent=False)
         return row
