@@ -25,7 +25,7 @@ from sas_service.sas import SasParams
 
 SECTIONS = {
     "detector": {"a1", "a2", "b"},
-    "modifier": {"radius", "c1", "c2", "c3", "preview"},
+    "modifier": {"radius", "c1", "c2", "c3", "preview", "q5_margin", "levels"},
     "bounds_evaluator": {"k", "objective", "margin"},
     "cycle": CYCLE_KEYS,  # the stack's tick, validated by the base
 }
@@ -54,6 +54,8 @@ def sas_params(file: ScenarioFile, joint_bounds: JointBounds) -> SasParams:
                 c2=number(mod, "c2", where_of["modifier"], 2 / 4500),
                 c3=number(mod, "c3", where_of["modifier"], 17 / 1000),
                 preview=_ticks(mod, "preview", where_of["modifier"]),
+                q5_margin=number(mod, "q5_margin", where_of["modifier"], 2.0),
+                levels=_whole(mod, "levels", where_of["modifier"], 4),
             ),
             k=number(ebe, "k", where_of["bounds_evaluator"], 10.0),
             margin=number(ebe, "margin", where_of["bounds_evaluator"], 0.02),
@@ -72,3 +74,10 @@ def _ticks(section: dict, key: str, where: str) -> tuple[int, ...]:
     ):
         raise ConfigError(f"{where}.{key}: expected a list of whole ticks, got {value!r}")
     return tuple(value)
+
+
+def _whole(section: dict, key: str, where: str, default: int) -> int:
+    value = section.get(key, default)
+    if not isinstance(value, int) or isinstance(value, bool):
+        raise ConfigError(f"{where}.{key}: expected a whole number, got {value!r}")
+    return value

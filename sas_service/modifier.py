@@ -37,10 +37,16 @@ class ModifierParams:
         c1: Speed gain [rad²·s/m]; c_max = (c1 ‖v_max‖ + c2)/c3, eq. (9).
         c2: Minimum-deviation gain [rad²]; c_min = c2/c3, eq. (10).
         c3: Softening of 1/|q5| [rad]. With these units c(q) is a deviation in [rad].
-        preview: Look-ahead (beyond the paper), in ticks, strictly increasing: the SD and the
-            OM also run on the references of those later ticks, and Φ̂ is the candidate of
-            largest norm, so the deviation starts before the tool gets close.
-            Empty (default): the paper's SAS, which reacts to the current reference only.
+        preview: Look-ahead (beyond the paper), in ticks, strictly increasing: the SD also
+            runs on the references of those later ticks, and the OM picks Φ̂ for the whole
+            horizon (:meth:`OrientationModifier.worst_case`, docs/sas.md). Empty (default):
+            the paper's SAS, which reacts to the current reference only.
+        q5_margin: With a preview: the look-ahead's Φ̂ keeps |q5| >= q5_margin ‖v_T‖ /
+            sqrt(q̈_max) over the whole horizon, with the smallest magnitude that does
+            (q̈_max the smallest joint acceleration bound [rad/s²]; joint 4's acceleration
+            grows like (‖v_T‖ / sin|q5|)²; docs/sas.md, "Look-ahead"), [rad^1.5 / m].
+        levels: With a preview: how many magnitudes, fractions 1/levels ... 1 of the paper's
+            c(q), the look-ahead tries.
     """
 
     radius: float = 1e-3
@@ -48,6 +54,8 @@ class ModifierParams:
     c2: float = 2.0 / 4500.0
     c3: float = 17.0 / 1000.0
     preview: tuple[int, ...] = ()
+    q5_margin: float = 2.0
+    levels: int = 4
 
     def __post_init__(self) -> None:
         ticks = list(self.preview)
@@ -58,6 +66,12 @@ class ModifierParams:
             raise ParameterError(
                 f"modifier.preview: need strictly increasing whole ticks in [1, 1000], got {ticks}"
             )
+        if not 0.0 < self.q5_margin <= 100.0:
+            raise ParameterError(f"modifier.q5_margin: need (0, 100], got {self.q5_margin}")
+        if isinstance(self.levels, bool) or not isinstance(self.levels, int):
+            raise ParameterError(f"modifier.levels: need a whole number, got {self.levels!r}")
+        if not 1 <= self.levels <= 64:
+            raise ParameterError(f"modifier.levels: need 1 to 64, got {self.levels}")
         for name in ("radius", "c3"):
             if not getattr(self, name) > 0.0:
                 raise ParameterError(f"modifier.{name}: must be > 0, got {getattr(self, name)}")
@@ -129,3 +143,62 @@ class OrientationModifier:
         if bend[1 + best] <= bend[0]:
             return ModifierResult(np.zeros(3), -1, gain)
         return ModifierResult(gain * self.directions[best], best, gain)
+
+
+@dataclass(frozen=True)
+class HorizonBends:
+    """|q5| over a horizon of poses, nominal and for every look-ahead candidate.
+
+    Attributes:
+        nominal: |q5| [rad] at each pose without deviation, (m,).
+        worst: The smallest |q5| [rad] over the poses for candidate (level l, direction i):
+            Φ = gain (l + 1) / levels · σ_i/‖σ_i‖, shape (levels, 26).
+        gain: The gain [rad] the candidates were scaled with.
+    """
+
+    nominal: np.ndarray
+    worst: np.ndarray
+    gain: float
+
+    def candidate(self, level: int, direction: int) -> np.ndarray:
+        """Φ [rad] of candidate (``level``, ``direction``), (3,)."""
+        levels = self.worst.shape[0]
+        return self.gain * (level + 1) / levels * _DIRECTIONS[direction]
+
+
+_DIRECTIONS = search_directions()
+_DIRECTIONS.setflags(write=False)
+
+
+def horizon_bends(
+    model: RobotModel,
+    positions_tool_in_base: np.ndarray,
+    o_r_tools: np.ndarray,
+    q_near: np.ndarray,
+    gain: float,
+    levels: int,
+) -> HorizonBends:
+    """|q5| at ``m`` poses (positions (m, 3) [m], orientations (m, 3, 3)) for every candidate.
+
+    One vectorised :meth:`RobotModel.wrist_bend` over the m · (1 + 26 levels) wrist poses, on
+    the arm branch nearest ``q_near``. ``levels`` = 0: the nominal |q5| only.
+    """
+    if levels == 0:  # nominal only
+        rotations = np.eye(3)[None]
+    else:
+        fractions = np.arange(1, levels + 1, dtype=float) / levels
+        phis = (gain * fractions[:, None, None] * _DIRECTIONS[None, :, :]).reshape(-1, 3)
+        rotations = rpy_to_matrix_batch(np.vstack([np.zeros(3), phis]))  # (1 + 26 L, 3, 3)
+    # wrist centre and flange axis of each candidate in each pose's nominal frame, (C, 3)
+    points_in_t = np.concatenate(
+        (rotations @ model.wrist_center_in_tool, rotations @ model.flange_axis_in_tool), axis=0
+    )
+    in_base = points_in_t[None, :, :] @ o_r_tools.transpose(0, 2, 1)  # (m, 2C, 3)
+    c = rotations.shape[0]
+    centres = positions_tool_in_base[:, None, :] + in_base[:, :c]
+    m = centres.shape[0]
+    bend = model.wrist_bend(centres.reshape(-1, 3), in_base[:, c:].reshape(-1, 3), q_near).reshape(
+        m, c
+    )
+    worst = bend[:, 1:].min(axis=0).reshape(levels, 26) if levels else np.zeros((0, 26))
+    return HorizonBends(bend[:, 0].copy(), worst, float(gain))

@@ -61,7 +61,7 @@ from sas_service.detector import DetectorParams, singularity_alarm
 from sas_service.errors import ParameterError
 from sas_service.filters import FilterState, filter_step
 from sas_service.lp import LpStatus, WarmStartCase
-from sas_service.modifier import ModifierParams, OrientationModifier
+from sas_service.modifier import ModifierParams, OrientationModifier, horizon_bends
 from sas_service.synthesizer import synthesize
 
 CONTINUITY_FACTOR = 10.0  # a step beyond 10x the velocity bound over one tick is a jump
@@ -236,14 +236,6 @@ class SasOutput:
 _ZERO3 = np.zeros(3)
 
 
-def _larger(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The one of the candidates ``a`` and ``b`` with the larger norm (``a`` on a tie).
-
-    A whole candidate of the OM, never a mix of components chosen for different poses.
-    """
-    return b if float(b @ b) > float(a @ a) else a
-
-
 class SasCycle:
     """The SAS chain for one robot model and one parameter set.
 
@@ -262,6 +254,8 @@ class SasCycle:
         self.modifier = OrientationModifier(model, params.modifier)
         self.limits = CommandLimits.of(model.lower, model.upper, params.joint_bounds, params.dt)
         self._ebe_bounds = params.ebe_bounds
+        jb = params.joint_bounds
+        self._qdd_min = float(min(np.min(-jb.qdd_lower), np.min(jb.qdd_upper)))  # [rad/s²]
         b = params.joint_bounds
         speed = np.maximum(-b.qd_lower, b.qd_upper)
         self._max_step = CONTINUITY_FACTOR * speed * params.dt  # [rad] per tick
@@ -279,9 +273,9 @@ class SasCycle:
     ) -> tuple[SasOutput, SasState]:
         """Run one cycle for the reference of tick ``ref.tick``.
 
-        ``preview``, later references of the same path, lets the SD and the OM act on where
-        the tool will be: Φ̂ is the candidate of largest norm among the one for ``ref`` and
-        those for ``preview``, so the deviation starts earlier.
+        ``preview``, later references of the same path, lets the SD and the OM act on the
+        whole horizon (:meth:`_look_ahead`): the deviation starts earlier and is chosen to
+        keep |q5| up until the tool is past the singular point, not only now.
         """
         model, params = self.model, self.params
         if state.halt is not None:
@@ -300,13 +294,12 @@ class SasCycle:
         sd = phi_hat = None
         if self.enabled and nominal.ok:
             sd = singularity_alarm(q_nom[4], q5_dot, params.detector)
-            if sd:
+            later = [r for r in preview if r.tick > ref.tick]
+            if later:
+                phi_hat = self._look_ahead(ref, later, q_nom, branch, sd)
+            elif sd:
                 speed = math.hypot(*ref.velocity_tool_in_base.tolist())
                 phi_hat = self.modifier(p, o_r_t, q_nom, speed).phi_hat
-            for later in preview:
-                ahead = self._candidate_ahead(later, ref, q_nom, branch)
-                if ahead is not None:
-                    phi_hat = ahead if phi_hat is None else _larger(phi_hat, ahead)
         if phi_hat is None:
             phi_hat = _ZERO3
 
@@ -416,23 +409,84 @@ class SasCycle:
         )
         return output, SasState(next_filter, q_nom, q, basis, False, state.q_command, branch)
 
-    def _candidate_ahead(
-        self, preview: CartesianReference, ref: CartesianReference, q_nom: np.ndarray, branch
+    def _look_ahead(
+        self,
+        ref: CartesianReference,
+        later: Sequence[CartesianReference],
+        q_nom: np.ndarray,
+        branch: Branch,
+        sd: bool,
     ) -> np.ndarray | None:
-        """The OM's Φ̂ at the ``preview`` pose if the SD would alarm there, else None."""
+        """The look-ahead's Φ̂ for the horizon ``ref`` + ``later``, or None if the SD is quiet.
+
+        The SD runs on every pose of the horizon (|q5| from the vectorised wrist bend, q̇5 as
+        the difference to the current nominal q5). If it alarms anywhere, the gain is the
+        paper's largest c(q) over the alarmed poses; the candidates are the 26 directions of
+        eq. (6) at ``levels`` fractions of it. For each fraction, smallest first, the direction
+        whose *worst* |q5| over the horizon is largest is kept if it improves on the nominal
+        worst and keeps the tool on the same side of the singular point (joint 4 within π/2 of
+        its nominal value where the nominal passes closest, so joint 4 does not swing the
+        other way round, towards its range); the first fraction whose worst |q5| reaches
+        ``q5_margin`` ‖v_T‖ / sqrt(q̈_max) (the horizon's top speed, the smallest acceleration
+        bound) is Φ̂, else the largest one kept.
+        """
         model, params = self.model, self.params
-        if preview.tick <= ref.tick:
+        mod = params.modifier
+        poses = [ref, *later]
+        positions = np.array([r.position_tool_in_base for r in poses])
+        rotations = np.array([r.oRtool for r in poses])
+        speeds = [math.hypot(*r.velocity_tool_in_base.tolist()) for r in poses]
+        nominal = horizon_bends(model, positions, rotations, q_nom, 0.0, 0).nominal
+        q5 = branch.wrist * nominal
+        gains = [mod.gain(speeds[0], q_nom[4])] if sd else []
+        for k, r in enumerate(later, start=1):
+            q5_dot = (q5[k] - q_nom[4]) / ((r.tick - ref.tick) * params.dt)
+            if singularity_alarm(float(q5[k]), q5_dot, params.detector):
+                gains.append(mod.gain(speeds[k], float(q5[k])))
+        if not gains:
             return None
-        p, o_r_t = preview.position_tool_in_base, preview.oRtool
-        ahead = model.inverse_on_branch(p, o_r_t, q_nom, branch, check_ranges=False)
-        if not ahead.ok:
-            return None
-        span = (preview.tick - ref.tick) * params.dt
-        q5_dot = (ahead.q[4] - q_nom[4]) / span
-        if not singularity_alarm(ahead.q[4], q5_dot, params.detector):
-            return None
-        speed = math.hypot(*preview.velocity_tool_in_base.tolist())
-        return self.modifier(p, o_r_t, ahead.q, speed).phi_hat
+        bends = horizon_bends(model, positions, rotations, q_nom, max(gains), mod.levels)
+        critical = int(np.argmin(bends.nominal))
+        q_critical = q_nom
+        if critical > 0:
+            solved = model.inverse_on_branch(
+                positions[critical], rotations[critical], q_nom, branch, check_ranges=False
+            )
+            if not solved.ok:
+                return None
+            q_critical = solved.q
+        base = float(bends.nominal.min())
+        # joint 4's acceleration near the singular point grows like (‖v_T‖ / sin|q5|)²: keep
+        # |q5| >= q5_margin ‖v_T‖ / sqrt(q̈_max) over the horizon (docs/sas.md, "Look-ahead")
+        target = mod.q5_margin * max(speeds) / math.sqrt(self._qdd_min)
+        same_side: dict[int, bool] = {}  # per direction, checked at the largest magnitude
+
+        def keeps_side(direction: int) -> bool:
+            if direction not in same_side:
+                side = model.inverse_on_branch(
+                    positions[critical],
+                    rotations[critical] @ rpy_to_matrix(bends.candidate(mod.levels - 1, direction)),
+                    q_critical,
+                    branch,
+                    check_ranges=False,
+                )
+                same_side[direction] = bool(
+                    side.ok and abs(side.q[3] - q_critical[3]) < 0.5 * math.pi
+                )
+            return same_side[direction]
+
+        chosen = None
+        for level in range(mod.levels):
+            worst = bends.worst[level]
+            for direction in np.argsort(-worst)[:3].tolist():
+                if worst[direction] <= base:
+                    break
+                if keeps_side(direction):
+                    chosen = bends.candidate(level, direction)
+                    break
+            if chosen is not None and worst[direction] >= target:
+                break
+        return chosen
 
     def _nominal_as_command(
         self, nominal: IkResult, p: np.ndarray, o_r_t: np.ndarray, q_near: np.ndarray, branch

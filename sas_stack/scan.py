@@ -42,7 +42,9 @@ from sas_stack.simulate import PATH_TOLERANCE, simulate
 SINGULAR_POINT = np.array([0.0, 0.83, 1.077])  # p̄ of the paper [m]
 FIG7_X = (0.65, -0.2)  # [m]
 FIG7_Y = 0.83  # [m]
-PREVIEW = (50, 100, 150)  # [ticks] the look-ahead of the "preview" SAS mode (docs/sas.md)
+PREVIEW = tuple(
+    range(25, 251, 25)
+)  # [ticks] the look-ahead of the "preview" SAS mode (docs/sas.md)
 CSAS_MODES = {"csas": "nearest", "csas-continuous": "continuous"}  # mode -> csas end choice
 _ROUND = 1e-9  # [rad/s, rad/s²]: the independent check's allowance for float rounding
 
