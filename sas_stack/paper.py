@@ -584,6 +584,7 @@ def run_fig3_6(out_dir: Path, scenario_name: str = "paper-test1") -> list[dict[s
     for tr in traces:
         for k in range(len(tr.t)):
             row = {"mode": tr.mode, "t": tr.t[k]}
+            row.update(zip(("x", "y", "z"), tr.position[k].tolist(), strict=True))
             row.update({f"q{j + 1}": tr.q[k, j] for j in range(6)})
             for j in (4, 6):
                 row[f"qd{j}"], row[f"qdd{j}"] = tr.qd[k, j - 1], tr.qdd[k, j - 1]

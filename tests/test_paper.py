@@ -1,7 +1,9 @@
-"""``sas-stack paper table1``: the paper's Table I beside ours, with the time-scaling baseline."""
+"""``sas-stack paper``: Table I, Figs. 3-6, 7 and 9 beside the paper's, with the baselines."""
 
 import csv
+import math
 
+import numpy as np
 import pytest
 from stack_helpers import cli
 
@@ -10,7 +12,9 @@ from sas_stack import paper, scan
 
 def test_table1_cases_are_the_papers_lines_and_speeds():
     cases = paper.table1_cases()
-    assert len(paper.PAPER_TABLE1) == 16 and len(cases) == 16 + 12  # + each SAS-on row, preview
+    # 16 SAS rows and the 4 CSAS ones; then each SAS-on row with the look-ahead, each CSAS row
+    # with the other end choice
+    assert len(paper.PAPER_TABLE1) == 20 and len(cases) == 20 + 12 + 4
     vertical = [c for c in cases if c.family == "table1-vertical"]
     horizontal = [c for c in cases if c.family == "table1-horizontal"]
     assert {round(c.distance * 1e3, 6) for c in vertical} == {5.0}  # Section VII: 5 mm
@@ -39,18 +43,21 @@ def table1(tmp_path_factory):
 
 def test_every_row_is_verified_independently_and_printed_beside_the_paper(table1):
     out, rows, stdout = table1
-    on = [p.experiment for p in paper.PAPER_TABLE1 if p.sas == "on"]
-    assert [r["experiment"] for r in rows] == [p.experiment for p in paper.PAPER_TABLE1] + on
-    assert [r["sas"] for r in rows[16:]] == ["preview"] * 12
-    # the look-ahead holds every vertical row of Table I, B1 and B2 at every speed
-    vertical = [r for r in rows[16:] if r["line"] == "vertical"]
-    assert len(vertical) == 6 and all(r["verdict"] == "held" for r in vertical)
+    assert [r["experiment"] for r in rows] == [p.experiment for p, _ in paper.table1_rows()]
+    assert [r["sas"] for r in rows[20:]] == ["preview"] * 12 + ["csas-continuous"] * 4
+    # the look-ahead holds every SAS row of Table I, with B1 and with B2, at every speed
+    preview = [r for r in rows if r["sas"] == "preview"]
+    assert len(preview) == 12 and all(r["verdict"] == "held" for r in preview)
+    # the CSAS-like baseline holds too, with a larger deviation on the horizontal line
+    csas = [r for r in rows if r["sas"].startswith("csas")]
+    assert len(csas) == 8 and all(r["verdict"] == "held" for r in csas)
     for row in rows:
         assert row["verdict"] in ("held", "violation", "bound_stop", "range_stop", "branch_lost")
         if row["verdict"] == "held":
             assert row["independent_ok"] == "True"  # no silent pass
     text = (out / "table1.md").read_text()
     assert "| 5-B1 | vertical | on | B1 | 0.4 | 6.58 |" in text and text in stdout
+    assert "| 12-B1 | horizontal | csas | B1 | 0.4 | 17.33 |" in text
 
 
 def test_the_time_scaling_baseline_is_the_fastest_held_speed(table1):
@@ -63,7 +70,7 @@ def test_the_time_scaling_baseline_is_the_fastest_held_speed(table1):
         assert paper._held(line, speed, bounds)[0]
         assert not paper._held(line, speed * 1.02, bounds)[0]
     for row in rows:
-        if row["sas"] != "off":
+        if row["sas"] in ("on", "preview"):
             assert float(row["time_scaling_lost_s"]) > 0  # slower than the case's speed
 
 
@@ -93,7 +100,7 @@ def test_fig7_writes_the_band_beside_the_papers(tmp_path):
     assert (tmp_path / "fig7.png").stat().st_size > 1000
     with open(tmp_path / "fig7_runs.csv") as stream:
         rows = list(csv.DictReader(stream))
-    assert len(rows) == 9 and all(r["silent"] == "False" for r in rows)  # 3 heights × 3 modes
+    assert len(rows) == 12 and all(r["silent"] == "False" for r in rows)  # 3 heights × 4 modes
 
 
 def test_fig9_stops_each_approach_at_its_first_line_that_does_not_hold(tmp_path):
@@ -112,7 +119,7 @@ def test_fig9_stops_each_approach_at_its_first_line_that_does_not_hold(tmp_path)
     assert done.returncode == 0, done.stderr[-2000:]
     with open(tmp_path / "fig9.csv") as stream:
         rows = list(csv.DictReader(stream))
-    assert len(rows) == 4  # the vertical, above and below p̄, SAS on and off
+    assert len(rows) == 6  # the vertical, above and below p̄, SAS on and off, CSAS-like
     scan._init_worker("paper-test1", paper.BRANCH)
     for row in rows:
         if row["mm"] in ("", "0"):
@@ -121,3 +128,42 @@ def test_fig9_stops_each_approach_at_its_first_line_that_does_not_hold(tmp_path)
         assert paper._fig9_held(slope, side, mm, 0.4, sas)  # the distance reported holds
         assert not paper._fig9_held(slope, side, mm - 1, 0.4, sas)  # 1 mm closer does not
     assert "| 0.4 | ∞ |" in (tmp_path / "fig9.md").read_text()
+
+
+def test_fig3_6_compares_the_sas_no_sas_and_the_csas_like_baseline(tmp_path):
+    done = cli("paper", "fig3-6", "--out", str(tmp_path), timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    for name in ("fig3_joint4", "fig3_joint6", "fig4_alpha", "fig5_beta", "fig6_gamma"):
+        assert (tmp_path / f"{name}.png").stat().st_size > 1000
+    text = (tmp_path / "fig3_6.md").read_text()
+    assert text in done.stdout
+    with open(tmp_path / "fig3_6.csv") as stream:
+        rows = list(csv.DictReader(stream))
+    by_mode = {m: [r for r in rows if r["mode"] == m] for m in ("on", "off", "csas")}
+    bound_v, bound_a = 10.0, 100.0  # paper-test1's bounds
+    for mode, trace in by_mode.items():
+        qd4 = max(abs(float(r["qd4"])) for r in trace)
+        qdd4 = max(abs(float(r["qdd4"])) for r in trace)
+        if mode == "off":  # Fig. 3's dashed lines: joint 4 leaves its bounds
+            assert qd4 > bound_v and qdd4 > bound_a
+        else:
+            assert qd4 <= bound_v and qdd4 <= bound_a + 1e-9
+    # the SAS leaves γ alone on this path, as the paper notes; the CSAS-like one deviates
+    # for longer and starts far from p̄ (Figs. 4-6)
+    assert max(abs(float(r["gamma"])) for r in by_mode["on"]) < 1e-9
+
+    def deviated(trace):  # (ticks with |Φ| > 0.05°, the tool's distance from p̄ at the first)
+        rows = [
+            r
+            for r in trace
+            if max(abs(float(r[a])) for a in ("alpha", "beta", "gamma"))
+            > math.radians(paper.DEVIATED_DEG)
+        ]
+        first = np.array([float(rows[0][k]) for k in ("x", "y", "z")])
+        return len(rows), float(np.linalg.norm(first - paper.P_BAR))
+
+    (csas_ticks, csas_from), (sas_ticks, sas_from) = (
+        deviated(by_mode["csas"]),
+        deviated(by_mode["on"]),
+    )
+    assert csas_ticks > 2 * sas_ticks and csas_from > 2 * sas_from
