@@ -152,6 +152,12 @@ def _parser() -> argparse.ArgumentParser:
     paper.add_argument("--out", type=Path, default=Path("results"), help="folder for CSV and .md")
     paper.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     paper.add_argument("--no-progress", action="store_true", help="no progress bar")
+    paper.add_argument(
+        "--results",
+        type=Path,
+        metavar="FILE.md",
+        help="also put the tables and PNGs into FILE's marked block (e.g. docs/results.md)",
+    )
 
     scan = sub.add_parser(
         "scan", help="run a family of lines near the wrist singularity, verify every run"
@@ -298,12 +304,29 @@ def _run_check(args: argparse.Namespace) -> int:
 
 def _run_paper(args: argparse.Namespace) -> int:
     from sas_stack import paper
-    from sas_stack.paper import run_fig7, run_table1
 
     if not 1 <= args.jobs <= 64:
         raise UsageError(f"--jobs: must be in [1, 64], got {args.jobs}")
     if args.out.exists() and not args.out.is_dir():
         raise UsageError(f"--out {args.out}: not a folder")
+    if args.results is not None:
+        marker = f"<!-- sas-stack paper {args.what} -->"
+        if not args.results.is_file() or marker not in args.results.read_text():
+            raise UsageError(f"--results {args.results}: no file with a '{marker}' block")
+    code = _paper_command(args)
+    if args.results is not None:
+        try:
+            paper.update_results(args.results, args.what, args.out)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+        print(f"updated {args.results}")
+    return code
+
+
+def _paper_command(args: argparse.Namespace) -> int:
+    from sas_stack import paper
+    from sas_stack.paper import run_fig7, run_table1
+
     started = time.monotonic()
     if args.what == "fig9":
         speeds = _floats(args.speeds, "--speeds") if args.speeds else list(paper.FIG9_SPEEDS)

@@ -19,6 +19,7 @@ same line and bound set; the table gives the time it loses against the case's sp
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -434,9 +435,10 @@ def _fig9_markdown(results, speeds, slopes, modes) -> str:
 
 
 # ------------------------------------------------------------------ Figs. 3-6
-FIG3_6_MODES = ("on", "off", "csas")  # the paper's SAS (solid), none (dashed), CSAS (dash-dot)
-_STYLE = {"on": "k-", "off": "r--", "csas": "b-."}
-_LABEL = {"on": "SAS", "off": "SAS off", "csas": "CSAS-like"}
+# the paper's SAS (solid), none (dashed), CSAS (dash-dot); and the look-ahead (beyond the paper)
+FIG3_6_MODES = ("on", "off", "csas", "preview")
+_STYLE = {"on": "k-", "off": "r--", "csas": "b-.", "preview": "g-"}
+_LABEL = {"on": "SAS", "off": "SAS off", "csas": "CSAS-like", "preview": "SAS + look-ahead"}
 DEVIATED_DEG = 0.05  # [deg]: |Φ| above this counts as "orientation changed"
 
 
@@ -484,8 +486,6 @@ def fig3_6_traces(scenario_name: str = "paper-test1") -> list[Fig36Trace]:
     Every tick is kept (``stop_on_violation=False``), as the paper's dashed SAS-off curves
     go past the bounds; the verdicts are the controller's, at the first failing command.
     """
-    import dataclasses
-
     from sas_base.config import urdf_path
     from sas_base.kinematics import RobotModel
 
@@ -547,8 +547,12 @@ def _fig3_6_run(mode: str, scenario, model) -> tuple[list[tuple], Any]:
         )
         rows.append((ref.t, ref.position_tool_in_base, out.command.q, out.phi, out, box))
 
+    if mode == "preview":
+        modifier = dataclasses.replace(scenario.params.modifier, preview=scan.PREVIEW)
+        params = dataclasses.replace(scenario.params, modifier=modifier)
+        scenario = dataclasses.replace(scenario, params=params)
     result = simulate(
-        scenario, model, sas_enabled=mode == "on", observers=[keep], stop_on_violation=False
+        scenario, model, sas_enabled=mode != "off", observers=[keep], stop_on_violation=False
     )
     return rows, result
 
@@ -609,6 +613,7 @@ _PAPER_FIG3_6 = {
     "on": "feasible; γ = 0 throughout; deviation only near p̄",
     "off": "joint 4 (and 6) velocity and acceleration bounds violated",
     "csas": "lower joint rates, but the orientation changed far from p̄, more and for longer",
+    "preview": "(beyond the paper)",
 }
 
 
@@ -697,3 +702,39 @@ def _fig4_6_plot(traces: Sequence[Fig36Trace], out_dir: Path) -> None:
         fig.tight_layout()
         fig.savefig(out_dir / f"fig{number}_{name}.png", dpi=110)
         plt.close(fig)
+
+
+# ------------------------------------------------------------------ docs/results.md
+FIGURES = {  # the PNGs each command writes, linked from its block of the results file
+    "table1": (),
+    "fig3-6": ("fig3_joint4", "fig4_alpha", "fig5_beta", "fig6_gamma"),
+    "fig7": ("fig7",),
+    "fig9": (),
+}
+
+
+def update_results(results: Path, what: str, out_dir: Path) -> None:
+    """Put ``what``'s markdown (and PNGs) from ``out_dir`` into ``results`` between its markers.
+
+    The block between ``<!-- sas-stack paper WHAT -->`` and ``<!-- end WHAT -->`` is replaced;
+    the PNGs are copied to ``figures/`` beside ``results`` and linked under the table.
+
+    Raises:
+        ValueError: ``results`` has no such markers (one line, for the CLI's exit code 2).
+    """
+    import shutil
+
+    begin, end = f"<!-- sas-stack paper {what} -->", f"<!-- end {what} -->"
+    text = results.read_text()
+    if text.count(begin) != 1 or text.count(end) != 1 or text.index(begin) > text.index(end):
+        raise ValueError(f"{results}: needs one '{begin}' ... '{end}' block for paper {what}")
+    name = "fig3_6" if what == "fig3-6" else what
+    block = (out_dir / f"{name}.md").read_text()
+    figures = results.parent / "figures"
+    for png in FIGURES[what]:
+        figures.mkdir(exist_ok=True)
+        shutil.copyfile(out_dir / f"{png}.png", figures / f"{png}.png")
+        block += f"\n![{png}](figures/{png}.png)\n"
+    head, rest = text.split(begin)
+    _, tail = rest.split(end)
+    results.write_text(f"{head}{begin}\n{block}{end}{tail}")

@@ -139,7 +139,7 @@ def test_fig3_6_compares_the_sas_no_sas_and_the_csas_like_baseline(tmp_path):
     assert text in done.stdout
     with open(tmp_path / "fig3_6.csv") as stream:
         rows = list(csv.DictReader(stream))
-    by_mode = {m: [r for r in rows if r["mode"] == m] for m in ("on", "off", "csas")}
+    by_mode = {m: [r for r in rows if r["mode"] == m] for m in ("on", "off", "csas", "preview")}
     bound_v, bound_a = 10.0, 100.0  # paper-test1's bounds
     for mode, trace in by_mode.items():
         qd4 = max(abs(float(r["qd4"])) for r in trace)
@@ -167,3 +167,21 @@ def test_fig3_6_compares_the_sas_no_sas_and_the_csas_like_baseline(tmp_path):
         deviated(by_mode["on"]),
     )
     assert csas_ticks > 2 * sas_ticks and csas_from > 2 * sas_from
+
+
+def test_results_blocks_are_replaced_between_their_markers_only(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "table1.md").write_text("| new | table |\n")
+    results = tmp_path / "results.md"
+    results.write_text(
+        "intro\n<!-- sas-stack paper table1 -->\n| old |\n<!-- end table1 -->\noutro\n"
+    )
+    paper.update_results(results, "table1", out)
+    assert results.read_text() == (
+        "intro\n<!-- sas-stack paper table1 -->\n| new | table |\n<!-- end table1 -->\noutro\n"
+    )
+    with pytest.raises(ValueError, match="needs one '<!-- sas-stack paper fig7 -->'"):
+        paper.update_results(results, "fig7", out)
+    done = cli("paper", "fig7", "--results", str(results), "--out", str(out))
+    assert done.returncode == 2 and "--results" in done.stderr and "Traceback" not in done.stderr
