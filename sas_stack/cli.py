@@ -149,6 +149,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     paper.add_argument("--preview", action="store_true", help="fig9: also with the look-ahead")
     paper.add_argument("--z-step", type=float, default=0.001, help="fig7: height step [m]")
+    paper.add_argument(
+        "--experiments", help="table1: only these rows, e.g. 5-B1,11-B2 (default: every row)"
+    )
     paper.add_argument("--out", type=Path, default=Path("results"), help="folder for CSV and .md")
     paper.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     paper.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -361,7 +364,16 @@ def _paper_command(args: argparse.Namespace) -> int:
             f" fig5_beta, fig6_gamma .png ({time.monotonic() - started:.0f} s)"
         )
         return EXIT_OK
-    table = run_table1(args.out, jobs=args.jobs, progress=not args.no_progress)
+    experiments = None
+    if args.experiments is not None:
+        experiments = [e.strip() for e in args.experiments.split(",") if e.strip()]
+        try:
+            paper.select_rows(experiments)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+    table = run_table1(
+        args.out, jobs=args.jobs, progress=not args.no_progress, experiments=experiments
+    )
     print((args.out / "table1.md").read_text(), end="")
     print(
         f"wrote {args.out / 'table1.csv'}, {args.out / 'table1.md'} and the runs' CSV"

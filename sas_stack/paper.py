@@ -150,13 +150,39 @@ def time_scaling(job: tuple[str, str, float, float, int]) -> dict[str, Any]:
     return {"line": line, "bounds": bounds, "speed": low, "cycles": low_cycles, "runs": runs}
 
 
-def run_table1(out_dir: Path, jobs: int = 2, progress: bool = True) -> list[dict[str, Any]]:
-    """Run Table I and its time-scaling baseline; write ``table1.csv`` and ``table1.md``."""
+def select_rows(experiments: Sequence[str] | None) -> list[PaperRow]:
+    """The Table I rows named in ``experiments`` (all when None), in the paper's order.
+
+    Raises:
+        ValueError: A name is not a row of the table (one line, with the allowed names).
+    """
+    if experiments is None:
+        return list(PAPER_TABLE1)
+    names = [r.experiment for r in PAPER_TABLE1]
+    unknown = [e for e in experiments if e not in names]
+    if unknown or not experiments:
+        raise ValueError(f"--experiments: got {list(experiments)}, allowed: {', '.join(names)}")
+    return [r for r in PAPER_TABLE1 if r.experiment in experiments]
+
+
+def run_table1(
+    out_dir: Path,
+    jobs: int = 2,
+    progress: bool = True,
+    experiments: Sequence[str] | None = None,
+) -> list[dict[str, Any]]:
+    """Run Table I (or its rows ``experiments``) and the time-scaling baseline of their lines.
+
+    Writes ``table1.csv`` and ``table1.md``.
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
+    selected = select_rows(experiments)
+    cases = table1_cases(selected)
     rows = scan.run_scan(
-        table1_cases(), out_dir / "table1_runs.csv", branch=BRANCH, jobs=jobs, progress=progress
+        cases, out_dir / "table1_runs.csv", branch=BRANCH, jobs=jobs, progress=progress
     )
-    scaling_jobs = [(line, b, 0.01, 0.4, 10) for line in LINES for b in ("B1", "B2")]
+    pairs = sorted({(r.line, r.bounds) for r in selected}, key=lambda lb: (lb[0] != "vertical", lb))
+    scaling_jobs = [(line, b, 0.01, 0.4, 10) for line, b in pairs]
     results = scan.parallel_map(
         time_scaling, scaling_jobs, "paper-test1", BRANCH, jobs, progress, "line"
     )
@@ -164,8 +190,8 @@ def run_table1(out_dir: Path, jobs: int = 2, progress: bool = True) -> list[dict
     table = []
     base_scenario = load_scenario("paper-test1")
     dt = base_scenario.params.dt
-    papers = [paper for paper, _ in table1_rows()]
-    for paper, row, case in zip(papers, rows, table1_cases(), strict=True):
+    papers = [paper for paper, _ in table1_rows(selected)]
+    for paper, row, case in zip(papers, rows, cases, strict=True):
         base = scaling[(paper.line, paper.bounds)]
         # the nominal duration at the case's speed, against the time-scaled one
         nominal_ticks = len(references_of(scan.scenario_of(base_scenario, case)))

@@ -31,10 +31,24 @@ def test_table1_cases_are_the_papers_lines_and_speeds():
     ]
 
 
+# the vertical line's SAS-off, SAS and CSAS rows at their hardest speed (the whole table takes
+# minutes: `sas-stack paper table1`; the hardest horizontal row is in test_preview.py)
+TABLE1_ROWS = ("2", "5-B1", "6-B1")
+
+
 @pytest.fixture(scope="module")
 def table1(tmp_path_factory):
     out = tmp_path_factory.mktemp("table1")
-    done = cli("paper", "table1", "--out", str(out), "--no-progress", timeout=600)
+    done = cli(
+        "paper",
+        "table1",
+        "--experiments",
+        ",".join(TABLE1_ROWS),
+        "--out",
+        str(out),
+        "--no-progress",
+        timeout=600,
+    )
     assert done.returncode == 0, done.stderr[-2000:]
     with open(out / "table1.csv") as stream:
         rows = list(csv.DictReader(stream))
@@ -43,21 +57,27 @@ def table1(tmp_path_factory):
 
 def test_every_row_is_verified_independently_and_printed_beside_the_paper(table1):
     out, rows, stdout = table1
-    assert [r["experiment"] for r in rows] == [p.experiment for p, _ in paper.table1_rows()]
-    assert [r["sas"] for r in rows[20:]] == ["preview"] * 12 + ["csas-continuous"] * 4
-    # the look-ahead holds every SAS row of Table I, with B1 and with B2, at every speed
-    preview = [r for r in rows if r["sas"] == "preview"]
-    assert len(preview) == 12 and all(r["verdict"] == "held" for r in preview)
-    # the CSAS-like baseline holds too, with a larger deviation on the horizontal line
-    csas = [r for r in rows if r["sas"].startswith("csas")]
-    assert len(csas) == 8 and all(r["verdict"] == "held" for r in csas)
+    expected = paper.table1_rows(paper.select_rows(TABLE1_ROWS))
+    assert [(r["experiment"], r["sas"]) for r in rows] == [(p.experiment, m) for p, m in expected]
+    assert [r["sas"] for r in rows] == ["off", "on", "csas", "preview", "csas-continuous"]
+    off, on, csas, preview, continuous = rows
+    assert off["verdict"] == "violation"  # the paper's experiment 2: stopped by the controller
+    assert on["verdict"] == "bound_stop"  # the paper's SAS: a controlled stop on this model
+    # the look-ahead and the CSAS-like baseline hold, verified independently
+    for row in (preview, csas, continuous):
+        assert row["verdict"] == "held" and row["independent_ok"] == "True"
     for row in rows:
-        assert row["verdict"] in ("held", "violation", "bound_stop", "range_stop", "branch_lost")
         if row["verdict"] == "held":
             assert row["independent_ok"] == "True"  # no silent pass
     text = (out / "table1.md").read_text()
     assert "| 5-B1 | vertical | on | B1 | 0.4 | 6.58 |" in text and text in stdout
-    assert "| 12-B1 | horizontal | csas | B1 | 0.4 | 17.33 |" in text
+    assert "| 6-B1 | vertical | csas | B1 | 0.4 | 15.61 |" in text
+
+
+def test_a_table1_row_that_does_not_exist_is_a_one_line_error():
+    done = cli("paper", "table1", "--experiments", "5-B1,13")
+    assert done.returncode == 2 and "allowed: 1, 2, 3-B1" in done.stderr
+    assert "Traceback" not in done.stderr
 
 
 def test_the_time_scaling_baseline_is_the_fastest_held_speed(table1):
