@@ -86,12 +86,22 @@ def test_sas_off_stops_the_robot_at_joint_4_or_6(tmp_path):
 
 
 def test_watchdog_stops_within_25_ms_when_the_sas_service_is_killed(tmp_path):
+    killed_at: list[int] = []
+
     def kill_service(stack):
-        while stack.capture.state is None or stack.capture.state.tick < 150:
+        while stack.capture.state is None or stack.capture.state.tick < 50:
             time.sleep(0.005)
+        killed_at.append(stack.capture.state.tick)
         stack.processes["sas_service"].send_signal(signal.SIGKILL)
 
-    result = run(options(tmp_path, timing="realtime"), on_running=kill_service)
+    # the precondition is a healthy realtime link until the kill: on this shared 2-core machine
+    # a run can miss 10 deadlines on its own first (README, known limits); then run it again
+    for attempt in range(3):
+        killed_at.clear()
+        result = run(options(tmp_path / str(attempt), timing="realtime"), on_running=kill_service)
+        stop = result.summary.get("controller_stop") or {}
+        if killed_at and stop.get("tick", 0) >= killed_at[0]:
+            break
     s = result.summary
     assert result.exit_code == 4 and "sas_service exited with code -9" in s["failure"]
     stop = s["controller_stop"]
