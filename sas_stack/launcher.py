@@ -626,6 +626,13 @@ def _wait_end(stack: Stack, stop: node.StopFlag) -> None:
         ):
             if state.status is wire.RobotStatus.STOPPED:
                 time.sleep(0.1)  # let the stop alarm arrive
+                # a control-path node that died is why the watchdog stopped the robot: the
+                # failure, not a plain controller stop (the process may be noticed only now)
+                for name, process in stack.processes.items():
+                    code = process.poll()
+                    if name != "monitor" and code not in (None, 0):
+                        log_path = stack.run_dir / (name + ".log")
+                        raise StackFailure(f"{name} exited with code {code} (log: {log_path})")
             return
         if stop.is_set():
             raise KeyboardInterrupt

@@ -89,7 +89,7 @@ def test_watchdog_stops_within_25_ms_when_the_sas_service_is_killed(tmp_path):
     killed_at: list[int] = []
 
     def kill_service(stack):
-        while stack.capture.state is None or stack.capture.state.tick < 50:
+        while stack.capture.state is None or stack.capture.state.tick < 150:
             time.sleep(0.005)
         killed_at.append(stack.capture.state.tick)
         stack.processes["sas_service"].send_signal(signal.SIGKILL)
