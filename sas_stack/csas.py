@@ -74,6 +74,17 @@ def path_progress(references: Sequence[CartesianReference]) -> np.ndarray:
     return arc / arc[-1] if arc[-1] > 0.0 else np.zeros(len(references))
 
 
+def backward_differences(
+    x: np.ndarray, x_rest: np.ndarray, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """First and second backward differences of the samples ``x`` (n, k), from rest at ``x_rest``.
+
+    What the controller checks: (x_k − x_{k−1})/dt and (x_k − 2x_{k−1} + x_{k−2})/dt², dt [s].
+    """
+    padded = np.vstack([x_rest, x_rest, x])
+    return np.diff(padded, axis=0)[1:] / dt, np.diff(padded, n=2, axis=0) / (dt * dt)
+
+
 def nearest_end_wrist(
     model: RobotModel, ref_end: CartesianReference, q_start: np.ndarray
 ) -> np.ndarray | None:
@@ -201,9 +212,7 @@ def simulate_csas(
         stop_reason = f"no {end} end configuration on the start's arm branch"
     else:
         dt = scenario.params.dt
-        padded = np.vstack([q_start, q_start, trajectory.q])
-        qd = np.diff(padded, axis=0)[1:] / dt
-        qdd = np.diff(padded, n=2, axis=0) / (dt * dt)
+        qd, qdd = backward_differences(trajectory.q, q_start, dt)
         for k, ref in enumerate(references):
             cmd = JointCommand(tick=ref.tick, t=ref.t, q=trajectory.q[k], qd=qd[k], qdd=qdd[k])
             reason = recorder.record(ref, cmd, _telemetry(cmd, trajectory.phi[k]))

@@ -501,11 +501,6 @@ class Fig36Trace:
     bounds: np.ndarray
 
 
-def _differences(x: np.ndarray, x0: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    padded = np.vstack([x0, x0, x])
-    return np.diff(padded, axis=0)[1:] / dt, np.diff(padded, n=2, axis=0) / (dt * dt)
-
-
 def fig3_6_traces(scenario_name: str = "paper-test1") -> list[Fig36Trace]:
     """Run the paper's first test with the SAS, without it and with the CSAS-like baseline.
 
@@ -514,6 +509,7 @@ def fig3_6_traces(scenario_name: str = "paper-test1") -> list[Fig36Trace]:
     """
     from sas_base.config import urdf_path
     from sas_base.kinematics import RobotModel
+    from sas_stack.csas import backward_differences
 
     scenario = dataclasses.replace(load_scenario(scenario_name), branch=BRANCH)
     model = RobotModel(urdf_path())
@@ -523,10 +519,10 @@ def fig3_6_traces(scenario_name: str = "paper-test1") -> list[Fig36Trace]:
         rows, result = _fig3_6_run(mode, scenario, model)
         chosen = result.preflight.chosen or result.preflight.configured
         q = np.array([r[2] for r in rows])
-        qd, qdd = _differences(q, chosen.q_start, dt)
+        qd, qdd = backward_differences(q, chosen.q_start, dt)
         phi = np.array([r[3] for r in rows])
         if mode == "csas":
-            phi_dot, phi_ddot = _differences(phi, np.zeros(3), dt)
+            phi_dot, phi_ddot = backward_differences(phi, np.zeros(3), dt)
             phi_hat = np.zeros_like(phi)
             bounds = np.full((len(rows), 12), np.nan)
         else:

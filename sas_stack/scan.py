@@ -36,7 +36,7 @@ from sas_base import wire
 from sas_base.config import ConfigError, load_bounds, urdf_path
 from sas_base.kinematics import RobotModel
 from sas_stack.config import Scenario, load_scenario, with_bounds
-from sas_stack.csas import simulate_csas
+from sas_stack.csas import backward_differences, simulate_csas
 from sas_stack.simulate import PATH_TOLERANCE, simulate
 
 SINGULAR_POINT = np.array([0.0, 0.83, 1.077])  # p̄ of the paper [m]
@@ -172,9 +172,7 @@ def verify_commands(
     b, dt = scenario.params.joint_bounds, scenario.params.dt
     if len(q) == 0:
         return True, 0.0, 0.0
-    padded = np.vstack([q_start, q_start, q])
-    velocity = np.diff(padded, axis=0)[1:] / dt
-    acceleration = np.diff(padded, n=2, axis=0) / (dt * dt)
+    velocity, acceleration = backward_differences(q, q_start, dt)
     v_ratio = np.where(velocity >= 0, velocity / b.qd_upper, velocity / b.qd_lower)
     a_ratio = np.where(acceleration >= 0, acceleration / b.qdd_upper, acceleration / b.qdd_lower)
     in_range = bool(np.all(q >= model.lower) and np.all(q <= model.upper))
