@@ -37,11 +37,33 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from sas_base.joint_bounds import JointBounds
-from sas_base.rotations import cross3, rpy_rate_matrix, rpy_rate_matrix_dot
 from sas_service.errors import ParameterError
-from sas_service.lp import LinearProgram, LpResult, LpStatus, solve
+from sas_service.linalg import (
+    F1,
+    F2,
+    F8,
+    I1,
+    I8,
+    cross,
+    kernel,
+    matmul,
+    matvec,
+    rate_matrix,
+    rate_matrix_dot,
+)
+from sas_service.lp import (
+    CASE_OPTIMAL,
+    MAX_ITERATIONS,
+    NO_BASIS,
+    LinearProgram,
+    LpResult,
+    LpStatus,
+    lp_result,
+    solve_dual,
+)
 
 N_VARIABLES = 13  # λ, Φ̇⁺ (3), -Φ̇⁻ (3), Φ̈⁺ (3), -Φ̈⁻ (3)
 
@@ -120,15 +142,16 @@ def joint_velocity_terms(
     phi: np.ndarray,
     phi_dot: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``A``, ``J⁻¹ v̄_T`` and ``q̇ = J⁻¹ v̄_T̃`` (eqs. 15-19) at the modified configuration.
+    """``A``, ``J⁻¹ v̄_T`` and ``q̇ = J⁻¹ v̄_T̃`` (eqs. 15-19) at the modified configuration."""
+    return _velocity_terms(jacobian_inverse, oRtool, velocity, angular_velocity, phi, phi_dot)
 
-    With Φ = 0 (T = I) or Φ̇ = 0 the corresponding products are skipped: the result is the same.
-    """
-    o_r_t = oRtool @ rpy_rate_matrix(phi) if phi.any() else oRtool
-    a_matrix = jacobian_inverse[:, 3:] @ o_r_t
-    qd_nominal = jacobian_inverse @ np.concatenate((velocity, angular_velocity))
-    qd = qd_nominal + a_matrix @ phi_dot if phi_dot.any() else qd_nominal
-    return a_matrix, qd_nominal, qd
+
+@kernel(F2, F2, F1, F1, F1, F1)
+def _velocity_terms(j_inv, o_r_t, velocity, angular_velocity, phi, phi_dot):  # pragma: no cover
+    a_matrix = matmul(np.ascontiguousarray(j_inv[:, 3:]), matmul(o_r_t, rate_matrix(phi)))
+    twist = np.concatenate((velocity, angular_velocity))
+    qd_nominal = matvec(j_inv, twist)
+    return a_matrix, qd_nominal, qd_nominal + matvec(a_matrix, phi_dot)
 
 
 def bound_terms(
@@ -153,31 +176,56 @@ def bound_terms(
     replaces the velocity bounds of ``joint_bounds`` when given (e.g. tightened by
     :func:`range_velocity_limits`).
     """
-    bias = jacobian_inverse @ (
-        np.concatenate((acceleration, angular_acceleration)) - jacobian_dot_qd
-    )
-    if phi_dot.any():  # the terms in Φ̇ of (22); zero when Φ̇ = 0
-        rel_velocity = oRtool @ (rpy_rate_matrix(phi) @ phi_dot)
-        bias = bias + jacobian_inverse[:, 3:] @ (
-            cross3(angular_velocity, rel_velocity)
-            + oRtool @ (rpy_rate_matrix_dot(phi, phi_dot) @ phi_dot)
-        )
     qd_lo, qd_hi = (
         (joint_bounds.qd_lower, joint_bounds.qd_upper)
         if velocity_limits is None
         else velocity_limits
     )
-    return BoundTerms(
-        A=a_matrix,
-        qd_lower=qd_lo - qd_nominal,
-        qd_upper=qd_hi - qd_nominal,
-        qdd_lower=joint_bounds.qdd_lower - bias,
-        qdd_upper=joint_bounds.qdd_upper - bias,
-        qd=qd,
-        qdd_bias=bias,
+    bias, qd_lower, qd_upper, qdd_lower, qdd_upper = _bound_terms(
+        jacobian_inverse,
+        jacobian_dot_qd,
+        oRtool,
+        acceleration,
+        angular_velocity,
+        angular_acceleration,
+        phi,
+        phi_dot,
+        qd_nominal,
+        qd_lo,
+        qd_hi,
+        joint_bounds.qdd_lower,
+        joint_bounds.qdd_upper,
     )
+    return BoundTerms(a_matrix, qd_lower, qd_upper, qdd_lower, qdd_upper, qd, bias)
 
 
+@kernel(F2, F1, F2, F1, F1, F1, F1, F1, F1, F1, F1, F1, F1)
+def _bound_terms(
+    j_inv,
+    j_dot_qd,
+    o_r_t,
+    acceleration,
+    angular_velocity,
+    angular_acceleration,
+    phi,
+    phi_dot,
+    qd_nominal,
+    qd_lo,
+    qd_hi,
+    qdd_lo,
+    qdd_hi,
+):  # pragma: no cover - compiled
+    bias = matvec(j_inv, np.concatenate((acceleration, angular_acceleration)) - j_dot_qd)
+    if np.any(phi_dot != 0.0):  # the terms in Φ̇ of (22); zero when Φ̇ = 0
+        rel_velocity = matvec(o_r_t, matvec(rate_matrix(phi), phi_dot))
+        extra = cross(angular_velocity, rel_velocity) + matvec(
+            o_r_t, matvec(rate_matrix_dot(phi, phi_dot), phi_dot)
+        )
+        bias = bias + matvec(np.ascontiguousarray(j_inv[:, 3:]), extra)
+    return bias, qd_lo - qd_nominal, qd_hi - qd_nominal, qdd_lo - bias, qdd_hi - bias
+
+
+@njit(cache=True, nogil=True)
 def stopping_speed(distance: float, deceleration: float, dt: float) -> float:
     """Largest velocity [rad/s] from which a joint stops within ``distance`` [rad], sampled.
 
@@ -189,14 +237,42 @@ def stopping_speed(distance: float, deceleration: float, dt: float) -> float:
         v_stop = a dt (sqrt(1/4 + 2 (d - a dt²/8) / (a dt²)) - 1/2),
 
     exact at the sampling grid's breakpoints and conservative between them. With no distance
-    left (d <= a dt²/8) it is min(d / dt, 0) - the joint must head back. Plain floats: it runs
-    for every joint in every 2 ms cycle.
+    left (d <= a dt²/8) it is min(d / dt, 0) - the joint must head back. Compiled: it runs for
+    every joint in every 2 ms cycle.
     """
     a_dt = deceleration * dt
     reach = distance - 0.125 * a_dt * dt
     if reach <= 0.0:
         return min(reach / dt, 0.0)
     return a_dt * (math.sqrt(0.25 + 2.0 * reach / (a_dt * dt)) - 0.5)
+
+
+@kernel(F1, F1, F1, F1, F1, F1, F8)
+def first_unstoppable(
+    q: np.ndarray,
+    q_prev: np.ndarray,
+    q_lower: np.ndarray,
+    q_upper: np.ndarray,
+    brake_up: np.ndarray,
+    brake_down: np.ndarray,
+    dt: float,
+) -> tuple[int, bool]:  # pragma: no cover - compiled
+    """The first joint (0-based, or -1) that could not stop in its range after moving to ``q``.
+
+    Returns:
+        (joint, upper): ``upper`` tells which limit the joint would pass.
+
+    With v = (q - q_prev)/dt, a joint moving up brakes from ``q_prev`` with ``brake_up``
+    [rad/s²] > 0 (down with ``brake_down``); it fails if v exceeds :func:`stopping_speed` of
+    the distance left to the limit it heads for.
+    """
+    for j in range(q.shape[0]):
+        v = (q[j] - q_prev[j]) / dt
+        if v > stopping_speed(q_upper[j] - q_prev[j], brake_up[j], dt):
+            return j, True
+        if v < -stopping_speed(q_prev[j] - q_lower[j], brake_down[j], dt):
+            return j, False
+    return -1, False
 
 
 def range_velocity_limits(
@@ -213,20 +289,26 @@ def range_velocity_limits(
     that side is tightened to :func:`stopping_speed` of the distance left. Beyond the
     paper, which has no joint ranges.
     """
-    lower, upper = [], []
-    for qj, lo, hi, v_lo, v_hi, a_lo, a_hi in zip(
-        q.tolist(),
-        q_lower.tolist(),
-        q_upper.tolist(),
-        bounds.qd_lower.tolist(),
-        bounds.qd_upper.tolist(),
-        bounds.qdd_lower.tolist(),
-        bounds.qdd_upper.tolist(),
-        strict=True,
-    ):
-        upper.append(min(v_hi, stopping_speed(hi - qj, -a_lo, dt)))
-        lower.append(max(v_lo, -stopping_speed(qj - lo, a_hi, dt)))
-    return np.array(lower), np.array(upper)
+    return _range_velocity_limits(
+        q,
+        q_lower,
+        q_upper,
+        bounds.qd_lower,
+        bounds.qd_upper,
+        bounds.qdd_lower,
+        bounds.qdd_upper,
+        float(dt),
+    )
+
+
+@kernel(F1, F1, F1, F1, F1, F1, F1, F8)
+def _range_velocity_limits(q, q_lower, q_upper, v_lo, v_hi, a_lo, a_hi, dt):  # pragma: no cover
+    n = q.shape[0]
+    lower, upper = np.empty(n), np.empty(n)
+    for j in range(n):
+        upper[j] = min(v_hi[j], stopping_speed(q_upper[j] - q[j], -a_lo[j], dt))
+        lower[j] = max(v_lo[j], -stopping_speed(q[j] - q_lower[j], a_hi[j], dt))
+    return lower, upper
 
 
 def build_lp(
@@ -338,13 +420,56 @@ def evaluate_bounds(
     objective: Objective,
     basis: np.ndarray | None,
 ) -> EbeResult:
-    """Solve the LP for ``terms``, warm-started from ``basis``; never raises."""
-    lp = build_lp(terms, k, objective)
-    relax = bool(lp.h.min() < 0.0)
-    if relax:  # raise the negative right-hand sides to 0 (module docstring)
-        lp = LinearProgram(lp.c, lp.G, np.maximum(lp.h, 0.0))
-    result = solve(lp, basis)
+    """Solve the LP for ``terms``, warm-started from ``basis``; never raises.
+
+    The same LP as :func:`build_lp` and :func:`sas_service.lp.solve`, built and solved in one
+    compiled call (:func:`_evaluate`): this runs every 2 ms.
+    """
+    template = _objective_rows(objective, float(k))
+    start = NO_BASIS if basis is None else basis
+    status, x, out_basis, case, iterations, relax = _evaluate(
+        terms.A,
+        terms.qd_lower,
+        terms.qd_upper,
+        terms.qdd_lower,
+        terms.qdd_upper,
+        template,
+        template.shape[0] - 24,
+        start,
+        MAX_ITERATIONS,
+    )
+    if case == CASE_OPTIMAL and basis is not None:
+        out_basis = basis  # unchanged: keep the previous read-only array
+    # the EBE's objective is c = e₀: cᵀx = λ = x[0]
+    result = lp_result(status, x, out_basis, case, iterations, float(x[0]))
     if result.status is not LpStatus.OPTIMAL:
         return EbeResult(EbeStatus.FAILED, EquivalentBounds.zero(), result)
     status = EbeStatus.RELAXED if relax else EbeStatus.OK
-    return EbeResult(status, EquivalentBounds.from_solution(result.x), result)
+    return EbeResult(status, EquivalentBounds.from_solution(x), result)
+
+
+@kernel(F2, F1, F1, F1, F1, F2, I8, I1, I8)
+def _evaluate(
+    a_matrix, qd_lower, qd_upper, qdd_lower, qdd_upper, template, n_obj, basis, max_iterations
+):  # pragma: no cover - compiled
+    """:func:`build_lp` (row form), the relaxation and ``lp.solve_dual``, in one call."""
+    g = template.copy()
+    h = np.zeros(template.shape[0])
+    for j in range(6):
+        h[n_obj + j] = qd_upper[j]
+        h[n_obj + 6 + j] = -qd_lower[j]
+        h[n_obj + 12 + j] = qdd_upper[j]
+        h[n_obj + 18 + j] = -qdd_lower[j]
+        for i in range(3):
+            pos = max(a_matrix[j, i], 0.0)
+            neg = pos - a_matrix[j, i]
+            for offset, row in ((1, n_obj + j), (7, n_obj + 12 + j)):
+                g[row, offset + i] = pos
+                g[row, offset + 3 + i] = neg
+                g[row + 6, offset + i] = neg
+                g[row + 6, offset + 3 + i] = pos
+    relax = h.min() < 0.0
+    if relax:  # raise the negative right-hand sides to 0 (module docstring)
+        h = np.maximum(h, 0.0)
+    status, x, out_basis, case, iterations = solve_dual(_OBJECTIVE_C, g, h, basis, max_iterations)
+    return status, x, out_basis, case, iterations, relax

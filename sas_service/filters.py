@@ -37,8 +37,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from sas_service.bounds import EquivalentBounds
+from sas_service.linalg import F1, F8, kernel
 
 _EPS = 1e-12
 LANDED = 1e-12  # [rad]: closer than this to the reference, at rest, counts as on it
@@ -64,6 +66,7 @@ class FilterState:
         return cls(np.zeros(3), np.zeros(3), np.zeros(3))
 
 
+@njit(cache=True, nogil=True)
 def track(
     x: float, v: float, r: float, v_lo: float, v_hi: float, a_lo: float, a_hi: float, dt: float
 ) -> float:
@@ -99,6 +102,7 @@ def track(
     return sign * min(max(u, a_lo), a_hi)
 
 
+@njit(cache=True, nogil=True)
 def _max_next_velocity(d: float, v: float, brake: float, dt: float) -> float:
     """Largest next velocity w from which held decelerations <= ``brake`` stop within ``d``.
 
@@ -127,23 +131,34 @@ def filter_step(
 
     The returned ``acceleration`` is Φ̈ for the current tick (held until the next one).
     """
-    columns = zip(
-        state.position.tolist(),
-        state.velocity.tolist(),
-        np.asarray(reference, dtype=float).tolist(),
-        bounds.velocity_lower.tolist(),
-        bounds.velocity_upper.tolist(),
-        bounds.acceleration_lower.tolist(),
-        bounds.acceleration_upper.tolist(),
-        strict=True,
+    position, velocity, acc = _filter_step(
+        state.position,
+        state.velocity,
+        np.asarray(reference, dtype=np.float64),
+        bounds.velocity_lower,
+        bounds.velocity_upper,
+        bounds.acceleration_lower,
+        bounds.acceleration_upper,
+        float(dt),
     )
-    acc = np.array([track(*column, dt) for column in columns])
-    position = state.position + state.velocity * dt + 0.5 * acc * dt * dt
-    velocity = state.velocity + acc * dt
-    # landed to within rounding (the two-step landing is exact in real arithmetic): snap to
-    # the reference, so "at rest on the reference" is exact, not a denormal away from it
-    landed = (np.abs(position - reference) < LANDED) & (np.abs(velocity) < LANDED / dt)
-    if landed.any():
-        position = np.where(landed, reference, position)
-        velocity = np.where(landed, 0.0, velocity)
     return FilterState(position=position, velocity=velocity, acceleration=acc)
+
+
+@kernel(F1, F1, F1, F1, F1, F1, F1, F8)
+def _filter_step(
+    position, velocity, reference, v_lo, v_hi, a_lo, a_hi, dt
+):  # pragma: no cover - compiled
+    """(Φ, Φ̇) at the next tick and Φ̈ held until then, component by component."""
+    n = position.shape[0]
+    next_position, next_velocity, acc = np.empty(n), np.empty(n), np.empty(n)
+    for i in range(n):
+        x, v, r = position[i], velocity[i], reference[i]
+        u = track(x, v, r, v_lo[i], v_hi[i], a_lo[i], a_hi[i], dt)
+        x_next = x + v * dt + 0.5 * u * dt * dt
+        v_next = v + u * dt
+        # landed to within rounding (the two-step landing is exact in real arithmetic): snap
+        # to the reference, so "at rest on the reference" is exact, not a denormal away
+        if abs(x_next - r) < LANDED and abs(v_next) < LANDED / dt:
+            x_next, v_next = r, 0.0
+        acc[i], next_position[i], next_velocity[i] = u, x_next, v_next
+    return next_position, next_velocity, acc

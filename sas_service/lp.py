@@ -20,14 +20,21 @@ statistics the paper gives as 99.56 / 0.40 / 0.04 %:
 - ``TWO_PHASE``: neither (or no basis, as on the first cycle). Phase 1 recovers dual
   feasibility — the all-``t`` basis is D-dual feasible whenever ``h >= 0``, otherwise a textbook
   phase 1 with artificial variables finds a D-feasible basis — then phase 2 runs.
+
+The simplex itself is compiled with numba (``solve_kernel`` and the kernels below it, plain loops
+over the 13 x 13 basis); :func:`solve` is its typed wrapper.
 """
 
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
+
+from sas_service.linalg import F1, F2, I1, I8, invert, kernel
 
 TOLERANCE = 1e-9
 REFACTOR_EVERY = 16
@@ -94,218 +101,328 @@ class LpResult:
     basis: np.ndarray | None
 
 
-class _Dual:
-    """Problem D in the form ``min dᵀz  s.t.  M z = c,  z >= 0`` (``Mt`` is Mᵀ = [G; -I])."""
-
-    def __init__(self, lp: LinearProgram) -> None:
-        self.m, self.n = lp.G.shape
-        self.Mt = np.concatenate((lp.G, _neg_eye(self.n)))
-        self.M = self.Mt.T
-        self.d = np.concatenate((lp.h, np.zeros(self.n)))
-        self.c = lp.c
-
-
-_NEG_EYE: dict[int, np.ndarray] = {}
-
-
-def _neg_eye(n: int) -> np.ndarray:
-    if n not in _NEG_EYE:
-        _NEG_EYE[n] = -np.eye(n)
-    return _NEG_EYE[n]
+_STATUSES = (
+    LpStatus.OPTIMAL,
+    LpStatus.INFEASIBLE,
+    LpStatus.UNBOUNDED,
+    LpStatus.ITERATION_LIMIT,
+    LpStatus.SINGULAR_BASIS,
+)
+_CASES = (
+    WarmStartCase.OPTIMAL,
+    WarmStartCase.PRIMAL_FEASIBLE,
+    WarmStartCase.DUAL_FEASIBLE,
+    WarmStartCase.TWO_PHASE,
+)
+_OPTIMAL, _INFEASIBLE, _UNBOUNDED, _ITERATION_LIMIT, _SINGULAR = range(5)
+_CASE_OPTIMAL, _CASE_PRIMAL, _CASE_DUAL, _CASE_TWO_PHASE = range(4)
+CASE_OPTIMAL = _CASE_OPTIMAL  # the kernel's code for WarmStartCase.OPTIMAL
+MAX_ITERATIONS = 500
+NO_BASIS = np.zeros(0, dtype=np.intp)
+NO_BASIS.flags.writeable = False  # the same kernel type as a previous (read-only) basis
 
 
 def solve(
-    lp: LinearProgram, basis: np.ndarray | None = None, max_iterations: int = 500
+    lp: LinearProgram, basis: np.ndarray | None = None, max_iterations: int = MAX_ITERATIONS
 ) -> LpResult:
     """Solve ``lp``, warm-started from ``basis`` (an earlier :attr:`LpResult.basis`)."""
-    dual = _Dual(lp)
-    n, m = dual.n, dual.m
-    binv = None
-    if basis is not None and basis.shape == (n,) and basis.max() < m + n:
-        binv_t = _invert(dual.Mt[basis])  # (B⁻¹)ᵀ, from the rows of Mᵀ
-        if binv_t is not None:
-            binv = binv_t.T
-    if binv is not None:
-        z_b = dual.c @ binv_t
-        pi = binv_t @ dual.d[basis]
-        primal_ok = z_b.min() >= -TOLERANCE
-        dual_ok = (dual.d - dual.Mt @ pi).min() >= -TOLERANCE
-        if primal_ok and dual_ok:
-            return _result(lp, pi, basis, WarmStartCase.OPTIMAL, 0)
-        basis_list = basis.tolist()
-        if primal_ok:
-            status, basis_list, binv, its = _primal_simplex(
-                dual.M, dual.d, dual.c, basis_list, binv, max_iterations
-            )
-            return _finish(lp, dual, status, basis_list, binv, WarmStartCase.PRIMAL_FEASIBLE, its)
-        if dual_ok:
-            status, basis_list, binv, its = _dual_simplex(
-                dual.M, dual.d, dual.c, basis_list, binv, max_iterations
-            )
-            return _finish(lp, dual, status, basis_list, binv, WarmStartCase.DUAL_FEASIBLE, its)
-    return _two_phase(lp, dual, max_iterations)
+    start = NO_BASIS if basis is None else np.asarray(basis, dtype=np.intp)
+    status, x, out_basis, case, iterations = _solve_entry(
+        np.asarray(lp.c, dtype=np.float64),
+        np.asarray(lp.G, dtype=np.float64),
+        np.asarray(lp.h, dtype=np.float64),
+        start,
+        max_iterations,
+    )
+    if case == _CASE_OPTIMAL and basis is not None and not basis.flags.writeable:
+        out_basis = basis  # unchanged: keep the caller's read-only array
+    objective = float(lp.c @ x) if status == _OPTIMAL else math.nan
+    return lp_result(status, x, out_basis, case, iterations, objective)
 
 
-def _two_phase(lp: LinearProgram, dual: _Dual, max_iterations: int) -> LpResult:
-    m, n = dual.m, dual.n
-    slack = list(range(m, m + n))
-    if np.all(lp.h >= -TOLERANCE):
-        # phase 1 is immediate: the all-t basis (x = 0) is D-dual feasible
-        status, basis, binv, its = _dual_simplex(
-            dual.M, dual.d, dual.c, slack, -np.eye(n), max_iterations
+def lp_result(
+    status: int, x: np.ndarray, basis: np.ndarray, case: int, iterations: int, objective: float
+) -> LpResult:
+    """The :class:`LpResult` of a kernel's (status, x, basis, case, iterations) and cᵀx."""
+    if status != _OPTIMAL:
+        return LpResult(
+            _STATUSES[status], np.zeros(x.shape[0]), math.nan, _CASES[case], iterations, None
         )
-        return _finish(lp, dual, status, basis, binv, WarmStartCase.TWO_PHASE, its)
+    if basis.flags.writeable:
+        basis.flags.writeable = False
+    return LpResult(LpStatus.OPTIMAL, x, objective, _CASES[case], iterations, basis)
+
+
+# ---------------------------------------------------------------- compiled kernels
+# D is ``min dᵀz, M z = c, z >= 0`` with Mᵀ = [G; -I]: column j of M is row j of ``mt``.
+# Every kernel below takes ``mt`` (rows = D's columns) and B⁻¹ for the basis ``basis``.
+
+
+@njit(cache=True, nogil=True)
+def _basis_inverse(mt, basis):  # pragma: no cover - compiled
+    """(ok, B⁻¹) for B = M[:, basis] (B[i, k] = mt[basis[k], i])."""
+    n = basis.shape[0]
+    b = np.empty((n, n))
+    for k in range(n):
+        for i in range(n):
+            b[i, k] = mt[basis[k], i]
+    return invert(b)
+
+
+@njit(cache=True, nogil=True)
+def _multipliers(binv, d, basis):  # pragma: no cover - compiled
+    """π = B⁻ᵀ d_B."""
+    n = basis.shape[0]
+    pi = np.zeros(n)
+    for k in range(n):
+        dk = d[basis[k]]
+        if dk != 0.0:
+            for i in range(n):
+                pi[i] += binv[k, i] * dk
+    return pi
+
+
+@njit(cache=True, nogil=True)
+def _reduced_costs(mt, d, pi):  # pragma: no cover - compiled
+    """The reduced costs d - Mᵀ π."""
+    cols, n = mt.shape
+    reduced = np.empty(cols)
+    for j in range(cols):
+        total = d[j]
+        for i in range(n):
+            total -= mt[j, i] * pi[i]
+        reduced[j] = total
+    return reduced
+
+
+@njit(cache=True, nogil=True)
+def _times(binv, vector):  # pragma: no cover - compiled
+    """B⁻¹ v."""
+    n = binv.shape[0]
+    out = np.zeros(n)
+    for i in range(n):
+        total = 0.0
+        for k in range(n):
+            total += binv[i, k] * vector[k]
+        out[i] = total
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _pivot(binv, col, leave):  # pragma: no cover - compiled
+    """B⁻¹ after column ``col`` (= B⁻¹ M_j) enters at position ``leave``, in place."""
+    n = binv.shape[0]
+    scale = 1.0 / col[leave]
+    row = binv[leave].copy() * scale
+    for i in range(n):
+        if i != leave and col[i] != 0.0:
+            for k in range(n):
+                binv[i, k] -= col[i] * row[k]
+    binv[leave] = row
+
+
+@njit(cache=True, nogil=True)
+def _primal_simplex(mt, d, c, basis, binv, max_iterations):  # pragma: no cover - compiled
+    """Primal simplex on D from a feasible basis: (status, B⁻¹, iterations); basis in place."""
+    cols, n = mt.shape
+    in_basis = np.zeros(cols, dtype=np.bool_)
+    for k in range(n):
+        in_basis[basis[k]] = True
+    for it in range(max_iterations):
+        if it > 0 and it % REFACTOR_EVERY == 0:
+            ok, binv = _basis_inverse(mt, basis)
+            if not ok:
+                return _SINGULAR, binv, it
+        reduced = _reduced_costs(mt, d, _multipliers(binv, d, basis))
+        bland = it > 50
+        j = -1
+        for col_index in range(cols):
+            if in_basis[col_index] or not reduced[col_index] < -TOLERANCE:
+                continue
+            if j < 0 or (not bland and reduced[col_index] < reduced[j]):
+                j = col_index
+            if bland:
+                break
+        if j < 0:
+            return _OPTIMAL, binv, it
+        col = _times(binv, mt[j])
+        z_b = _times(binv, c)
+        best = np.inf
+        for i in range(n):
+            if col[i] > TOLERANCE:
+                ratio = max(z_b[i], 0.0) / col[i]
+                if ratio < best:
+                    best = ratio
+        if best == np.inf:
+            return _INFEASIBLE, binv, it  # D unbounded: primal infeasible
+        leave = -1
+        for i in range(n):
+            if col[i] > TOLERANCE and max(z_b[i], 0.0) / col[i] <= best + TOLERANCE:
+                if leave < 0 or (bland and basis[i] < basis[leave]):
+                    leave = i
+                if not bland:
+                    break
+        in_basis[basis[leave]] = False
+        in_basis[j] = True
+        basis[leave] = j
+        _pivot(binv, col, leave)
+    return _ITERATION_LIMIT, binv, max_iterations
+
+
+@njit(cache=True, nogil=True)
+def _dual_simplex(mt, d, c, basis, binv, max_iterations):  # pragma: no cover - compiled
+    """Dual simplex on D from a dual-feasible basis: (status, B⁻¹, iterations)."""
+    cols, n = mt.shape
+    in_basis = np.zeros(cols, dtype=np.bool_)
+    for k in range(n):
+        in_basis[basis[k]] = True
+    for it in range(max_iterations):
+        if it > 0 and it % REFACTOR_EVERY == 0:
+            ok, binv = _basis_inverse(mt, basis)
+            if not ok:
+                return _SINGULAR, binv, it
+        z_b = _times(binv, c)
+        bland = it > 50
+        leave = -1
+        for i in range(n):
+            if not z_b[i] < -TOLERANCE:
+                continue
+            if leave < 0:
+                leave = i
+            elif bland:
+                if basis[i] < basis[leave]:
+                    leave = i
+            elif z_b[i] < z_b[leave]:
+                leave = i
+        if leave < 0:
+            return _OPTIMAL, binv, it
+        reduced = _reduced_costs(mt, d, _multipliers(binv, d, basis))
+        best = np.inf
+        ratios = np.full(cols, np.inf)
+        for j in range(cols):
+            if in_basis[j]:
+                continue
+            row_j = 0.0
+            for i in range(n):
+                row_j += binv[leave, i] * mt[j, i]
+            if row_j < -TOLERANCE:
+                ratios[j] = max(reduced[j], 0.0) / -row_j
+                if ratios[j] < best:
+                    best = ratios[j]
+        if best == np.inf:
+            return _UNBOUNDED, binv, it  # D infeasible, primal feasible
+        j = 0
+        while not ratios[j] <= best + TOLERANCE:
+            j += 1
+        col = _times(binv, mt[j])
+        in_basis[basis[leave]] = False
+        in_basis[j] = True
+        basis[leave] = j
+        _pivot(binv, col, leave)
+    return _ITERATION_LIMIT, binv, max_iterations
+
+
+@njit(cache=True, nogil=True)
+def solve_dual(c, g, h, start, max_iterations):  # pragma: no cover - compiled
+    """(status, x, basis, case, iterations) of ``max cᵀx, G x <= h, x >= 0`` on its dual."""
+    m, n = g.shape
+    mt = np.zeros((m + n, n))
+    mt[:m] = g
+    for i in range(n):
+        mt[m + i, i] = -1.0
+    d = np.zeros(m + n)
+    d[:m] = h
+    valid = start.shape[0] == n
+    if valid:
+        for k in range(n):
+            if start[k] < 0 or start[k] >= m + n:
+                valid = False
+    if valid:
+        basis = start.copy()
+        ok, binv = _basis_inverse(mt, basis)
+        if ok:
+            z_b = _times(binv, c)
+            pi = _multipliers(binv, d, basis)
+            primal_ok = z_b.min() >= -TOLERANCE
+            dual_ok = _reduced_costs(mt, d, pi).min() >= -TOLERANCE
+            if primal_ok and dual_ok:
+                return _OPTIMAL, pi, basis, _CASE_OPTIMAL, 0
+            if primal_ok:
+                status, binv, its = _primal_simplex(mt, d, c, basis, binv, max_iterations)
+                return _finish(status, binv, d, basis, _CASE_PRIMAL, its)
+            if dual_ok:
+                status, binv, its = _dual_simplex(mt, d, c, basis, binv, max_iterations)
+                return _finish(status, binv, d, basis, _CASE_DUAL, its)
+    return _two_phase(mt, d, c, h, m, n, max_iterations)
+
+
+@njit(cache=True, nogil=True)
+def _finish(status, binv, d, basis, case, iterations):  # pragma: no cover - compiled
+    if status != _OPTIMAL:
+        return status, np.zeros(basis.shape[0]), basis, case, iterations
+    return status, _multipliers(binv, d, basis), basis, case, iterations
+
+
+@njit(cache=True, nogil=True)
+def _two_phase(mt, d, c, h, m, n, max_iterations):  # pragma: no cover - compiled
+    slack = np.arange(m, m + n)
+    if h.min() >= -TOLERANCE:
+        # phase 1 is immediate: the all-t basis (x = 0) is D-dual feasible
+        basis = slack.copy()
+        status, binv, its = _dual_simplex(mt, d, c, basis, -np.eye(n), max_iterations)
+        return _finish(status, binv, d, basis, _CASE_TWO_PHASE, its)
     # phase 1: artificials on the rows where t_i = -c_i would be negative
-    rows = [i for i in range(n) if dual.c[i] > 0]
-    art = np.zeros((n, len(rows)))
-    for k, i in enumerate(rows):
-        art[i, k] = 1.0
-    m_ext = np.hstack([dual.M, art])
-    cost1 = np.concatenate([np.zeros(m + n), np.ones(len(rows))])
-    basis = [m + n + rows.index(i) if i in rows else m + i for i in range(n)]
-    binv = _invert(m_ext[:, basis])
-    status, basis, binv, its1 = _primal_simplex(m_ext, cost1, dual.c, basis, binv, max_iterations)
-    if status is not LpStatus.OPTIMAL:
-        return _failed(lp, status, its1)
-    if cost1[basis] @ (binv @ dual.c) > 1e-7:
+    rows = np.flatnonzero(c > 0)
+    n_art = rows.shape[0]
+    mt_ext = np.zeros((m + n + n_art, n))
+    mt_ext[: m + n] = mt
+    cost1 = np.zeros(m + n + n_art)
+    basis = slack.copy()
+    for k in range(n_art):
+        mt_ext[m + n + k, rows[k]] = 1.0
+        cost1[m + n + k] = 1.0
+        basis[rows[k]] = m + n + k
+    ok, binv = _basis_inverse(mt_ext, basis)
+    if not ok:
+        return _SINGULAR, np.zeros(n), basis, _CASE_TWO_PHASE, 0
+    status, binv, its1 = _primal_simplex(mt_ext, cost1, c, basis, binv, max_iterations)
+    if status != _OPTIMAL:
+        return status, np.zeros(n), basis, _CASE_TWO_PHASE, its1
+    z_b = _times(binv, c)
+    infeasibility = 0.0
+    for k in range(n):
+        infeasibility += cost1[basis[k]] * z_b[k]
+    if infeasibility > 1e-7:
         # D infeasible: the primal is unbounded if feasible, else infeasible. Its feasibility
         # is D with c = 0, for which the all-t basis is D-feasible.
-        feasible, _, _, its0 = _primal_simplex(
-            dual.M, dual.d, np.zeros(n), slack, -np.eye(n), max_iterations
-        )
-        status = LpStatus.UNBOUNDED if feasible is LpStatus.OPTIMAL else LpStatus.INFEASIBLE
-        return _failed(lp, status, its1 + its0)
+        probe = slack.copy()
+        feasible, _, its0 = _primal_simplex(mt, d, np.zeros(n), probe, -np.eye(n), max_iterations)
+        status = _UNBOUNDED if feasible == _OPTIMAL else _INFEASIBLE
+        return status, np.zeros(n), basis, _CASE_TWO_PHASE, its1 + its0
     # drive remaining (zero-level) artificials out of the basis
-    for pos, j in enumerate(list(basis)):
-        if j >= m + n:
-            row = binv[pos] @ dual.M
-            row[[b for b in basis if b < m + n]] = 0.0
-            k = int(np.argmax(np.abs(row)))
-            if abs(row[k]) < TOLERANCE:
-                return _failed(lp, LpStatus.SINGULAR_BASIS, its1)
-            col = binv @ m_ext[:, k]
-            binv = _pivot(binv, col, pos)
-            basis[pos] = k
-    status, basis, binv, its2 = _primal_simplex(
-        dual.M, dual.d, dual.c, basis, binv, max_iterations - its1
-    )
-    return _finish(lp, dual, status, basis, binv, WarmStartCase.TWO_PHASE, its1 + its2)
+    for pos in range(n):
+        if basis[pos] < m + n:
+            continue
+        best_k, best_value = -1, 0.0
+        for k in range(m + n):
+            in_b = False
+            for b in basis:
+                if b == k:
+                    in_b = True
+            if in_b:
+                continue
+            value = 0.0
+            for i in range(n):
+                value += binv[pos, i] * mt[k, i]
+            if best_k < 0 or abs(value) > best_value:
+                best_k, best_value = k, abs(value)
+        if best_value < TOLERANCE:
+            return _SINGULAR, np.zeros(n), basis, _CASE_TWO_PHASE, its1
+        col = _times(binv, mt_ext[best_k])
+        _pivot(binv, col, pos)
+        basis[pos] = best_k
+    status, binv, its2 = _primal_simplex(mt, d, c, basis, binv, max_iterations - its1)
+    return _finish(status, binv, d, basis, _CASE_TWO_PHASE, its1 + its2)
 
 
-def _membership(n_cols: int, basis: list[int]) -> np.ndarray:
-    in_basis = np.zeros(n_cols, dtype=bool)
-    in_basis[basis] = True
-    return in_basis
-
-
-def _enter(binv, in_basis, basis, col, leave, j):
-    """Pivot column ``j`` into position ``leave`` of the basis; returns the new B⁻¹."""
-    in_basis[basis[leave]] = False
-    in_basis[j] = True
-    basis[leave] = j
-    return _pivot(binv, col, leave)
-
-
-def _primal_simplex(M, d, c, basis, binv, max_iterations):
-    """Primal simplex on ``min dᵀz, M z = c, z >= 0`` from a feasible basis."""
-    in_basis = _membership(M.shape[1], basis)
-    for it in range(max_iterations):
-        if it and it % REFACTOR_EVERY == 0 and (binv := _invert(M[:, basis])) is None:
-            return LpStatus.SINGULAR_BASIS, basis, None, it
-        pi = binv.T @ d[basis]
-        reduced = d - M.T @ pi
-        reduced[in_basis] = 0.0
-        bland = it > 50
-        candidates = np.flatnonzero(reduced < -TOLERANCE)
-        if candidates.size == 0:
-            return LpStatus.OPTIMAL, basis, binv, it
-        j = int(candidates[0]) if bland else int(candidates[np.argmin(reduced[candidates])])
-        col = binv @ M[:, j]
-        z_b = binv @ c
-        positive = col > TOLERANCE
-        if not positive.any():
-            return LpStatus.INFEASIBLE, basis, binv, it  # D unbounded: primal infeasible
-        ratios = np.full(col.shape, np.inf)
-        ratios[positive] = np.maximum(z_b[positive], 0.0) / col[positive]
-        best = ratios.min()
-        ties = np.flatnonzero(ratios <= best + TOLERANCE)
-        leave = int(ties[np.argmin(np.array(basis)[ties])]) if bland else int(ties[0])
-        binv = _enter(binv, in_basis, basis, col, leave, j)
-    return LpStatus.ITERATION_LIMIT, basis, binv, max_iterations
-
-
-def _dual_simplex(M, d, c, basis, binv, max_iterations):
-    """Dual simplex on ``min dᵀz, M z = c, z >= 0`` from a dual-feasible basis."""
-    n_cols = M.shape[1]
-    in_basis = _membership(n_cols, basis)
-    for it in range(max_iterations):
-        if it and it % REFACTOR_EVERY == 0 and (binv := _invert(M[:, basis])) is None:
-            return LpStatus.SINGULAR_BASIS, basis, None, it
-        z_b = binv @ c
-        bland = it > 50
-        negative = np.flatnonzero(z_b < -TOLERANCE)
-        if negative.size == 0:
-            return LpStatus.OPTIMAL, basis, binv, it
-        if bland:
-            leave = int(negative[np.argmin(np.array(basis)[negative])])
-        else:
-            leave = int(negative[np.argmin(z_b[negative])])
-        row = binv[leave] @ M
-        pi = binv.T @ d[basis]
-        reduced = d - M.T @ pi
-        eligible = (row < -TOLERANCE) & ~in_basis
-        if not eligible.any():
-            return LpStatus.UNBOUNDED, basis, binv, it  # D infeasible, primal feasible
-        ratios = np.full(n_cols, np.inf)
-        ratios[eligible] = np.maximum(reduced[eligible], 0.0) / -row[eligible]
-        best = ratios.min()
-        j = int(np.flatnonzero(ratios <= best + TOLERANCE)[0])
-        binv = _enter(binv, in_basis, basis, binv @ M[:, j], leave, j)
-    return LpStatus.ITERATION_LIMIT, basis, binv, max_iterations
-
-
-def _pivot(binv: np.ndarray, col: np.ndarray, leave: int) -> np.ndarray:
-    row = binv[leave] / col[leave]
-    binv = binv - np.outer(col, row)
-    binv[leave] = row
-    return binv
-
-
-def _invert(matrix: np.ndarray) -> np.ndarray | None:
-    try:
-        inverse = np.linalg.inv(matrix)
-    except np.linalg.LinAlgError:
-        return None
-    if not np.abs(inverse).max() < 1e12:  # also catches NaN
-        return None
-    return inverse
-
-
-def _finish(lp, dual, status, basis, binv, case, iterations) -> LpResult:
-    if status is not LpStatus.OPTIMAL:
-        return _failed(lp, status, iterations, case)
-    basis_array = np.array(basis, dtype=np.intp)
-    basis_array.flags.writeable = False
-    return _result(lp, binv.T @ dual.d[basis_array], basis_array, case, iterations)
-
-
-def _result(lp, x, basis, case, iterations) -> LpResult:
-    return LpResult(
-        status=LpStatus.OPTIMAL,
-        x=x,
-        objective=float(lp.c @ x),
-        case=case,
-        iterations=iterations,
-        basis=basis,
-    )
-
-
-def _failed(lp, status, iterations, case=WarmStartCase.TWO_PHASE) -> LpResult:
-    return LpResult(
-        status=status,
-        x=np.zeros(lp.c.shape[0]),
-        objective=float("nan"),
-        case=case,
-        iterations=iterations,
-        basis=None,
-    )
+_solve_entry = kernel(F1, F2, F1, I1, I8)(solve_dual.py_func)

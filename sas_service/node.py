@@ -422,6 +422,11 @@ def main(argv: list[str] | None = None) -> int:
         default=DEFAULT_LEAD,
         help=f"lead link: ticks computed ahead of the robot (default {DEFAULT_LEAD})",
     )
+    p.add_argument(
+        "--compile-only",
+        action="store_true",
+        help="compile the SAS kernels (numba, cached on disk) and exit; scripts/setup runs it",
+    )
     args = p.parse_args(argv)
     node.setup_logging(args.verbose, NAME)
     if args.sas not in ("on", "off"):
@@ -440,7 +445,11 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, ValueError) as exc:
         raise node.NodeError(str(exc)) from None
     config = node.zenoh_config(args)
+    started = time.monotonic()
     cycle = SasCycle(RobotModel(urdf_path()), params, enabled=args.sas == "on")
+    log.info("SAS kernels ready in %.1f s (compiled once, then loaded)", time.monotonic() - started)
+    if args.compile_only:
+        return node.EXIT_OK
     node.realtime_priority(args.rt_priority)
     node.control_path_threads()
     node.die_with_parent(args.parent_pid)

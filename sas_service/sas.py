@@ -53,16 +53,17 @@ from sas_service.bounds import (
     Objective,
     bound_terms,
     evaluate_bounds,
+    first_unstoppable,
     joint_velocity_terms,
     range_velocity_limits,
-    stopping_speed,
 )
 from sas_service.detector import DetectorParams, singularity_alarm
 from sas_service.errors import ParameterError
 from sas_service.filters import FilterState, filter_step
+from sas_service.linalg import compile_kernels, inverse_or_raise
 from sas_service.lp import LpStatus, WarmStartCase
 from sas_service.modifier import ModifierParams, OrientationModifier, horizon_bends
-from sas_service.synthesizer import synthesize
+from sas_service.synthesizer import joint_acceleration
 
 CONTINUITY_FACTOR = 10.0  # a step beyond 10x the velocity bound over one tick is a jump
 BRAKING_FRACTION = 0.98  # the controlled stop brakes at 98 % of the acceleration bounds
@@ -234,6 +235,12 @@ class SasOutput:
 
 
 _ZERO3 = np.zeros(3)
+_WARMED: list[bool] = []  # non-empty once a cycle has warmed the kernels up in this process
+
+
+def _nonzero(vector: np.ndarray) -> bool:
+    """Whether a 3-vector has a nonzero entry (``ndarray.any`` costs ~10x more on three)."""
+    return vector[0] != 0.0 or vector[1] != 0.0 or vector[2] != 0.0
 
 
 class SasCycle:
@@ -261,9 +268,38 @@ class SasCycle:
         self._max_step = CONTINUITY_FACTOR * speed * params.dt  # [rad] per tick
         self._braking = (-BRAKING_FRACTION * b.qdd_lower, BRAKING_FRACTION * b.qdd_upper)
         # the same as plain floats, for the per-joint checks of the cycle
-        self._brakes = (self._braking[0].tolist(), self._braking[1].tolist())
         self._ranges = (model.lower.tolist(), model.upper.tolist())
         self._steps = self._max_step.tolist()
+        if not _WARMED:
+            self.warm_up()
+
+    def warm_up(self) -> None:
+        """Compile (or load from numba's disk cache) every kernel the cycle calls, now.
+
+        Then runs a few cycles, SAS on and off, on a still reference at a pose clear of the
+        singularity and of the joint ranges (first calls are slow). The constructor calls it
+        once per process; it takes about a second from the cache, and about a minute the first
+        time after an install or a change to a kernel's source.
+        """
+        compile_kernels()
+        model = self.model
+        q = 0.5 * (model.lower + model.upper)
+        q[4] = 0.6  # [rad]: clear of the wrist singularity
+        position, rotation = model.forward(q)
+        zeros = [0.0] * 3
+        values = (*position.tolist(), *zeros, *zeros, *rotation.ravel().tolist(), *zeros, *zeros)
+        enabled = self.enabled
+        try:
+            for self.enabled in (True, False):
+                state = SasState.initial(q)
+                for tick in range(4):
+                    ref = CartesianReference.from_checked_values(
+                        tick, tick * self.params.dt, values
+                    )
+                    _, state = self.step(state, ref)
+        finally:
+            self.enabled = enabled
+        _WARMED.append(True)
 
     def step(
         self,
@@ -289,7 +325,7 @@ class SasCycle:
         filt = state.filter
         # switched off with a deviation still applied: keep the chain running with Φ̂ = 0,
         # so the NFS brings Φ back to 0 within the bounds instead of jumping
-        active = self.enabled or bool(filt.position.any() or filt.velocity.any())
+        active = self.enabled or _nonzero(filt.position) or _nonzero(filt.velocity)
         phi, phi_dot = filt.position, filt.velocity
         sd = phi_hat = None
         if self.enabled and nominal.ok:
@@ -304,7 +340,7 @@ class SasCycle:
             phi_hat = _ZERO3
 
         # modified pose and its IK (step 3), on the branch, within the ranges, continuous
-        if phi.any():
+        if _nonzero(phi):
             o_r_mod = o_r_t @ rpy_to_matrix(phi)
             modified = model.inverse_on_branch(p, o_r_mod, state.q_command, branch)
         else:
@@ -317,7 +353,7 @@ class SasCycle:
         fault = self._range_fault(q, state.q_command, branch, ref.tick)
         if fault is not None:
             return self._brake(state, ref, phi_hat, fault, q_nom, bool(sd), branch)
-        j_inv = np.linalg.inv(model.jacobian(q))
+        j_inv = inverse_or_raise(model.jacobian(q))
         a_matrix, qd_nominal, qd = joint_velocity_terms(
             j_inv, o_r_t, ref.velocity_tool_in_base, ref.angular_velocity, phi, phi_dot
         )
@@ -364,11 +400,17 @@ class SasCycle:
         phi_ddot = next_filter.acceleration
 
         # OS and joint accelerations (step 6)
-        mod = synthesize(
-            o_r_t, ref.angular_velocity, ref.angular_acceleration, phi, phi_dot, phi_ddot
+        qdd = joint_acceleration(
+            j_inv,
+            j_dot_qd,
+            o_r_t,
+            ref.acceleration_tool_in_base,
+            ref.angular_velocity,
+            ref.angular_acceleration,
+            phi,
+            phi_dot,
+            phi_ddot,
         )
-        acc = np.concatenate([ref.acceleration_tool_in_base, mod.angular_acceleration])
-        qdd = j_inv @ (acc - j_dot_qd)
         if active:  # the controller's own checks, before the command leaves
             before = state.q_before
             reason = check_command(self.limits, ref.tick, q, qd, qdd, state.q_command, before)
@@ -555,17 +597,12 @@ class SasCycle:
         previous tick passed the same test, so stopping from it instead always can.
         """
         dt = self.params.dt
-        brake_up, brake_down = self._brakes
-        for j, (qj, pj, lo, hi, a_up, a_down) in enumerate(
-            zip(q.tolist(), q_prev.tolist(), *self._ranges, brake_up, brake_down, strict=True)
-        ):
-            v = (qj - pj) / dt
-            if v > stopping_speed(hi - pj, a_up, dt):
-                limit = hi
-            elif v < -stopping_speed(pj - lo, a_down, dt):
-                limit = lo
-            else:
-                continue
+        j, upper = first_unstoppable(
+            q, q_prev, self.model.lower, self.model.upper, *self._braking, self.params.dt
+        )
+        if j >= 0:
+            qj, v = float(q[j]), float((q[j] - q_prev[j]) / dt)
+            limit = float(self.model.upper[j] if upper else self.model.lower[j])
             return position_stop(
                 SasStatus.RANGE_STOP.value,
                 tick,

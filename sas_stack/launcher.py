@@ -101,6 +101,7 @@ class StackOptions:
     start_sim: bool = True
     runs_dir: Path = Path("runs")
     startup_timeout: float = 30.0
+    compile_timeout: float = 120.0  # the SAS service's first start compiles its kernels
     hang_timeout: float = 15.0
     quiet: bool = False
     rt_priority: int = 20
@@ -495,16 +496,27 @@ class Stack:
         self.capture.alarms.append({"node": "launcher", "kind": "monitor_lost", "message": message})
 
     def wait_alive(self, names: list[str], stop: node.StopFlag) -> None:
-        """Wait for the liveliness tokens of ``names``."""
-        deadline = time.monotonic() + self.opts.startup_timeout
+        """Wait for the liveliness tokens of ``names``.
+
+        Each node gets ``startup_timeout``; the SAS service gets ``compile_timeout`` if longer,
+        for the first start after an install, when it compiles its kernels (numba).
+        """
+        start = time.monotonic()
+        allowed = {
+            name: max(self.opts.startup_timeout, self.opts.compile_timeout)
+            if name == "sas_service"
+            else self.opts.startup_timeout
+            for name in names
+        }
         while not set(names) <= self.capture.alive:
             self.check_processes()
             if stop.is_set():
                 raise KeyboardInterrupt
-            if time.monotonic() > deadline:
-                missing = sorted(set(names) - self.capture.alive)
+            waited = time.monotonic() - start
+            late = sorted(n for n in set(names) - self.capture.alive if waited > allowed[n])
+            if late:
                 raise StackFailure(
-                    f"{', '.join(missing)} not alive after {self.opts.startup_timeout:.0f} s"
+                    f"{', '.join(late)} not alive after {max(allowed[n] for n in late):.0f} s"
                 )
             self.capture.changed.wait(0.1)
             self.capture.changed.clear()
