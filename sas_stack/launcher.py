@@ -362,8 +362,14 @@ class Stack:
         env = {**os.environ, "PYTHONUNBUFFERED": "1", **SINGLE_THREADED_MATH, **self.opts.extra_env}
         stdout = None if to_terminal else log_file
         stderr = log_file if to_terminal else subprocess.STDOUT
+        niceness = PASSIVE_NICENESS if name == "monitor" and self.opts.timing == "realtime" else 0
         self.processes[name] = subprocess.Popen(
-            command, stdout=stdout, stderr=stderr, stdin=subprocess.DEVNULL, env=env
+            command,
+            stdout=stdout,
+            stderr=stderr,
+            stdin=subprocess.DEVNULL,
+            env=env,
+            preexec_fn=lambda: _child_scheduling(niceness),
         )
 
     def _node_args(self) -> tuple[list[str], list[str]]:
@@ -607,15 +613,35 @@ def cpu_plan(opts: StackOptions) -> dict[str, set[int]]:
     return {"sas_service": sas, "robot_sim": others, "planner": others, "monitor": others}
 
 
+PASSIVE_NICENESS = 10  # realtime: the monitor yields its CPU to every other node
+
+
+def _child_scheduling(niceness: int) -> None:
+    """In a node's process before it starts: the normal class, then ``niceness`` added.
+
+    A node asks for its own real-time class (``--rt-priority``); it must not inherit the
+    launcher's. The passive monitor runs niced, so that it never delays the control path.
+    """
+    if hasattr(os, "sched_setscheduler"):
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    if niceness:
+        os.nice(niceness)
+
+
 def pin_launcher(opts: StackOptions) -> None:
     """The launcher (and its router) off the SAS service's CPU: for the CLI's own process.
 
     The plan is computed first and kept in ``opts`` (the nodes it starts inherit the
-    launcher's affinity, and are then pinned to their own CPUs by ``--cpus``).
+    launcher's affinity, and are then pinned to their own CPUs by ``--cpus``). In realtime
+    the router carries every state and command, so it runs under SCHED_FIFO too (below
+    robot_sim, above the SAS service): a busy monitor or planner on its CPU must not delay
+    the control path. The nodes it starts do not inherit that (``spawn`` resets it).
     """
     opts.cpu_plan = cpu_plan(opts)
     if opts.cpu_plan:
         os.sched_setaffinity(0, opts.cpu_plan["robot_sim"])
+    if opts.timing == "realtime" and opts.rt_priority > 0:
+        node.realtime_priority(min(99, opts.rt_priority + 5))
 
 
 def new_run_dir(root: Path) -> Path:

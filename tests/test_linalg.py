@@ -67,7 +67,9 @@ from sas_stack.simulate import simulate
 
 
 def signatures():
-    out = {k.__name__ + str(i): [str(s) for s in k.signatures] for i, k in enumerate(linalg.KERNELS)}
+    out = {}
+    for i, k in enumerate(linalg.KERNELS):
+        out[k.__name__ + str(i)] = [str(s) for s in k.signatures]
     for module in (bounds, filters, linalg, lp, synthesizer):
         for name, value in vars(module).items():
             if isinstance(value, numba.core.registry.CPUDispatcher):
@@ -87,7 +89,8 @@ q[4] = 0.4
 p, rotation = model.forward(q)
 state = sas.SasState.initial(q)
 for tick, r in enumerate((rotation, np.asfortranarray(rotation), np.ascontiguousarray(rotation))):
-    ref = CartesianReference(tick, 0.002 * tick, p, np.zeros(3), np.zeros(3), r, [0, 0, 0], [0, 0, 0])
+    zero = np.zeros(3)
+    ref = CartesianReference(tick, 0.002 * tick, p, zero, zero, r, [0, 0, 0], [0, 0, 0])
     out, state = cycle.step(state, ref)
 after = signatures()
 new = {k: sorted(set(after[k]) - set(before.get(k, []))) for k in after}
