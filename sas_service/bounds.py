@@ -471,5 +471,8 @@ def _evaluate(
     relax = h.min() < 0.0
     if relax:  # raise the negative right-hand sides to 0 (module docstring)
         h = np.maximum(h, 0.0)
-    status, x, out_basis, case, iterations = solve_dual(_OBJECTIVE_C, g, h, basis, max_iterations)
+    # C-ordered, writable arguments, as ``lp.solve`` passes them: one compiled simplex for both
+    status, x, out_basis, case, iterations = solve_dual(
+        _OBJECTIVE_C.copy(), g, h, basis.copy(), max_iterations
+    )
     return status, x, out_basis, case, iterations, relax

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from sas_service.linalg import F1, F2, I1, I8, invert, kernel
+from sas_service.linalg import invert
 
 TOLERANCE = 1e-9
 REFACTOR_EVERY = 16
@@ -119,18 +119,20 @@ _CASE_OPTIMAL, _CASE_PRIMAL, _CASE_DUAL, _CASE_TWO_PHASE = range(4)
 CASE_OPTIMAL = _CASE_OPTIMAL  # the kernel's code for WarmStartCase.OPTIMAL
 MAX_ITERATIONS = 500
 NO_BASIS = np.zeros(0, dtype=np.intp)
-NO_BASIS.flags.writeable = False  # the same kernel type as a previous (read-only) basis
+NO_BASIS.flags.writeable = False  # the EBE's "no basis yet" (a previous one is read-only)
 
 
 def solve(
     lp: LinearProgram, basis: np.ndarray | None = None, max_iterations: int = MAX_ITERATIONS
 ) -> LpResult:
     """Solve ``lp``, warm-started from ``basis`` (an earlier :attr:`LpResult.basis`)."""
-    start = NO_BASIS if basis is None else np.asarray(basis, dtype=np.intp)
-    status, x, out_basis, case, iterations = _solve_entry(
-        np.asarray(lp.c, dtype=np.float64),
-        np.asarray(lp.G, dtype=np.float64),
-        np.asarray(lp.h, dtype=np.float64),
+    # private C-ordered copies: the same argument types as the EBE's call inside
+    # ``bounds._evaluate``, so that both share one compiled simplex
+    start = np.zeros(0, dtype=np.intp) if basis is None else np.array(basis, dtype=np.intp)
+    status, x, out_basis, case, iterations = solve_dual(
+        np.array(lp.c, dtype=np.float64),
+        np.array(lp.G, dtype=np.float64, order="C"),
+        np.array(lp.h, dtype=np.float64),
         start,
         max_iterations,
     )
@@ -423,6 +425,3 @@ def _two_phase(mt, d, c, h, m, n, max_iterations):  # pragma: no cover - compile
         basis[pos] = best_k
     status, binv, its2 = _primal_simplex(mt, d, c, basis, binv, max_iterations - its1)
     return _finish(status, binv, d, basis, _CASE_TWO_PHASE, its1 + its2)
-
-
-_solve_entry = kernel(F1, F2, F1, I1, I8)(solve_dual.py_func)

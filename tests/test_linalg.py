@@ -117,5 +117,5 @@ def test_no_kernel_compiles_inside_a_run():
     assert done.returncode == 0, done.stderr[-2000:]
     report = json.loads(done.stdout.strip().splitlines()[-1])
     assert report["held"] and report["ticks"] > 2000 and report["last"] == "ok"
-    assert report["warmed"] >= 10
+    assert report["warmed"] >= 8
     assert report["new"] == {}
