@@ -53,6 +53,9 @@ MAX_MISSED_REPORTED = 100_000  # missed ticks listed in the report (the count is
 RECORD_CHUNK = 250  # payloads per answer to {"op": "record"} (under 64 KiB of JSON)
 DEFAULT_QUEUE = 2048  # commands accepted ahead of the current tick [ticks]
 OVERRUN_FRACTION = 0.25  # a state published later than this fraction of dt is an overrun
+COMMAND_CHANNEL = 1 << 14  # commands held before the loop drains them (a lead is <= 1000)
+COMMAND_POLL_MIN = 20e-6  # [s] first pause while waiting for a command, doubled up to
+COMMAND_POLL_MAX = 200e-6  # [s] (the sync link's latency grows by at most this)
 MAX_LATENESS_KEPT = 10_000_000  # per-tick lateness samples kept for the report
 
 
@@ -111,7 +114,12 @@ class RobotSimNode:
         )
         self.state_pub = session.declare_publisher(keys.state, **control)
         self.alarm_pub = node.AlarmPublisher(session, keys.alarm(NAME), NAME, log)
-        self.sub = session.declare_subscriber(keys.command, self._on_command)
+        # commands wait in a FIFO channel that this node's control loop drains: no Python runs
+        # in Zenoh's thread, so a burst (the lead link sends up to `lead` at once) can never
+        # hold the GIL against the loop (both run under the same SCHED_FIFO priority)
+        self.sub = session.declare_subscriber(
+            keys.command, zenoh.handlers.FifoChannel(COMMAND_CHANNEL)
+        )
         self.queryable = session.declare_queryable(keys.robot_control, self._on_control)
         self.info_queryable = session.declare_queryable(keys.robot_info, self._on_info)
         self.token = session.liveliness().declare_token(keys.alive(NAME))
@@ -296,24 +304,38 @@ class RobotSimNode:
         self.last_command = (q, np.zeros(6), np.zeros(6))  # brake to the current position
         self.alarm("controller_stop", reason.message, reason=reason.as_dict())
 
+    def _drain_commands(self) -> None:
+        """Take every command waiting in the channel (decoded, checked, queued by tick)."""
+        while (sample := self.sub.try_recv()) is not None:
+            self._on_command(sample)
+
     def _wait_command(self, deadline_ns: int | None) -> tuple[wire.WireCommand, int, bytes] | None:
+        """The command of this tick, or None.
+
+        Polled from the channel until ``deadline_ns`` (realtime), or until the lockstep
+        timeout, a halt request or a signal (lockstep).
+        """
         tick = self.tick
-        with self._lock:
+        stop = self._stop_flag
+        until = time.monotonic() + self.lockstep_timeout
+        pause = COMMAND_POLL_MIN
+        while True:
+            self._drain_commands()
+            with self._lock:
+                if tick in self._commands:
+                    break
             if deadline_ns is None:  # lockstep: wait, but never past a halt request or a signal
-                until = time.monotonic() + self.lockstep_timeout
-                stop = self._stop_flag
-
-                def ready() -> bool:
-                    halted = self.halt_request is not None or (stop is not None and stop.is_set())
-                    return tick in self._commands or halted
-
-                while not self._lock.wait_for(ready, min(0.05, until - time.monotonic())):
-                    if time.monotonic() >= until:
-                        break
+                halted = self.halt_request is not None or (stop is not None and stop.is_set())
+                if halted or time.monotonic() >= until:
+                    break
+                time.sleep(pause)
             else:
                 remaining = (deadline_ns - time.perf_counter_ns()) / 1e9
-                if remaining > 0:
-                    self._lock.wait_for(lambda: tick in self._commands, remaining)
+                if remaining <= 0:
+                    break
+                time.sleep(min(pause, remaining))
+            pause = min(2 * pause, COMMAND_POLL_MAX)
+        with self._lock:
             entry = self._commands.pop(tick, None)
             if entry is None:  # a miss: a command of a tick already past may linger
                 for old in [k for k in self._commands if k < tick]:
@@ -324,6 +346,7 @@ class RobotSimNode:
         """Tick until stopped by a signal; a motion under way is braked to a stop first."""
         self._stop_flag = stop
         while not stop.is_set():
+            self._drain_commands()  # idle: commands are rejected (stale), never left waiting
             if not self.started.wait(0.05):
                 continue
             self._run_motion(stop)
@@ -353,6 +376,8 @@ class RobotSimNode:
                 message = f"controlled stop: {self.halt_request}"
                 self._stop(StopReason("shutdown", self.tick, message))
             realtime = self.timing == "realtime"
+            if self.status not in (RobotStatus.READY, RobotStatus.RUNNING):
+                self._drain_commands()  # stopped or finished: none is executed, none waits
             self._publish_state(start_ns + self.tick * dt_ns if realtime else None)
             # the link gets its whole period from the state, even when the emulator is late
             deadline = (
