@@ -100,6 +100,8 @@ def add_zenoh_arguments(p: argparse.ArgumentParser) -> None:
 
 LAUNCHER = "launcher"  # the liveliness token of ``sas-stack run``: <prefix>/alive/launcher
 SUPERVISION_GRACE = 10.0  # [s]: how long a supervised node waits for the launcher's token
+CONFIRM_DELAY = 0.1  # [s]: after a DELETE of the launcher's token, before asking for it
+CONFIRM_TIMEOUT = 1.0  # [s]: how long the launcher has to answer for its token
 _PR_SET_PDEATHSIG = 1
 
 
@@ -150,6 +152,8 @@ class LauncherWatch:
         grace: float = SUPERVISION_GRACE,
     ) -> None:
         self._on_lost, self._fired, self._seen = on_lost, threading.Event(), threading.Event()
+        self._session, self._key = session, key
+        self._confirming = threading.Lock()
         self._sub = session.liveliness().declare_subscriber(key, self._on_sample, history=True)
         self._timer = threading.Timer(grace, self._check_seen)
         self._timer.daemon = True
@@ -158,8 +162,29 @@ class LauncherWatch:
     def _on_sample(self, sample: zenoh.Sample) -> None:
         if sample.kind == zenoh.SampleKind.PUT:
             self._seen.set()
-        else:
-            self._lost("the launcher's liveliness token went away")
+        elif self._confirming.acquire(blocking=False):  # one confirmation at a time
+            threading.Thread(target=self._confirm, daemon=True, name="supervision").start()
+
+    def _confirm(self) -> None:
+        """A token DELETE: stop unless the launcher still answers for its token.
+
+        A DELETE whose token is still alive has been seen under load (a live launcher, every
+        command still delivered); a dead, frozen or unreachable launcher answers nothing
+        within :data:`CONFIRM_TIMEOUT`, so the node stops at most that much later.
+        """
+        try:
+            time.sleep(CONFIRM_DELAY)
+            try:
+                replies = self._session.liveliness().get(self._key, timeout=CONFIRM_TIMEOUT)
+                alive = any(reply.ok is not None for reply in replies)
+            except zenoh.ZError:
+                alive = False
+            if alive:
+                log.warning("supervision: the launcher's token went away, yet it answers: kept")
+            else:
+                self._lost("the launcher's liveliness token went away")
+        finally:
+            self._confirming.release()
 
     def _check_seen(self) -> None:
         if not self._seen.is_set():

@@ -100,9 +100,10 @@ def test_the_monitor_dying_is_an_alarm_the_run_goes_on_and_its_recording_reads(t
     s = result.summary
     assert s["completed"] and s["verdict"]["held"] and s["cycles"] == 1314
     assert [a["kind"] for a in s["alarms"]].count("monitor_lost") == 1
-    # the killed monitor's recording opens, with the data up to at most 1 s before the kill
+    # the killed monitor's recording opens, with the data up to at most 1.5 s before the kill
+    # (it sends to Rerun every 0.5 s, and Rerun's file sink batches on top of that)
     killed_at = seen[-1][0]
-    tick_1s_before = max(tick for t, tick in seen if t <= killed_at - 1.0 or tick == 0)
+    tick_1s_before = max(tick for t, tick in seen if t <= killed_at - 1.5 or tick == 0)
     recorded = 0
     store = RrdReader(str(result.run_dir / "recording.rrd")).stream().collect()  # no footer
     for chunk in store.stream().to_chunks():
@@ -197,3 +198,53 @@ def test_the_trace_is_what_the_robot_executed_not_the_first_payload_on_the_bus(t
     assert 20 <= result.summary["alarm_counts"]["rejected_payload"] <= 1214
     kept = [a for a in result.summary["alarms"] if a["kind"] == "rejected_payload"]
     assert 20 <= len(kept) <= 100
+
+
+def _loopback_sessions():
+    import socket
+
+    import zenoh
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    endpoint = f"tcp/127.0.0.1:{port}"
+    configs = []
+    for role in ("listen", "connect"):
+        config = zenoh.Config()
+        config.insert_json5("scouting/multicast/enabled", "false")
+        config.insert_json5(f"{role}/endpoints", json.dumps([endpoint]))
+        configs.append(config)
+    first = zenoh.open(configs[0])
+    return first, zenoh.open(configs[1])
+
+
+def test_supervision_confirms_a_lost_token_before_stopping():
+    """A DELETE of the launcher's token stops a node only if the launcher no longer answers.
+
+    The "launcher" session undeclares its token and declares it again at once: the watch
+    asks for it, finds it and keeps running. Undeclared for good, the watch fires within
+    the confirmation's timeout.
+    """
+    from sas_base.node import CONFIRM_DELAY, CONFIRM_TIMEOUT, LauncherWatch
+
+    launcher, supervised = _loopback_sessions()
+    try:
+        key = "test/alive/launcher"
+        token = launcher.liveliness().declare_token(key)
+        lost = []
+        watch = LauncherWatch(supervised, key, lost.append, grace=5.0)
+        time.sleep(0.5)
+        token.undeclare()
+        token = launcher.liveliness().declare_token(key)  # back within the confirmation delay
+        time.sleep(CONFIRM_DELAY + CONFIRM_TIMEOUT + 0.5)
+        assert lost == []
+        token.undeclare()
+        deadline = time.monotonic() + CONFIRM_DELAY + CONFIRM_TIMEOUT + 3.0
+        while not lost and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert lost == ["the launcher's liveliness token went away"]
+        watch.close()
+    finally:
+        supervised.close()
+        launcher.close()
