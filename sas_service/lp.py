@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from sas_service.linalg import invert
+from sas_service.linalg import invert, matvec
 
 TOLERANCE = 1e-9
 REFACTOR_EVERY = 16
@@ -187,27 +187,25 @@ def _multipliers(binv, d, basis):  # pragma: no cover - compiled
 @njit(cache=True, nogil=True)
 def _reduced_costs(mt, d, pi):  # pragma: no cover - compiled
     """The reduced costs d - Mᵀ π."""
-    cols, n = mt.shape
-    reduced = np.empty(cols)
-    for j in range(cols):
-        total = d[j]
-        for i in range(n):
-            total -= mt[j, i] * pi[i]
-        reduced[j] = total
-    return reduced
+    return d - matvec(mt, pi)
 
 
 @njit(cache=True, nogil=True)
-def _times(binv, vector):  # pragma: no cover - compiled
-    """B⁻¹ v."""
-    n = binv.shape[0]
-    out = np.zeros(n)
-    for i in range(n):
-        total = 0.0
-        for k in range(n):
-            total += binv[i, k] * vector[k]
-        out[i] = total
-    return out
+def _membership(cols, basis):  # pragma: no cover - compiled
+    """in_basis[j]: whether column j of D is in ``basis``."""
+    in_basis = np.zeros(cols, dtype=np.bool_)
+    for k in range(basis.shape[0]):
+        in_basis[basis[k]] = True
+    return in_basis
+
+
+@njit(cache=True, nogil=True)
+def _enter(binv, in_basis, basis, col, leave, j):  # pragma: no cover - compiled
+    """Column ``j`` (``col`` = B⁻¹ M_j) enters at position ``leave``: all in place."""
+    in_basis[basis[leave]] = False
+    in_basis[j] = True
+    basis[leave] = j
+    _pivot(binv, col, leave)
 
 
 @njit(cache=True, nogil=True)
@@ -227,9 +225,7 @@ def _pivot(binv, col, leave):  # pragma: no cover - compiled
 def _primal_simplex(mt, d, c, basis, binv, max_iterations):  # pragma: no cover - compiled
     """Primal simplex on D from a feasible basis: (status, B⁻¹, iterations); basis in place."""
     cols, n = mt.shape
-    in_basis = np.zeros(cols, dtype=np.bool_)
-    for k in range(n):
-        in_basis[basis[k]] = True
+    in_basis = _membership(cols, basis)
     for it in range(max_iterations):
         if it > 0 and it % REFACTOR_EVERY == 0:
             ok, binv = _basis_inverse(mt, basis)
@@ -247,8 +243,8 @@ def _primal_simplex(mt, d, c, basis, binv, max_iterations):  # pragma: no cover 
                 break
         if j < 0:
             return _OPTIMAL, binv, it
-        col = _times(binv, mt[j])
-        z_b = _times(binv, c)
+        col = matvec(binv, mt[j])
+        z_b = matvec(binv, c)
         best = np.inf
         for i in range(n):
             if col[i] > TOLERANCE:
@@ -264,10 +260,7 @@ def _primal_simplex(mt, d, c, basis, binv, max_iterations):  # pragma: no cover 
                     leave = i
                 if not bland:
                     break
-        in_basis[basis[leave]] = False
-        in_basis[j] = True
-        basis[leave] = j
-        _pivot(binv, col, leave)
+        _enter(binv, in_basis, basis, col, leave, j)
     return _ITERATION_LIMIT, binv, max_iterations
 
 
@@ -275,15 +268,13 @@ def _primal_simplex(mt, d, c, basis, binv, max_iterations):  # pragma: no cover 
 def _dual_simplex(mt, d, c, basis, binv, max_iterations):  # pragma: no cover - compiled
     """Dual simplex on D from a dual-feasible basis: (status, B⁻¹, iterations)."""
     cols, n = mt.shape
-    in_basis = np.zeros(cols, dtype=np.bool_)
-    for k in range(n):
-        in_basis[basis[k]] = True
+    in_basis = _membership(cols, basis)
     for it in range(max_iterations):
         if it > 0 and it % REFACTOR_EVERY == 0:
             ok, binv = _basis_inverse(mt, basis)
             if not ok:
                 return _SINGULAR, binv, it
-        z_b = _times(binv, c)
+        z_b = matvec(binv, c)
         bland = it > 50
         leave = -1
         for i in range(n):
@@ -316,11 +307,8 @@ def _dual_simplex(mt, d, c, basis, binv, max_iterations):  # pragma: no cover - 
         j = 0
         while not ratios[j] <= best + TOLERANCE:
             j += 1
-        col = _times(binv, mt[j])
-        in_basis[basis[leave]] = False
-        in_basis[j] = True
-        basis[leave] = j
-        _pivot(binv, col, leave)
+        col = matvec(binv, mt[j])
+        _enter(binv, in_basis, basis, col, leave, j)
     return _ITERATION_LIMIT, binv, max_iterations
 
 
@@ -343,7 +331,7 @@ def solve_dual(c, g, h, start, max_iterations):  # pragma: no cover - compiled
         basis = start.copy()
         ok, binv = _basis_inverse(mt, basis)
         if ok:
-            z_b = _times(binv, c)
+            z_b = matvec(binv, c)
             pi = _multipliers(binv, d, basis)
             primal_ok = z_b.min() >= -TOLERANCE
             dual_ok = _reduced_costs(mt, d, pi).min() >= -TOLERANCE
@@ -390,7 +378,7 @@ def _two_phase(mt, d, c, h, m, n, max_iterations):  # pragma: no cover - compile
     status, binv, its1 = _primal_simplex(mt_ext, cost1, c, basis, binv, max_iterations)
     if status != _OPTIMAL:
         return status, np.zeros(n), basis, _CASE_TWO_PHASE, its1
-    z_b = _times(binv, c)
+    z_b = matvec(binv, c)
     infeasibility = 0.0
     for k in range(n):
         infeasibility += cost1[basis[k]] * z_b[k]
@@ -420,7 +408,7 @@ def _two_phase(mt, d, c, h, m, n, max_iterations):  # pragma: no cover - compile
                 best_k, best_value = k, abs(value)
         if best_value < TOLERANCE:
             return _SINGULAR, np.zeros(n), basis, _CASE_TWO_PHASE, its1
-        col = _times(binv, mt_ext[best_k])
+        col = matvec(binv, mt_ext[best_k])
         _pivot(binv, col, pos)
         basis[pos] = best_k
     status, binv, its2 = _primal_simplex(mt, d, c, basis, binv, max_iterations - its1)

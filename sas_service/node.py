@@ -117,18 +117,6 @@ class SasServiceNode:
         ]
         self.token = session.liveliness().declare_token(keys.alive(NAME))
 
-    def warm_up(self) -> None:
-        """Run the SAS chain once on a dummy pose (first calls are slow), then forget it."""
-        model = self.cycle.model
-        q = (model.lower + model.upper) / 2
-        q[4] = 0.5
-        position, rotation = model.forward(q)
-        zero = [0.0, 0.0, 0.0]
-        ref = CartesianReference(0, 0.0, position, zero, zero, rotation, zero, zero)
-        state = SasState.initial(q)
-        for _ in range(3):
-            _, state = self.cycle.step(state, ref)
-
     def alarm(self, kind: str, message: str, tick: int = -1) -> None:
         """Publish an alarm (rate-limited per kind) and log it."""
         self.alarm_pub(kind, message, tick)
@@ -466,7 +454,6 @@ def main(argv: list[str] | None = None) -> int:
         link=args.link,
         lead=args.lead,
     )
-    service.warm_up()
     node.freeze_heap()
     log.info(
         "sas_service up: SAS %s, bounds %s, %s link (lead %d)",

@@ -45,7 +45,9 @@ def synthesize(
     """Eqs. (11)-(14): modified orientation from the nominal one and the deviation."""
     if not (phi.any() or phi_dot.any() or phi_ddot.any()):
         return ModifiedOrientation(oRtool, angular_velocity, angular_acceleration)  # T̃ = T
-    omega, alpha = _angular(oRtool, angular_velocity, angular_acceleration, phi, phi_dot, phi_ddot)
+    omega, alpha = _angular_entry(
+        oRtool, angular_velocity, angular_acceleration, phi, phi_dot, phi_ddot
+    )
     return ModifiedOrientation(oRtool @ rpy_to_matrix(phi), omega, alpha)
 
 
