@@ -72,33 +72,45 @@ class SmartSixEmulator:
         )
         self.kp = natural_frequency**2
         self.kd = 2.0 * natural_frequency
+        # the client's functions, bound once: a BulletClient builds a new partial on every
+        # attribute access (about half of a bare call's cost on a virtual machine)
+        self._joint_states = client.getJointStates
+        self._inverse_dynamics = client.calculateInverseDynamics
+        self._motor_control = client.setJointMotorControlArray
+        self._step_simulation = client.stepSimulation
 
     def reset(self, q: np.ndarray) -> None:
         """Place the arm at rest at ``q`` [rad]."""
         for joint, value in zip(self.joints, q, strict=True):
             self.client.resetJointState(self.body, joint, float(value), 0.0)
 
+    def _measured_lists(self) -> tuple[list[float], list[float]]:
+        states = self._joint_states(self.body, self.joints)
+        return [s[0] for s in states], [s[1] for s in states]
+
     def measured(self) -> tuple[np.ndarray, np.ndarray]:
         """Measured joint positions [rad] and velocities [rad/s]."""
-        states = self.client.getJointStates(self.body, self.joints)
-        return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+        q, qd = self._measured_lists()
+        return np.array(q), np.array(qd)
 
     def step(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> None:
         """Track the command (q, q̇, q̈) held over one tick.
 
-        Inside the tick the reference is the command's second-order Taylor expansion.
+        Inside the tick the reference is the command's second-order Taylor expansion. The
+        servo law runs on plain floats: six joints are too few for NumPy's per-call cost.
         """
         h = self.dt / self.substeps
+        kp, kd = self.kp, self.kd
+        q_c, qd_c, qdd_c = q.tolist(), qd.tolist(), qdd.tolist()
         for i in range(self.substeps):
             tau = i * h
-            q_ref = q + qd * tau + 0.5 * qdd * tau * tau
-            qd_ref = qd + qdd * tau
-            q_meas, qd_meas = self.measured()
-            acc = qdd + self.kp * (q_ref - q_meas) + self.kd * (qd_ref - qd_meas)
-            torque = self.client.calculateInverseDynamics(
-                self.body, q_meas.tolist(), qd_meas.tolist(), acc.tolist()
-            )
-            self.client.setJointMotorControlArray(
+            q_meas, qd_meas = self._measured_lists()
+            acc = [
+                a + kp * (p + v * tau + 0.5 * a * tau * tau - pm) + kd * (v + a * tau - vm)
+                for p, v, a, pm, vm in zip(q_c, qd_c, qdd_c, q_meas, qd_meas, strict=True)
+            ]
+            torque = self._inverse_dynamics(self.body, q_meas, qd_meas, acc)
+            self._motor_control(
                 self.body, self.joints, pybullet.TORQUE_CONTROL, forces=list(torque)
             )
-            self.client.stepSimulation()
+            self._step_simulation()

@@ -25,6 +25,18 @@ def _vector(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
     return array
 
 
+def _orthonormal_rows(r: list[float]) -> bool:
+    """Whether the row-major 3 x 3 ``r`` has R Rᵀ = I to 1e-6 (plain floats: 3x numpy's speed)."""
+    rows = (r[0:3], r[3:6], r[6:9])
+    for i in range(3):
+        for j in range(i, 3):
+            a, b = rows[i], rows[j]
+            dot = a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+            if not abs(dot - (1.0 if i == j else 0.0)) <= 1e-6:  # NaN fails too
+                return False
+    return True
+
+
 @dataclass(frozen=True)
 class CartesianReference:
     """Nominal tool trajectory sample of Section II of the paper, in the base frame.
@@ -78,9 +90,9 @@ class CartesianReference:
         if array.shape != (24,):
             raise ValueError(f"reference: expected 24 values, got shape {array.shape}")
         array.flags.writeable = False
-        rotation = array[9:18].reshape(3, 3)
-        if np.abs(rotation @ rotation.T - _EYE3).max() > 1e-6:
+        if not _orthonormal_rows(array[9:18].tolist()):
             raise ValueError("oRtool: not a rotation matrix")
+        rotation = array[9:18].reshape(3, 3)
         ref = object.__new__(cls)
         fields = (
             ("tick", tick),

@@ -327,16 +327,7 @@ LP_CASE_CODES = ("off", "optimal", "primal_feasible", "dual_feasible", "two_phas
 
 def encode_telemetry(tel: Telemetry) -> bytes:
     """Payload of a telemetry sample."""
-    values = np.concatenate(
-        [
-            tel.phi_hat,
-            tel.phi,
-            tel.phi_dot,
-            tel.phi_ddot,
-            tel.bounds,
-            [tel.q5_nominal, tel.lp_objective if math.isfinite(tel.lp_objective) else 0.0],
-        ]
-    ).tolist()
+    objective = tel.lp_objective if math.isfinite(tel.lp_objective) else 0.0
     body = _TELEMETRY.pack(
         int(tel.sd_alarm),
         SAS_STATUS_CODES.index(tel.sas_status),
@@ -344,7 +335,13 @@ def encode_telemetry(tel: Telemetry) -> bytes:
         LP_CASE_CODES.index(tel.lp_case),
         tel.lp_iterations,
         tel.compute_ns,
-        *values,
+        *tel.phi_hat.tolist(),  # (lists: four NumPy calls fewer than one concatenation)
+        *tel.phi.tolist(),
+        *tel.phi_dot.tolist(),
+        *tel.phi_ddot.tolist(),
+        *tel.bounds.tolist(),
+        float(tel.q5_nominal),
+        float(objective),
     )
     return _header(MessageType.TELEMETRY, tel.tick, tel.t) + body
 

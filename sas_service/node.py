@@ -43,8 +43,9 @@ DEFAULT_LEAD = 200  # lead link: ticks computed ahead of the robot's latest stat
 REFERENCE_CHANNEL = 1 << 18  # references buffered before Zenoh applies back-pressure
 STATE_RING = 16  # lead link: robot states kept between two polls (the newest ones)
 PREFILL_MAX = 0.5  # [s] lead link: the first commands are held back at most this long
-STATE_POLLS_PER_TICK = 2  # lead link, lead full: looks for a new state twice a tick
+LEAD_BATCH_DIVISOR = 8  # lead link: bursts of at most lead / 8 ticks (25 at the default lead)
 RECORD_CHUNK = 150  # payloads per answer to a record query (under 64 KiB of JSON)
+REFERENCE_POLLS_PER_TICK = 4  # lead link: the shortest pause is a quarter tick
 DRAIN_PER_TICK = 4  # references decoded per computed tick (all, when the one needed is missing)
 
 
@@ -152,9 +153,16 @@ class SasServiceNode:
         self._state(sample.payload.to_bytes())
 
     def _poll_states(self) -> None:
-        """Lead link: the states waiting in the ring channel (no callback per state)."""
+        """Lead link: the newest of the states waiting in the ring channel (no callback).
+
+        Only the newest is decoded: the SAS needs the robot's latest tick, and a reset's READY
+        states repeat until the SAS answers them, so none is lost by skipping older ones.
+        """
+        newest = None
         while (sample := self.state_sub.try_recv()) is not None:
-            self._state(sample.payload.to_bytes())
+            newest = sample
+        if newest is not None:
+            self._state(newest.payload.to_bytes())
 
     def _state(self, payload: bytes) -> None:
         decoded = wire.decode_state(payload)
@@ -261,14 +269,21 @@ class SasServiceNode:
         self._drain_references(DRAIN_PER_TICK)
         if not ready() and self.link == "lead" and self.ready:
             self._flush()  # the planner's window ends here: start the robot on what there is
+        # missing: drain all there is, then poll. With a lead the command is not due for many
+        # ticks: the pause is a share of that slack (a 50 µs doubling pause cost 200-360 µs of
+        # CPU per tick in the stack, measured); the sync link polls faster
         pause = 50e-6
-        while not ready() and not stop.is_set():  # missing: drain all there is, then poll
+        while not ready() and not stop.is_set():
             if self._drain_references(DRAIN_PER_TICK):
                 continue  # the channel is in tick order: the one needed comes soon
             if time.monotonic() >= deadline:
                 break
-            time.sleep(pause)
-            pause = min(2 * pause, 1e-3)
+            if self.link == "lead":  # the planner streams one a tick: wait for a few
+                self._poll_states()
+                time.sleep(self._lead_pause(tick))
+            else:
+                time.sleep(pause)
+                pause = min(2 * pause, 1e-3)
         with self._lock:
             ahead = [
                 self.references[t][0]
@@ -284,7 +299,11 @@ class SasServiceNode:
         """Compute commands tick by tick until stopped."""
         next_tick = None
         while not stop.is_set():
-            if self.link == "lead":
+            if self.link == "lead" and (
+                next_tick is None
+                or self.requested + self.lead < next_tick
+                or next_tick % max(1, self.lead // LEAD_BATCH_DIVISOR) == 0
+            ):  # once a burst: the robot's tick as last seen only holds the lead back
                 self._poll_states()
             try:  # a new motion (robot reset): start over from its pose
                 state = self.states.get_nowait()
@@ -309,8 +328,8 @@ class SasServiceNode:
                 stop.wait(0.01)
                 continue
             if self.link == "lead":
-                if self.requested + self.lead < next_tick:  # the lead is full: wait for a state
-                    stop.wait(self.cycle.params.dt / STATE_POLLS_PER_TICK)
+                if self.requested + self.lead < next_tick:  # the lead is full: wait for states
+                    stop.wait(self._lead_pause(next_tick))
                     continue
                 ahead = self.lead
             else:
@@ -332,6 +351,19 @@ class SasServiceNode:
                 continue
             self._compute(next_tick, *entry)
             next_tick += 1
+
+    def _lead_pause(self, next_tick: int) -> float:
+        """Lead link: how long to sleep before looking again for states or references [s].
+
+        Half the slack the robot leaves (the ticks computed ahead of its latest state), at
+        most ``lead // LEAD_BATCH_DIVISOR`` ticks and at least a quarter tick: with the lead
+        full the SAS then computes in bursts of up to that many ticks. A sleep costs about
+        25 µs of CPU on this kind of virtual machine: one wake-up per burst instead of two
+        per tick.
+        """
+        slack = next_tick - self.requested
+        ticks = min(max(1, self.lead // LEAD_BATCH_DIVISOR), 0.5 * slack)
+        return max(ticks, 1.0 / REFERENCE_POLLS_PER_TICK) * self.cycle.params.dt
 
     def _flush(self) -> None:
         """Lead link: publish the commands held back (the start's), in tick order."""

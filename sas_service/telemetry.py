@@ -29,8 +29,13 @@ def telemetry_of(out: SasOutput, compute_ns: int) -> Telemetry:
         phi=out.phi,
         phi_dot=out.phi_dot,
         phi_ddot=out.phi_ddot,
-        bounds=np.concatenate(
-            [b.velocity_lower, b.velocity_upper, b.acceleration_lower, b.acceleration_upper]
+        bounds=np.array(
+            [
+                *b.velocity_lower.tolist(),
+                *b.velocity_upper.tolist(),
+                *b.acceleration_lower.tolist(),
+                *b.acceleration_upper.tolist(),
+            ]
         ),
         q5_nominal=out.q5_nominal,
         lp_objective=out.lp_objective,

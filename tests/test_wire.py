@@ -97,3 +97,23 @@ def test_json_messages():
     assert wire.decode_json(wire.encode_json({"op": "start"}))["op"] == "start"
     assert isinstance(wire.decode_json(b"\xff"), wire.Rejection)
     assert isinstance(wire.decode_json(b'{"version": 99}'), wire.Rejection)
+
+
+@pytest.mark.parametrize(
+    "rotation",
+    [
+        np.diag([1.0, 1.0, 1.0 + 1e-5]),  # a row slightly too long
+        np.array([[1.0, 1e-5, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]),  # rows not orthogonal
+        np.zeros((3, 3)),
+    ],
+)
+def test_a_reference_without_a_rotation_is_rejected(rotation):
+    payload = bytearray(wire.encode_reference(reference()))
+    body = wire.HEADER.size + 4  # the rotation's nine doubles follow the flags and p, v, a
+    struct.pack_into("<9d", payload, body + 9 * 8, *rotation.ravel())
+    decoded = wire.decode_reference(bytes(payload))
+    assert isinstance(decoded, wire.Rejection) and "rotation" in decoded.reason
+    # a rotation to within 1e-7 passes
+    near = np.eye(3) + 1e-8
+    struct.pack_into("<9d", payload, body + 9 * 8, *near.ravel())
+    assert not isinstance(wire.decode_reference(bytes(payload)), wire.Rejection)
