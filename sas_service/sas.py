@@ -60,6 +60,7 @@ from sas_service.bounds import (
 from sas_service.detector import DetectorParams, singularity_alarm
 from sas_service.errors import ParameterError
 from sas_service.filters import FilterState, filter_step
+from sas_service.ik import BranchIk
 from sas_service.linalg import compile_kernels, inverse_or_raise
 from sas_service.lp import LpStatus, WarmStartCase
 from sas_service.modifier import ModifierParams, OrientationModifier, horizon_bends
@@ -256,6 +257,7 @@ class SasCycle:
 
     def __init__(self, model: RobotModel, params: SasParams, enabled: bool = True) -> None:
         self.model = model
+        self.ik = BranchIk(model)  # the model's inverse_on_branch, compiled
         self.params = params
         self.enabled = enabled
         self.modifier = OrientationModifier(model, params.modifier)
@@ -319,7 +321,7 @@ class SasCycle:
         branch = state.branch or model.branch_of(state.q_command)
         p, o_r_t = ref.position_tool_in_base, ref.oRtool
         # the nominal pose only feeds the SD: on the branch, joint ranges not applied
-        nominal = model.inverse_on_branch(p, o_r_t, state.q_nominal, branch, check_ranges=False)
+        nominal = self.ik(p, o_r_t, state.q_nominal, branch, check_ranges=False)
         q_nom = nominal.q
         q5_dot = 0.0 if state.first else (q_nom[4] - state.q_nominal[4]) / params.dt
         filt = state.filter
@@ -342,7 +344,7 @@ class SasCycle:
         # modified pose and its IK (step 3), on the branch, within the ranges, continuous
         if _nonzero(phi):
             o_r_mod = o_r_t @ rpy_to_matrix(phi)
-            modified = model.inverse_on_branch(p, o_r_mod, state.q_command, branch)
+            modified = self.ik(p, o_r_mod, state.q_command, branch)
         else:
             o_r_mod = o_r_t
             modified = self._nominal_as_command(nominal, p, o_r_t, state.q_command, branch)
@@ -491,7 +493,7 @@ class SasCycle:
         critical = int(np.argmin(bends.nominal))
         q_critical = q_nom
         if critical > 0:
-            solved = model.inverse_on_branch(
+            solved = self.ik(
                 positions[critical], rotations[critical], q_nom, branch, check_ranges=False
             )
             if not solved.ok:
@@ -505,7 +507,7 @@ class SasCycle:
 
         def keeps_side(direction: int) -> bool:
             if direction not in same_side:
-                side = model.inverse_on_branch(
+                side = self.ik(
                     positions[critical],
                     rotations[critical] @ rpy_to_matrix(bends.candidate(mod.levels - 1, direction)),
                     q_critical,
@@ -539,7 +541,7 @@ class SasCycle:
             in_range = all(lo <= qj <= hi for qj, lo, hi in zip(q, *self._ranges, strict=True))
             if in_range and self._jump(q, q_near.tolist()) is None:
                 return nominal
-        return self.model.inverse_on_branch(p, o_r_t, q_near, branch)
+        return self.ik(p, o_r_t, q_near, branch)
 
     def _jump(self, q: list[float], q_near: list[float]) -> int | None:
         """The first joint (0-based) that moves more than its continuity step, or None."""
