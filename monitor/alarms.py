@@ -70,6 +70,17 @@ class Alarm:
         }
 
 
+def _argmax(values: list[float]) -> int:
+    """The index of the largest value (the first NaN, as ``numpy.argmax``)."""
+    best = 0
+    for j, value in enumerate(values):
+        if value != value:  # NaN
+            return j
+        if value > values[best]:
+            best = j
+    return best
+
+
 class AlarmTracker:
     """Turns messages into alarms and keeps the counts for the end-of-run table.
 
@@ -86,9 +97,9 @@ class AlarmTracker:
         if not 0.0 < warn_fraction < 1.0:
             raise ValueError(f"warn_fraction: must be in (0, 1), got {warn_fraction}")
         self.warn_fraction = warn_fraction
-        self._limits = {
-            "velocity": (bounds.qd_lower, bounds.qd_upper),
-            "acceleration": (bounds.qdd_lower, bounds.qdd_upper),
+        self._limits = {  # as plain floats: 2,000 samples a second, six values each
+            "velocity": (bounds.qd_lower.tolist(), bounds.qd_upper.tolist()),
+            "acceleration": (bounds.qdd_lower.tolist(), bounds.qdd_upper.tolist()),
         }
         self._level: dict[tuple[int, str], int] = {}  # 0 normal, 1 warned, 2 violated
         self._armed = {"velocity": False, "acceleration": False}  # some joint above warning
@@ -112,12 +123,16 @@ class AlarmTracker:
         """Alarms of one command."""
         out = []
         worst, worst_joint = 0.0, 0
-        for kind, values in (("velocity", qd), ("acceleration", qdd)):
+        for kind, array in (("velocity", qd), ("acceleration", qdd)):
             lower, upper = self._limits[kind]
-            fraction = np.where(values >= 0, values / upper, values / lower)
-            j_max = int(np.argmax(fraction))
+            values = array.tolist()
+            # the bounds are < 0 below and > 0 above (JointBounds): no division by zero
+            fraction = [
+                v / hi if v >= 0 else v / lo for v, lo, hi in zip(values, lower, upper, strict=True)
+            ]
+            j_max = _argmax(fraction)
             if fraction[j_max] > worst:
-                worst, worst_joint = float(fraction[j_max]), j_max + 1
+                worst, worst_joint = fraction[j_max], j_max + 1
             if fraction[j_max] < self.warn_fraction and not self._armed[kind]:
                 continue  # all joints below the warning level and none to reset
             self._armed[kind] = fraction[j_max] >= self.warn_fraction

@@ -32,6 +32,9 @@ log = logging.getLogger("monitor.recorder")
 DURABLE_FLUSH_TIMEOUT = 0.5  # [s] to wait for the recording's sinks at each flush
 SINGULAR_POINT = [0.0, 0.83, 1.077]  # the paper's wrist singularity [m]
 AXES = ("alpha", "beta", "gamma")
+_VELOCITY = [f"joints/j{j}/velocity" for j in range(1, 7)]
+_ACCELERATION = [f"joints/j{j}/acceleration" for j in range(1, 7)]
+_DEVIATION = [(f"sas/{a}/angle", f"sas/{a}/rate", f"sas/{a}/acc") for a in AXES]
 
 
 SERIES = {  # entity suffix -> names of its series, in order
@@ -260,25 +263,28 @@ class MonitorRecorder:
     def add_command(self, cmd: JointCommand) -> None:
         """A joint command (signals against their bounds)."""
         b = self.bounds
-        for j in range(6):
-            self._add(
-                f"joints/j{j + 1}/velocity", cmd.tick, cmd.qd[j], b.qd_lower[j], b.qd_upper[j]
+        qd, qdd = cmd.qd.tolist(), cmd.qdd.tolist()  # plain floats: 2,000 samples a second
+        for j, (lo, hi, lo2, hi2) in enumerate(
+            zip(
+                b.qd_lower.tolist(),
+                b.qd_upper.tolist(),
+                b.qdd_lower.tolist(),
+                b.qdd_upper.tolist(),
+                strict=True,
             )
-            self._add(
-                f"joints/j{j + 1}/acceleration",
-                cmd.tick,
-                cmd.qdd[j],
-                b.qdd_lower[j],
-                b.qdd_upper[j],
-            )
+        ):
+            self._add(_VELOCITY[j], cmd.tick, qd[j], lo, hi)
+            self._add(_ACCELERATION[j], cmd.tick, qdd[j], lo2, hi2)
 
     def add_telemetry(self, tel: Telemetry) -> None:
         """A SAS telemetry sample (Figs. 4-6 and status)."""
-        bounds = tel.bounds
-        for i, a in enumerate(AXES):
-            self._add(f"sas/{a}/angle", tel.tick, tel.phi[i], tel.phi_hat[i])
-            self._add(f"sas/{a}/rate", tel.tick, tel.phi_dot[i], bounds[i], bounds[3 + i])
-            self._add(f"sas/{a}/acc", tel.tick, tel.phi_ddot[i], bounds[6 + i], bounds[9 + i])
+        bounds = tel.bounds.tolist()
+        phi, phi_hat = tel.phi.tolist(), tel.phi_hat.tolist()
+        phi_dot, phi_ddot = tel.phi_dot.tolist(), tel.phi_ddot.tolist()
+        for i, (angle, rate, acc) in enumerate(_DEVIATION):
+            self._add(angle, tel.tick, phi[i], phi_hat[i])
+            self._add(rate, tel.tick, phi_dot[i], bounds[i], bounds[3 + i])
+            self._add(acc, tel.tick, phi_ddot[i], bounds[6 + i], bounds[9 + i])
         self._add(
             "sas/flags",
             tel.tick,

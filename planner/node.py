@@ -1,6 +1,6 @@
 """``sas-planner``: streams Cartesian references ahead of the robot over Zenoh.
 
-References are published a window ahead of the robot's current tick (default 0.5 s), so the
+References are published a window ahead of the robot's current tick (default 2 s), so the
 planner is never in the 2 ms critical path. It starts once the SAS service is alive (its
 liveliness token), so no reference is published before anyone listens. The robot's state
 arrives in a one-slot ring channel that the planner reads when it wakes (a few times per
@@ -23,6 +23,10 @@ from sas_base.config import ConfigError, read_scenario, scenario_dt
 
 log = logging.getLogger("planner")
 NAME = "planner"
+# [s]: far beyond the SAS's lead (0.4 s at 500 Hz): the planner shares its CPU with robot_sim and
+# the router, and a 0.5 s window left it 0.1 s to catch up after a stall before the SAS's lead
+# ran out (a 10-minute bench stopped that way at 72 s)
+DEFAULT_WINDOW = 2.0
 EAGER_WINDOW = 50  # [ticks]: below it, every state wakes the planner at once
 
 
@@ -104,7 +108,12 @@ def main(argv: list[str] | None = None) -> int:
     node.add_zenoh_arguments(p)
     p.add_argument("--scenario", default="paper-test1", help="scenario to plan (line/polyline)")
     p.add_argument("--csv", type=Path, help="replay the references of this CSV file instead")
-    p.add_argument("--window", type=float, default=0.5, help="look-ahead [s] (default 0.5)")
+    p.add_argument(
+        "--window",
+        type=float,
+        default=DEFAULT_WINDOW,
+        help=f"look-ahead [s] (default {DEFAULT_WINDOW})",
+    )
     p.add_argument(
         "--window-ticks",
         type=int,

@@ -153,17 +153,15 @@ def _split(payload: bytes, kind: MessageType) -> tuple[int, float, tuple] | Reje
 # ------------------------------------------------------------------ reference
 def encode_reference(ref: CartesianReference, last: bool = False) -> bytes:
     """Payload of a Cartesian reference."""
-    values = np.concatenate(
-        [
-            ref.position_tool_in_base,
-            ref.velocity_tool_in_base,
-            ref.acceleration_tool_in_base,
-            ref.oRtool.ravel(),
-            ref.angular_velocity,
-            ref.angular_acceleration,
-        ]
-    ).tolist()
-    body = _REFERENCE.pack(FLAG_LAST if last else 0, *values)
+    body = _REFERENCE.pack(
+        FLAG_LAST if last else 0,
+        *ref.position_tool_in_base.tolist(),  # (no concatenation: five NumPy calls fewer)
+        *ref.velocity_tool_in_base.tolist(),
+        *ref.acceleration_tool_in_base.tolist(),
+        *ref.oRtool.ravel().tolist(),
+        *ref.angular_velocity.tolist(),
+        *ref.angular_acceleration.tolist(),
+    )
     return _header(MessageType.REFERENCE, ref.tick, ref.t) + body
 
 
@@ -214,8 +212,13 @@ class RobotState:
 
 def encode_state(state: RobotState) -> bytes:
     """Payload of a robot state."""
-    values = np.concatenate([state.q, state.qd, state.q_command]).tolist()
-    body = _STATE.pack(int(state.status), state.epoch, *values)
+    body = _STATE.pack(
+        int(state.status),
+        state.epoch,
+        *np.asarray(state.q, dtype=float).tolist(),  # (no concatenation: a NumPy call less)
+        *np.asarray(state.qd, dtype=float).tolist(),
+        *np.asarray(state.q_command, dtype=float).tolist(),
+    )
     return _header(MessageType.STATE, state.tick, state.t) + body
 
 
@@ -239,8 +242,13 @@ def encode_command(
 ) -> bytes:
     """Payload of a joint command for the run ``epoch`` (the one of the STATE it answers)."""
     flags = (FLAG_LAST if last else 0) | (FLAG_SAS_ALARM if alarm else 0)
-    values = np.concatenate([command.q, command.qd, command.qdd]).tolist()
-    body = _COMMAND.pack(flags, epoch, *values)
+    body = _COMMAND.pack(
+        flags,
+        epoch,
+        *np.asarray(command.q, dtype=float).tolist(),
+        *np.asarray(command.qd, dtype=float).tolist(),
+        *np.asarray(command.qdd, dtype=float).tolist(),
+    )
     return _header(MessageType.COMMAND, command.tick, command.t) + body
 
 
