@@ -76,6 +76,8 @@ class SasServiceNode:
         self.late_references = 0
         self.duplicate_references = 0
         self._prefill_until = 0.0  # lead link: hold the first commands back until then [s]
+        self._prefilled = False  # lead link: the first commands are out
+        self._telemetry_held: list[bytes] = []  # lead link: published with the commands
         self.received_references: list[bytes] = []  # the record of this motion's references
         self.sent_telemetry: list[bytes] = []  # and of its telemetry
         self.sas_state: SasState | None = None
@@ -89,7 +91,9 @@ class SasServiceNode:
         # real-time queue that the STATEs (dropped, never queued, when it is full) go through
         lead_link = link == "lead"
         control = dict(
-            express=True,
+            # lead: a burst of commands is put at once; without express Zenoh packs it into a
+            # few batches (one write, one wake-up of each reader) instead of one message each
+            express=not lead_link,
             priority=zenoh.Priority.INTERACTIVE_HIGH if lead_link else zenoh.Priority.REAL_TIME,
             congestion_control=(
                 zenoh.CongestionControl.BLOCK if lead_link else zenoh.CongestionControl.DROP
@@ -268,7 +272,8 @@ class SasServiceNode:
 
         self._drain_references(DRAIN_PER_TICK)
         if not ready() and self.link == "lead" and self.ready:
-            self._flush()  # the planner's window ends here: start the robot on what there is
+            self._prefilled = True  # the planner's window ends here: start the robot on what
+            self._flush()  # there is
         # missing: drain all there is, then poll. With a lead the command is not due for many
         # ticks: the pause is a share of that slack (a 50 µs doubling pause cost 200-360 µs of
         # CPU per tick in the stack, measured); the sync link polls faster
@@ -311,6 +316,8 @@ class SasServiceNode:
                 self.halt = None
                 self.sent_telemetry = []
                 self._prefill_until = time.monotonic() + PREFILL_MAX
+                self._prefilled = False
+                self._telemetry_held = []
                 # references of the new motion may be buffered already: keep those
                 self.received_references = [
                     wire.encode_reference(r, last=last)
@@ -329,6 +336,8 @@ class SasServiceNode:
                 continue
             if self.link == "lead":
                 if self.requested + self.lead < next_tick:  # the lead is full: wait for states
+                    if self._prefilled:
+                        self._flush()
                     stop.wait(self._lead_pause(next_tick))
                     continue
                 ahead = self.lead
@@ -366,11 +375,14 @@ class SasServiceNode:
         return max(ticks, 1.0 / REFERENCE_POLLS_PER_TICK) * self.cycle.params.dt
 
     def _flush(self) -> None:
-        """Lead link: publish the commands held back (the start's), in tick order."""
+        """Lead link: publish the commands held back, in tick order, then their telemetry."""
         with self._lock:
             held = [self.ready.pop(t) for t in sorted(self.ready)]
         for item in held:
             self.command_pub.put(item)
+        telemetry, self._telemetry_held = self._telemetry_held, []
+        for item in telemetry:
+            self.telemetry_pub.put(item)
 
     def _compute(
         self, tick: int, ref: CartesianReference, last: bool, preview: list[CartesianReference]
@@ -379,11 +391,20 @@ class SasServiceNode:
         out, self.sas_state = self.cycle.step(self.sas_state, ref, preview)
         payload = wire.encode_command(out.command, self.epoch, last=last, alarm=out.alarm)
         elapsed = time.perf_counter_ns() - start
+        telemetry = wire.encode_telemetry(telemetry_of(out, elapsed))
+        self.sent_telemetry.append(telemetry)
         if self.link == "lead":
             # the first `lead` commands go out together, so the robot starts on a full queue
+            # (a slow start, e.g. with the look-ahead, is not held back beyond PREFILL_MAX);
+            # then they go out in bursts of `lead // LEAD_BATCH_DIVISOR`, with their telemetry
             self.ready[tick] = payload
-            if tick + 1 >= self.lead or last or time.monotonic() >= self._prefill_until:
-                self._flush()  # (a slow start, e.g. with the look-ahead, is not held back)
+            self._telemetry_held.append(telemetry)
+            if not self._prefilled:
+                self._prefilled = tick + 1 >= self.lead or time.monotonic() >= self._prefill_until
+            if last or (
+                self._prefilled and len(self.ready) >= max(1, self.lead // LEAD_BATCH_DIVISOR)
+            ):
+                self._flush()
         else:
             with self._lock:
                 requested = self.requested >= tick
@@ -391,9 +412,7 @@ class SasServiceNode:
                     self.ready[tick] = payload
             if requested:
                 self.command_pub.put(payload)  # the robot already asked: answer now
-        telemetry = wire.encode_telemetry(telemetry_of(out, elapsed))
-        self.telemetry_pub.put(telemetry)
-        self.sent_telemetry.append(telemetry)
+            self.telemetry_pub.put(telemetry)
         self.cycles += 1
         if out.halt is not None and self.halt is None:
             self.halt = out.halt.as_dict()

@@ -314,6 +314,7 @@ class Stack:
         self.capture = Capture(self.session, self.keys, bus=opts.capture_bus)
         self.alarm = node.AlarmPublisher(self.session, self.keys.alarm("launcher"), "launcher", log)
         self.foreign: dict[str, int] = {}  # Zenoh ids of sessions that are not the run's
+        self._links_opened: dict[str, int] = {}  # per node: its links to the router so far
         self._transports = self.session.info.declare_transport_events_listener(
             self._on_transport, history=True
         )
@@ -579,10 +580,16 @@ class Stack:
         Zenoh itself refuses a session without valid credentials (never seen here) and its
         access control drops whatever a valid identity sends on keys it does not own.
         """
-        if event.kind != zenoh.SampleKind.PUT:
-            return
         zid = str(event.transport.zid)
-        if zid in self.access.zids.values():
+        names = [name for name, known in self.access.zids.items() if known == zid]
+        if event.kind != zenoh.SampleKind.PUT:
+            if names:  # a node's link to the router closed: what was in flight on it is lost
+                log.warning("router: the link of %s closed (zid %s)", names[0], zid)
+            return
+        if names:
+            self._links_opened[names[0]] = self._links_opened.get(names[0], 0) + 1
+            if self._links_opened[names[0]] > 1:
+                log.warning("router: the link of %s opened again (zid %s)", names[0], zid)
             return
         self.foreign[zid] = self.foreign.get(zid, 0) + 1
         self.alarm(
