@@ -126,17 +126,21 @@ class RobotSimNode:
 
     # ------------------------------------------------------------------ callbacks
     def _on_command(self, sample: zenoh.Sample) -> None:
+        """Queue a command by tick: its header peeked at now, its values decoded at its tick.
+
+        In the lead link commands arrive in bursts (62 at once at the default lead): decoding
+        a whole burst inside one tick made the emulator's own loop late.
+        """
         received_ns = time.perf_counter_ns()
         payload = sample.payload.to_bytes()
-        decoded = wire.decode_command(payload)
-        if isinstance(decoded, wire.Rejection):
-            self.rejected += 1
-            self.alarm("rejected_payload", decoded.reason)
+        head = wire.peek_command(payload)
+        if isinstance(head, wire.Rejection):
+            self._rejected(head.reason)
             return
-        tick = decoded.command.tick
+        tick, epoch = head
         with self._lock:
             early = False
-            if decoded.epoch != self.epoch or self.epoch == 0:
+            if epoch != self.epoch or self.epoch == 0:
                 self.stale += 1
                 stale = True
             elif tick > self.tick + self.queue:
@@ -147,7 +151,7 @@ class RobotSimNode:
                 self.received += 1
                 # latency: from the latest state published (the one that released this command)
                 latency = received_ns - self._published_ns
-                self._commands.setdefault(tick, (decoded, latency, payload, received_ns))
+                self._commands.setdefault(tick, (latency, payload, received_ns))
                 self._lock.notify_all()
         if early:
             self.alarm(
@@ -158,9 +162,13 @@ class RobotSimNode:
         if stale:
             self.alarm(
                 "stale_command",
-                f"command for tick {decoded.command.tick} of epoch {decoded.epoch}, not of the"
-                f" current epoch {self.epoch}: rejected",
+                f"command for tick {tick} of epoch {epoch}, not of the current epoch"
+                f" {self.epoch}: rejected",
             )
+
+    def _rejected(self, reason: str) -> None:
+        self.rejected += 1
+        self.alarm("rejected_payload", reason)
 
     def _on_control(self, query: zenoh.Query) -> None:
         node.answer_query(query, self._control)
@@ -336,11 +344,18 @@ class RobotSimNode:
                 time.sleep(min(pause, remaining))
             pause = min(2 * pause, COMMAND_POLL_MAX)
         with self._lock:
-            entry = self._commands.pop(tick, None)
-            if entry is None:  # a miss: a command of a tick already past may linger
+            queued = self._commands.pop(tick, None)
+            if queued is None:  # a miss: a command of a tick already past may linger
                 for old in [k for k in self._commands if k < tick]:
                     del self._commands[old]
-        return entry
+        if queued is None:
+            return None
+        latency, payload, received_ns = queued
+        decoded = wire.decode_command(payload)  # its values, checked now that its tick came
+        if isinstance(decoded, wire.Rejection):
+            self._rejected(decoded.reason)
+            return None  # a miss, as a command that never came
+        return decoded, latency, payload, received_ns
 
     def run(self, stop: node.StopFlag) -> None:
         """Tick until stopped by a signal; a motion under way is braked to a stop first."""

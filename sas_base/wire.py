@@ -118,6 +118,11 @@ ACCEPTED_VERSIONS = {
 }
 
 
+# lead link (docs/wire.md): the SAS service's default lead, ticks computed ahead of the robot's
+# latest STATE (1 s at 500 Hz). With 200 (0.4 s), 10-minute 500 Hz runs on a 2-core machine
+# ended after 36-120 s when the SAS service ran slower than the robot for a second or two
+DEFAULT_LEAD = 500
+
 MAX_TICK = 2**40  # about 70 years at 500 Hz; a larger tick is a malformed payload
 
 
@@ -250,6 +255,18 @@ def encode_command(
         *np.asarray(command.qdd, dtype=float).tolist(),
     )
     return _header(MessageType.COMMAND, command.tick, command.t) + body
+
+
+def peek_command(payload: bytes) -> tuple[int, int] | Rejection:
+    """(tick, epoch) of a joint-command payload, checked as :func:`decode_command` does.
+
+    It builds no message: a few µs against tens, for a receiver that queues commands ahead
+    (robot_sim in the lead link) and decodes each when its tick comes.
+    """
+    split = _split(payload, MessageType.COMMAND)
+    if isinstance(split, Rejection):
+        return split
+    return split[0], split[2][1]
 
 
 @dataclass(frozen=True)

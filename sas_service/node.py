@@ -39,11 +39,11 @@ from sas_service.telemetry import telemetry_of
 log = logging.getLogger("sas_service")
 NAME = "sas_service"
 LINKS = ("lead", "sync")
-DEFAULT_LEAD = 200  # lead link: ticks computed ahead of the robot's latest state (0.4 s at 500 Hz)
+DEFAULT_LEAD = wire.DEFAULT_LEAD  # lead link: ticks computed ahead of the robot's latest state
 REFERENCE_CHANNEL = 1 << 18  # references buffered before Zenoh applies back-pressure
 STATE_RING = 16  # lead link: robot states kept between two polls (the newest ones)
 PREFILL_MAX = 0.5  # [s] lead link: the first commands are held back at most this long
-LEAD_BATCH_DIVISOR = 8  # lead link: bursts of at most lead / 8 ticks (25 at the default lead)
+LEAD_BATCH_DIVISOR = 20  # lead link: bursts of at most lead / 20 ticks (25 at the default lead)
 RECORD_CHUNK = 150  # payloads per answer to a record query (under 64 KiB of JSON)
 REFERENCE_POLLS_PER_TICK = 4  # lead link: the shortest pause is a quarter tick
 DRAIN_PER_TICK = 4  # references decoded per computed tick (all, when the one needed is missing)

@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 from typing import NoReturn
 
+from sas_base.wire import DEFAULT_LEAD
 from sas_service.errors import SasError
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_VIOLATION, EXIT_STACK_FAILURE = 0, 2, 3, 4
@@ -293,7 +294,12 @@ def _link_arguments(p: argparse.ArgumentParser) -> None:
         help="lead: the SAS sends commands up to --lead ticks ahead, robot_sim queues them"
         " (default); sync: one reply per robot state, as a real controller's link",
     )
-    p.add_argument("--lead", type=int, default=200, help="lead link: ticks ahead (default 200)")
+    p.add_argument(
+        "--lead",
+        type=int,
+        default=DEFAULT_LEAD,
+        help=f"lead link: ticks ahead (default {DEFAULT_LEAD})",
+    )
     p.add_argument(
         "--deadline-policy",
         choices=sorted(DEADLINE_POLICIES),

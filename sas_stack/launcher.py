@@ -111,7 +111,7 @@ class StackOptions:
     serve_web: bool = False
     extra_env: dict[str, str] = field(default_factory=dict)
     link: str = "lead"  # the SAS service's link mode (docs/wire.md): lead or sync
-    lead: int = 200  # lead link: ticks computed ahead [ticks]
+    lead: int = wire.DEFAULT_LEAD  # lead link: ticks computed ahead [ticks]
     deadline_policy: str = "franka"  # robot_sim's missed-deadline policy (realtime)
     planner_window: int | None = None  # the planner's window [ticks] (None: its default)
     planner_command: list[str] | None = None  # with planner "none": started with {config}

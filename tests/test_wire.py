@@ -117,3 +117,14 @@ def test_a_reference_without_a_rotation_is_rejected(rotation):
     near = np.eye(3) + 1e-8
     struct.pack_into("<9d", payload, body + 9 * 8, *near.ravel())
     assert not isinstance(wire.decode_reference(bytes(payload)), wire.Rejection)
+
+
+def test_peek_command_checks_what_decode_command_checks():
+    good = wire.encode_command(JointCommand(12, 0.024, [0.1] * 6, [0.2] * 6, [0.3] * 6), epoch=9)
+    assert wire.peek_command(good) == (12, 9)
+    nan = good[:-8] + np.float64("nan").tobytes()
+    wrong_version = good[:2] + bytes([7]) + good[3:]
+    for bad in (b"garbage", nan, wrong_version, good[:-1]):
+        peeked, decoded = wire.peek_command(bad), wire.decode_command(bad)
+        assert isinstance(peeked, wire.Rejection) and isinstance(decoded, wire.Rejection)
+        assert peeked.reason == decoded.reason
