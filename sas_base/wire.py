@@ -227,6 +227,22 @@ def encode_state(state: RobotState) -> bytes:
     return _header(MessageType.STATE, state.tick, state.t) + body
 
 
+def peek_state(payload: bytes) -> tuple[int, RobotStatus, int] | Rejection:
+    """(tick, status, epoch) of a robot-state payload, checked as :func:`decode_state` does.
+
+    It builds no message: for a reader of a state ring that needs only the newest state but
+    must still notice (and count) a malformed older one.
+    """
+    split = _split(payload, MessageType.STATE)
+    if isinstance(split, Rejection):
+        return split
+    tick, _t, (status, epoch, *_values) = split
+    try:
+        return tick, RobotStatus(status), epoch
+    except ValueError:
+        return Rejection(f"state: unknown status {status}")
+
+
 def decode_state(payload: bytes) -> RobotState | Rejection:
     """Decode a robot-state payload."""
     split = _split(payload, MessageType.STATE)

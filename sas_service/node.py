@@ -160,13 +160,18 @@ class SasServiceNode:
         """Lead link: the newest of the states waiting in the ring channel (no callback).
 
         Only the newest is decoded: the SAS needs the robot's latest tick, and a reset's READY
-        states repeat until the SAS answers them, so none is lost by skipping older ones.
+        states repeat until the SAS answers them, so none is lost by skipping older ones. The
+        older ones are checked (:func:`wire.peek_state`), so a malformed one is still counted.
         """
         newest = None
         while (sample := self.state_sub.try_recv()) is not None:
-            newest = sample
+            if newest is not None:
+                checked = wire.peek_state(newest)
+                if isinstance(checked, wire.Rejection):
+                    self._reject(checked.reason)
+            newest = sample.payload.to_bytes()
         if newest is not None:
-            self._state(newest.payload.to_bytes())
+            self._state(newest)
 
     def _state(self, payload: bytes) -> None:
         decoded = wire.decode_state(payload)

@@ -885,8 +885,10 @@ def _wait_end(stack: Stack, stop: node.StopFlag) -> None:
         try:
             stack.check_processes(motion=True)
         except StackFailure:
-            # a node died: give the controller's watchdog time to stop the robot, then fail
-            deadline = time.monotonic() + 0.5
+            # a node died: give the controller's watchdog time to stop the robot, then fail;
+            # in the lead link the robot first runs out the commands it holds (`lead` ticks)
+            queued = stack.opts.lead * stack.scenario.params.dt if stack.opts.link == "lead" else 0
+            deadline = time.monotonic() + 0.5 + queued
             while time.monotonic() < deadline:
                 state = stack.capture.state
                 if state is not None and state.status is wire.RobotStatus.STOPPED:

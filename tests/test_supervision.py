@@ -95,7 +95,9 @@ def test_the_monitor_dying_is_an_alarm_the_run_goes_on_and_its_recording_reads(t
         seen.append((time.monotonic(), stack.capture.state.tick))
         stack.processes["monitor"].send_signal(signal.SIGKILL)
 
-    result = run(options(tmp_path), on_running=kill_monitor)
+    # a 200-tick lead: with the default 500 the lockstep robot runs out the first commands in
+    # a fraction of a second and reaches tick 800 before the monitor's first flush of the motion
+    result = run(options(tmp_path, lead=200), on_running=kill_monitor)
     assert result.exit_code == 0, result.summary["failure"]
     s = result.summary
     assert s["completed"] and s["verdict"]["held"] and s["cycles"] == 1314

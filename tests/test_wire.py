@@ -128,3 +128,15 @@ def test_peek_command_checks_what_decode_command_checks():
         peeked, decoded = wire.peek_command(bad), wire.decode_command(bad)
         assert isinstance(peeked, wire.Rejection) and isinstance(decoded, wire.Rejection)
         assert peeked.reason == decoded.reason
+
+
+def test_peek_state_checks_what_decode_state_checks():
+    state = RobotState(5, 0.01, RobotStatus.READY, np.zeros(6), np.zeros(6), np.ones(6), epoch=3)
+    good = wire.encode_state(state)
+    assert wire.peek_state(good) == (5, RobotStatus.READY, 3)
+    body = wire.HEADER.size
+    unknown = good[:body] + struct.pack("<I", 99) + good[body + 4 :]
+    for bad in (b"x" * 10, good[:-8] + np.float64("inf").tobytes(), unknown):
+        peeked, decoded = wire.peek_state(bad), wire.decode_state(bad)
+        assert isinstance(peeked, wire.Rejection) and isinstance(decoded, wire.Rejection)
+        assert peeked.reason == decoded.reason
