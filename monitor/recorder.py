@@ -225,6 +225,16 @@ class MonitorRecorder:
         self, rec: rr.RecordingStream, visual: RobotVisual, bounds: JointBounds, dt: float
     ) -> None:
         self.rec, self.visual, self.bounds, self.dt = rec, visual, bounds, dt
+        # per joint: q̇ and q̈ bounds as plain floats, drawn beside every command
+        self._bound_rows = list(
+            zip(
+                bounds.qd_lower.tolist(),
+                bounds.qd_upper.tolist(),
+                bounds.qdd_lower.tolist(),
+                bounds.qdd_upper.tolist(),
+                strict=True,
+            )
+        )
         self._columns: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
         # entity -> {"tick": [...], "values": [(v1, v2, ...), ...]}
         self._joints: dict[str, list] = defaultdict(list)  # ticks and q for the robot pose
@@ -262,17 +272,8 @@ class MonitorRecorder:
 
     def add_command(self, cmd: JointCommand) -> None:
         """A joint command (signals against their bounds)."""
-        b = self.bounds
         qd, qdd = cmd.qd.tolist(), cmd.qdd.tolist()  # plain floats: 2,000 samples a second
-        for j, (lo, hi, lo2, hi2) in enumerate(
-            zip(
-                b.qd_lower.tolist(),
-                b.qd_upper.tolist(),
-                b.qdd_lower.tolist(),
-                b.qdd_upper.tolist(),
-                strict=True,
-            )
-        ):
+        for j, (lo, hi, lo2, hi2) in enumerate(self._bound_rows):
             self._add(_VELOCITY[j], cmd.tick, qd[j], lo, hi)
             self._add(_ACCELERATION[j], cmd.tick, qdd[j], lo2, hi2)
 

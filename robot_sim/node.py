@@ -128,7 +128,7 @@ class RobotSimNode:
     def _on_command(self, sample: zenoh.Sample) -> None:
         """Queue a command by tick: its header peeked at now, its values decoded at its tick.
 
-        In the lead link commands arrive in bursts (62 at once at the default lead): decoding
+        In the lead link commands arrive in bursts (25 at once at the default lead): decoding
         a whole burst inside one tick made the emulator's own loop late.
         """
         received_ns = time.perf_counter_ns()
@@ -313,7 +313,7 @@ class RobotSimNode:
         self.alarm("controller_stop", reason.message, reason=reason.as_dict())
 
     def _drain_commands(self) -> None:
-        """Take every command waiting in the channel (decoded, checked, queued by tick)."""
+        """Take every command waiting in the channel (checked and queued by tick)."""
         while (sample := self.sub.try_recv()) is not None:
             self._on_command(sample)
 

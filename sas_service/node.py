@@ -66,6 +66,7 @@ class SasServiceNode:
         self.reference_timeout = reference_timeout
         self.pipeline = pipeline
         self.link, self.lead = link, lead
+        self.burst = max(1, lead // LEAD_BATCH_DIVISOR)  # lead link: ticks per burst
         self.ready: dict[int, bytes] = {}  # computed commands not yet requested
         self.requested = -1  # latest tick the robot asked for
         self.references: dict[int, tuple[CartesianReference, bool]] = {}
@@ -312,7 +313,7 @@ class SasServiceNode:
             if self.link == "lead" and (
                 next_tick is None
                 or self.requested + self.lead < next_tick
-                or next_tick % max(1, self.lead // LEAD_BATCH_DIVISOR) == 0
+                or next_tick % self.burst == 0
             ):  # once a burst: the robot's tick as last seen only holds the lead back
                 self._poll_states()
             try:  # a new motion (robot reset): start over from its pose
@@ -370,13 +371,13 @@ class SasServiceNode:
         """Lead link: how long to sleep before looking again for states or references [s].
 
         Half the slack the robot leaves (the ticks computed ahead of its latest state), at
-        most ``lead // LEAD_BATCH_DIVISOR`` ticks and at least a quarter tick: with the lead
+        most :attr:`burst` ticks and at least a quarter tick: with the lead
         full the SAS then computes in bursts of up to that many ticks. A sleep costs about
         25 µs of CPU on this kind of virtual machine: one wake-up per burst instead of two
         per tick.
         """
         slack = next_tick - self.requested
-        ticks = min(max(1, self.lead // LEAD_BATCH_DIVISOR), 0.5 * slack)
+        ticks = min(self.burst, 0.5 * slack)
         return max(ticks, 1.0 / REFERENCE_POLLS_PER_TICK) * self.cycle.params.dt
 
     def _flush(self) -> None:
@@ -401,14 +402,12 @@ class SasServiceNode:
         if self.link == "lead":
             # the first `lead` commands go out together, so the robot starts on a full queue
             # (a slow start, e.g. with the look-ahead, is not held back beyond PREFILL_MAX);
-            # then they go out in bursts of `lead // LEAD_BATCH_DIVISOR`, with their telemetry
+            # then they go out in bursts of `burst` ticks, with their telemetry
             self.ready[tick] = payload
             self._telemetry_held.append(telemetry)
             if not self._prefilled:
                 self._prefilled = tick + 1 >= self.lead or time.monotonic() >= self._prefill_until
-            if last or (
-                self._prefilled and len(self.ready) >= max(1, self.lead // LEAD_BATCH_DIVISOR)
-            ):
+            if last or (self._prefilled and len(self.ready) >= self.burst):
                 self._flush()
         else:
             with self._lock:

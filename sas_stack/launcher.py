@@ -315,6 +315,7 @@ class Stack:
         self.alarm = node.AlarmPublisher(self.session, self.keys.alarm("launcher"), "launcher", log)
         self.foreign: dict[str, int] = {}  # Zenoh ids of sessions that are not the run's
         self._links_opened: dict[str, int] = {}  # per node: its links to the router so far
+        self._stopping = False  # the nodes are being stopped: their links close as they exit
         self._transports = self.session.info.declare_transport_events_listener(
             self._on_transport, history=True
         )
@@ -548,6 +549,7 @@ class Stack:
         leaving is not reported as nodes lost.
         """
         codes: dict[str, int | None] = {}
+        self._stopping = True
         monitor = self.processes.get("monitor")
         if monitor is not None:
             if monitor.poll() is None:
@@ -577,13 +579,15 @@ class Stack:
     def _on_transport(self, event: zenoh.TransportEvent) -> None:
         """A session that authenticated to the router but is none of the run's: an alarm.
 
-        Zenoh itself refuses a session without valid credentials (never seen here) and its
-        access control drops whatever a valid identity sends on keys it does not own.
+        A node's own link closing before the launcher stops the nodes, or opening a second
+        time, is logged: what was in flight on it is lost. Zenoh itself refuses a session
+        without valid credentials (never seen here) and its access control drops whatever a
+        valid identity sends on keys it does not own.
         """
         zid = str(event.transport.zid)
         names = [name for name, known in self.access.zids.items() if known == zid]
         if event.kind != zenoh.SampleKind.PUT:
-            if names:  # a node's link to the router closed: what was in flight on it is lost
+            if names and not self._stopping:  # what was in flight on the link is lost
                 log.warning("router: the link of %s closed (zid %s)", names[0], zid)
             return
         if names:
