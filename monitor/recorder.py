@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import logging
 from collections import defaultdict
+from collections.abc import Sequence
 
 import numpy as np
 import pinocchio as pin
@@ -45,6 +46,11 @@ SERIES = {  # entity suffix -> names of its series, in order
     "acc": ["second derivative", "lower bound", "upper bound"],
     "flags": ["SD alarm", "SAS status", "LP case"],
 }
+
+
+def _with_bounds(values: np.ndarray, lower: float, upper: float) -> np.ndarray:
+    """(n, 3): each value beside its lower and upper bound."""
+    return np.column_stack([values, np.full(len(values), lower), np.full(len(values), upper)])
 
 
 def blueprint() -> rrb.Blueprint:
@@ -196,19 +202,21 @@ class RobotVisual:
         (n, 3) and tool rotation (n, 3, 3).
         """
         n, g = len(q_batch), len(self.names)
-        translations = np.empty((n, g, 3))
-        rotations = np.empty((n, g, 3, 3))
-        tool_p = np.empty((n, 3))
-        tool_r = np.empty((n, 3, 3))
+        model, data, frame = self.model, self.data, self.tool_frame
+        geometry, geometry_data = self.geometry, self.geometry_data
+        homogeneous = np.empty((n, g + 1, 4, 4))  # the shapes', then the tool's
         for i, q in enumerate(q_batch):
-            pin.forwardKinematics(self.model, self.data, q)
-            pin.updateGeometryPlacements(self.model, self.data, self.geometry, self.geometry_data)
-            for k, placement in enumerate(self.geometry_data.oMg):
-                translations[i, k] = placement.translation
-                rotations[i, k] = placement.rotation
-            tool = pin.updateFramePlacement(self.model, self.data, self.tool_frame)
-            tool_p[i], tool_r[i] = tool.translation, tool.rotation
-        return translations, rotations, tool_p, tool_r
+            pin.updateGeometryPlacements(model, data, geometry, geometry_data, q)  # FK included
+            row = homogeneous[i]
+            for k, placement in enumerate(geometry_data.oMg):
+                row[k] = placement.homogeneous
+            row[g] = pin.updateFramePlacement(model, data, frame).homogeneous
+        return (
+            homogeneous[:, :g, :3, 3],
+            homogeneous[:, :g, :3, :3],
+            homogeneous[:, g, :3, 3],
+            homogeneous[:, g, :3, :3],
+        )
 
 
 class MonitorRecorder:
@@ -235,8 +243,11 @@ class MonitorRecorder:
                 strict=True,
             )
         )
-        self._columns: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
-        # entity -> {"tick": [...], "values": [(v1, v2, ...), ...]}
+        # per-tick samples as rows of plain floats, turned into columns at each flush (one
+        # NumPy array per stream instead of one Python call per value: 2,000 samples a second)
+        self._commands: list[tuple[int, list[float], list[float]]] = []  # tick, q̇, q̈
+        self._telemetry: list[tuple[int, list[float]]] = []  # tick, TELEMETRY_COLUMNS
+        self._references: list[tuple[int, list[float]]] = []  # tick, p_T
         self._joints: dict[str, list] = defaultdict(list)  # ticks and q for the robot pose
         self._named: set[str] = set()
         self.nominal_path: list[np.ndarray] = []
@@ -260,41 +271,34 @@ class MonitorRecorder:
             static=True,
         )
 
-    def _add(self, entity: str, tick: int, *values: float) -> None:
-        column = self._columns[entity]
-        column["tick"].append(tick)
-        column["values"].append(values)
-
     def add_reference(self, ref: CartesianReference) -> None:
         """A nominal reference."""
-        self._add("world/tool/nominal", ref.tick, *ref.position_tool_in_base)
+        self._references.append((ref.tick, ref.position_tool_in_base.tolist()))
         self.nominal_path.append(ref.position_tool_in_base)
 
     def add_command(self, cmd: JointCommand) -> None:
         """A joint command (signals against their bounds)."""
-        qd, qdd = cmd.qd.tolist(), cmd.qdd.tolist()  # plain floats: 2,000 samples a second
-        for j, (lo, hi, lo2, hi2) in enumerate(self._bound_rows):
-            self._add(_VELOCITY[j], cmd.tick, qd[j], lo, hi)
-            self._add(_ACCELERATION[j], cmd.tick, qdd[j], lo2, hi2)
+        self._commands.append((cmd.tick, cmd.qd.tolist(), cmd.qdd.tolist()))
 
     def add_telemetry(self, tel: Telemetry) -> None:
         """A SAS telemetry sample (Figs. 4-6 and status)."""
-        bounds = tel.bounds.tolist()
-        phi, phi_hat = tel.phi.tolist(), tel.phi_hat.tolist()
-        phi_dot, phi_ddot = tel.phi_dot.tolist(), tel.phi_ddot.tolist()
-        for i, (angle, rate, acc) in enumerate(_DEVIATION):
-            self._add(angle, tel.tick, phi[i], phi_hat[i])
-            self._add(rate, tel.tick, phi_dot[i], bounds[i], bounds[3 + i])
-            self._add(acc, tel.tick, phi_ddot[i], bounds[6 + i], bounds[9 + i])
-        self._add(
-            "sas/flags",
-            tel.tick,
-            float(tel.sd_alarm),
-            float(SAS_STATUS_CODES.index(tel.sas_status)),
-            float(LP_CASE_CODES.index(tel.lp_case)),
+        self._telemetry.append(
+            (
+                tel.tick,
+                [
+                    *tel.phi.tolist(),
+                    *tel.phi_hat.tolist(),
+                    *tel.phi_dot.tolist(),
+                    *tel.phi_ddot.tolist(),
+                    *tel.bounds.tolist(),
+                    float(tel.sd_alarm),
+                    float(SAS_STATUS_CODES.index(tel.sas_status)),
+                    float(LP_CASE_CODES.index(tel.lp_case)),
+                    float(tel.lp_iterations),
+                    tel.compute_ns / 1e3,
+                ],
+            )
         )
-        self._add("sas/lp_iterations", tel.tick, float(tel.lp_iterations))
-        self._add("sas/compute_us", tel.tick, tel.compute_ns / 1e3)
 
     def add_joints(self, tick: int, q: np.ndarray) -> None:
         """Joint positions that animate the robot (measured live, commanded on replay)."""
@@ -314,28 +318,59 @@ class MonitorRecorder:
             rr.TimeColumn("sim_time", duration=array * self.dt),
         ]
 
+    def _signal_columns(self) -> list[tuple[str, list[int], np.ndarray]]:
+        """The buffered commands, telemetry and references as (entity, ticks, values (n, w))."""
+        out: list[tuple[str, list[int], np.ndarray]] = []
+        if self._commands:
+            ticks = [row[0] for row in self._commands]
+            qd = np.array([row[1] for row in self._commands])
+            qdd = np.array([row[2] for row in self._commands])
+            for j, (lo, hi, lo2, hi2) in enumerate(self._bound_rows):
+                out.append((_VELOCITY[j], ticks, _with_bounds(qd[:, j], lo, hi)))
+                out.append((_ACCELERATION[j], ticks, _with_bounds(qdd[:, j], lo2, hi2)))
+        if self._telemetry:
+            ticks = [row[0] for row in self._telemetry]
+            tel = np.array([row[1] for row in self._telemetry])
+            phi, phi_hat, phi_dot, phi_ddot = (tel[:, 3 * i : 3 * i + 3] for i in range(4))
+            bounds = tel[:, 12:24]
+            for i, (angle, rate, acc) in enumerate(_DEVIATION):
+                out.append((angle, ticks, np.column_stack([phi[:, i], phi_hat[:, i]])))
+                rate_bounds = [phi_dot[:, i], bounds[:, i], bounds[:, 3 + i]]
+                out.append((rate, ticks, np.column_stack(rate_bounds)))
+                acc_bounds = [phi_ddot[:, i], bounds[:, 6 + i], bounds[:, 9 + i]]
+                out.append((acc, ticks, np.column_stack(acc_bounds)))
+            out.append(("sas/flags", ticks, tel[:, 24:27]))
+            out.append(("sas/lp_iterations", ticks, tel[:, 27:28]))
+            out.append(("sas/compute_us", ticks, tel[:, 28:29]))
+        if self._references:
+            ticks = [row[0] for row in self._references]
+            positions = np.array([row[1] for row in self._references])
+            out.append(("world/tool/nominal", ticks, positions))
+        self._commands, self._telemetry, self._references = [], [], []
+        return out
+
+    def _send(self, entity: str, ticks: Sequence[int], values: np.ndarray) -> None:
+        """One ``send_columns`` of a signal: points for ``world/``, else scalar series."""
+        rec = self.rec
+        indexes = self._indexes(list(ticks))
+        if entity.startswith("world/"):
+            columns = rr.Points3D.columns(positions=values)
+        else:
+            if entity not in self._named:
+                names = SERIES.get(entity.rsplit("/", 1)[-1])
+                if names:
+                    rec.log(entity, rr.SeriesLines(names=names), static=True)
+                self._named.add(entity)
+            width = values.shape[1]
+            columns = rr.Scalars.columns(scalars=values.ravel()).partition([width] * len(ticks))
+        rec.send_columns(entity, indexes=indexes, columns=columns)
+        self.ticks_logged = max(self.ticks_logged, max(ticks) + 1)
+
     def flush(self) -> None:
         """Send everything buffered: one ``send_columns`` per entity."""
         rec = self.rec
-        for entity, column in self._columns.items():
-            ticks = column["tick"]
-            if not ticks:
-                continue
-            indexes = self._indexes(ticks)
-            values = np.asarray(column["values"], dtype=float)
-            if entity.startswith("world/"):
-                columns = rr.Points3D.columns(positions=values)
-            else:
-                if entity not in self._named:
-                    names = SERIES.get(entity.rsplit("/", 1)[-1])
-                    if names:
-                        rec.log(entity, rr.SeriesLines(names=names), static=True)
-                    self._named.add(entity)
-                width = values.shape[1]
-                columns = rr.Scalars.columns(scalars=values.ravel()).partition([width] * len(ticks))
-            rec.send_columns(entity, indexes=indexes, columns=columns)
-            self.ticks_logged = max(self.ticks_logged, max(ticks) + 1)
-        self._columns.clear()
+        for entity, ticks, values in self._signal_columns():
+            self._send(entity, ticks, values)
         if self._joints["tick"]:
             ticks, q = self._joints["tick"], np.array(self._joints["q"])
             self._joints.clear()

@@ -12,6 +12,20 @@ from planner.planner import PlannerSpec
 from planner.time_law import TimeLawError, TimeLawLimits
 from sas_base.config import ConfigError, ScenarioFile, check_keys, number, rpy_angles
 from sas_base.rotations import rpy_to_matrix
+from sas_base.wire import DEFAULT_LEAD
+
+# [s]: far beyond the SAS's lead (1 s at 500 Hz): the planner may be starved of CPU for a
+# while, and a 0.5 s window left it 0.1 s to catch up before a 0.4 s lead ran out (a 10-minute
+# bench stopped that way at 72 s)
+DEFAULT_WINDOW = 2.0
+
+
+def default_window_ticks(dt: float, lead: int = DEFAULT_LEAD) -> int:
+    """The default window [ticks]: 2 s, and at least twice the SAS service's lead.
+
+    At 250 Hz, 2 s (500 ticks) would be shorter than the default lead's ``best_ticks`` (501).
+    """
+    return max(round(DEFAULT_WINDOW / dt), 2 * lead)
 
 
 def planner_spec(file: ScenarioFile, dt: float) -> PlannerSpec:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import zenoh
 
-from planner.config import planner_spec
+from planner.config import DEFAULT_WINDOW, default_window_ticks, planner_spec
 from planner.csv_replay import CsvReplay, ReplayError
 from planner.planner import CartesianPlanner
 from sas_base import node, wire
@@ -23,10 +23,6 @@ from sas_base.config import ConfigError, read_scenario, scenario_dt
 
 log = logging.getLogger("planner")
 NAME = "planner"
-# [s]: far beyond the SAS's lead (0.4 s at 500 Hz): the planner shares its CPU with robot_sim and
-# the router, and a 0.5 s window left it 0.1 s to catch up after a stall before the SAS's lead
-# ran out (a 10-minute bench stopped that way at 72 s)
-DEFAULT_WINDOW = 2.0
 EAGER_WINDOW = 50  # [ticks]: below it, every state wakes the planner at once
 
 
@@ -79,8 +75,9 @@ class PlannerNode:
 
     def run(self, stop: node.StopFlag) -> None:
         """Publish until every reference is out, then idle until stopped."""
-        # wake a few times per window, never more often than every 0.5 ms
-        period = min(0.01, max(5e-4, self.window * self.dt / 4))
+        # wake a few times per window, never more often than every 0.5 ms nor less than every
+        # 50 ms: each wake-up puts a burst (25 references at 500 Hz) that Zenoh packs together
+        period = min(0.05, max(5e-4, self.window * self.dt / 4))
         while not stop.is_set():
             self._wake.wait(period)
             self._wake.clear()
@@ -92,10 +89,18 @@ class PlannerNode:
             while self.next_tick <= horizon and not stop.is_set():
                 tick = self.next_tick
                 last = tick == self.source.n_ticks - 1
-                self.pub.put(wire.encode_reference(self.source.reference(tick), last=last))
+                self.pub.put(self._encode(tick, last))
                 self.next_tick += 1
                 if last:
                     log.info("all %d references published", self.source.n_ticks)
+
+    def _encode(self, tick: int, last: bool) -> bytes:
+        """The payload of reference ``tick``: from plain floats when the source samples them."""
+        values = getattr(self.source, "values", None)
+        if values is None:
+            return wire.encode_reference(self.source.reference(tick), last=last)
+        t, floats = values(tick)
+        return wire.encode_reference_values(tick, t, floats, last=last)
 
     def close(self) -> None:
         """Undeclare everything."""
@@ -111,8 +116,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--window",
         type=float,
-        default=DEFAULT_WINDOW,
-        help=f"look-ahead [s] (default {DEFAULT_WINDOW})",
+        default=None,
+        help=f"look-ahead [s] (default {DEFAULT_WINDOW}, and at least {2 * wire.DEFAULT_LEAD}"
+        " ticks: twice the SAS service's default lead)",
     )
     p.add_argument(
         "--window-ticks",
@@ -129,11 +135,16 @@ def main(argv: list[str] | None = None) -> int:
         source = CsvReplay(args.csv, dt) if args.csv else CartesianPlanner(spec)
     except (ConfigError, ReplayError, ValueError) as exc:
         raise node.NodeError(str(exc)) from None
-    if not 0.01 <= args.window <= 60:
+    if args.window is not None and not 0.01 <= args.window <= 60:
         raise node.NodeError(f"--window: must be in [0.01, 60] s, got {args.window}")
     if args.window_ticks is not None and args.window_ticks < 1:
         raise node.NodeError(f"--window-ticks: must be >= 1, got {args.window_ticks}")
-    window = args.window_ticks if args.window_ticks is not None else max(1, round(args.window / dt))
+    if args.window_ticks is not None:
+        window = args.window_ticks
+    elif args.window is not None:
+        window = max(1, round(args.window / dt))
+    else:
+        window = default_window_ticks(dt)
     config = node.zenoh_config(args)
     node.die_with_parent(args.parent_pid)
     stop = node.StopFlag()

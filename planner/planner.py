@@ -8,6 +8,7 @@ geodesic from the start to the end orientation, parameterised by the travelled f
 from __future__ import annotations
 
 import bisect
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,34 +56,54 @@ class CartesianPlanner:
             self._delta_local = np.zeros(3)  # constant orientation: exactly, not almost
         self._delta_world = spec.oRstart @ self._delta_local
         self._constant = not self._delta_local.any()
+        # the same numbers as plain floats: a reference is 24 of them, too few for NumPy's
+        # per-call cost (a sample went from 86 to about 20 µs, bit for bit the same values)
+        self._starts_list = self._starts.tolist()
+        self._segments = [
+            (
+                spec.path.points[i].tolist(),
+                spec.path.segment_direction(i).tolist(),
+                float(self._arc_starts[i]),
+            )
+            for i in range(len(self._laws))
+        ]
+        self._total = spec.path.length
+        self._rotation_start = spec.oRstart.ravel().tolist()
+        self._delta_world_list = self._delta_world.tolist()
 
     def reference(self, tick: int) -> CartesianReference:
         """The reference at cycle ``tick`` (t = tick · dt)."""
+        return CartesianReference.from_checked_values(tick, *self.values(tick))
+
+    def values(self, tick: int) -> tuple[float, list[float]]:
+        """The reference at cycle ``tick`` as (t [s], its 24 floats: p, v, a, R row-major, ω, α).
+
+        Raises:
+            ValueError: A non-finite value (a planner bug).
+        """
         spec = self.spec
         t = tick * spec.dt
         tm = min(max(t - spec.dwell, 0.0), self.motion_duration)
-        seg = min(bisect.bisect_right(self._starts, tm) - 1, len(self._laws) - 1)
-        s, sd, sdd = self._laws[seg].sample(tm - self._starts[seg])
+        seg = min(bisect.bisect_right(self._starts_list, tm) - 1, len(self._laws) - 1)
+        s, sd, sdd = self._laws[seg].sample(tm - self._starts_list[seg])
         if t - spec.dwell > self.motion_duration or t < spec.dwell:
             sd, sdd = 0.0, 0.0
-        direction = spec.path.segment_direction(seg)
-        position = spec.path.points[seg] + s * direction
-        total = spec.path.length
-        fraction = (self._arc_starts[seg] + s) / total
+        point, direction, arc_start = self._segments[seg]
+        total = self._total
         if self._constant:
-            o_r_tool = spec.oRstart
+            rotation = self._rotation_start
         else:
-            o_r_tool = spec.oRstart @ pin.exp3(fraction * self._delta_local)
-        values = np.concatenate(
-            [
-                position,
-                sd * direction,
-                sdd * direction,
-                o_r_tool.ravel(),
-                self._delta_world * (sd / total),
-                self._delta_world * (sdd / total),
-            ]
-        )
-        if not np.isfinite(values).all():  # a planner bug, not an input: say where
+            fraction = (arc_start + s) / total
+            rotation = (spec.oRstart @ pin.exp3(fraction * self._delta_local)).ravel().tolist()
+        omega, alpha = sd / total, sdd / total
+        values = [
+            *(p + s * d for p, d in zip(point, direction, strict=True)),
+            *(sd * d for d in direction),
+            *(sdd * d for d in direction),
+            *rotation,
+            *(w * omega for w in self._delta_world_list),
+            *(w * alpha for w in self._delta_world_list),
+        ]
+        if not all(map(math.isfinite, values)):  # a planner bug, not an input: say where
             raise ValueError(f"planner: non-finite reference at tick {tick}")
-        return CartesianReference.from_checked_values(tick, t, values)
+        return t, values

@@ -22,6 +22,7 @@ import enum
 import json
 import math
 import struct
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -90,6 +91,7 @@ class Rejection:
 
 
 _REFERENCE = struct.Struct("<I24d")  # flags, p(3) v(3) a(3) R(9, row-major) ω(3) α(3)
+REFERENCE_VALUES = 24  # the floats of a reference
 _STATE = struct.Struct("<IQ18d")  # status, epoch, q(6) measured, qd(6) measured, q(6) command
 _COMMAND = struct.Struct("<IQ18d")  # flags, epoch, q(6) qd(6) qdd(6)
 COMMAND_BODY_SIZE = _COMMAND.size
@@ -168,6 +170,21 @@ def encode_reference(ref: CartesianReference, last: bool = False) -> bytes:
         *ref.angular_acceleration.tolist(),
     )
     return _header(MessageType.REFERENCE, ref.tick, ref.t) + body
+
+
+def encode_reference_values(
+    tick: int, t: float, values: Sequence[float], last: bool = False
+) -> bytes:
+    """Payload of a reference given as its 24 floats (p, v, a, R row-major, ω, α).
+
+    For a planner that samples plain floats: the same bytes as :func:`encode_reference` of
+    ``CartesianReference.from_checked_values(tick, t, values)``, without building it.
+    """
+    if len(values) != REFERENCE_VALUES:
+        raise ValueError(f"reference: expected {REFERENCE_VALUES} values, got {len(values)}")
+    return _header(MessageType.REFERENCE, tick, t) + _REFERENCE.pack(
+        FLAG_LAST if last else 0, *values
+    )
 
 
 @dataclass(frozen=True)

@@ -42,7 +42,9 @@ LINKS = ("lead", "sync")
 DEFAULT_LEAD = wire.DEFAULT_LEAD  # lead link: ticks computed ahead of the robot's latest state
 REFERENCE_CHANNEL = 1 << 18  # references buffered before Zenoh applies back-pressure
 STATE_RING = 16  # lead link: robot states kept between two polls (the newest ones)
-PREFILL_MAX = 0.5  # [s] lead link: the first commands are held back at most this long
+PREFILL_MAX = 5.0  # [s] lead link: the first commands are held back at most this long (the
+# robot waits 10 s for its first command): a start on a short queue, with the CPU busy with
+# the start of every node, ended runs within a second (measured)
 LEAD_BATCH_DIVISOR = 20  # lead link: bursts of at most lead / 20 ticks (25 at the default lead)
 RECORD_CHUNK = 150  # payloads per answer to a record query (under 64 KiB of JSON)
 REFERENCE_POLLS_PER_TICK = 4  # lead link: the shortest pause is a quarter tick

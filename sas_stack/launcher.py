@@ -30,6 +30,7 @@ import numpy as np
 import psutil
 import zenoh
 
+from planner.config import default_window_ticks
 from planner.csv_replay import ReplayError, load_references
 from sas_base import node, wire
 from sas_base.checks import StopReason
@@ -449,7 +450,10 @@ class Stack:
             ],
         )
         common = self._connect_args("planner")
-        window = [] if opts.planner_window is None else ["--window-ticks", str(opts.planner_window)]
+        ticks = opts.planner_window
+        if ticks is None and opts.link == "lead" and opts.lead != wire.DEFAULT_LEAD:
+            ticks = default_window_ticks(self.scenario.params.dt, opts.lead)  # twice the lead
+        window = [] if ticks is None else ["--window-ticks", str(ticks)]
         if opts.planner == "line":
             self.spawn("planner", [sys.executable, "-m", "planner.node", *common, *scen, *window])
         elif opts.planner.startswith("csv:"):
@@ -611,17 +615,20 @@ class Stack:
 
 
 def cpu_plan(opts: StackOptions) -> dict[str, set[int]]:
-    """In realtime with ``isolate_sas`` and 2+ CPUs: the SAS service alone on the last CPU.
+    """In realtime with ``isolate_sas`` and 2+ CPUs: the SAS service and the planner on the last.
 
-    The SAS cycle is the stack's heaviest work (about a millisecond per tick here); sharing its
-    CPU with the monitor, the planner or the router slows it by a third. Every other node
-    gets the other CPUs (robot_sim, under a higher SCHED_FIFO priority, first).
+    robot_sim (the controller's clock, under SCHED_FIFO), the router and the monitor get the
+    other CPUs. The SAS cycle is the stack's heaviest work, and sharing its CPU slows it, but
+    with its lead (1 s of commands) and the planner's window (2 s) neither is in the 2 ms
+    path: the SAS only has to keep up on average. On 2 CPUs with the planner beside robot_sim,
+    that CPU was saturated (the planner waited 48 % of its time to run) while the SAS's was a
+    third idle (measured at 500 Hz).
     """
     available = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
     if opts.timing != "realtime" or not opts.isolate_sas or len(available) < 2:
         return {}
     sas, others = {available[-1]}, set(available[:-1])
-    return {"sas_service": sas, "robot_sim": others, "planner": others, "monitor": others}
+    return {"sas_service": sas, "robot_sim": others, "planner": sas, "monitor": others}
 
 
 PASSIVE_NICENESS = 10  # realtime: the monitor yields its CPU to every other node

@@ -62,3 +62,58 @@ def test_bad_paths_and_limits():
         Polyline.through([["a", 0, 0], [1, 0, 0]])
     with pytest.raises(TimeLawError, match="speed: must be a positive"):
         TimeLawLimits(-1.0, 1.0, 1.0)
+
+
+def _numpy_reference(planner, tick):
+    """The sampling written with NumPy arrays (the planner's former code): the oracle."""
+    import bisect
+
+    import pinocchio as pin
+
+    spec = planner.spec
+    t = tick * spec.dt
+    tm = min(max(t - spec.dwell, 0.0), planner.motion_duration)
+    starts = np.concatenate([[0.0], np.cumsum([law.duration for law in planner._laws])])
+    arcs = np.concatenate([[0.0], np.cumsum(spec.path.segment_lengths)])
+    seg = min(bisect.bisect_right(starts, tm) - 1, len(planner._laws) - 1)
+    s, sd, sdd = planner._laws[seg].sample(tm - starts[seg])
+    if t - spec.dwell > planner.motion_duration or t < spec.dwell:
+        sd, sdd = 0.0, 0.0
+    direction = spec.path.segment_direction(seg)
+    total = spec.path.length
+    delta = pin.log3(spec.oRstart.T @ spec.oRend)
+    if np.linalg.norm(delta) < 1e-12:
+        rotation = spec.oRstart
+    else:
+        rotation = spec.oRstart @ pin.exp3((arcs[seg] + s) / total * delta)
+    world = spec.oRstart @ delta if np.linalg.norm(delta) >= 1e-12 else np.zeros(3)
+    return np.concatenate(
+        [
+            spec.path.points[seg] + s * direction,
+            sd * direction,
+            sdd * direction,
+            rotation.ravel(),
+            world * (sd / total),
+            world * (sdd / total),
+        ]
+    )
+
+
+@pytest.mark.parametrize("rotating", [False, True])
+def test_float_sampling_is_bit_for_bit_the_numpy_one_and_encodes_the_same(rotating):
+    from sas_base import wire
+
+    path = Polyline.through([[0.5, 0.5, 1.0], [0.5, 0.7, 1.0], [0.3, 0.7, 1.1]])
+    r_end = R0 @ rpy_to_matrix(np.array([0.2, -0.1, 0.3])) if rotating else R0
+    planner = CartesianPlanner(PlannerSpec(path, TimeLawLimits(0.3, 1.0, 10.0), R0, r_end))
+    for tick in range(planner.n_ticks):
+        t, values = planner.values(tick)
+        assert t == tick * planner.spec.dt
+        np.testing.assert_array_equal(values, _numpy_reference(planner, tick))
+        last = tick == planner.n_ticks - 1
+        payload = wire.encode_reference_values(tick, t, values, last=last)
+        assert payload == wire.encode_reference(planner.reference(tick), last=last)
+        decoded = wire.decode_reference(payload)
+        assert decoded.last == last and decoded.reference.tick == tick
+    with pytest.raises(ValueError, match="24 values"):
+        wire.encode_reference_values(0, 0.0, values[:-1])
