@@ -168,6 +168,46 @@ class AlarmTracker:
         self.sas_alarm_active = sas_alarm
         return out
 
+    def on_commands(
+        self, ticks: np.ndarray, qd: np.ndarray, qdd: np.ndarray, sas_alarms: np.ndarray
+    ) -> list[Alarm]:
+        """Alarms of a batch of commands in tick order: :meth:`on_command` on each, in effect.
+
+        Only the rows that can change something go through :meth:`on_command`: those with a
+        joint at or beyond the warning level (or NaN), the row after each (it resets the
+        levels), those where the SAS alarm flag changes, and the last (the worst joint). On
+        every other row :meth:`on_command` does nothing: it is skipped.
+
+        Args:
+            ticks: Ticks of the commands, (n,).
+            qd: Commanded velocities [rad/s], (n, 6).
+            qdd: Commanded accelerations [rad/s²], (n, 6).
+            sas_alarms: The SAS alarm flag of each command, (n,) bool.
+        """
+        n = len(ticks)
+        if n == 0:
+            return []
+        must = ~(self._fractions(qd, "velocity") < self.warn_fraction).all(axis=1)
+        must |= ~(self._fractions(qdd, "acceleration") < self.warn_fraction).all(axis=1)
+        previous = np.concatenate([[self.sas_alarm_active], sas_alarms[:-1]])
+        changed = sas_alarms != previous
+        rows = must.copy()
+        rows[1:] |= must[:-1]
+        rows |= changed
+        rows[-1] = True
+        if self._armed["velocity"] or self._armed["acceleration"]:
+            rows[0] = True
+        out: list[Alarm] = []
+        for i in np.flatnonzero(rows).tolist():
+            out += self.on_command(int(ticks[i]), qd[i], qdd[i], bool(sas_alarms[i]))
+        return out
+
+    def _fractions(self, values: np.ndarray, kind: str) -> np.ndarray:
+        """|value| / bound on the value's side, (n, 6) (NaN stays NaN), as in on_command."""
+        lower, upper = (np.array(b) for b in self._limits[kind])
+        with np.errstate(invalid="ignore"):
+            return np.where(values >= 0, values / upper, values / lower)
+
     def on_node_alarm(self, alarm: dict[str, Any]) -> list[Alarm]:
         """Alarms a node published on ``<prefix>/alarm/<node>``."""
         kind = alarm.get("kind", "")

@@ -20,16 +20,25 @@ import rerun as rr
 import zenoh
 
 from monitor.alarms import Alarm, AlarmTracker
+from monitor.columns import decode_batch, telemetry_rows
 from monitor.recorder import MonitorRecorder, RobotVisual
 from sas_base import node, wire
 from sas_base.config import urdf_path
 from sas_base.kinematics import RobotModel
+from sas_base.wire import MessageType, RobotStatus
 
 log = logging.getLogger("monitor")
 NAME = "monitor"
 RED, YELLOW, RESET = "\033[31m", "\033[33m", "\033[0m"
 BUFFER = 50_000  # samples, about 12 s of all streams at 500 Hz
 CHANNEL = 12_500  # samples per 500 Hz stream between two drains (25 s at 500 Hz)
+STREAM_ORDER = ("state", "command", "telemetry", "reference")
+STREAM_TYPES = {
+    "state": MessageType.STATE,
+    "command": MessageType.COMMAND,
+    "telemetry": MessageType.TELEMETRY,
+    "reference": MessageType.REFERENCE,
+}
 FLUSH_EVERY = 5  # worker rounds of 0.1 s between sends to Rerun (alarms are never delayed)
 
 
@@ -113,18 +122,69 @@ class MonitorNode:
         dropped, self.dropped = self.dropped, 0
         if dropped:
             self.raise_alarm(self.tracker.on_behind(dropped, self.tick))
+        streams: dict[str, list[bytes]] = {kind: [] for kind in STREAM_ORDER}
+        others = []
         while self.buffer:
-            kind, payload, received = self.buffer.popleft()
-            try:
-                alarms = self._handle(kind, payload, received)
-            except Exception as exc:  # noqa: BLE001 - passive: no payload may take it down
-                self.rejected += 1
-                reason = f"{kind}: could not be handled ({type(exc).__name__})"
-                alarms = self.tracker.on_rejected(reason, self.tick)
-            for alarm in alarms:
-                self.raise_alarm(alarm)
+            item = self.buffer.popleft()
+            if item[0] in streams:
+                streams[item[0]].append(item[1])
+            else:
+                others.append(item)
+        # the four streams a batch each (states first: the tick the other alarms are dated
+        # with), then the node alarms and liveliness changes in their order of arrival
+        for kind in STREAM_ORDER:
+            if streams[kind]:
+                self._handle_batch(kind, streams[kind])
+        for item in others:
+            self._handle_one(*item)
         if flush:
             self.recorder.flush()
+
+    def _handle_one(self, kind, payload, received) -> None:
+        try:
+            alarms = self._handle(kind, payload, received)
+        except Exception as exc:  # noqa: BLE001 - passive: no payload may take it down
+            self.rejected += 1
+            reason = f"{kind}: could not be handled ({type(exc).__name__})"
+            alarms = self.tracker.on_rejected(reason, self.tick)
+        for alarm in alarms:
+            self.raise_alarm(alarm)
+
+    def _handle_batch(self, kind: str, payloads: list[bytes]) -> None:
+        """One stream's payloads at once (:mod:`monitor.columns`), each as :meth:`_handle` would.
+
+        Should anything fail here, the batch is handled again one payload at a time.
+        """
+        recorder, tracker = self.recorder, self.tracker
+        try:
+            batch = decode_batch(STREAM_TYPES[kind], payloads)
+            rows = batch.rows
+            alarms = []
+            for reason in batch.rejected:
+                self.rejected += 1
+                alarms += tracker.on_rejected(reason, self.tick)
+            if len(rows):
+                ticks, values = rows["tick"], rows["v"]
+                if kind == "state":
+                    self.tick = int(ticks[-1])
+                    self.status = RobotStatus(int(rows["status"][-1])).name
+                    recorder.add_joint_rows(ticks, values[:, 0:6])
+                elif kind == "command":
+                    qd, qdd = values[:, 6:12], values[:, 12:18]
+                    recorder.add_commands(ticks, qd, qdd)
+                    flagged = (rows["flags"] & wire.FLAG_SAS_ALARM) != 0
+                    alarms += tracker.on_commands(ticks, qd, qdd, flagged)
+                elif kind == "telemetry":
+                    recorder.add_telemetry_rows(ticks, telemetry_rows(rows))
+                else:
+                    recorder.add_references(ticks, values[:, 0:3])
+        except Exception:  # noqa: BLE001 - passive: fall back to the one-by-one path
+            log.exception("monitor: the %s batch failed; handled one by one", kind)
+            for payload in payloads:
+                self._handle_one(kind, payload, 0.0)
+            return
+        for alarm in alarms:
+            self.raise_alarm(alarm)
 
     def _handle(self, kind, payload, received) -> list[Alarm]:
         if kind == "alive":

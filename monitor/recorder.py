@@ -16,7 +16,6 @@ Timelines: ``tick`` (sequence) and ``sim_time`` (duration, seconds). Entities:
 from __future__ import annotations
 
 import logging
-from collections import defaultdict
 from collections.abc import Sequence
 
 import numpy as np
@@ -243,12 +242,12 @@ class MonitorRecorder:
                 strict=True,
             )
         )
-        # per-tick samples as rows of plain floats, turned into columns at each flush (one
-        # NumPy array per stream instead of one Python call per value: 2,000 samples a second)
-        self._commands: list[tuple[int, list[float], list[float]]] = []  # tick, q̇, q̈
-        self._telemetry: list[tuple[int, list[float]]] = []  # tick, TELEMETRY_COLUMNS
-        self._references: list[tuple[int, list[float]]] = []  # tick, p_T
-        self._joints: dict[str, list] = defaultdict(list)  # ticks and q for the robot pose
+        # per-tick samples in chunks of rows (a batch from the live monitor, or one row from a
+        # replay), turned into one array per stream at each flush
+        self._commands: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # ticks, q̇, q̈
+        self._telemetry: list[tuple[np.ndarray, np.ndarray]] = []  # ticks, (n, 29) see below
+        self._references: list[tuple[np.ndarray, np.ndarray]] = []  # ticks, p_T (n, 3)
+        self._joints: list[tuple[np.ndarray, np.ndarray]] = []  # ticks, q (n, 6): the pose
         self._named: set[str] = set()
         self.nominal_path: list[np.ndarray] = []
         self.actual_path: list[np.ndarray] = []
@@ -273,37 +272,58 @@ class MonitorRecorder:
 
     def add_reference(self, ref: CartesianReference) -> None:
         """A nominal reference."""
-        self._references.append((ref.tick, ref.position_tool_in_base.tolist()))
-        self.nominal_path.append(ref.position_tool_in_base)
+        self.add_references(np.array([ref.tick]), ref.position_tool_in_base[None, :])
+
+    def add_references(self, ticks: np.ndarray, positions: np.ndarray) -> None:
+        """Nominal references: ticks (n,), p_T (n, 3) [m]."""
+        self._references.append((ticks, positions))
+        self.nominal_path.extend(positions)
 
     def add_command(self, cmd: JointCommand) -> None:
         """A joint command (signals against their bounds)."""
-        self._commands.append((cmd.tick, cmd.qd.tolist(), cmd.qdd.tolist()))
+        self.add_commands(np.array([cmd.tick]), cmd.qd[None, :], cmd.qdd[None, :])
+
+    def add_commands(self, ticks: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> None:
+        """Joint commands: ticks (n,), q̇ and q̈ (n, 6)."""
+        self._commands.append((ticks, qd, qdd))
 
     def add_telemetry(self, tel: Telemetry) -> None:
         """A SAS telemetry sample (Figs. 4-6 and status)."""
-        self._telemetry.append(
-            (
-                tel.tick,
+        self.add_telemetry_rows(
+            np.array([tel.tick]),
+            np.array(
                 [
-                    *tel.phi.tolist(),
-                    *tel.phi_hat.tolist(),
-                    *tel.phi_dot.tolist(),
-                    *tel.phi_ddot.tolist(),
-                    *tel.bounds.tolist(),
-                    float(tel.sd_alarm),
-                    float(SAS_STATUS_CODES.index(tel.sas_status)),
-                    float(LP_CASE_CODES.index(tel.lp_case)),
-                    float(tel.lp_iterations),
-                    tel.compute_ns / 1e3,
-                ],
-            )
+                    [
+                        *tel.phi.tolist(),
+                        *tel.phi_hat.tolist(),
+                        *tel.phi_dot.tolist(),
+                        *tel.phi_ddot.tolist(),
+                        *tel.bounds.tolist(),
+                        float(tel.sd_alarm),
+                        float(SAS_STATUS_CODES.index(tel.sas_status)),
+                        float(LP_CASE_CODES.index(tel.lp_case)),
+                        float(tel.lp_iterations),
+                        tel.compute_ns / 1e3,
+                    ]
+                ]
+            ),
         )
+
+    def add_telemetry_rows(self, ticks: np.ndarray, rows: np.ndarray) -> None:
+        """SAS telemetry: ticks (n,) and rows (n, 29).
+
+        A row: Φ, Φ̂, Φ̇, Φ̈ (3 each), the 12 bounds, the SD alarm, the SAS status code, the
+        LP case code, the LP pivots and the compute time [µs].
+        """
+        self._telemetry.append((ticks, rows))
 
     def add_joints(self, tick: int, q: np.ndarray) -> None:
         """Joint positions that animate the robot (measured live, commanded on replay)."""
-        self._joints["tick"].append(tick)
-        self._joints["q"].append(np.asarray(q, dtype=float))
+        self.add_joint_rows(np.array([tick]), np.asarray(q, dtype=float)[None, :])
+
+    def add_joint_rows(self, ticks: np.ndarray, q: np.ndarray) -> None:
+        """Joint positions: ticks (n,), q (n, 6) [rad]."""
+        self._joints.append((ticks, q))
 
     def log_alarm(self, tick: int, text: str, level: str) -> None:
         """One line of the alarm log, at its tick."""
@@ -322,15 +342,15 @@ class MonitorRecorder:
         """The buffered commands, telemetry and references as (entity, ticks, values (n, w))."""
         out: list[tuple[str, list[int], np.ndarray]] = []
         if self._commands:
-            ticks = [row[0] for row in self._commands]
-            qd = np.array([row[1] for row in self._commands])
-            qdd = np.array([row[2] for row in self._commands])
+            ticks = np.concatenate([c[0] for c in self._commands]).tolist()
+            qd = np.concatenate([c[1] for c in self._commands])
+            qdd = np.concatenate([c[2] for c in self._commands])
             for j, (lo, hi, lo2, hi2) in enumerate(self._bound_rows):
                 out.append((_VELOCITY[j], ticks, _with_bounds(qd[:, j], lo, hi)))
                 out.append((_ACCELERATION[j], ticks, _with_bounds(qdd[:, j], lo2, hi2)))
         if self._telemetry:
-            ticks = [row[0] for row in self._telemetry]
-            tel = np.array([row[1] for row in self._telemetry])
+            ticks = np.concatenate([c[0] for c in self._telemetry]).tolist()
+            tel = np.concatenate([c[1] for c in self._telemetry])
             phi, phi_hat, phi_dot, phi_ddot = (tel[:, 3 * i : 3 * i + 3] for i in range(4))
             bounds = tel[:, 12:24]
             for i, (angle, rate, acc) in enumerate(_DEVIATION):
@@ -343,8 +363,8 @@ class MonitorRecorder:
             out.append(("sas/lp_iterations", ticks, tel[:, 27:28]))
             out.append(("sas/compute_us", ticks, tel[:, 28:29]))
         if self._references:
-            ticks = [row[0] for row in self._references]
-            positions = np.array([row[1] for row in self._references])
+            ticks = np.concatenate([c[0] for c in self._references]).tolist()
+            positions = np.concatenate([c[1] for c in self._references])
             out.append(("world/tool/nominal", ticks, positions))
         self._commands, self._telemetry, self._references = [], [], []
         return out
@@ -371,9 +391,10 @@ class MonitorRecorder:
         rec = self.rec
         for entity, ticks, values in self._signal_columns():
             self._send(entity, ticks, values)
-        if self._joints["tick"]:
-            ticks, q = self._joints["tick"], np.array(self._joints["q"])
-            self._joints.clear()
+        if self._joints:
+            ticks = np.concatenate([c[0] for c in self._joints]).tolist()
+            q = np.concatenate([c[1] for c in self._joints])
+            self._joints = []
             translations, rotations, tool_p, tool_r = self.visual.poses(q)
             quaternions = quaternions_xyzw(rotations)
             indexes = self._indexes(ticks)

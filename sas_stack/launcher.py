@@ -615,20 +615,19 @@ class Stack:
 
 
 def cpu_plan(opts: StackOptions) -> dict[str, set[int]]:
-    """In realtime with ``isolate_sas`` and 2+ CPUs: the SAS service and the planner on the last.
+    """In realtime with ``isolate_sas`` and 2+ CPUs: the SAS service alone on the last CPU.
 
-    robot_sim (the controller's clock, under SCHED_FIFO), the router and the monitor get the
-    other CPUs. The SAS cycle is the stack's heaviest work, and sharing its CPU slows it, but
-    with its lead (1 s of commands) and the planner's window (2 s) neither is in the 2 ms
-    path: the SAS only has to keep up on average. On 2 CPUs with the planner beside robot_sim,
-    that CPU was saturated (the planner waited 48 % of its time to run) while the SAS's was a
-    third idle (measured at 500 Hz).
+    The SAS cycle is the stack's heaviest work, and what ends a run is the SAS running out of
+    its lead, so it keeps a CPU to itself. Every other node gets the other CPUs (robot_sim,
+    under a higher SCHED_FIFO priority, first). With the planner beside it (measured at 500
+    Hz), the SAS's compute p50 rose from 702 to 832-986 µs, and a 10-minute bench ended at
+    37 s when it ran out of its 1 s lead.
     """
     available = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
     if opts.timing != "realtime" or not opts.isolate_sas or len(available) < 2:
         return {}
     sas, others = {available[-1]}, set(available[:-1])
-    return {"sas_service": sas, "robot_sim": others, "planner": sas, "monitor": others}
+    return {"sas_service": sas, "robot_sim": others, "planner": others, "monitor": others}
 
 
 PASSIVE_NICENESS = 10  # realtime: the monitor yields its CPU to every other node
