@@ -101,6 +101,9 @@ class AlarmTracker:
             "velocity": (bounds.qd_lower.tolist(), bounds.qd_upper.tolist()),
             "acceleration": (bounds.qdd_lower.tolist(), bounds.qdd_upper.tolist()),
         }
+        self._limit_arrays = {  # and as arrays, for a batch (on_commands)
+            kind: (np.array(lo), np.array(hi)) for kind, (lo, hi) in self._limits.items()
+        }
         self._level: dict[tuple[int, str], int] = {}  # 0 normal, 1 warned, 2 violated
         self._armed = {"velocity": False, "acceleration": False}  # some joint above warning
         self.counts: Counter[str] = Counter()
@@ -204,7 +207,7 @@ class AlarmTracker:
 
     def _fractions(self, values: np.ndarray, kind: str) -> np.ndarray:
         """|value| / bound on the value's side, (n, 6) (NaN stays NaN), as in on_command."""
-        lower, upper = (np.array(b) for b in self._limits[kind])
+        lower, upper = self._limit_arrays[kind]
         with np.errstate(invalid="ignore"):
             return np.where(values >= 0, values / upper, values / lower)
 

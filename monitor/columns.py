@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sas_base import wire
+from sas_base.messages import ROTATION_TOLERANCE
 from sas_base.wire import MessageType
 
 _HEADER_FIELDS = [
@@ -49,7 +50,6 @@ _DECODERS: dict[MessageType, Callable[[bytes], object]] = {
     MessageType.REFERENCE: wire.decode_reference,
     MessageType.TELEMETRY: wire.decode_telemetry,
 }
-ROTATION_TOLERANCE = 1e-6  # R Rᵀ = I to this, as the wire decoder checks (sas_base.messages)
 STATUS_CODES = len(wire.RobotStatus)
 
 
@@ -119,27 +119,6 @@ def decode_batch(kind: MessageType, payloads: Sequence[bytes]) -> Batch:
                 ok[i] = True
         rows = rows[ok]
     return Batch(rows, rejected)
-
-
-def telemetry_rows(rows: np.ndarray) -> np.ndarray:
-    """The recorder's telemetry rows (n, 29) of decoded TELEMETRY rows (``MonitorRecorder``).
-
-    Φ, Φ̂, Φ̇, Φ̈, the 12 bounds, the SD alarm, the SAS status code, the LP case code, the
-    LP pivots and the compute time [µs]. On the wire Φ̂ comes first (``docs/wire.md``).
-    """
-    v = rows["v"]
-    return np.column_stack(
-        [
-            v[:, 3:6],  # Φ
-            v[:, 0:3],  # Φ̂
-            v[:, 6:24],  # Φ̇, Φ̈, bounds
-            (rows["sd"] != 0).astype(float),
-            rows["sas"].astype(float),
-            rows["case"].astype(float),
-            rows["iterations"].astype(float),
-            rows["compute_ns"] / 1e3,
-        ]
-    )
 
 
 def _reason(decoded: object) -> str:

@@ -20,7 +20,7 @@ import rerun as rr
 import zenoh
 
 from monitor.alarms import Alarm, AlarmTracker
-from monitor.columns import decode_batch, telemetry_rows
+from monitor.columns import decode_batch
 from monitor.recorder import MonitorRecorder, RobotVisual
 from sas_base import node, wire
 from sas_base.config import urdf_path
@@ -174,8 +174,13 @@ class MonitorNode:
                     recorder.add_commands(ticks, qd, qdd)
                     flagged = (rows["flags"] & wire.FLAG_SAS_ALARM) != 0
                     alarms += tracker.on_commands(ticks, qd, qdd, flagged)
-                elif kind == "telemetry":
-                    recorder.add_telemetry_rows(ticks, telemetry_rows(rows))
+                elif kind == "telemetry":  # on the wire Φ̂ comes first (docs/wire.md)
+                    recorder.add_telemetry_columns(
+                        ticks,
+                        *(values[:, 3 * i : 3 * i + 3] for i in (1, 0, 2, 3)),  # Φ, Φ̂, Φ̇, Φ̈
+                        values[:, 12:24],
+                        *(rows[f] for f in ("sd", "sas", "case", "iterations", "compute_ns")),
+                    )
                 else:
                     recorder.add_references(ticks, values[:, 0:3])
         except Exception:  # noqa: BLE001 - passive: fall back to the one-by-one path

@@ -16,7 +16,6 @@ Timelines: ``tick`` (sequence) and ``sim_time`` (duration, seconds). Entities:
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
 
 import numpy as np
 import pinocchio as pin
@@ -245,7 +244,8 @@ class MonitorRecorder:
         # per-tick samples in chunks of rows (a batch from the live monitor, or one row from a
         # replay), turned into one array per stream at each flush
         self._commands: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # ticks, q̇, q̈
-        self._telemetry: list[tuple[np.ndarray, np.ndarray]] = []  # ticks, (n, 29) see below
+        # ticks, (n, 29): Φ, Φ̂, Φ̇, Φ̈, bounds, SD alarm, SAS status, LP case, pivots, µs
+        self._telemetry: list[tuple[np.ndarray, np.ndarray]] = []
         self._references: list[tuple[np.ndarray, np.ndarray]] = []  # ticks, p_T (n, 3)
         self._joints: list[tuple[np.ndarray, np.ndarray]] = []  # ticks, q (n, 6): the pose
         self._named: set[str] = set()
@@ -289,32 +289,51 @@ class MonitorRecorder:
 
     def add_telemetry(self, tel: Telemetry) -> None:
         """A SAS telemetry sample (Figs. 4-6 and status)."""
-        self.add_telemetry_rows(
+        self.add_telemetry_columns(
             np.array([tel.tick]),
-            np.array(
-                [
-                    [
-                        *tel.phi.tolist(),
-                        *tel.phi_hat.tolist(),
-                        *tel.phi_dot.tolist(),
-                        *tel.phi_ddot.tolist(),
-                        *tel.bounds.tolist(),
-                        float(tel.sd_alarm),
-                        float(SAS_STATUS_CODES.index(tel.sas_status)),
-                        float(LP_CASE_CODES.index(tel.lp_case)),
-                        float(tel.lp_iterations),
-                        tel.compute_ns / 1e3,
-                    ]
-                ]
-            ),
+            tel.phi[None, :],
+            tel.phi_hat[None, :],
+            tel.phi_dot[None, :],
+            tel.phi_ddot[None, :],
+            tel.bounds[None, :],
+            np.array([tel.sd_alarm]),
+            np.array([SAS_STATUS_CODES.index(tel.sas_status)]),
+            np.array([LP_CASE_CODES.index(tel.lp_case)]),
+            np.array([tel.lp_iterations]),
+            np.array([tel.compute_ns]),
         )
 
-    def add_telemetry_rows(self, ticks: np.ndarray, rows: np.ndarray) -> None:
-        """SAS telemetry: ticks (n,) and rows (n, 29).
+    def add_telemetry_columns(
+        self,
+        ticks: np.ndarray,
+        phi: np.ndarray,
+        phi_hat: np.ndarray,
+        phi_dot: np.ndarray,
+        phi_ddot: np.ndarray,
+        bounds: np.ndarray,
+        sd_alarm: np.ndarray,
+        sas_status: np.ndarray,
+        lp_case: np.ndarray,
+        lp_iterations: np.ndarray,
+        compute_ns: np.ndarray,
+    ) -> None:
+        """SAS telemetry samples as columns, n rows each.
 
-        A row: Φ, Φ̂, Φ̇, Φ̈ (3 each), the 12 bounds, the SD alarm, the SAS status code, the
-        LP case code, the LP pivots and the compute time [µs].
+        Args:
+            ticks: (n,).
+            phi: Φ [rad], (n, 3).
+            phi_hat: The OM's candidate Φ̂ [rad], (n, 3).
+            phi_dot: Φ̇ [rad/s], (n, 3).
+            phi_ddot: Φ̈ [rad/s²], (n, 3).
+            bounds: The equivalent bounds Φ̇⁻, Φ̇⁺, Φ̈⁻, Φ̈⁺, (n, 12).
+            sd_alarm: The SD alarm, (n,).
+            sas_status: Index in ``SAS_STATUS_CODES``, (n,).
+            lp_case: Index in ``LP_CASE_CODES``, (n,).
+            lp_iterations: LP pivots, (n,).
+            compute_ns: SAS compute time [ns], (n,).
         """
+        scalars = [sd_alarm != 0, sas_status, lp_case, lp_iterations, compute_ns / 1e3]
+        rows = np.column_stack([phi, phi_hat, phi_dot, phi_ddot, bounds, *scalars]).astype(float)
         self._telemetry.append((ticks, rows))
 
     def add_joints(self, tick: int, q: np.ndarray) -> None:
@@ -369,10 +388,10 @@ class MonitorRecorder:
         self._commands, self._telemetry, self._references = [], [], []
         return out
 
-    def _send(self, entity: str, ticks: Sequence[int], values: np.ndarray) -> None:
+    def _send(self, entity: str, ticks: list[int], values: np.ndarray) -> None:
         """One ``send_columns`` of a signal: points for ``world/``, else scalar series."""
         rec = self.rec
-        indexes = self._indexes(list(ticks))
+        indexes = self._indexes(ticks)
         if entity.startswith("world/"):
             columns = rr.Points3D.columns(positions=values)
         else:

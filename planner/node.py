@@ -34,6 +34,7 @@ class PlannerNode:
     ) -> None:
         self.session, self.keys, self.source, self.window = session, keys, source, window
         self.dt = dt  # [s]
+        self._values = getattr(source, "values", None)  # a planner's floats (a CSV has none)
         self.next_tick = 0
         self.robot_tick = 0
         self.consumer_alive = threading.Event()
@@ -96,10 +97,9 @@ class PlannerNode:
 
     def _encode(self, tick: int, last: bool) -> bytes:
         """The payload of reference ``tick``: from plain floats when the source samples them."""
-        values = getattr(self.source, "values", None)
-        if values is None:
+        if self._values is None:
             return wire.encode_reference(self.source.reference(tick), last=last)
-        t, floats = values(tick)
+        t, floats = self._values(tick)
         return wire.encode_reference_values(tick, t, floats, last=last)
 
     def close(self) -> None:
@@ -117,8 +117,8 @@ def main(argv: list[str] | None = None) -> int:
         "--window",
         type=float,
         default=None,
-        help=f"look-ahead [s] (default {DEFAULT_WINDOW}, and at least {2 * wire.DEFAULT_LEAD}"
-        " ticks: twice the SAS service's default lead)",
+        help=f"look-ahead [s] (default {DEFAULT_WINDOW}, and at least"
+        f" {default_window_ticks(1.0)} ticks: twice the SAS service's default lead)",
     )
     p.add_argument(
         "--window-ticks",

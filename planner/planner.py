@@ -57,7 +57,8 @@ class CartesianPlanner:
         self._delta_world = spec.oRstart @ self._delta_local
         self._constant = not self._delta_local.any()
         # the same numbers as plain floats: a reference is 24 of them, too few for NumPy's
-        # per-call cost (a sample went from 86 to about 20 µs, bit for bit the same values)
+        # per-call cost (a sample and its encoding went from 86-130 to about 10 µs, bit for
+        # bit the same values)
         self._starts_list = self._starts.tolist()
         self._segments = [
             (

@@ -25,14 +25,20 @@ def _vector(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
     return array
 
 
+ROTATION_TOLERANCE = 1e-6  # a rotation matrix has R Rᵀ = I to this, entry by entry
+
+
 def _orthonormal_rows(r: list[float]) -> bool:
-    """Whether the row-major 3 x 3 ``r`` has R Rᵀ = I to 1e-6 (plain floats: 3x numpy's speed)."""
+    """Whether the row-major 3 x 3 ``r`` has R Rᵀ = I to :data:`ROTATION_TOLERANCE`.
+
+    On plain floats: three times NumPy's speed for one matrix.
+    """
     rows = (r[0:3], r[3:6], r[6:9])
     for i in range(3):
         for j in range(i, 3):
             a, b = rows[i], rows[j]
             dot = a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-            if not abs(dot - (1.0 if i == j else 0.0)) <= 1e-6:  # NaN fails too
+            if not abs(dot - (1.0 if i == j else 0.0)) <= ROTATION_TOLERANCE:  # NaN fails
                 return False
     return True
 
@@ -71,7 +77,7 @@ class CartesianReference:
             ("angular_acceleration", (3,)),
         ):
             object.__setattr__(self, name, _vector(name, getattr(self, name), shape))
-        if np.abs(self.oRtool @ self.oRtool.T - _EYE3).max() > 1e-6:
+        if np.abs(self.oRtool @ self.oRtool.T - _EYE3).max() > ROTATION_TOLERANCE:
             raise ValueError("oRtool: not a rotation matrix")
 
     @classmethod

@@ -160,16 +160,15 @@ def _split(payload: bytes, kind: MessageType) -> tuple[int, float, tuple] | Reje
 # ------------------------------------------------------------------ reference
 def encode_reference(ref: CartesianReference, last: bool = False) -> bytes:
     """Payload of a Cartesian reference."""
-    body = _REFERENCE.pack(
-        FLAG_LAST if last else 0,
+    values = [
         *ref.position_tool_in_base.tolist(),  # (no concatenation: five NumPy calls fewer)
         *ref.velocity_tool_in_base.tolist(),
         *ref.acceleration_tool_in_base.tolist(),
         *ref.oRtool.ravel().tolist(),
         *ref.angular_velocity.tolist(),
         *ref.angular_acceleration.tolist(),
-    )
-    return _header(MessageType.REFERENCE, ref.tick, ref.t) + body
+    ]
+    return encode_reference_values(ref.tick, ref.t, values, last)
 
 
 def encode_reference_values(
@@ -177,8 +176,11 @@ def encode_reference_values(
 ) -> bytes:
     """Payload of a reference given as its 24 floats (p, v, a, R row-major, ω, α).
 
-    For a planner that samples plain floats: the same bytes as :func:`encode_reference` of
-    ``CartesianReference.from_checked_values(tick, t, values)``, without building it.
+    For a planner that samples plain floats: no message is built (:func:`encode_reference`
+    packs a message's values with it).
+
+    Raises:
+        ValueError: Not 24 values.
     """
     if len(values) != REFERENCE_VALUES:
         raise ValueError(f"reference: expected {REFERENCE_VALUES} values, got {len(values)}")

@@ -451,9 +451,9 @@ class Stack:
         )
         common = self._connect_args("planner")
         ticks = opts.planner_window
-        if ticks is None and opts.link == "lead" and opts.lead != wire.DEFAULT_LEAD:
-            ticks = default_window_ticks(self.scenario.params.dt, opts.lead)  # twice the lead
-        window = [] if ticks is None else ["--window-ticks", str(ticks)]
+        if ticks is None:  # the planner's default for this run's lead: twice it, at least
+            ticks = default_window_ticks(self.scenario.params.dt, opts.lead)
+        window = ["--window-ticks", str(ticks)]
         if opts.planner == "line":
             self.spawn("planner", [sys.executable, "-m", "planner.node", *common, *scen, *window])
         elif opts.planner.startswith("csv:"):

@@ -8,7 +8,7 @@ import pytest
 import rerun as rr
 
 from monitor.alarms import AlarmTracker
-from monitor.columns import decode_batch, telemetry_rows
+from monitor.columns import decode_batch
 from monitor.recorder import MonitorRecorder, RobotVisual
 from sas_base import wire
 from sas_base.config import urdf_path
@@ -202,7 +202,13 @@ def test_the_recorder_sends_the_same_columns_from_batches_as_from_messages(tmp_p
         command = rows[MessageType.COMMAND]
         batched.add_commands(command["tick"], command["v"][:, 6:12], command["v"][:, 12:18])
         telemetry = rows[MessageType.TELEMETRY]
-        batched.add_telemetry_rows(telemetry["tick"], telemetry_rows(telemetry))
+        v = telemetry["v"]
+        batched.add_telemetry_columns(
+            telemetry["tick"],
+            *(v[:, 3 * i : 3 * i + 3] for i in (1, 0, 2, 3)),
+            v[:, 12:24],
+            *(telemetry[f] for f in ("sd", "sas", "case", "iterations", "compute_ns")),
+        )
         reference = rows[MessageType.REFERENCE]
         batched.add_references(reference["tick"], reference["v"][:, :3])
         batched.flush()
