@@ -382,13 +382,21 @@ class SasServiceNode:
         ticks = min(self.burst, 0.5 * slack)
         return max(ticks, 1.0 / REFERENCE_POLLS_PER_TICK) * self.cycle.params.dt
 
-    def _flush(self) -> None:
-        """Lead link: publish the commands held back, in tick order, then their telemetry."""
+    def _flush(self, last: bool = False) -> None:
+        """Lead link: publish the commands held back, in tick order, then their telemetry.
+
+        Telemetry goes out at most two bursts' worth at a time (all of it with the last
+        command): it may be dropped under congestion (it is bulk), and the first flush, the
+        whole lead at once, lost some in a loaded CI run. The backlog drains one burst per
+        flush.
+        """
         with self._lock:
             held = [self.ready.pop(t) for t in sorted(self.ready)]
         for item in held:
             self.command_pub.put(item)
-        telemetry, self._telemetry_held = self._telemetry_held, []
+        count = len(self._telemetry_held) if last else 2 * self.burst
+        telemetry = self._telemetry_held[:count]
+        del self._telemetry_held[:count]
         for item in telemetry:
             self.telemetry_pub.put(item)
 
@@ -410,7 +418,7 @@ class SasServiceNode:
             if not self._prefilled:
                 self._prefilled = tick + 1 >= self.lead or time.monotonic() >= self._prefill_until
             if last or (self._prefilled and len(self.ready) >= self.burst):
-                self._flush()
+                self._flush(last)
         else:
             with self._lock:
                 requested = self.requested >= tick
