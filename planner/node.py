@@ -2,9 +2,11 @@
 
 References are published a window ahead of the robot's current tick (default 2 s), so the
 planner is never in the 2 ms critical path. It starts once the SAS service is alive (its
-liveliness token), so no reference is published before anyone listens. The robot's state
-arrives in a one-slot ring channel that the planner reads when it wakes (a few times per
-window), so the 500 Hz state stream costs it no Python work per sample.
+liveliness token), so no reference is published before anyone listens. With a window of
+:data:`EAGER_WINDOW` ticks or more it follows the robot's tick by asking ``robot/info`` when
+it wakes (every 50 ms at most), not by receiving the 500 Hz state stream, which cost it (and
+the router forwarding it) about 4 % of a core for one sample in 25 used; a shorter window
+subscribes to the states and wakes on each.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from sas_base.config import ConfigError, read_scenario, scenario_dt
 log = logging.getLogger("planner")
 NAME = "planner"
 EAGER_WINDOW = 50  # [ticks]: below it, every state wakes the planner at once
+TICK_QUERY_TIMEOUT = 0.5  # [s] for the robot's answer to ``robot/info``
 
 
 class PlannerNode:
@@ -45,10 +48,11 @@ class PlannerNode:
             congestion_control=zenoh.CongestionControl.BLOCK,
         )
         # a short window needs each state at once (a callback that wakes the loop); a long
-        # one only now and then (a one-slot ring read a few times per window, no callback)
+        # one only the robot's tick now and then (asked of robot/info when it wakes)
         self.eager = window < EAGER_WINDOW
-        handler = self._on_state if self.eager else zenoh.handlers.RingChannel(1)
-        self.state_sub = session.declare_subscriber(keys.state, handler)
+        self.state_sub = (
+            session.declare_subscriber(keys.state, self._on_state) if self.eager else None
+        )
         self.alive_sub = session.liveliness().declare_subscriber(
             keys.alive("sas_service"), self._on_alive, history=True
         )
@@ -61,13 +65,19 @@ class PlannerNode:
             if self.robot_tick + self.window >= self.next_tick:
                 self._wake.set()
 
-    def _read_state(self) -> None:
-        """The robot's latest tick, from the ring channel (the newest state only)."""
-        sample = self.state_sub.try_recv()
-        if sample is not None:
-            state = wire.decode_state(sample.payload.to_bytes())
-            if not isinstance(state, wire.Rejection):
-                self.robot_tick = state.tick
+    def _ask_tick(self) -> None:
+        """The robot's current tick, from its ``robot/info`` answer (kept if none comes)."""
+        try:
+            replies = self.session.get(self.keys.robot_info, timeout=TICK_QUERY_TIMEOUT)
+            for reply in replies:
+                if reply.ok is None:
+                    continue
+                info = wire.decode_json(reply.ok.payload.to_bytes())
+                tick = None if isinstance(info, wire.Rejection) else info.get("tick")
+                if isinstance(tick, int) and not isinstance(tick, bool) and tick >= 0:
+                    self.robot_tick = max(self.robot_tick, tick)
+        except zenoh.ZError as exc:
+            log.warning("could not ask %s for the robot's tick: %s", self.keys.robot_info, exc)
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         if sample.kind == zenoh.SampleKind.PUT:
@@ -85,7 +95,7 @@ class PlannerNode:
             if not self.consumer_alive.is_set():
                 continue
             if not self.eager:
-                self._read_state()
+                self._ask_tick()
             horizon = min(self.robot_tick + self.window, self.source.n_ticks - 1)
             while self.next_tick <= horizon and not stop.is_set():
                 tick = self.next_tick
@@ -104,7 +114,8 @@ class PlannerNode:
 
     def close(self) -> None:
         """Undeclare everything."""
-        node.undeclare_all([self.token, self.alive_sub, self.state_sub, self.pub])
+        subs = [self.state_sub] if self.state_sub is not None else []
+        node.undeclare_all([self.token, self.alive_sub, *subs, self.pub])
 
 
 def main(argv: list[str] | None = None) -> int:

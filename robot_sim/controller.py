@@ -121,10 +121,10 @@ def deadline_policy(name: str) -> DeadlinePolicy:
 
 
 def extrapolate(
-    command: tuple[np.ndarray, np.ndarray, np.ndarray], kind: str, dt: float
+    command: tuple[np.ndarray | list[float], ...], kind: str, dt: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The command one tick (``dt`` [s]) after ``command`` = (q, q̇, q̈), under ``kind``."""
-    q, qd, qdd = command
+    q, qd, qdd = (np.asarray(x, dtype=float) for x in command)
     if kind == "acceleration":
         return q + qd * dt + 0.5 * qdd * dt * dt, qd + qdd * dt, qdd
     return q + qd * dt, qd, np.zeros_like(qdd)

@@ -15,6 +15,9 @@ import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
 from sas_base.kinematics import JOINT_NAMES
+from sas_base.messages import float_list
+
+_Floats = np.ndarray | list[float]  # six joint values
 
 
 class EmulatorError(Exception):
@@ -84,27 +87,28 @@ class SmartSixEmulator:
         for joint, value in zip(self.joints, q, strict=True):
             self.client.resetJointState(self.body, joint, float(value), 0.0)
 
-    def _measured_lists(self) -> tuple[list[float], list[float]]:
+    def measured_lists(self) -> tuple[list[float], list[float]]:
+        """Measured joint positions [rad] and velocities [rad/s], as six floats each."""
         states = self._joint_states(self.body, self.joints)
         return [s[0] for s in states], [s[1] for s in states]
 
     def measured(self) -> tuple[np.ndarray, np.ndarray]:
         """Measured joint positions [rad] and velocities [rad/s]."""
-        q, qd = self._measured_lists()
+        q, qd = self.measured_lists()
         return np.array(q), np.array(qd)
 
-    def step(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> None:
-        """Track the command (q, q̇, q̈) held over one tick.
+    def step(self, q: _Floats, qd: _Floats, qdd: _Floats) -> None:
+        """Track the command (q, q̇, q̈) held over one tick (arrays or lists of six floats).
 
         Inside the tick the reference is the command's second-order Taylor expansion. The
         servo law runs on plain floats: six joints are too few for NumPy's per-call cost.
         """
         h = self.dt / self.substeps
         kp, kd = self.kp, self.kd
-        q_c, qd_c, qdd_c = q.tolist(), qd.tolist(), qdd.tolist()
+        q_c, qd_c, qdd_c = float_list(q), float_list(qd), float_list(qdd)
         for i in range(self.substeps):
             tau = i * h
-            q_meas, qd_meas = self._measured_lists()
+            q_meas, qd_meas = self.measured_lists()
             acc = [
                 a + kp * (p + v * tau + 0.5 * a * tau * tau - pm) + kd * (v + a * tau - vm)
                 for p, v, a, pm, vm in zip(q_c, qd_c, qdd_c, q_meas, qd_meas, strict=True)

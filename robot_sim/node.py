@@ -43,8 +43,9 @@ from robot_sim.controller import (
 from sas_base import node, wire
 from sas_base.config import urdf_path
 from sas_base.kinematics import RobotModel
+from sas_base.messages import float_list
 from sas_base.stats import low_percentiles_us, percentiles_us
-from sas_base.wire import RobotState, RobotStatus
+from sas_base.wire import RobotStatus
 
 log = logging.getLogger("robot_sim")
 NAME = "robot_sim"
@@ -86,7 +87,7 @@ class RobotSimNode:
         self.tick = 0
         self._ready_repeats = 0
         self.last_command_tick = -1
-        self.q_command = np.zeros(6)
+        self.q_command = [0.0] * 6  # the command executed last [rad], six floats
         self.last_command = (np.zeros(6), np.zeros(6), np.zeros(6))
         self.stop_reason: StopReason | None = None
         self.halt_request: str | None = None
@@ -186,6 +187,8 @@ class RobotSimNode:
             "rate_hz": 1.0 / self.dt,
             "timing": self.timing,
             "status": self.status.name.lower(),
+            "tick": self.tick,  # the current tick (0 before start): how a planner may follow it
+            "epoch": self.epoch,
             "joint_ranges": {"lower": limits.q_lower.tolist(), "upper": limits.q_upper.tolist()},
             "velocity_bounds": {
                 "lower": limits.qd_lower.tolist(),
@@ -264,7 +267,7 @@ class RobotSimNode:
             self.epoch = epoch  # commands of any earlier epoch are rejected from now on
         self.emulator.reset(q)
         self.checker.reset(q)
-        self.q_command = q.copy()
+        self.q_command = float_list(q.copy())
         self.last_command = (q.copy(), np.zeros(6), np.zeros(6))
         self.tick = 0
         self.stop_reason = None
@@ -289,11 +292,10 @@ class RobotSimNode:
 
     def _publish_state(self, scheduled_ns: int | None = None) -> None:
         """Publish this tick's state; in realtime, measure how late it is on its schedule."""
-        q, qd = self.emulator.measured()
-        state = RobotState(
-            self.tick, self.tick * self.dt, self.status, q, qd, self.q_command, self.epoch
+        q, qd = self.emulator.measured_lists()  # on floats: no arrays, no message object
+        payload = wire.encode_state_values(
+            self.tick, self.tick * self.dt, self.status, self.epoch, q, qd, self.q_command
         )
-        payload = wire.encode_state(state)
         self._published_ns = time.perf_counter_ns()
         self.state_pub.put(payload)
         if self.status is not RobotStatus.IDLE and len(self.published) <= self.tick:
@@ -308,8 +310,8 @@ class RobotSimNode:
     def _stop(self, reason: StopReason) -> None:
         self.status = RobotStatus.STOPPED
         self.stop_reason = reason
-        q, _ = self.emulator.measured()
-        self.last_command = (q, np.zeros(6), np.zeros(6))  # brake to the current position
+        q, _ = self.emulator.measured_lists()
+        self.last_command = (q, [0.0] * 6, [0.0] * 6)  # brake to the current position
         self.alarm("controller_stop", reason.message, reason=reason.as_dict())
 
     def _drain_commands(self) -> None:
@@ -317,7 +319,9 @@ class RobotSimNode:
         while (sample := self.sub.try_recv()) is not None:
             self._on_command(sample)
 
-    def _wait_command(self, deadline_ns: int | None) -> tuple[wire.WireCommand, int, bytes] | None:
+    def _wait_command(
+        self, deadline_ns: int | None
+    ) -> tuple[wire.CommandValues, int, bytes, int] | None:
         """The command of this tick, or None.
 
         Polled from the channel until ``deadline_ns`` (realtime), or until the lockstep
@@ -351,7 +355,7 @@ class RobotSimNode:
         if queued is None:
             return None
         latency, payload, received_ns = queued
-        decoded = wire.decode_command(payload)  # its values, checked now that its tick came
+        decoded = wire.decode_command_values(payload)  # checked now that its tick came
         if isinstance(decoded, wire.Rejection):
             self._rejected(decoded.reason)
             return None  # a miss, as a command that never came
@@ -465,9 +469,10 @@ class RobotSimNode:
         self.latencies_ns.append(latency_ns)
         if deadline_ns is not None and len(self.slack_ns) < MAX_LATENESS_KEPT:
             self.slack_ns.append(deadline_ns - received_ns)  # how early it was there
-        c = wire_command.command
+        c = wire_command  # plain floats: six joints are too few for NumPy's per-call cost
         if self.status is RobotStatus.READY:
-            if np.abs(c.q - self.q_command).max() > FIRST_COMMAND_TOLERANCE:
+            gap = max(abs(a - b) for a, b in zip(c.q, self.q_command, strict=True))
+            if not gap <= FIRST_COMMAND_TOLERANCE:
                 self._stop(
                     StopReason(
                         "first_command", self.tick, "first command differs from the current pose"

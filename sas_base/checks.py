@@ -20,6 +20,10 @@ from typing import Protocol
 
 import numpy as np
 
+from sas_base.messages import float_list
+
+_Floats = np.ndarray | list[float]  # six values: an array or a list of floats
+
 QUANTITIES = (
     "position",
     "velocity",
@@ -134,14 +138,14 @@ class CommandLimits:
 
 
 def _measure(
-    dt: float, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, q1: np.ndarray, q2: np.ndarray
+    dt: float, q: _Floats, qd: _Floats, qdd: _Floats, q1: _Floats, q2: _Floats
 ) -> tuple[list[float], ...]:
     """The five checked quantities of :data:`QUANTITIES`, as lists of six floats."""
-    qs, p1, p2 = q.tolist(), q1.tolist(), q2.tolist()
+    qs, p1, p2 = float_list(q), float_list(q1), float_list(q2)
     velocity_fd = [(a - b) / dt for a, b in zip(qs, p1, strict=True)]
     dt2 = dt * dt
     acceleration_fd = [(a - 2.0 * b + c) / dt2 for a, b, c in zip(qs, p1, p2, strict=True)]
-    return qs, qd.tolist(), qdd.tolist(), velocity_fd, acceleration_fd
+    return qs, float_list(qd), float_list(qdd), velocity_fd, acceleration_fd
 
 
 def _first_failure(limits: CommandLimits, tick: int, values: tuple) -> StopReason | None:
@@ -167,16 +171,16 @@ def _first_failure(limits: CommandLimits, tick: int, values: tuple) -> StopReaso
 def check_command(
     limits: CommandLimits,
     tick: int,
-    q: np.ndarray,
-    qd: np.ndarray,
-    qdd: np.ndarray,
-    q_prev: np.ndarray,
-    q_prev2: np.ndarray,
+    q: _Floats,
+    qd: _Floats,
+    qdd: _Floats,
+    q_prev: _Floats,
+    q_prev2: _Floats,
 ) -> StopReason | None:
     """The first check the command of ``tick`` fails, or None; pure.
 
-    ``q_prev`` and ``q_prev2`` are the positions executed at the two ticks before. A NaN
-    fails every check.
+    ``q_prev`` and ``q_prev2`` are the positions executed at the two ticks before. Each is an
+    array or a list of six floats. A NaN fails every check.
     """
     return _first_failure(limits, tick, _measure(limits.dt, q, qd, qdd, q_prev, q_prev2))
 
@@ -215,18 +219,18 @@ class CommandChecker:
     def __init__(self, lower: np.ndarray, upper: np.ndarray, bounds: _Bounds, dt: float) -> None:
         self.limits = CommandLimits.of(lower, upper, bounds, dt)
         self.bounds, self.dt = bounds, dt
-        self._history: list[np.ndarray] = []
+        self._history: list[list[float]] = []
 
-    def reset(self, q: np.ndarray) -> None:
+    def reset(self, q: _Floats) -> None:
         """Start over from rest at ``q``."""
-        self._history = [np.array(q, dtype=float), np.array(q, dtype=float)]
+        self._history = [list(float_list(q)), list(float_list(q))]
 
     @property
-    def previous(self) -> tuple[np.ndarray, np.ndarray]:
-        """The positions executed at the last two ticks: (q_{k-1}, q_{k-2})."""
+    def previous(self) -> tuple[list[float], list[float]]:
+        """The positions executed at the last two ticks: (q_{k-1}, q_{k-2}), six floats each."""
         return self._history[-1], self._history[-2]
 
-    def peek(self, tick: int, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> StopReason | None:
+    def peek(self, tick: int, q: _Floats, qd: _Floats, qdd: _Floats) -> StopReason | None:
         """What :meth:`check` would say, without recording anything."""
         previous, before = self.previous
         return check_command(self.limits, tick, q, qd, qdd, previous, before)
@@ -238,13 +242,13 @@ class CommandChecker:
         previous, before = self.previous
         return assess(self.limits, tick, q, qd, qdd, previous, before)
 
-    def check(self, tick: int, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> StopReason | None:
+    def check(self, tick: int, q: _Floats, qd: _Floats, qdd: _Floats) -> StopReason | None:
         """The first check the command fails, or None (then it is recorded as executed)."""
         reason = self.peek(tick, q, qd, qdd)
         if reason is None:
             self.record(q)
         return reason
 
-    def record(self, q: np.ndarray) -> None:
+    def record(self, q: _Floats) -> None:
         """Record a position the controller executed without a command (extrapolation)."""
-        self._history = [self._history[-1], np.array(q, dtype=float)]
+        self._history = [self._history[-1], list(float_list(q))]

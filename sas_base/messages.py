@@ -25,6 +25,16 @@ def _vector(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
     return array
 
 
+def float_list(values: object) -> list[float]:
+    """``values`` as a list of floats: a list as it is, an array through ``tolist``.
+
+    For per-tick paths that work on six floats, where NumPy's per-call cost is the larger part.
+    """
+    if type(values) is list:
+        return values
+    return np.asarray(values, dtype=float).tolist()
+
+
 ROTATION_TOLERANCE = 1e-6  # a rotation matrix has R Rᵀ = I to this, entry by entry
 
 

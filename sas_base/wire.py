@@ -24,11 +24,11 @@ import math
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
-from sas_base.messages import CartesianReference, JointCommand
+from sas_base.messages import CartesianReference, JointCommand, float_list
 
 MAGIC = 0x5A53
 VERSION = 2  # 2: STATE carries the run epoch, COMMAND echoes it
@@ -236,14 +236,32 @@ class RobotState:
 
 def encode_state(state: RobotState) -> bytes:
     """Payload of a robot state."""
-    body = _STATE.pack(
-        int(state.status),
-        state.epoch,
-        *np.asarray(state.q, dtype=float).tolist(),  # (no concatenation: a NumPy call less)
-        *np.asarray(state.qd, dtype=float).tolist(),
-        *np.asarray(state.q_command, dtype=float).tolist(),
+    return encode_state_values(
+        state.tick, state.t, state.status, state.epoch, state.q, state.qd, state.q_command
     )
-    return _header(MessageType.STATE, state.tick, state.t) + body
+
+
+def encode_state_values(
+    tick: int,
+    t: float,
+    status: RobotStatus,
+    epoch: int,
+    q: Sequence[float],
+    qd: Sequence[float],
+    q_command: Sequence[float],
+) -> bytes:
+    """Payload of a robot state from six floats (or an array) for each of q, q̇, q_command.
+
+    The emulator's per-tick path: its measured joints come as lists, and no message is built.
+
+    Raises:
+        ValueError: A value is not finite (a state on the wire always is).
+    """
+    q, qd, q_command = float_list(q), float_list(qd), float_list(q_command)
+    if not math.isfinite(t + sum(q) + sum(qd) + sum(q_command)):
+        raise ValueError(f"state: non-finite value at tick {tick}: q {q}, qd {qd}")
+    body = _STATE.pack(int(status), epoch, *q, *qd, *q_command)
+    return _header(MessageType.STATE, tick, t) + body
 
 
 def peek_state(payload: bytes) -> tuple[int, RobotStatus, int] | Rejection:
@@ -314,14 +332,58 @@ class WireCommand:
     epoch: int = 0
 
 
-def decode_command(payload: bytes) -> WireCommand | Rejection:
-    """Decode a joint-command payload."""
+class CommandValues(NamedTuple):
+    """A decoded command as plain floats (:func:`decode_command_values`).
+
+    Attributes:
+        tick: Cycle index.
+        t: Sim time [s].
+        q: Positions [rad], six floats.
+        qd: Velocities [rad/s], six floats.
+        qdd: Accelerations [rad/s²], six floats.
+        last: The path's last command.
+        alarm: The SAS's singularity flag.
+        epoch: The run epoch it echoes.
+    """
+
+    tick: int
+    t: float
+    q: list[float]
+    qd: list[float]
+    qdd: list[float]
+    last: bool
+    alarm: bool
+    epoch: int
+
+
+def decode_command_values(payload: bytes) -> CommandValues | Rejection:
+    """Decode a joint-command payload to plain floats, with :func:`decode_command`'s checks.
+
+    For a receiver that checks and executes it on floats (robot_sim, each tick): no arrays.
+    """
     split = _split(payload, MessageType.COMMAND)
     if isinstance(split, Rejection):
         return split
     tick, t, (flags, epoch, *v) = split
-    command = JointCommand.from_values(tick, t, v)
-    return WireCommand(command, bool(flags & FLAG_LAST), bool(flags & FLAG_SAS_ALARM), epoch)
+    return CommandValues(
+        tick,
+        t,
+        v[0:6],
+        v[6:12],
+        v[12:18],
+        bool(flags & FLAG_LAST),
+        bool(flags & FLAG_SAS_ALARM),
+        epoch,
+    )
+
+
+def decode_command(payload: bytes) -> WireCommand | Rejection:
+    """Decode a joint-command payload."""
+    values = decode_command_values(payload)
+    if isinstance(values, Rejection):
+        return values
+    command = JointCommand.from_values(values.tick, values.t, [*values.q, *values.qd, *values.qdd])
+    return WireCommand(command, values.last, values.alarm, values.epoch)
 
 
 # ------------------------------------------------------------------ telemetry

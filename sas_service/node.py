@@ -72,6 +72,7 @@ class SasServiceNode:
         self.ready: dict[int, bytes] = {}  # computed commands not yet requested
         self.requested = -1  # latest tick the robot asked for
         self.references: dict[int, tuple[CartesianReference, bool]] = {}
+        self._lowest = 0  # no reference kept is older than this tick
         self.last_tick: int | None = None  # of the path, once its last reference arrived
         self.states: queue.Queue[wire.RobotState] = queue.Queue()
         self.rejected = 0
@@ -151,6 +152,7 @@ class SasServiceNode:
                 self.duplicate_references += 1
                 continue  # the first one of a tick is kept
             self.references[tick] = (decoded.reference, decoded.last)
+            self._lowest = min(self._lowest, tick)
             self.received_references.append(payload)
             if decoded.last:
                 self.last_tick = tick
@@ -304,8 +306,10 @@ class SasServiceNode:
                 if t in self.references
             ]
             entry = self.references.pop(tick, None)
-            for old in [k for k in self.references if k < tick]:
-                del self.references[old]
+            if self._lowest < tick:  # only then can one be older: no scan of the window a tick
+                for old in [k for k in self.references if k < tick]:
+                    del self.references[old]
+            self._lowest = tick + 1
         return None if entry is None else (*entry, ahead)
 
     def run(self, stop: node.StopFlag) -> None:

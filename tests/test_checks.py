@@ -71,3 +71,23 @@ def test_ratios_to_bounds_on_each_side(model):
     np.testing.assert_allclose(ratios[3], np.abs(qd) / DT / np.where(qd >= 0, 100.0, 50.0))
     assert reason == check_command(lim, 1, q, qd, -qd * 10, q_prev, q_prev)
     assert reason.quantity == "acceleration" and reason.joint == 1
+
+
+def test_lists_and_arrays_get_the_same_verdicts(model):
+    rng = np.random.default_rng(5)
+    lim = limits(model)
+    verdicts = set()
+    for tick in range(300):
+        q1 = rng.uniform(-0.5, 0.5, 6)
+        q2 = q1 - rng.normal(scale=0.01, size=6)
+        q = 2.0 * q1 - q2 + rng.normal(scale=2e-4, size=6)
+        qd, qdd = rng.normal(scale=3.0, size=6), rng.normal(scale=30.0, size=6)
+        arrays = check_command(lim, tick, q, qd, qdd, q1, q2)
+        lists = check_command(lim, tick, *(x.tolist() for x in (q, qd, qdd, q1, q2)))
+        assert arrays == lists
+        verdicts.add(None if arrays is None else arrays.quantity)
+        checker = CommandChecker(model.lower, model.upper, BOUNDS, DT)
+        checker.reset(q2)
+        checker.record(q1.tolist())
+        assert checker.peek(tick, q.tolist(), qd, qdd.tolist()) == arrays
+    assert None in verdicts and len(verdicts) >= 3  # passes and several kinds of failure

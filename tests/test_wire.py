@@ -140,3 +140,35 @@ def test_peek_state_checks_what_decode_state_checks():
         peeked, decoded = wire.peek_state(bad), wire.decode_state(bad)
         assert isinstance(peeked, wire.Rejection) and isinstance(decoded, wire.Rejection)
         assert peeked.reason == decoded.reason
+
+
+def test_the_float_paths_give_the_same_bytes_and_values():
+    rng = np.random.default_rng(11)
+    for _ in range(50):
+        q, qd, q_command = rng.normal(size=(3, 6))
+        state = RobotState(9, 0.018, RobotStatus.RUNNING, q, qd, q_command, epoch=77)
+        from_lists = wire.encode_state_values(
+            9, 0.018, RobotStatus.RUNNING, 77, q.tolist(), qd.tolist(), q_command.tolist()
+        )
+        assert from_lists == wire.encode_state(state)
+        cmd = JointCommand(4, 0.008, *rng.normal(size=(3, 6)))
+        payload = wire.encode_command(cmd, 5, last=True)
+        values, decoded = wire.decode_command_values(payload), wire.decode_command(payload)
+        assert (values.tick, values.t, values.last, values.alarm, values.epoch) == (
+            decoded.command.tick,
+            decoded.command.t,
+            decoded.last,
+            decoded.alarm,
+            decoded.epoch,
+        )
+        for name in ("q", "qd", "qdd"):
+            assert getattr(values, name) == getattr(decoded.command, name).tolist()
+    bad = wire.encode_command(JointCommand(0, 0.0, [0.5] * 6, [0] * 6, [0] * 6), 7)[:-8]
+    bad += struct.pack("<d", float("nan"))
+    assert wire.decode_command_values(bad) == wire.decode_command(bad)  # the same rejection
+
+
+def test_a_non_finite_state_is_never_encoded():
+    nan = [0.0] * 5 + [float("nan")]
+    with pytest.raises(ValueError, match="non-finite"):
+        wire.encode_state_values(3, 0.006, RobotStatus.RUNNING, 1, nan, [0.0] * 6, [0.0] * 6)
