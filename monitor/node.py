@@ -40,6 +40,11 @@ STREAM_TYPES = {
     "reference": MessageType.REFERENCE,
 }
 FLUSH_EVERY = 5  # worker rounds of 0.1 s between sends to Rerun (alarms are never delayed)
+# the terminal shows every error, but only the first warnings of a kind; the later ones are
+# summed up in one line at most every WARNINGS_SUMMARY_EVERY s (each is still in the recording
+# and on <prefix>/monitor/alarm). A 10-minute bench printed 500 identical-looking lines
+WARNINGS_PRINTED = 5
+WARNINGS_SUMMARY_EVERY = 30.0  # [s]
 
 
 class MonitorNode:
@@ -63,6 +68,9 @@ class MonitorNode:
         self.tick = 0
         self.status = "-"
         self._last_status = 0.0
+        self._warnings_printed: collections.Counter[str] = collections.Counter()
+        self._warnings_held: collections.Counter[str] = collections.Counter()
+        self._last_summary = time.monotonic()
         self.alarm_pub = session.declare_publisher(f"{keys.prefix}/monitor/alarm")
 
         def push(kind):
@@ -100,7 +108,15 @@ class MonitorNode:
     def raise_alarm(self, alarm: Alarm) -> None:
         """Terminal (red line), Rerun text log and the alarm key."""
         color = YELLOW if alarm.severity == "warning" else RED
-        print(f"\r{color}{alarm.severity.upper()} {alarm.kind}: {alarm.message}{RESET}", flush=True)
+        warning = alarm.severity == "warning"
+        if warning and self._warnings_printed[alarm.kind] >= WARNINGS_PRINTED:
+            self._warnings_held[alarm.kind] += 1
+        else:
+            self._warnings_printed[alarm.kind] += warning
+            line = f"{alarm.severity.upper()} {alarm.kind}: {alarm.message}"
+            if warning and self._warnings_printed[alarm.kind] == WARNINGS_PRINTED:
+                line += f" (later ones: a count every {WARNINGS_SUMMARY_EVERY:.0f} s)"
+            print(f"\r{color}{line}{RESET}", flush=True)
         self.recorder.log_alarm(alarm.tick, f"{alarm.kind}: {alarm.message}", alarm.severity)
         self.alarm_pub.put(wire.encode_json(alarm.as_dict()))
 
@@ -222,6 +238,17 @@ class MonitorNode:
             return []
         return self.tracker.on_node_alarm(message)
 
+    def print_held_warnings(self, force: bool = False) -> None:
+        """One line for the warnings not printed since the last such line (at most every 30 s)."""
+        now = time.monotonic()
+        recent = now - self._last_summary < WARNINGS_SUMMARY_EVERY
+        if not self._warnings_held or (recent and not force):
+            return
+        self._last_summary = now
+        counts = ", ".join(f"{n} {kind}" for kind, n in sorted(self._warnings_held.items()))
+        self._warnings_held.clear()
+        print(f"\r{YELLOW}WARNING more since: {counts} (in the recording){RESET}", flush=True)
+
     def print_status(self) -> None:
         """The live status line."""
         now = time.monotonic()
@@ -244,8 +271,10 @@ class MonitorNode:
             rounds += 1
             self.process(flush=rounds % FLUSH_EVERY == 0)
             self.print_status()
+            self.print_held_warnings()
         time.sleep(0.2)  # the last samples in flight
         self.process()
+        self.print_held_warnings(force=True)
 
     def close(self) -> None:
         """Undeclare everything."""

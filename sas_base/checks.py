@@ -15,6 +15,7 @@ joints, is the verdict.
 
 from __future__ import annotations
 
+import operator
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -122,6 +123,9 @@ class CommandLimits:
             for lo, hi in pairs
         )
         object.__setattr__(self, "_rows", rows)
+        # the 30 bounds in one row each side, for the all-pass test of a whole command
+        object.__setattr__(self, "_lower", tuple(lo for row in rows for lo, _ in row))
+        object.__setattr__(self, "_upper", tuple(hi for row in rows for _, hi in row))
 
     @classmethod
     def of(cls, lower: np.ndarray, upper: np.ndarray, bounds: _Bounds, dt: float) -> CommandLimits:
@@ -149,6 +153,10 @@ def _measure(
 
 
 def _first_failure(limits: CommandLimits, tick: int, values: tuple) -> StopReason | None:
+    flat = [*values[0], *values[1], *values[2], *values[3], *values[4]]
+    # all within (NaN is not): one pass in C over the 30 values, a tenth of the loop below
+    if all(map(operator.le, limits._lower, flat)) and all(map(operator.le, flat, limits._upper)):
+        return None
     for quantity, row, bounds in zip(QUANTITIES, values, limits._rows, strict=True):
         for j, (value, (lower, upper)) in enumerate(zip(row, bounds, strict=True)):
             if not lower <= value <= upper:

@@ -266,8 +266,8 @@ def test_vectorised_quaternions_match_pinocchio(rng):
         assert np.allclose(q, theirs, atol=1e-12) or np.allclose(q, -theirs, atol=1e-12)
 
 
-def test_no_payload_can_crash_the_monitor(model, tmp_path):
-    """Random and framed payloads (huge ticks, wrong JSON types, deep JSON) on every key."""
+def in_process_monitor(model, out, prefix):
+    """A monitor node in this process (its own peer session, recording to ``out``)."""
     from monitor.node import MonitorNode, open_recording
     from monitor.recorder import MonitorRecorder, RobotVisual
 
@@ -276,10 +276,44 @@ def test_no_payload_can_crash_the_monitor(model, tmp_path):
     config.insert_json5("scouting/multicast/enabled", "false")
     config.insert_json5("listen/endpoints", '["tcp/127.0.0.1:0"]')
     session = zenoh.open(config)
-    out = tmp_path / "fuzz.rrd"
     recorder = MonitorRecorder(open_recording(out, False, False), RobotVisual(model), BOUNDS, 0.002)
     tracker = AlarmTracker(BOUNDS, model.lower, model.upper)
-    monitor = MonitorNode(session, wire.Keys("fuzz"), recorder, tracker, 0.002, False)
+    monitor = MonitorNode(session, wire.Keys(prefix), recorder, tracker, 0.002, False)
+    return session, recorder, monitor
+
+
+def test_the_terminal_shows_every_error_and_sums_up_repeated_warnings(model, tmp_path, capsys):
+    from monitor import node as monitor_node
+    from monitor.alarms import Alarm
+
+    out = tmp_path / "alarms.rrd"
+    session, recorder, monitor = in_process_monitor(model, out, "quiet")
+    for tick in range(40):
+        monitor.raise_alarm(Alarm("bound_warning", tick, f"joint 4 warning {tick}"))
+        if tick % 10 == 0:
+            monitor.raise_alarm(Alarm("bound_violation", tick, f"joint 4 violation {tick}"))
+    monitor.print_held_warnings()  # within the summary's period: nothing yet
+    lines = capsys.readouterr().out.splitlines()
+    assert sum("bound_violation" in line for line in lines) == 4  # every error
+    shown = [line for line in lines if "bound_warning:" in line]
+    assert len(shown) == monitor_node.WARNINGS_PRINTED and "later ones" in shown[-1]
+    monitor.print_held_warnings(force=True)  # at the end of a run, or every 30 s
+    summary = capsys.readouterr().out
+    assert f"{40 - monitor_node.WARNINGS_PRINTED} bound_warning" in summary
+    monitor.print_held_warnings(force=True)
+    assert capsys.readouterr().out == ""  # nothing held any more
+    monitor.process()
+    monitor.close()
+    session.close()
+    recorder.finish()
+    texts = alarm_texts(out)
+    assert sum("bound_warning" in t for t in texts) == 40  # the recording keeps them all
+
+
+def test_no_payload_can_crash_the_monitor(model, tmp_path):
+    """Random and framed payloads (huge ticks, wrong JSON types, deep JSON) on every key."""
+    out = tmp_path / "fuzz.rrd"
+    session, recorder, monitor = in_process_monitor(model, out, "fuzz")
     rng = np.random.default_rng(3)
     good = {
         "state": wire.encode_state(
