@@ -81,16 +81,24 @@ class SmartSixEmulator:
         self._inverse_dynamics = client.calculateInverseDynamics
         self._motor_control = client.setJointMotorControlArray
         self._step_simulation = client.stepSimulation
+        self._measured: tuple[list[float], list[float]] | None = None  # since the last step
 
     def reset(self, q: np.ndarray) -> None:
         """Place the arm at rest at ``q`` [rad]."""
         for joint, value in zip(self.joints, q, strict=True):
             self.client.resetJointState(self.body, joint, float(value), 0.0)
+        self._measured = None
 
     def measured_lists(self) -> tuple[list[float], list[float]]:
-        """Measured joint positions [rad] and velocities [rad/s], as six floats each."""
-        states = self._joint_states(self.body, self.joints)
-        return [s[0] for s in states], [s[1] for s in states]
+        """Measured joint positions [rad] and velocities [rad/s], as six floats each.
+
+        Read from PyBullet once per simulation step: the state published at a tick is the one
+        the next tick's servo loop starts from (lists not to be modified).
+        """
+        if self._measured is None:
+            states = self._joint_states(self.body, self.joints)
+            self._measured = ([s[0] for s in states], [s[1] for s in states])
+        return self._measured
 
     def measured(self) -> tuple[np.ndarray, np.ndarray]:
         """Measured joint positions [rad] and velocities [rad/s]."""
@@ -118,3 +126,4 @@ class SmartSixEmulator:
                 self.body, self.joints, pybullet.TORQUE_CONTROL, forces=list(torque)
             )
             self._step_simulation()
+            self._measured = None

@@ -105,6 +105,7 @@ class RobotSimNode:
         self._lock = threading.Condition()
         self._commands: dict[int, tuple[wire.WireCommand, int, bytes]] = {}
         self._published_ns = 0
+        self._info: dict | None = None  # the fixed part of robot/info's answer
         # realtime: a state never waits for a congested link (dropped instead); lockstep has
         # no deadline and runs as fast as it can: every state reaches every subscriber
         congestion = (
@@ -178,8 +179,13 @@ class RobotSimNode:
         node.answer_query(query, lambda _payload: self.info())
 
     def info(self) -> dict:
-        """What a planner or SAS needs to know before it starts (``<prefix>/robot/info``)."""
-        limits = self.checker.limits
+        """What a planner or SAS needs to know before it starts (``<prefix>/robot/info``).
+
+        It is answered in Zenoh's thread, holding the GIL against the control loop (a planner
+        asks every 50 ms for the tick): the fixed part is built once.
+        """
+        if self._info is None:
+            self._info = self._fixed_info()
         return {
             "ok": True,
             "contract": wire.VERSION,
@@ -189,6 +195,12 @@ class RobotSimNode:
             "status": self.status.name.lower(),
             "tick": self.tick,  # the current tick (0 before start): how a planner may follow it
             "epoch": self.epoch,
+            **self._info,
+        }
+
+    def _fixed_info(self) -> dict:
+        limits = self.checker.limits
+        return {
             "joint_ranges": {"lower": limits.q_lower.tolist(), "upper": limits.q_upper.tolist()},
             "velocity_bounds": {
                 "lower": limits.qd_lower.tolist(),

@@ -100,3 +100,19 @@ def test_servo_loop_lags_and_tracks(model):
         errors.append(np.abs(measured - (q0 + 0.2 * np.sin(3 * (t + DT)))).max())
     # it lags a little, as a real servo loop does, and settles after the start transient
     assert 0 < max(errors[250:]) < 1e-3 and max(errors) < 1e-2
+
+
+def test_measured_joints_are_pybullets_after_every_step_and_reset(model):
+    client = connect()
+    emulator = SmartSixEmulator(client, urdf_path(), dt=DT, substeps=2)
+    rng = np.random.default_rng(8)
+    q0 = np.radians([36.0, 0.0, -4.0, 93.0, 54.0, -95.0])
+    emulator.reset(q0)
+    for k in range(200):
+        if k == 120:
+            q0 = q0 + 0.1
+            emulator.reset(q0)  # a reset is seen at once, too
+        q, qd = emulator.measured_lists()
+        states = client.getJointStates(emulator.body, emulator.joints)
+        assert q == [s[0] for s in states] and qd == [s[1] for s in states]
+        emulator.step(q0 + 0.01 * rng.normal(size=6), rng.normal(size=6), rng.normal(size=6))
