@@ -21,7 +21,7 @@ import sys
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -68,6 +68,15 @@ _STATUS = struct.Struct("<I")  # the status field of a STATE body
 # BLAS thread pools spin on their cores: under SCHED_FIFO on 2 cores they slow a node's 6x6
 # linear algebra tenfold. Every node runs its math on its own thread.
 SINGLE_THREADED_MATH = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+# glibc gives arrays over 128 KiB their own mmap and unmaps them when freed: the monitor's
+# per-flush columns cost it 3,800-4,500 page faults a second (zeroed pages, kernel time on the
+# emulator's CPU). Keeping them in the heap: 330-340 a second, the monitor 22 -> 19-20 % of a
+# core (60-s benches at 500 Hz, back to back). A user's own MALLOC_* settings win
+HEAP_REUSE = {
+    "MALLOC_MMAP_THRESHOLD_": str(256 << 20),
+    "MALLOC_TRIM_THRESHOLD_": str(512 << 20),
+    "MALLOC_TOP_PAD_": str(64 << 20),
+}
 CAPTURE_CHANNEL = 1 << 20  # samples per stream buffered between two drains
 DRAIN_PERIOD = 0.02  # [s]
 MAX_MEASURED = 10_000_000  # measured states kept for the tracking error (far beyond any run)
@@ -362,7 +371,7 @@ class Stack:
         """
         log_file = open(self.run_dir / f"{name}.log", "w")  # noqa: SIM115 - closed in stop()
         self._logs.append(log_file)
-        env = {**os.environ, "PYTHONUNBUFFERED": "1", **SINGLE_THREADED_MATH, **self.opts.extra_env}
+        env = node_environment(os.environ, self.opts.extra_env)
         stdout = None if to_terminal else log_file
         stderr = log_file if to_terminal else subprocess.STDOUT
         niceness = PASSIVE_NICENESS if name == "monitor" and self.opts.timing == "realtime" else 0
@@ -612,6 +621,15 @@ class Stack:
         node.undeclare_all([self.token, self._transports, self.alarm])
         self.capture.close()
         self.session.close()
+
+
+def node_environment(base: Mapping[str, str], extra: Mapping[str, str]) -> dict[str, str]:
+    """The environment of a node: ``base`` (the launcher's), then the stack's settings.
+
+    Single-threaded math and unbuffered output always; heap reuse (:data:`HEAP_REUSE`) unless
+    ``base`` sets those variables itself; ``extra`` (``StackOptions.extra_env``) last.
+    """
+    return {**HEAP_REUSE, **base, "PYTHONUNBUFFERED": "1", **SINGLE_THREADED_MATH, **extra}
 
 
 def cpu_plan(opts: StackOptions) -> dict[str, set[int]]:

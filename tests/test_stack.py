@@ -17,6 +17,7 @@ from sas_base import wire
 from sas_base.messages import JointCommand
 from sas_base.trace import read_trace
 from sas_stack.config import load_scenario
+from sas_stack.launcher import HEAP_REUSE, node_environment
 
 
 @pytest.fixture(scope="module")
@@ -147,6 +148,10 @@ def test_bad_payloads_are_rejected_and_counted_while_the_run_goes_on(tmp_path):
 def test_sigint_to_the_launcher_stops_every_process_cleanly(tmp_path):
     launcher, children = start_launcher(tmp_path, "--mode", "realtime")
     assert len(children) == 4  # simulator, SAS service, planner, monitor
+    for child in children:  # each node reuses its heap and runs its math on one thread
+        env = child.environ()
+        assert env["MALLOC_MMAP_THRESHOLD_"] == HEAP_REUSE["MALLOC_MMAP_THRESHOLD_"]
+        assert env["OPENBLAS_NUM_THREADS"] == "1"
     time.sleep(0.3)
     launcher.send_signal(signal.SIGINT)
     out, err = launcher.communicate(timeout=20)
@@ -163,6 +168,14 @@ def test_sigint_to_the_launcher_stops_every_process_cleanly(tmp_path):
         ("monitor", "monitor stopped"),
     ):
         assert last_line in (run_dir / f"{name}.log").read_text()
+
+
+def test_a_users_malloc_settings_win_over_the_stacks():
+    mine = {"MALLOC_TRIM_THRESHOLD_": "0", "OMP_NUM_THREADS": "8"}
+    env = node_environment(mine, {"EXTRA": "x"})
+    assert env["MALLOC_TRIM_THRESHOLD_"] == "0"  # the user's
+    assert env["MALLOC_MMAP_THRESHOLD_"] == HEAP_REUSE["MALLOC_MMAP_THRESHOLD_"]
+    assert env["OMP_NUM_THREADS"] == "1" and env["EXTRA"] == "x"  # the stack's, then extra
 
 
 @pytest.mark.parametrize(
