@@ -105,6 +105,7 @@ class RobotSimNode:
         self._lock = threading.Condition()
         self._commands: dict[int, tuple[wire.WireCommand, int, bytes]] = {}
         self._published_ns = 0
+        self._link_end_ns = 0  # when the loop last stopped waiting for a command
         self._info: dict | None = None  # the fixed part of robot/info's answer
         # realtime: a state never waits for a congested link (dropped instead); lockstep has
         # no deadline and runs as fast as it can: every state reaches every subscriber
@@ -303,7 +304,12 @@ class RobotSimNode:
         self.alarm_pub(kind, message, self.tick, **extra)
 
     def _publish_state(self, scheduled_ns: int | None = None) -> None:
-        """Publish this tick's state; in realtime, measure how late it is on its schedule."""
+        """Publish this tick's state; in realtime, measure how late it is on its schedule.
+
+        The lateness is the emulator's own: from its schedule, or from the end of the last wait
+        for a command if that ended later (the sync link waits up to a whole period for the
+        reply, and the servo step follows it: that delay is the link's, not the emulator's).
+        """
         q, qd = self.emulator.measured_lists()  # on floats: no arrays, no message object
         payload = wire.encode_state_values(
             self.tick, self.tick * self.dt, self.status, self.epoch, q, qd, self.q_command
@@ -313,7 +319,7 @@ class RobotSimNode:
         if self.status is not RobotStatus.IDLE and len(self.published) <= self.tick:
             self.published.append(payload)  # the first state of each tick
         if scheduled_ns is not None and self.status is RobotStatus.RUNNING:
-            late = self._published_ns - scheduled_ns
+            late = self._published_ns - max(scheduled_ns, self._link_end_ns)
             if len(self.lateness_ns) < MAX_LATENESS_KEPT:
                 self.lateness_ns.append(max(0, late))
             if late > OVERRUN_FRACTION * self.dt * 1e9:
@@ -397,6 +403,7 @@ class RobotSimNode:
         start_ns = time.perf_counter_ns()
         dt_ns = int(round(self.dt * 1e9))
         after_stop = 0
+        self._link_end_ns = 0
         while True:
             if stop.is_set() and self.halt_request is None:
                 self.halt_request = "shutdown requested (signal)"
@@ -419,6 +426,7 @@ class RobotSimNode:
             entry = None
             if self.status in (RobotStatus.READY, RobotStatus.RUNNING):
                 entry = self._wait_command(deadline)
+                self._link_end_ns = time.perf_counter_ns()
                 if entry is None and (self.halt_request is not None or stop.is_set()):
                     continue  # woken by a halt request: brake at the top of the loop
                 self._handle(entry, deadline)
