@@ -94,7 +94,7 @@ class PlannerNode:
             self._wake.clear()
             if not self.consumer_alive.is_set():
                 continue
-            if not self.eager:
+            if not self.eager and self.next_tick < self.source.n_ticks:  # none once all are out
                 self._ask_tick()
             horizon = min(self.robot_tick + self.window, self.source.n_ticks - 1)
             while self.next_tick <= horizon and not stop.is_set():

@@ -15,9 +15,8 @@ import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
 from sas_base.kinematics import JOINT_NAMES
+from sas_base.messages import Floats as _Floats
 from sas_base.messages import float_list
-
-_Floats = np.ndarray | list[float]  # six joint values
 
 
 class EmulatorError(Exception):

@@ -103,7 +103,7 @@ class RobotSimNode:
         self.epoch = 0  # the run epoch: new (random, non-zero) at every reset
         self.started = threading.Event()
         self._lock = threading.Condition()
-        self._commands: dict[int, tuple[wire.WireCommand, int, bytes]] = {}
+        self._commands: dict[int, tuple[int, bytes, int]] = {}  # latency, payload, received
         self._published_ns = 0
         self._link_end_ns = 0  # when the loop last stopped waiting for a command
         self._info: dict | None = None  # the fixed part of robot/info's answer
@@ -280,7 +280,7 @@ class RobotSimNode:
             self.epoch = epoch  # commands of any earlier epoch are rejected from now on
         self.emulator.reset(q)
         self.checker.reset(q)
-        self.q_command = float_list(q.copy())
+        self.q_command = float_list(q)  # a new list
         self.last_command = (q.copy(), np.zeros(6), np.zeros(6))
         self.tick = 0
         self.stop_reason = None

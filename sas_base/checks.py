@@ -21,9 +21,8 @@ from typing import Protocol
 
 import numpy as np
 
+from sas_base.messages import Floats as _Floats
 from sas_base.messages import float_list
-
-_Floats = np.ndarray | list[float]  # six values: an array or a list of floats
 
 QUANTITIES = (
     "position",

@@ -25,6 +25,9 @@ def _vector(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
     return array
 
 
+Floats = np.ndarray | list[float]  # a few values (six joints): an array or a list of floats
+
+
 def float_list(values: object) -> list[float]:
     """``values`` as a list of floats: a list as it is, an array through ``tolist``.
 
