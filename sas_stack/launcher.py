@@ -776,6 +776,8 @@ def run_stack(
             )
             or {}
         )
+        if report:  # robot_sim still answers: its record says what the robot executed
+            executed = _executed(stack)
     except KeyboardInterrupt:
         interrupted = True
     finally:
