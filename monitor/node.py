@@ -3,9 +3,12 @@
 It only listens: the four 500 Hz streams (states, commands, telemetry, references) go into
 Zenoh ring channels (bounded, the oldest dropped, no Python in Zenoh's threads) that a worker
 drains every 0.1 s; it decodes them, updates the alarms and logs to Rerun in batches (every
-tick is recorded). If it falls behind, a channel drops its oldest samples and the monitor says
-so: visualization is dropped, never control. It never publishes to the robot; its alarms are
-re-published on ``<prefix>/monitor/alarm`` (JSON) for other consumers.
+tick is recorded). States, commands and telemetry come in the nodes' bundles
+(``robot/state_bundle``, ``sas/bundle``: the same payloads, about 25 ticks a sample), so the
+monitor costs the control path's nodes and the router no per-tick sample. If it falls
+behind, a channel drops its oldest samples and the monitor says so: visualization is
+dropped, never control. It never publishes to the robot; its alarms are re-published on
+``<prefix>/monitor/alarm`` (JSON) for other consumers.
 """
 
 from __future__ import annotations
@@ -32,12 +35,18 @@ NAME = "monitor"
 RED, YELLOW, RESET = "\033[31m", "\033[33m", "\033[0m"
 BUFFER = 50_000  # samples, about 12 s of all streams at 500 Hz
 CHANNEL = 12_500  # samples per 500 Hz stream between two drains (25 s at 500 Hz)
+BUNDLE_CHANNEL = 1_000  # bundles per bundle stream between two drains (25-50 s at 500 Hz)
 STREAM_ORDER = ("state", "command", "telemetry", "reference")
 STREAM_TYPES = {
     "state": MessageType.STATE,
     "command": MessageType.COMMAND,
     "telemetry": MessageType.TELEMETRY,
     "reference": MessageType.REFERENCE,
+}
+STREAM_NAMES = {  # what a bundle may carry
+    MessageType.STATE: "state",
+    MessageType.COMMAND: "command",
+    MessageType.TELEMETRY: "telemetry",
 }
 FLUSH_EVERY = 5  # worker rounds of 0.1 s between sends to Rerun (alarms are never delayed)
 # the terminal shows every error, but only the first warnings of a kind; the later ones are
@@ -82,14 +91,12 @@ class MonitorNode:
 
             return callback
 
+        self.bundle_rejections: list[str] = []
+        ring = zenoh.handlers.RingChannel
         self.streams = [
-            (kind, session.declare_subscriber(key, zenoh.handlers.RingChannel(CHANNEL)))
-            for kind, key in (
-                ("state", keys.state),
-                ("command", keys.command),
-                ("telemetry", keys.telemetry),
-                ("reference", keys.reference),
-            )
+            ("bundle", session.declare_subscriber(keys.state_bundle, ring(BUNDLE_CHANNEL))),
+            ("bundle", session.declare_subscriber(keys.sas_bundle, ring(BUNDLE_CHANNEL))),
+            ("reference", session.declare_subscriber(keys.reference, ring(CHANNEL))),
         ]
         self.subs = [
             *(sub for _, sub in self.streams),
@@ -127,10 +134,24 @@ class MonitorNode:
             count = 0
             while (sample := sub.try_recv()) is not None:
                 count += 1
-                self.buffer.append((kind, sample.payload.to_bytes(), now))
-            if count >= CHANNEL:  # full: the ring dropped the oldest ones
+                if kind == "bundle":
+                    self._unbundle(sample.payload.to_bytes(), now)
+                else:
+                    self.buffer.append((kind, sample.payload.to_bytes(), now))
+            if count >= (BUNDLE_CHANNEL if kind == "bundle" else CHANNEL):  # the ring was full
                 self.dropped += 1
                 self.dropped_total += 1
+
+    def _unbundle(self, payload: bytes, received: float) -> None:
+        """A bundle's payloads into the buffer, as if each had come alone."""
+        parts, rejected = wire.split_bundle(payload)
+        self.bundle_rejections += rejected
+        for mtype, payloads in parts.items():
+            kind = STREAM_NAMES.get(mtype)
+            if kind is None:  # a type the bundles do not carry (a reference): rejected
+                self.bundle_rejections.append(f"bundle: carries a {mtype.name.lower()}")
+                continue
+            self.buffer.extend((kind, p, received) for p in payloads)
 
     def process(self, flush: bool = True) -> None:
         """Decode everything buffered (alarms at once); send to Rerun if ``flush``."""
@@ -138,6 +159,11 @@ class MonitorNode:
         dropped, self.dropped = self.dropped, 0
         if dropped:
             self.raise_alarm(self.tracker.on_behind(dropped, self.tick))
+        rejected, self.bundle_rejections = self.bundle_rejections, []
+        for reason in rejected:
+            self.rejected += 1
+            for alarm in self.tracker.on_rejected(reason, self.tick):
+                self.raise_alarm(alarm)
         streams: dict[str, list[bytes]] = {kind: [] for kind in STREAM_ORDER}
         others = []
         while self.buffer:

@@ -116,6 +116,8 @@ class RobotSimNode:
             express=True, priority=zenoh.Priority.REAL_TIME, congestion_control=congestion
         )
         self.state_pub = session.declare_publisher(keys.state, **control)
+        # the observers' copy of the states (monitor, launcher): bundled, bulk priority
+        self.state_bundle = node.BundlePublisher(session, keys.state_bundle)
         self.alarm_pub = node.AlarmPublisher(session, keys.alarm(NAME), NAME, log)
         # commands wait in a FIFO channel that this node's control loop drains: no Python runs
         # in Zenoh's thread, so a burst (the lead link sends up to `lead` at once) can never
@@ -316,6 +318,9 @@ class RobotSimNode:
         )
         self._published_ns = time.perf_counter_ns()
         self.state_pub.put(payload)
+        self.state_bundle.add(payload)
+        if self.status is not RobotStatus.RUNNING:  # a change of status is seen at once
+            self.state_bundle.flush()
         if self.status is not RobotStatus.IDLE and len(self.published) <= self.tick:
             self.published.append(payload)  # the first state of each tick
         if scheduled_ns is not None and self.status is RobotStatus.RUNNING:
@@ -545,6 +550,7 @@ class RobotSimNode:
                 self.queryable,
                 self.sub,
                 self.state_pub,
+                self.state_bundle,
                 self.alarm_pub,
             ]
         )

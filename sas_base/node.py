@@ -258,6 +258,61 @@ class AlarmPublisher:
         self._pub.undeclare()
 
 
+class BundlePublisher:
+    """Per-tick payloads sent a bundle at a time (:func:`wire.split_bundle`) on one key.
+
+    For the observers (monitor, launcher): one sample every :data:`wire.BUNDLE_MAX_AGE` s
+    instead of one a tick costs the sender, the router and every observer a few tens of
+    samples fewer a second per stream. Bulk traffic: data priority, dropped under congestion,
+    so it never holds up the control path. The caller adds payloads and calls :meth:`poll`
+    now and then (both are cheap); :meth:`flush` sends at once (a status change, the end).
+
+    Args:
+        session: Zenoh session.
+        key: The bundle's key.
+    """
+
+    def __init__(self, session: zenoh.Session, key: str) -> None:
+        self._pub = session.declare_publisher(
+            key, priority=zenoh.Priority.DATA, congestion_control=zenoh.CongestionControl.DROP
+        )
+        self._parts: list[bytes] = []
+        self._first_ns = 0
+        self._lock = threading.Lock()  # the SAS adds from its compute thread and a callback
+
+    def add(self, payload: bytes) -> None:
+        """Add one payload; the bundle goes out when it is full or its first one is old."""
+        with self._lock:
+            if not self._parts:
+                self._first_ns = time.perf_counter_ns()
+            self._parts.append(payload)
+            full = len(self._parts) >= wire.BUNDLE_MAX_PARTS
+        if full:
+            self.flush()
+        else:
+            self.poll()
+
+    def poll(self) -> None:
+        """Send the bundle if its first payload waited :data:`wire.BUNDLE_MAX_AGE` s."""
+        if self._parts and time.perf_counter_ns() - self._first_ns >= _BUNDLE_AGE_NS:
+            self.flush()
+
+    def flush(self) -> None:
+        """Send what is held, if anything."""
+        with self._lock:
+            parts, self._parts = self._parts, []
+        if parts:
+            self._pub.put(b"".join(parts))
+
+    def undeclare(self) -> None:
+        """Send what is held, then undeclare the publisher."""
+        self.flush()
+        self._pub.undeclare()
+
+
+_BUNDLE_AGE_NS = int(wire.BUNDLE_MAX_AGE * 1e9)
+
+
 def undeclare_all(entities: list[Any]) -> None:
     """Undeclare Zenoh entities at shutdown, tolerating one still in use by a callback thread.
 

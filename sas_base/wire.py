@@ -66,6 +66,10 @@ class Keys:
         self.state = f"{prefix}/robot/state"
         self.command = f"{prefix}/sas/command"
         self.telemetry = f"{prefix}/sas/telemetry"
+        # bundles: the same payloads, a few tens of ticks in one sample, for the monitor, the
+        # launcher and other observers (:func:`split_bundle`); the control path never uses them
+        self.state_bundle = f"{prefix}/robot/state_bundle"
+        self.sas_bundle = f"{prefix}/sas/bundle"
         self.alarm_all = f"{prefix}/alarm/*"
         self.alive_all = f"{prefix}/alive/*"
         self.sas_enabled = f"{prefix}/sas/enabled"
@@ -108,7 +112,7 @@ _BODIES = {
     MessageType.COMMAND: _COMMAND,
     MessageType.TELEMETRY: _TELEMETRY,
 }
-
+_TYPES = {int(kind): kind for kind in MessageType}
 
 # versions a receiver accepts per type: those whose layout of that type is the current one
 # (REFERENCE and TELEMETRY did not change in version 2, so version-1 planners still work)
@@ -498,6 +502,38 @@ def decode_telemetry(payload: bytes) -> Telemetry | Rejection:
 
 # ------------------------------------------------------------------ JSON messages
 MAX_JSON_BYTES = 65536  # a control message or an alarm is small; anything larger is rejected
+
+
+BUNDLE_MAX_AGE = 0.05  # [s] a bundle is sent once its oldest payload is this old
+BUNDLE_MAX_PARTS = 64  # payloads in one bundle at most
+BUNDLE_MAX_SIZE = 2**20  # [bytes] a larger bundle is rejected whole
+
+
+def split_bundle(payload: bytes) -> tuple[dict[MessageType, list[bytes]], list[str]]:
+    """The binary payloads a bundle carries, per type, in their order; and what was rejected.
+
+    A bundle is whole payloads of any types laid end to end, each with its own header; each
+    one's length follows from its type. This only cuts: each part is still to be decoded (the
+    decoders check it). Cutting stops at the first part whose header is not ours or that the
+    bundle truncates (one rejection names it); the parts before it are kept.
+    """
+    parts: dict[MessageType, list[bytes]] = {}
+    if len(payload) > BUNDLE_MAX_SIZE:
+        return parts, [f"bundle: {len(payload)} bytes, at most {BUNDLE_MAX_SIZE}"]
+    offset, end = 0, len(payload)
+    while offset < end:
+        if end - offset < HEADER.size:
+            return parts, [f"bundle: {end - offset} bytes left at byte {offset}, not a header"]
+        magic, _version, mtype, _tick, _t = HEADER.unpack_from(payload, offset)
+        if magic != MAGIC or mtype not in _TYPES:
+            return parts, [f"bundle: no message at byte {offset} (magic {magic:#x}, type {mtype})"]
+        kind = _TYPES[mtype]
+        size = HEADER.size + _BODIES[kind].size
+        if offset + size > end:
+            return parts, [f"bundle: the {kind.name.lower()} at byte {offset} is cut short"]
+        parts.setdefault(kind, []).append(payload[offset : offset + size])
+        offset += size
+    return parts, []
 
 
 def encode_json(obj: dict[str, Any]) -> bytes:

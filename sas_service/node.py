@@ -109,6 +109,8 @@ class SasServiceNode:
             priority=zenoh.Priority.DATA,
             congestion_control=zenoh.CongestionControl.DROP,
         )
+        # the observers' copy of the commands and telemetry as sent (monitor): bundled, bulk
+        self.bundle = node.BundlePublisher(session, keys.sas_bundle)
         self.alarm_pub = node.AlarmPublisher(session, keys.alarm(NAME), NAME, log)
         self.reference_sub = session.declare_subscriber(
             keys.reference, zenoh.handlers.FifoChannel(REFERENCE_CHANNEL)
@@ -198,6 +200,7 @@ class SasServiceNode:
             self._lock.notify_all()
         if payload is not None:
             self.command_pub.put(payload)  # answered from the pipeline buffer
+            self.bundle.add(payload)
 
     def _on_enabled(self, query: zenoh.Query) -> None:
         node.answer_query(query, self._enabled)
@@ -316,6 +319,7 @@ class SasServiceNode:
         """Compute commands tick by tick until stopped."""
         next_tick = None
         while not stop.is_set():
+            self.bundle.poll()  # what the observers have not seen goes out within 50 ms
             if self.link == "lead" and (
                 next_tick is None
                 or self.requested + self.lead < next_tick
@@ -398,11 +402,15 @@ class SasServiceNode:
             held = [self.ready.pop(t) for t in sorted(self.ready)]
         for item in held:
             self.command_pub.put(item)
+            self.bundle.add(item)
         count = len(self._telemetry_held) if last else 2 * self.burst
         telemetry = self._telemetry_held[:count]
         del self._telemetry_held[:count]
         for item in telemetry:
             self.telemetry_pub.put(item)
+            self.bundle.add(item)
+        if last:
+            self.bundle.flush()
 
     def _compute(
         self, tick: int, ref: CartesianReference, last: bool, preview: list[CartesianReference]
@@ -430,7 +438,11 @@ class SasServiceNode:
                     self.ready[tick] = payload
             if requested:
                 self.command_pub.put(payload)  # the robot already asked: answer now
+                self.bundle.add(payload)
             self.telemetry_pub.put(telemetry)
+            self.bundle.add(telemetry)
+            if last:
+                self.bundle.flush()
         self.cycles += 1
         if out.halt is not None and self.halt is None:
             self.halt = out.halt.as_dict()
@@ -447,6 +459,7 @@ class SasServiceNode:
                 *self.subs,
                 self.command_pub,
                 self.telemetry_pub,
+                self.bundle,
                 self.alarm_pub,
             ]
         )

@@ -50,12 +50,17 @@ def owned_keys(prefix: str) -> dict[str, dict[str, list[str]]]:
     p = prefix
     return {
         "robot_sim": {
-            "put": [f"{p}/robot/state", f"{p}/alarm/robot_sim"],
+            "put": [f"{p}/robot/state", f"{p}/robot/state_bundle", f"{p}/alarm/robot_sim"],
             "liveliness_token": [f"{p}/alive/robot_sim"],
             "serve": [f"{p}/robot/control", f"{p}/robot/info"],
         },
         "sas_service": {
-            "put": [f"{p}/sas/command", f"{p}/sas/telemetry", f"{p}/alarm/sas_service"],
+            "put": [
+                f"{p}/sas/command",
+                f"{p}/sas/telemetry",
+                f"{p}/sas/bundle",
+                f"{p}/alarm/sas_service",
+            ],
             "liveliness_token": [f"{p}/alive/sas_service"],
             "serve": [f"{p}/sas/enabled", f"{p}/sas/report", f"{p}/sas/info", f"{p}/sas/record"],
         },

@@ -177,10 +177,12 @@ class Capture:
                 (channel(keys.command), self.commands),
                 (channel(keys.telemetry), self.telemetry),
             ]
+        # without ``bus`` the latest state comes from robot_sim's bundles (about 20 a second;
+        # a change of status at once): the router then carries no per-tick state at all
         self._state_sub = (
             channel(keys.state)
             if bus
-            else session.declare_subscriber(keys.state, zenoh.handlers.RingChannel(4))
+            else session.declare_subscriber(keys.state_bundle, zenoh.handlers.RingChannel(4))
         )
         self.subs = [
             *(sub for sub, _ in self._streams),
@@ -246,6 +248,10 @@ class Capture:
         latest = None
         while (sample := self._state_sub.try_recv()) is not None:
             payload = sample.payload.to_bytes()
+            if not self.bus:  # a bundle: its newest state
+                states = wire.split_bundle(payload)[0].get(wire.MessageType.STATE)
+                latest = states[-1] if states else latest
+                continue
             if len(payload) >= wire.HEADER.size:
                 latest = payload
                 status = (

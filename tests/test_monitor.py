@@ -3,6 +3,7 @@ live process in the stack."""
 
 import re
 import signal
+import struct
 import subprocess
 import sys
 import threading
@@ -213,14 +214,18 @@ def test_monitor_survives_malformed_payloads_and_reports_a_lost_node(tmp_path):
             lambda s: alarms.append((time.monotonic(), wire.decode_json(s.payload.to_bytes()))),
         )
         time.sleep(0.2)
-        # each malformed payload from the identity that owns its key (the only one let through)
-        for role, key in (
-            ("robot_sim", keys.state),
-            ("sas_service", keys.command),
-            ("sas_service", keys.telemetry),
+        # each malformed bundle from the identity that owns its key (the only one let through):
+        # not a message; a telemetry cut short; a command whose body is not finite
+        command = wire.encode_command(JointCommand(5, 0.01, [0] * 6, [0] * 6, [0] * 6), 1)
+        nan = command[:-8] + struct.pack("<d", float("nan"))
+        telemetry = wire.HEADER.pack(wire.MAGIC, wire.VERSION, 4, 5, 0.01) + bytes(30)
+        for role, key, payload in (
+            ("robot_sim", keys.state_bundle, b"\x00 not a payload"),
+            ("sas_service", keys.sas_bundle, telemetry),
+            ("sas_service", keys.sas_bundle, nan),
         ):
             owner = stack_session(stack, role)
-            owner.put(key, b"\x00 not a payload")
+            owner.put(key, payload)
             owner.close()
         time.sleep(0.3)
         killed = time.monotonic()
@@ -379,9 +384,8 @@ def test_a_million_payloads_on_every_key_it_hears_crash_no_monitor(tmp_path):
             assert time.monotonic() < deadline and monitor.poll() is None, log_path.read_text()
         keys = wire.Keys("fz")
         owners = {
-            keys.state: "robot_sim",
-            keys.command: "sas_service",
-            keys.telemetry: "sas_service",
+            keys.state_bundle: "robot_sim",
+            keys.sas_bundle: "sas_service",
             keys.reference: "planner",
             keys.alarm("robot_sim"): "robot_sim",
             keys.alarm("planner"): "planner",
@@ -406,14 +410,17 @@ def test_a_million_payloads_on_every_key_it_hears_crash_no_monitor(tmp_path):
         sent = 0
         for i in range(1_000_000):
             which = i % len(publishers)
-            if which >= 4:  # an alarm key
+            if which >= 3:  # an alarm key
                 payload = jsons[i % len(jsons)] if i % 2 else blob[i % 4096 : i % 4096 + i % 90]
-            elif which in framed and i % 3 == 0:  # a valid header, random tick and values
-                raw = bytearray(framed[which])
-                start = (i * 7) % (len(blob) - 200)
-                raw[4:12] = blob[start : start + 8]
-                raw[20:] = blob[start + 8 : start + 8 + len(raw) - 20]
-                payload = bytes(raw)
+            elif which in framed and i % 3 == 0:  # valid headers, random ticks and values
+                parts = []
+                for j in range(1 + i % 5):  # a bundle of them (a cut one now and then)
+                    raw = bytearray(framed[which])
+                    start = (i * 7 + j * 977) % (len(blob) - 200)
+                    raw[4:12] = blob[start : start + 8]
+                    raw[20:] = blob[start + 8 : start + 8 + len(raw) - 20]
+                    parts.append(bytes(raw))
+                payload = b"".join(parts)[: None if i % 7 else -5]
             else:
                 start = (i * 13) % (len(blob) - 300)
                 payload = blob[start : start + i % 260]

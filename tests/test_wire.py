@@ -172,3 +172,34 @@ def test_a_non_finite_state_is_never_encoded():
     nan = [0.0] * 5 + [float("nan")]
     with pytest.raises(ValueError, match="non-finite"):
         wire.encode_state_values(3, 0.006, RobotStatus.RUNNING, 1, nan, [0.0] * 6, [0.0] * 6)
+
+
+def test_a_bundle_is_cut_into_its_payloads_and_a_bad_tail_is_named():
+    rng = np.random.default_rng(5)
+    made = {
+        wire.MessageType.STATE: lambda k: wire.encode_state(
+            RobotState(k, k * 0.002, RobotStatus.RUNNING, *rng.normal(size=(3, 6)), epoch=9)
+        ),
+        wire.MessageType.COMMAND: lambda k: wire.encode_command(
+            JointCommand(k, k * 0.002, *rng.normal(size=(3, 6))), 9
+        ),
+        wire.MessageType.REFERENCE: lambda k: wire.encode_reference(reference(k)),
+    }
+    for _ in range(50):
+        kinds = rng.choice(list(made), size=int(rng.integers(0, 70)))
+        payloads = [(kind, made[kind](k)) for k, kind in enumerate(kinds)]
+        parts, rejected = wire.split_bundle(b"".join(p for _, p in payloads))
+        assert rejected == []
+        for kind in made:
+            assert parts.get(kind, []) == [p for k, p in payloads if k == kind]
+        if payloads:  # cut short or followed by junk: the whole ones before are kept
+            whole = b"".join(p for _, p in payloads)
+            cut = int(rng.integers(1, len(payloads[-1][1])))
+            parts, rejected = wire.split_bundle(whole[:-cut])
+            assert sum(map(len, parts.values())) == len(payloads) - 1 and len(rejected) == 1
+            parts, rejected = wire.split_bundle(whole + b"\x01\x02" * 20)
+            assert sum(map(len, parts.values())) == len(payloads)
+            assert rejected == [f"bundle: no message at byte {len(whole)} (magic 0x201, type 2)"]
+    assert wire.split_bundle(b"") == ({}, [])
+    too_big = wire.split_bundle(bytes(wire.BUNDLE_MAX_SIZE + 1))
+    assert too_big[0] == {} and "at most" in too_big[1][0]
