@@ -55,6 +55,7 @@ RECORD_CHUNK = 250  # payloads per answer to {"op": "record"} (under 64 KiB of J
 DEFAULT_QUEUE = 2048  # commands accepted ahead of the current tick [ticks]
 OVERRUN_FRACTION = 0.25  # a state published later than this fraction of dt is an overrun
 COMMAND_CHANNEL = 1 << 14  # commands held before the loop drains them (a lead is <= 1000)
+COMMANDS_PER_DRAIN = 32  # commands taken from the channel at a time while waiting
 COMMAND_POLL_MIN = 20e-6  # [s] first pause while waiting for a command, doubled up to
 COMMAND_POLL_MAX = 200e-6  # [s] (the sync link's latency grows by at most this)
 MAX_LATENESS_KEPT = 10_000_000  # per-tick lateness samples kept for the report
@@ -337,10 +338,16 @@ class RobotSimNode:
         self.last_command = (q, [0.0] * 6, [0.0] * 6)  # brake to the current position
         self.alarm("controller_stop", reason.message, reason=reason.as_dict())
 
-    def _drain_commands(self) -> None:
-        """Take every command waiting in the channel (checked and queued by tick)."""
-        while (sample := self.sub.try_recv()) is not None:
+    def _drain_commands(self, limit: int | None = None) -> int:
+        """Take the commands waiting in the channel, up to ``limit``; how many it took.
+
+        Each is checked and queued by tick.
+        """
+        count = 0
+        while (limit is None or count < limit) and (sample := self.sub.try_recv()) is not None:
             self._on_command(sample)
+            count += 1
+        return count
 
     def _wait_command(
         self, deadline_ns: int | None
@@ -355,10 +362,14 @@ class RobotSimNode:
         until = time.monotonic() + self.lockstep_timeout
         pause = COMMAND_POLL_MIN
         while True:
-            self._drain_commands()
+            # a few at a time: the lead link's first burst (the whole lead) is taken over the
+            # next ticks once this tick's command is in, not all inside this tick
+            drained = self._drain_commands(COMMANDS_PER_DRAIN)
             with self._lock:
                 if tick in self._commands:
                     break
+            if drained == COMMANDS_PER_DRAIN:
+                continue  # more are waiting: this tick's may be among them
             if deadline_ns is None:  # lockstep: wait, but never past a halt request or a signal
                 halted = self.halt_request is not None or (stop is not None and stop.is_set())
                 if halted or time.monotonic() >= until:

@@ -31,7 +31,7 @@ from sas_base import node, wire
 from sas_base.config import ConfigError, read_scenario, scenario_bounds, urdf_path
 from sas_base.kinematics import RobotModel
 from sas_base.messages import CartesianReference
-from sas_base.wire import RobotStatus
+from sas_base.wire import MessageType, RobotStatus
 from sas_service.config import sas_params
 from sas_service.sas import SasCycle, SasState
 from sas_service.telemetry import telemetry_of
@@ -41,7 +41,7 @@ NAME = "sas_service"
 LINKS = ("lead", "sync")
 DEFAULT_LEAD = wire.DEFAULT_LEAD  # lead link: ticks computed ahead of the robot's latest state
 REFERENCE_CHANNEL = 1 << 18  # references buffered before Zenoh applies back-pressure
-STATE_RING = 16  # lead link: robot states kept between two polls (the newest ones)
+STATE_RING = 16  # lead link: robot state bundles kept between two polls (the newest ones)
 PREFILL_MAX = 5.0  # [s] lead link: the first commands are held back at most this long (the
 # robot waits 10 s for its first command): a start on a short queue, with the CPU busy with
 # the start of every node, ended runs within a second (measured)
@@ -115,10 +115,16 @@ class SasServiceNode:
         self.reference_sub = session.declare_subscriber(
             keys.reference, zenoh.handlers.FifoChannel(REFERENCE_CHANNEL)
         )
-        # lead: states only pace the computation, read from a ring by the compute thread;
-        # sync: each state is answered at once, from its callback
-        handler = zenoh.handlers.RingChannel(STATE_RING) if link == "lead" else self._on_state
-        self.state_sub = session.declare_subscriber(keys.state, handler)
+        # lead: states only pace the computation, read by the compute thread from a ring of
+        # robot_sim's bundles (about 20 a second; a change of status, e.g. a reset's READY, at
+        # once): with no per-tick subscriber robot_sim's per-tick STATE stays in its process
+        # (500 sends a second fewer, and as many wake-ups here); sync: each state is answered
+        # at once, from its callback
+        if lead_link:
+            ring = zenoh.handlers.RingChannel(STATE_RING)
+            self.state_sub = session.declare_subscriber(keys.state_bundle, ring)
+        else:
+            self.state_sub = session.declare_subscriber(keys.state, self._on_state)
         self.subs = [self.reference_sub, self.state_sub]
         self.queryables = [
             session.declare_queryable(keys.sas_enabled, self._on_enabled),
@@ -164,21 +170,28 @@ class SasServiceNode:
         self._state(sample.payload.to_bytes())
 
     def _poll_states(self) -> None:
-        """Lead link: the newest of the states waiting in the ring channel (no callback).
+        """Lead link: the newest of the states in the bundles waiting in the ring channel.
 
         Only the newest is decoded: the SAS needs the robot's latest tick, and a reset's READY
         states repeat until the SAS answers them, so none is lost by skipping older ones. The
-        older ones are checked (:func:`wire.peek_state`), so a malformed one is still counted.
+        older ones are checked (:func:`wire.peek_state`), so a malformed one is still counted,
+        and so is a malformed bundle or one carrying anything but states.
         """
-        newest = None
+        states: list[bytes] = []
         while (sample := self.state_sub.try_recv()) is not None:
-            if newest is not None:
-                checked = wire.peek_state(newest)
-                if isinstance(checked, wire.Rejection):
-                    self._reject(checked.reason)
-            newest = sample.payload.to_bytes()
-        if newest is not None:
-            self._state(newest)
+            parts, rejected = wire.split_bundle(sample.payload.to_bytes())
+            for reason in rejected:
+                self._reject(reason)
+            for kind in parts:
+                if kind is not MessageType.STATE:
+                    self._reject(f"robot state bundle: carries a {kind.name.lower()}")
+            states += parts.get(MessageType.STATE, [])
+        for older in states[:-1]:
+            checked = wire.peek_state(older)
+            if isinstance(checked, wire.Rejection):
+                self._reject(checked.reason)
+        if states:
+            self._state(states[-1])
 
     def _state(self, payload: bytes) -> None:
         decoded = wire.decode_state(payload)
