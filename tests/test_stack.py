@@ -130,7 +130,7 @@ def test_bad_payloads_are_rejected_and_counted_while_the_run_goes_on(tmp_path):
             sas.put(keys.command, payload)  # the robot's controller must reject these
         for payload in (b"\x00" * 10, wrong_version):
             planner.put(keys.reference, payload)  # and the SAS service these
-            robot.put(keys.state, payload)
+            robot.put(keys.state_bundle, payload)  # (the lead link reads the robot's bundles)
         time.sleep(0.5)
         for session in (sas, planner, robot):
             session.close()
