@@ -115,17 +115,20 @@ class SasServiceNode:
         self.reference_sub = session.declare_subscriber(
             keys.reference, zenoh.handlers.FifoChannel(REFERENCE_CHANNEL)
         )
-        # lead: states only pace the computation, read by the compute thread from a ring of
-        # robot_sim's bundles (about 20 a second; a change of status, e.g. a reset's READY, at
-        # once): with no per-tick subscriber robot_sim's per-tick STATE stays in its process
-        # (500 sends a second fewer, and as many wake-ups here); sync: each state is answered
-        # at once, from its callback
+        # lead: states only pace the computation, read by the compute thread from rings. Once
+        # the robot is seen to send state bundles (robot_sim does: about 20 a second, a change
+        # of status such as a reset's READY at once), the per-tick subscription is dropped:
+        # robot_sim's per-tick STATE then stays in its process (500 sends a second fewer, and
+        # as many wake-ups here). A robot that only sends per-tick STATEs (docs/wire.md) is
+        # followed on those. sync: each state is answered at once, from its callback
+        self.bundle_sub = None
         if lead_link:
-            ring = zenoh.handlers.RingChannel(STATE_RING)
-            self.state_sub = session.declare_subscriber(keys.state_bundle, ring)
+            ring = zenoh.handlers.RingChannel
+            self.state_sub = session.declare_subscriber(keys.state, ring(STATE_RING))
+            self.bundle_sub = session.declare_subscriber(keys.state_bundle, ring(STATE_RING))
         else:
             self.state_sub = session.declare_subscriber(keys.state, self._on_state)
-        self.subs = [self.reference_sub, self.state_sub]
+        self.subs = [self.reference_sub, self.state_sub, *[self.bundle_sub] * lead_link]
         self.queryables = [
             session.declare_queryable(keys.sas_enabled, self._on_enabled),
             session.declare_queryable(f"{keys.prefix}/sas/report", self._on_report),
@@ -170,28 +173,39 @@ class SasServiceNode:
         self._state(sample.payload.to_bytes())
 
     def _poll_states(self) -> None:
-        """Lead link: the newest of the states in the bundles waiting in the ring channel.
+        """Lead link: the newest of the states waiting in the ring channels.
 
         Only the newest is decoded: the SAS needs the robot's latest tick, and a reset's READY
         states repeat until the SAS answers them, so none is lost by skipping older ones. The
         older ones are checked (:func:`wire.peek_state`), so a malformed one is still counted,
-        and so is a malformed bundle or one carrying anything but states.
+        and so is a malformed bundle or one carrying anything but states. The first bundle
+        ends the per-tick subscription (see the constructor).
         """
-        states: list[bytes] = []
-        while (sample := self.state_sub.try_recv()) is not None:
+        bundled: list[bytes] = []
+        while self.bundle_sub is not None and (sample := self.bundle_sub.try_recv()) is not None:
             parts, rejected = wire.split_bundle(sample.payload.to_bytes())
             for reason in rejected:
                 self._reject(reason)
             for kind in parts:
                 if kind is not MessageType.STATE:
                     self._reject(f"robot state bundle: carries a {kind.name.lower()}")
-            states += parts.get(MessageType.STATE, [])
-        for older in states[:-1]:
-            checked = wire.peek_state(older)
-            if isinstance(checked, wire.Rejection):
-                self._reject(checked.reason)
-        if states:
-            self._state(states[-1])
+            bundled += parts.get(MessageType.STATE, [])
+        single: list[bytes] = []
+        if self.state_sub is not None:
+            while (sample := self.state_sub.try_recv()) is not None:
+                single.append(sample.payload.to_bytes())
+            if bundled:  # the robot sends bundles: its per-tick states are not needed
+                self.subs.remove(self.state_sub)
+                node.undeclare_all([self.state_sub])
+                self.state_sub = None
+                log.info("following the robot's tick on its state bundles")
+        for states in (bundled, single):
+            for older in states[:-1]:
+                checked = wire.peek_state(older)
+                if isinstance(checked, wire.Rejection):
+                    self._reject(checked.reason)
+            if states:
+                self._state(states[-1])
 
     def _state(self, payload: bytes) -> None:
         decoded = wire.decode_state(payload)

@@ -75,3 +75,69 @@ def test_the_sync_link_still_answers_one_command_per_state(tmp_path):
     assert result.exit_code == 0, result.summary.get("failure")
     assert result.summary["sas_service"]["link"] == "sync"
     assert result.summary["sas_service"]["lead_ticks"] == 0
+
+
+def test_a_lead_sas_follows_a_robot_that_sends_only_per_tick_states(tmp_path):
+    """A robot written from docs/wire.md alone sends no state bundles: the lead SAS still
+    paces itself on its STATEs, within its lead, and answers every tick."""
+    import numpy as np
+
+    from sas_base import wire
+    from sas_base.config import urdf_path
+    from sas_base.kinematics import RobotModel
+    from sas_stack.config import load_scenario
+    from sas_stack.simulate import references_of, run_preflight
+
+    scenario = load_scenario("paper-test1")
+    references = references_of(scenario)[:400]
+    check = run_preflight(RobotModel(urdf_path()), scenario, references)
+    q_start = (check.chosen or check.configured).q_start
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    config = outsider_config(endpoint, mode="peer")
+    config.insert_json5("connect/endpoints", "[]")
+    config.insert_json5("listen/endpoints", json.dumps([endpoint]))
+    session = zenoh.open(config)
+    commands: dict[int, tuple[int, float]] = {}  # tick -> (epoch, the robot's tick then)
+    robot_tick = [0]
+
+    def on_command(sample):
+        decoded = wire.decode_command(sample.payload.to_bytes())
+        commands.setdefault(decoded.command.tick, (decoded.epoch, robot_tick[0]))
+
+    subscriber = session.declare_subscriber("lt/sas/command", on_command)
+    log_path = tmp_path / "sas.log"
+    with open(log_path, "w") as log_file:
+        sas = subprocess.Popen(
+            [sys.executable, "-m", "sas_service.node", "--connect", endpoint, "--mode", "peer"]
+            + ["--prefix", "lt", "--lead", "50", "-v"],
+            stdout=log_file,
+            stderr=subprocess.STDOUT,
+        )
+    try:
+        deadline = time.monotonic() + 60
+        while not list(session.liveliness().get("lt/alive/sas_service", timeout=1.0)):
+            assert time.monotonic() < deadline and sas.poll() is None, log_path.read_text()
+        last = len(references) - 1
+        for i, reference in enumerate(references):  # the whole path at once
+            session.put("lt/planner/reference", wire.encode_reference(reference, last=i == last))
+        epoch, zero = 77, np.zeros(6)
+        tick, status = 0, wire.RobotStatus.READY
+        deadline = time.monotonic() + 60
+        while tick <= last and time.monotonic() < deadline:
+            robot_tick[0] = tick
+            state = wire.RobotState(tick, tick * 0.002, status, q_start, zero, q_start, epoch=epoch)
+            session.put("lt/robot/state", wire.encode_state(state))
+            time.sleep(0.002)
+            if tick in commands:  # its command came: the next tick (READY repeats until then)
+                tick, status = tick + 1, wire.RobotStatus.RUNNING
+    finally:
+        subscriber.undeclare()
+        session.close()
+        sas.terminate()
+        sas.wait(20)
+    text = log_path.read_text()
+    assert sorted(commands) == list(range(last + 1)), text[-2000:]
+    assert {e for e, _ in commands.values()} == {epoch}
+    # never more than its lead (50) and a burst (50 // 20) ahead of the states it was sent
+    assert max(k - seen for k, (_, seen) in commands.items()) <= 50 + 2 + 1
+    assert "state bundles" not in text  # it followed the per-tick states
