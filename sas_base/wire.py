@@ -453,23 +453,58 @@ LP_CASE_CODES = ("off", "optimal", "primal_feasible", "dual_feasible", "two_phas
 
 def encode_telemetry(tel: Telemetry) -> bytes:
     """Payload of a telemetry sample."""
-    objective = tel.lp_objective if math.isfinite(tel.lp_objective) else 0.0
-    body = _TELEMETRY.pack(
-        int(tel.sd_alarm),
-        SAS_STATUS_CODES.index(tel.sas_status),
-        LP_STATUS_CODES.index(tel.lp_status),
-        LP_CASE_CODES.index(tel.lp_case),
-        tel.lp_iterations,
-        tel.compute_ns,
+    values = [
         *tel.phi_hat.tolist(),  # (lists: four NumPy calls fewer than one concatenation)
         *tel.phi.tolist(),
         *tel.phi_dot.tolist(),
         *tel.phi_ddot.tolist(),
         *tel.bounds.tolist(),
         float(tel.q5_nominal),
-        float(objective),
+        float(tel.lp_objective),
+    ]
+    return encode_telemetry_values(
+        tel.tick,
+        tel.t,
+        tel.sd_alarm,
+        tel.sas_status,
+        tel.lp_status,
+        tel.lp_case,
+        tel.lp_iterations,
+        tel.compute_ns,
+        values,
     )
-    return _header(MessageType.TELEMETRY, tel.tick, tel.t) + body
+
+
+def encode_telemetry_values(
+    tick: int,
+    t: float,
+    sd_alarm: bool,
+    sas_status: str,
+    lp_status: str,
+    lp_case: str,
+    lp_iterations: int,
+    compute_ns: int,
+    values: list[float],
+) -> bytes:
+    """Payload of a telemetry sample from plain values (the SAS service's per-tick path).
+
+    ``values`` are the 26 floats of the body in their order (docs/wire.md): Φ̂, Φ, Φ̇, Φ̈, the
+    12 bounds, q5 of the nominal pose, λ (a non-finite λ, the LP being off, is sent as 0).
+    """
+    if len(values) != 26:
+        raise ValueError(f"telemetry: expected 26 values, got {len(values)}")
+    if not math.isfinite(values[25]):
+        values = [*values[:25], 0.0]
+    body = _TELEMETRY.pack(
+        int(sd_alarm),
+        SAS_STATUS_CODES.index(sas_status),
+        LP_STATUS_CODES.index(lp_status),
+        LP_CASE_CODES.index(lp_case),
+        lp_iterations,
+        compute_ns,
+        *values,
+    )
+    return _header(MessageType.TELEMETRY, tick, t) + body
 
 
 def decode_telemetry(payload: bytes) -> Telemetry | Rejection:

@@ -34,7 +34,7 @@ from sas_base.messages import CartesianReference
 from sas_base.wire import MessageType, RobotStatus
 from sas_service.config import sas_params
 from sas_service.sas import SasCycle, SasState
-from sas_service.telemetry import telemetry_of
+from sas_service.telemetry import telemetry_payload
 
 log = logging.getLogger("sas_service")
 NAME = "sas_service"
@@ -446,7 +446,7 @@ class SasServiceNode:
         out, self.sas_state = self.cycle.step(self.sas_state, ref, preview)
         payload = wire.encode_command(out.command, self.epoch, last=last, alarm=out.alarm)
         elapsed = time.perf_counter_ns() - start
-        telemetry = wire.encode_telemetry(telemetry_of(out, elapsed))
+        telemetry = telemetry_payload(out, elapsed)
         self.sent_telemetry.append(telemetry)
         if self.link == "lead":
             # the first `lead` commands go out together, so the robot starts on a full queue

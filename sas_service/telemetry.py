@@ -4,18 +4,53 @@ from __future__ import annotations
 
 import numpy as np
 
-from sas_base.wire import Telemetry
+from sas_base.wire import Telemetry, encode_telemetry_values
 from sas_service.bounds import EbeStatus
 from sas_service.sas import SasOutput
+
+
+def _lp_status(out: SasOutput) -> str:
+    if out.ebe_status is EbeStatus.RELAXED:
+        return "relaxed"  # the LP was solved, but only after relaxing it
+    return out.lp_status.value if out.lp_status else "off"
+
+
+def telemetry_payload(out: SasOutput, compute_ns: int) -> bytes:
+    """The wire payload of :func:`telemetry_of` (the same bytes), built without the message.
+
+    The SAS service's per-tick path: a third of the cost of building the checked message and
+    encoding it.
+    """
+    b = out.bounds
+    values = [
+        *out.phi_hat.tolist(),
+        *out.phi.tolist(),
+        *out.phi_dot.tolist(),
+        *out.phi_ddot.tolist(),
+        *b.velocity_lower.tolist(),
+        *b.velocity_upper.tolist(),
+        *b.acceleration_lower.tolist(),
+        *b.acceleration_upper.tolist(),
+        float(out.q5_nominal),
+        float(out.lp_objective),
+    ]
+    return encode_telemetry_values(
+        out.command.tick,
+        out.command.t,
+        out.sd_alarm,
+        out.status.value,
+        _lp_status(out),
+        out.lp_case.value if out.lp_case else "off",
+        out.lp_iterations,
+        compute_ns,
+        values,
+    )
 
 
 def telemetry_of(out: SasOutput, compute_ns: int) -> Telemetry:
     """The telemetry sample of one SAS cycle."""
     b = out.bounds
-    if out.ebe_status is EbeStatus.RELAXED:
-        lp_status = "relaxed"  # the LP was solved, but only after relaxing it
-    else:
-        lp_status = out.lp_status.value if out.lp_status else "off"
+    lp_status = _lp_status(out)
     return Telemetry(
         tick=out.command.tick,
         t=out.command.t,
