@@ -94,8 +94,21 @@ def cli(*args, timeout=120, **kwargs):
     )
 
 
-def start_launcher(tmp_path, *extra):
-    """``sas-stack run paper-test1`` as a user starts it; returns once the stack is alive."""
+def long_scenario(tmp_path, legs: int = 6) -> str:
+    """paper-test1's line travelled ``legs`` times, back and forth (a few seconds per leg)."""
+    path = tmp_path / "long.toml"
+    text = (Path(__file__).parents[1] / "config" / "scenarios" / "paper-test1.toml").read_text()
+    ends = ["[0.65, 0.83, 1.12]", "[-0.2, 0.83, 1.12]"]
+    points = ", ".join(ends[i % 2] for i in range(legs + 1))
+    text = text.replace('kind = "line"', 'kind = "polyline"').replace(
+        f"points = [{ends[0]}, {ends[1]}]", f"points = [{points}]"
+    )
+    path.write_text(text)
+    return str(path)
+
+
+def start_launcher(tmp_path, *extra, scenario: str = "paper-test1"):
+    """``sas-stack run <scenario>`` as a user starts it; returns once the stack is alive."""
     port = free_port()
     launcher = subprocess.Popen(
         [
@@ -103,7 +116,7 @@ def start_launcher(tmp_path, *extra):
             "-m",
             "sas_stack.cli",
             "run",
-            "paper-test1",
+            scenario,
             "--listen",
             f"tcp/127.0.0.1:{port}",
             "--runs-dir",

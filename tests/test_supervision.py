@@ -8,6 +8,7 @@ import time
 import psutil
 from rerun.chunk import RrdReader
 from stack_helpers import (
+    long_scenario,
     options,
     run,
     simulated_and_stack_traces,
@@ -20,8 +21,12 @@ from sas_base import wire
 
 
 def test_a_frozen_launcher_brakes_the_robot_and_every_node_exits(tmp_path):
-    """SIGSTOP: no parent-death signal, the router freezes; the links' lease (2 s) expires."""
-    launcher, children = start_launcher(tmp_path)
+    """SIGSTOP: no parent-death signal, the router freezes; the links' lease (2 s) expires.
+
+    A frozen router holds up nothing of the control path (the observers' streams are dropped,
+    never waited for), so the motion must last longer than the lease for a brake to be seen.
+    """
+    launcher, children = start_launcher(tmp_path, scenario=long_scenario(tmp_path))
     wait_for_motion(tmp_path)
     launcher.send_signal(signal.SIGSTOP)
     try:
