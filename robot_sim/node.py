@@ -368,7 +368,9 @@ class RobotSimNode:
             with self._lock:
                 if tick in self._commands:
                     break
-            if drained == COMMANDS_PER_DRAIN:
+            if drained == COMMANDS_PER_DRAIN and (
+                deadline_ns is None or time.perf_counter_ns() < deadline_ns
+            ):
                 continue  # more are waiting: this tick's may be among them
             if deadline_ns is None:  # lockstep: wait, but never past a halt request or a signal
                 halted = self.halt_request is not None or (stop is not None and stop.is_set())
