@@ -144,14 +144,10 @@ class MonitorNode:
 
     def _unbundle(self, payload: bytes, received: float) -> None:
         """A bundle's payloads into the buffer, as if each had come alone."""
-        parts, rejected = wire.split_bundle(payload)
+        parts, rejected = wire.split_bundle(payload, STREAM_NAMES)
         self.bundle_rejections += rejected
         for mtype, payloads in parts.items():
-            kind = STREAM_NAMES.get(mtype)
-            if kind is None:  # a type the bundles do not carry (a reference): rejected
-                self.bundle_rejections.append(f"bundle: carries a {mtype.name.lower()}")
-                continue
-            self.buffer.extend((kind, p, received) for p in payloads)
+            self.buffer.extend((STREAM_NAMES[mtype], p, received) for p in payloads)
 
     def process(self, flush: bool = True) -> None:
         """Decode everything buffered (alarms at once); send to Rerun if ``flush``."""

@@ -22,7 +22,7 @@ import enum
 import json
 import math
 import struct
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -544,13 +544,16 @@ BUNDLE_MAX_PARTS = 64  # payloads in one bundle at most
 BUNDLE_MAX_SIZE = 2**20  # [bytes] a larger bundle is rejected whole
 
 
-def split_bundle(payload: bytes) -> tuple[dict[MessageType, list[bytes]], list[str]]:
+def split_bundle(
+    payload: bytes, kinds: Collection[MessageType] | None = None
+) -> tuple[dict[MessageType, list[bytes]], list[str]]:
     """The binary payloads a bundle carries, per type, in their order; and what was rejected.
 
     A bundle is whole payloads of any types laid end to end, each with its own header; each
     one's length follows from its type. This only cuts: each part is still to be decoded (the
     decoders check it). Cutting stops at the first part whose header is not ours or that the
-    bundle truncates (one rejection names it); the parts before it are kept.
+    bundle truncates (one rejection names it); the parts before it are kept. With ``kinds``,
+    the parts of any other type are left out, with one rejection per such type.
     """
     parts: dict[MessageType, list[bytes]] = {}
     if len(payload) > BUNDLE_MAX_SIZE:
@@ -568,7 +571,13 @@ def split_bundle(payload: bytes) -> tuple[dict[MessageType, list[bytes]], list[s
             return parts, [f"bundle: the {kind.name.lower()} at byte {offset} is cut short"]
         parts.setdefault(kind, []).append(payload[offset : offset + size])
         offset += size
-    return parts, []
+    if kinds is None:
+        return parts, []
+    foreign = [kind for kind in parts if kind not in kinds]
+    return (
+        {kind: p for kind, p in parts.items() if kind in kinds},
+        [f"bundle: carries a {kind.name.lower()}" for kind in foreign],
+    )
 
 
 def encode_json(obj: dict[str, Any]) -> bytes:

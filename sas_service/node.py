@@ -41,6 +41,7 @@ NAME = "sas_service"
 LINKS = ("lead", "sync")
 DEFAULT_LEAD = wire.DEFAULT_LEAD  # lead link: ticks computed ahead of the robot's latest state
 REFERENCE_CHANNEL = 1 << 18  # references buffered before Zenoh applies back-pressure
+_STATES = (MessageType.STATE,)  # what a robot's state bundle may carry
 STATE_RING = 16  # lead link: robot state bundles kept between two polls (the newest ones)
 PREFILL_MAX = 5.0  # [s] lead link: the first commands are held back at most this long (the
 # robot waits 10 s for its first command): a start on a short queue, with the CPU busy with
@@ -128,7 +129,9 @@ class SasServiceNode:
             self.bundle_sub = session.declare_subscriber(keys.state_bundle, ring(STATE_RING))
         else:
             self.state_sub = session.declare_subscriber(keys.state, self._on_state)
-        self.subs = [self.reference_sub, self.state_sub, *[self.bundle_sub] * lead_link]
+        self.subs = [self.reference_sub, self.state_sub]
+        if self.bundle_sub is not None:
+            self.subs.append(self.bundle_sub)
         self.queryables = [
             session.declare_queryable(keys.sas_enabled, self._on_enabled),
             session.declare_queryable(f"{keys.prefix}/sas/report", self._on_report),
@@ -183,12 +186,9 @@ class SasServiceNode:
         """
         bundled: list[bytes] = []
         while self.bundle_sub is not None and (sample := self.bundle_sub.try_recv()) is not None:
-            parts, rejected = wire.split_bundle(sample.payload.to_bytes())
+            parts, rejected = wire.split_bundle(sample.payload.to_bytes(), _STATES)
             for reason in rejected:
                 self._reject(reason)
-            for kind in parts:
-                if kind is not MessageType.STATE:
-                    self._reject(f"robot state bundle: carries a {kind.name.lower()}")
             bundled += parts.get(MessageType.STATE, [])
         single: list[bytes] = []
         if self.state_sub is not None:

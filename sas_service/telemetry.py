@@ -9,10 +9,24 @@ from sas_service.bounds import EbeStatus
 from sas_service.sas import SasOutput
 
 
-def _lp_status(out: SasOutput) -> str:
+def _codes(out: SasOutput) -> tuple[str, str, str]:
+    """SAS status, LP status and LP case of a cycle, as the wire names them."""
     if out.ebe_status is EbeStatus.RELAXED:
-        return "relaxed"  # the LP was solved, but only after relaxing it
-    return out.lp_status.value if out.lp_status else "off"
+        lp_status = "relaxed"  # the LP was solved, but only after relaxing it
+    else:
+        lp_status = out.lp_status.value if out.lp_status else "off"
+    return out.status.value, lp_status, out.lp_case.value if out.lp_case else "off"
+
+
+def _bounds(out: SasOutput) -> list[float]:
+    """The 12 equivalent bounds Φ̇⁻, Φ̇⁺, Φ̈⁻, Φ̈⁺ of a cycle."""
+    b = out.bounds
+    return [
+        *b.velocity_lower.tolist(),
+        *b.velocity_upper.tolist(),
+        *b.acceleration_lower.tolist(),
+        *b.acceleration_upper.tolist(),
+    ]
 
 
 def telemetry_payload(out: SasOutput, compute_ns: int) -> bytes:
@@ -21,16 +35,12 @@ def telemetry_payload(out: SasOutput, compute_ns: int) -> bytes:
     The SAS service's per-tick path: a third of the cost of building the checked message and
     encoding it.
     """
-    b = out.bounds
     values = [
         *out.phi_hat.tolist(),
         *out.phi.tolist(),
         *out.phi_dot.tolist(),
         *out.phi_ddot.tolist(),
-        *b.velocity_lower.tolist(),
-        *b.velocity_upper.tolist(),
-        *b.acceleration_lower.tolist(),
-        *b.acceleration_upper.tolist(),
+        *_bounds(out),
         float(out.q5_nominal),
         float(out.lp_objective),
     ]
@@ -38,9 +48,7 @@ def telemetry_payload(out: SasOutput, compute_ns: int) -> bytes:
         out.command.tick,
         out.command.t,
         out.sd_alarm,
-        out.status.value,
-        _lp_status(out),
-        out.lp_case.value if out.lp_case else "off",
+        *_codes(out),
         out.lp_iterations,
         compute_ns,
         values,
@@ -49,29 +57,21 @@ def telemetry_payload(out: SasOutput, compute_ns: int) -> bytes:
 
 def telemetry_of(out: SasOutput, compute_ns: int) -> Telemetry:
     """The telemetry sample of one SAS cycle."""
-    b = out.bounds
-    lp_status = _lp_status(out)
+    sas_status, lp_status, lp_case = _codes(out)
     return Telemetry(
         tick=out.command.tick,
         t=out.command.t,
         sd_alarm=out.sd_alarm,
-        sas_status=out.status.value,
+        sas_status=sas_status,
         lp_status=lp_status,
-        lp_case=out.lp_case.value if out.lp_case else "off",
+        lp_case=lp_case,
         lp_iterations=out.lp_iterations,
         compute_ns=compute_ns,
         phi_hat=out.phi_hat,
         phi=out.phi,
         phi_dot=out.phi_dot,
         phi_ddot=out.phi_ddot,
-        bounds=np.array(
-            [
-                *b.velocity_lower.tolist(),
-                *b.velocity_upper.tolist(),
-                *b.acceleration_lower.tolist(),
-                *b.acceleration_upper.tolist(),
-            ]
-        ),
+        bounds=np.array(_bounds(out)),
         q5_nominal=out.q5_nominal,
         lp_objective=out.lp_objective,
     )
