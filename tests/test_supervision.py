@@ -94,30 +94,36 @@ def test_the_monitor_dying_is_an_alarm_the_run_goes_on_and_its_recording_reads(t
     seen = [(time.monotonic(), 0)]  # (wall time, robot tick) as the motion goes
 
     def kill_monitor(stack):
-        while stack.capture.state is None or stack.capture.state.tick < 800:
-            seen.append((time.monotonic(), stack.capture.state.tick if stack.capture.state else 0))
+        # killed 2 s into the motion, whatever the speed of the lockstep robot: the recording
+        # must then hold the data up to 1.5 s before (paper-test1's line alone lasts about 1 s
+        # in lockstep, so the motion is the line travelled four times)
+        give_up = time.monotonic() + 60
+        while time.monotonic() < give_up:
+            tick = stack.capture.state.tick if stack.capture.state else 0
+            seen.append((time.monotonic(), tick))
+            started = [t for t, k in seen if k > 0]
+            if started and seen[-1][0] - started[0] >= 2.0:
+                break
             time.sleep(0.005)
-        seen.append((time.monotonic(), stack.capture.state.tick))
         stack.processes["monitor"].send_signal(signal.SIGKILL)
 
-    # a 200-tick lead: with the default 500 the lockstep robot runs out the first commands in
-    # a fraction of a second and reaches tick 800 before the monitor's first flush of the motion
-    result = run(options(tmp_path, lead=200), on_running=kill_monitor)
+    result = run(options(tmp_path, scenario=long_scenario(tmp_path, legs=4)), kill_monitor)
     assert result.exit_code == 0, result.summary["failure"]
     s = result.summary
-    assert s["completed"] and s["verdict"]["held"] and s["cycles"] == 1314
+    killed_at, tick_at_kill = seen[-1]
+    assert s["completed"] and s["verdict"]["held"] and s["cycles"] > tick_at_kill > 0
     assert [a["kind"] for a in s["alarms"]].count("monitor_lost") == 1
     # the killed monitor's recording opens, with the data up to at most 1.5 s before the kill
     # (it sends to Rerun every 0.5 s, and Rerun's file sink batches on top of that)
-    killed_at = seen[-1][0]
-    tick_1s_before = max(tick for t, tick in seen if t <= killed_at - 1.5 or tick == 0)
+    tick_before = max(tick for t, tick in seen if t <= killed_at - 1.5)
+    assert tick_before > 0, seen[:: max(1, len(seen) // 20)]
     recorded = 0
     store = RrdReader(str(result.run_dir / "recording.rrd")).stream().collect()  # no footer
     for chunk in store.stream().to_chunks():
         if str(chunk.entity_path) == "/joints/j4/velocity" and not chunk.is_static:
             batch = chunk.to_record_batch()
             recorded = max(recorded, max(batch.column("tick").to_pylist()))
-    assert recorded >= tick_1s_before and recorded > 0, (recorded, tick_1s_before)
+    assert recorded >= tick_before, (recorded, tick_before)
 
 
 def test_every_malformed_query_gets_an_answer(tmp_path):
