@@ -4,7 +4,9 @@ It runs a long back-and-forth version of paper-test1 (through the wrist singular
 leg, SAS on) at the requested tick rate for about the requested time, then reports the command
 latency (from the latest robot state published to the command's arrival at the robot, on the
 emulator's clock), deadline misses (the link's), the emulator's own loop overruns (apart),
-controller stops and the CPU share of every process.
+controller stops, the CPU share of every process, and the share of each CPU's time the
+hypervisor gave to others (steal: on a virtual machine, the floor under the emulator's
+overruns; compare with ``cyclictest``, README).
 """
 
 from __future__ import annotations
@@ -101,6 +103,7 @@ def bench_stack(
         "controller_stop": stop or None,
         "cpu_percent": cpu,
         "cpu_percent_total": sum(cpu.values()),
+        "host_steal_percent": s.get("host_steal_percent") or {},
         "completed": s["completed"],
         "run_dir": str(result.run_dir),
     }
@@ -139,6 +142,13 @@ def bench_stack(
         + ", ".join(f"{name} {value:.1f}" for name, value in sorted(cpu.items()))
         + f"; total {report['cpu_percent_total']:.1f}"
     )
+    steal = report["host_steal_percent"]
+    if steal:
+        # a stolen virtual CPU stops even real-time threads: overruns then are the host's
+        print(
+            "  CPU time stolen by the hypervisor [%]: "
+            + ", ".join(f"{name} {value:.2f}" for name, value in sorted(steal.items()))
+        )
     if json_path:
         json_path.write_text(json.dumps(report, indent=2) + "\n")
     return result.exit_code

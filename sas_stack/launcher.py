@@ -655,6 +655,31 @@ def cpu_plan(opts: StackOptions) -> dict[str, set[int]]:
     return {"sas_service": sas, "robot_sim": others, "planner": others, "monitor": others}
 
 
+def host_cpu_times() -> list[tuple[float, float]]:
+    """Per CPU: (time stolen by the hypervisor, total time) so far [s]; empty off Linux."""
+    times = psutil.cpu_times(percpu=True)
+    if not times or not hasattr(times[0], "steal"):
+        return []
+    # guest time is counted in user time already
+    fields = ("user", "nice", "system", "idle", "iowait", "irq", "softirq", "steal")
+    return [(t.steal, sum(getattr(t, f, 0.0) for f in fields)) for t in times]
+
+
+def steal_percent(
+    before: list[tuple[float, float]], after: list[tuple[float, float]]
+) -> dict[str, float]:
+    """Share of each CPU's time the hypervisor gave to others between two samples [%].
+
+    A virtual CPU that is stolen from stops every thread on it, real-time ones included: the
+    emulator's overruns then come from the host, not from the stack.
+    """
+    out = {}
+    for index, ((steal0, total0), (steal1, total1)) in enumerate(zip(before, after, strict=False)):
+        if total1 > total0:
+            out[f"cpu{index}"] = 100.0 * (steal1 - steal0) / (total1 - total0)
+    return out
+
+
 PASSIVE_NICENESS = 10  # realtime: the monitor yields its CPU to every other node
 
 
@@ -733,6 +758,7 @@ def run_stack(
     sas_report: dict[str, Any] = {}
     started = time.monotonic()
     cpu: dict[str, float] = {}
+    steal: dict[str, float] = {}
     q_start = None
     executed: dict[int, bytes] | None = None
     try:
@@ -758,7 +784,7 @@ def run_stack(
             if not answer or not answer.get("ok"):
                 raise StackFailure(f"robot_sim refused {request['op']}: {answer}")
         started = time.monotonic()
-        cpu0 = stack.cpu_seconds()
+        cpu0, host0 = stack.cpu_seconds(), host_cpu_times()
         if on_running is not None:
             threading.Thread(target=on_running, args=(stack,), daemon=True).start()
         _wait_end(stack, stop)
@@ -766,6 +792,7 @@ def run_stack(
         elapsed = time.monotonic() - started
         cpu1 = stack.cpu_seconds()
         cpu = {k: 100.0 * (cpu1[k] - cpu0.get(k, 0.0)) / elapsed for k in cpu1}
+        steal = steal_percent(host0, host_cpu_times())
         report = (
             query(stack.session, stack.keys.robot_control, wire.encode_json({"op": "report"})) or {}
         )
@@ -793,7 +820,7 @@ def run_stack(
     if interrupted or stop.is_set():
         say("interrupted: every process stopped")
         failure = failure or "interrupted"
-    outcome = _Outcome(report, sas_report, failure, codes, cpu, q_start, executed)
+    outcome = _Outcome(report, sas_report, failure, codes, cpu, steal, q_start, executed)
     summary = _summarize(opts, scenario, model, stack, outcome, run_dir)
     summary["preflight"] = check.as_dict() if check is not None else None
     _write_summary(opts, summary, run_dir)
@@ -951,6 +978,7 @@ class _Outcome:
     failure: str | None
     codes: dict[str, int | None]
     cpu: dict[str, float]
+    steal: dict[str, float]
     q_start: Any
     executed: dict[int, bytes] | None
 
@@ -1034,6 +1062,7 @@ def _summarize(opts, scenario, model, stack, outcome: _Outcome, run_dir: Path) -
             "failure": failure,
             "exit_codes": codes,
             "cpu_percent": cpu,
+            "host_steal_percent": outcome.steal,
             "launcher_rejected": rejected,
             "record": "robot_sim" if executed is not None else "bus",
             "max_tracking_error_m": _tracking_error(model, cap, last),

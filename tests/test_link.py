@@ -5,6 +5,7 @@ import subprocess
 import sys
 import time
 
+import psutil
 import zenoh
 
 from tests.stack_helpers import cli, free_port, options, outsider_config, run
@@ -68,6 +69,9 @@ def test_a_whole_trajectory_burst_from_the_example_planner_runs_in_realtime(tmp_
     assert run_.returncode == 0, run_.stdout + run_.stderr
     assert summary["completed"] and summary["controller_stop"] is None
     assert summary["sas_service"]["late_references"] == 0
+    # the host's share of the run, measured over the motion: one figure per CPU
+    steal = summary["host_steal_percent"]
+    assert len(steal) == psutil.cpu_count() and all(0 <= v <= 100 for v in steal.values())
 
 
 def test_the_sync_link_still_answers_one_command_per_state(tmp_path):

@@ -17,7 +17,7 @@ from sas_base import wire
 from sas_base.messages import JointCommand
 from sas_base.trace import read_trace
 from sas_stack.config import load_scenario
-from sas_stack.launcher import HEAP_REUSE, node_environment
+from sas_stack.launcher import HEAP_REUSE, host_cpu_times, node_environment, steal_percent
 
 
 @pytest.fixture(scope="module")
@@ -212,3 +212,13 @@ def test_a_hung_service_ends_the_run_with_a_clear_stop_not_a_hang(tmp_path):
     assert result.exit_code == 3
     assert stop["kind"] == "communication" and "within 1.0 s (lockstep)" in stop["message"]
     assert result.summary["exit_codes"]["sas_service"] == -9  # killed after the 2 s grace
+
+
+def test_steal_is_the_share_of_each_cpus_time_given_to_others():
+    before = [(1.0, 100.0), (0.0, 100.0)]
+    after = [(3.0, 200.0), (0.5, 150.0)]  # cpu0: 2 s of 100 s stolen, cpu1: 0.5 s of 50 s
+    assert steal_percent(before, after) == {"cpu0": 2.0, "cpu1": 1.0}
+    assert steal_percent(before, before) == {}  # no time passed: no figure, not 0 / 0
+    now = host_cpu_times()
+    assert len(now) == psutil.cpu_count()  # this machine's, from /proc/stat
+    assert all(0.0 <= steal <= total for steal, total in now)
