@@ -8,8 +8,8 @@ measured state, so commands can be computed before the robot asks. Two link mode
   ``lead`` ticks ahead of the latest robot state; robot_sim queues it by tick. The round trip
   then has ``lead`` ticks of slack instead of one period.
 - ``sync``: the strict one-reply-per-cycle link of a real controller: for each robot state
-  (tick k) the command of tick k, computed one tick ahead and answered from that buffer in the
-  state's callback (``--no-pipeline``: computed on request).
+  (tick k) the command of tick k, computed up to ``SYNC_AHEAD`` ticks ahead and answered from
+  that buffer in the state's callback (``--no-pipeline``: computed on request).
 
 Commands go out express, real-time priority, drop; telemetry is bulk. References arrive in a
 FIFO channel drained by the compute thread (a bounded number per tick), never in Zenoh's
@@ -50,6 +50,12 @@ LEAD_BATCH_DIVISOR = 20  # lead link: bursts of at most lead / 20 ticks (25 at t
 RECORD_CHUNK = 150  # payloads per answer to a record query (under 64 KiB of JSON)
 REFERENCE_POLLS_PER_TICK = 4  # lead link: the shortest pause is a quarter tick
 DRAIN_PER_TICK = 4  # references decoded per computed tick (all, when the one needed is missing)
+# sync link: commands computed up to this many ticks before the robot asks, refilled in bursts
+# of SYNC_BURST ticks once the buffer is down to the rest. One step at a time, a tick apart,
+# ran at 551 µs p50 in-process against 245 µs back to back (cold caches after each sleep on
+# this VM): the one-tick pipeline made the sync link end within a second here
+SYNC_AHEAD = 25
+SYNC_BURST = 20
 
 
 class SasServiceNode:
@@ -71,6 +77,7 @@ class SasServiceNode:
         self.link, self.lead = link, lead
         self.burst = max(1, lead // LEAD_BATCH_DIVISOR)  # lead link: ticks per burst
         self.ready: dict[int, bytes] = {}  # computed commands not yet requested
+        self._refilling = False  # sync link: computing a burst into the buffer
         self.requested = -1  # latest tick the robot asked for
         self.references: dict[int, tuple[CartesianReference, bool]] = {}
         self._lowest = 0  # no reference kept is older than this tick
@@ -223,7 +230,12 @@ class SasServiceNode:
             if decoded.epoch != self.epoch:
                 return  # the new motion is being set up by the main thread
             self.requested = max(self.requested, decoded.tick)
-            payload = self.ready.pop(decoded.tick, None) if self.link == "sync" else None
+            payload = None
+            if self.link == "sync":
+                payload = self.ready.pop(decoded.tick, None)
+                if self.ready and min(self.ready) < decoded.tick:  # states the link lost
+                    for old in [k for k in self.ready if k < decoded.tick]:
+                        del self.ready[old]
             self._lock.notify_all()
         if payload is not None:
             self.command_pub.put(payload)  # answered from the pipeline buffer
@@ -262,7 +274,7 @@ class SasServiceNode:
     def info(self) -> dict:
         """The window rules a planner must keep (``<prefix>/sas/info``), at any time."""
         modifier = self.cycle.params.modifier
-        ahead = self.lead if self.link == "lead" else (1 if self.pipeline else 0)
+        ahead = self._ahead()
         return {
             "ok": True,
             "contract": wire.VERSION,
@@ -385,13 +397,14 @@ class SasServiceNode:
                     continue
                 ahead = self.lead
             else:
-                ahead = 1 if self.pipeline else 0
+                ahead = self._sync_ahead(next_tick)
             with self._lock:  # compute at most `ahead` ticks before the robot asks
                 if not self._lock.wait_for(
                     lambda t=next_tick, a=ahead: self.requested + a >= t or not self.states.empty(),
                     0.05,
                 ):
                     continue
+                self._refilling = True
             if not self.states.empty():
                 continue
             entry = self._reference(next_tick, stop)
@@ -403,6 +416,26 @@ class SasServiceNode:
                 continue
             self._compute(next_tick, *entry)
             next_tick += 1
+
+    def _ahead(self) -> int:
+        """How many ticks before the robot asks a command may be computed."""
+        if self.link == "lead":
+            return self.lead
+        return SYNC_AHEAD if self.pipeline else 0
+
+    def _sync_ahead(self, next_tick: int) -> int:
+        """Sync link: the ticks ahead to compute ``next_tick`` at, now.
+
+        With the buffer full it waits until only ``SYNC_AHEAD - SYNC_BURST`` are left, then
+        computes back to back until it is full again.
+        """
+        full = self._ahead()
+        with self._lock:
+            if self.requested + full < next_tick:
+                self._refilling = False
+        if self._refilling or full == 0:
+            return full
+        return max(1, full - SYNC_BURST)
 
     def _lead_pause(self, next_tick: int) -> float:
         """Lead link: how long to sleep before looking again for states or references [s].
@@ -510,7 +543,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--no-pipeline",
         action="store_true",
-        help="sync link: compute each tick on request instead of one tick ahead",
+        help=f"sync link: compute each tick on request instead of up to {SYNC_AHEAD} ticks ahead",
     )
     p.add_argument("--link", default="lead", help=f"link mode, one of {list(LINKS)} (docs/wire.md)")
     p.add_argument(
