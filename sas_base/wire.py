@@ -542,6 +542,7 @@ MAX_JSON_BYTES = 65536  # a control message or an alarm is small; anything large
 BUNDLE_MAX_AGE = 0.05  # [s] a bundle is sent once its oldest payload is this old
 BUNDLE_MAX_PARTS = 64  # payloads in one bundle at most
 BUNDLE_MAX_SIZE = 2**20  # [bytes] a larger bundle is rejected whole
+STATE_BUNDLE_KINDS = (MessageType.STATE,)  # what a robot's state bundle carries
 
 
 def split_bundle(

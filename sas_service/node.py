@@ -41,7 +41,6 @@ NAME = "sas_service"
 LINKS = ("lead", "sync")
 DEFAULT_LEAD = wire.DEFAULT_LEAD  # lead link: ticks computed ahead of the robot's latest state
 REFERENCE_CHANNEL = 1 << 18  # references buffered before Zenoh applies back-pressure
-_STATES = (MessageType.STATE,)  # what a robot's state bundle may carry
 STATE_RING = 16  # lead link: robot state bundles kept between two polls (the newest ones)
 PREFILL_MAX = 5.0  # [s] lead link: the first commands are held back at most this long (the
 # robot waits 10 s for its first command): a start on a short queue, with the CPU busy with
@@ -193,7 +192,7 @@ class SasServiceNode:
         """
         bundled: list[bytes] = []
         while self.bundle_sub is not None and (sample := self.bundle_sub.try_recv()) is not None:
-            parts, rejected = wire.split_bundle(sample.payload.to_bytes(), _STATES)
+            parts, rejected = wire.split_bundle(sample.payload.to_bytes(), wire.STATE_BUNDLE_KINDS)
             for reason in rejected:
                 self._reject(reason)
             bundled += parts.get(MessageType.STATE, [])

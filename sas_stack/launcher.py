@@ -77,7 +77,6 @@ HEAP_REUSE = {
     "MALLOC_TRIM_THRESHOLD_": str(512 << 20),
     "MALLOC_TOP_PAD_": str(64 << 20),
 }
-_STATES = (wire.MessageType.STATE,)  # what robot_sim's state bundles carry
 CAPTURE_CHANNEL = 1 << 20  # samples per stream buffered between two drains
 DRAIN_PERIOD = 0.02  # [s]
 MAX_MEASURED = 10_000_000  # measured states kept for the tracking error (far beyond any run)
@@ -250,7 +249,9 @@ class Capture:
         while (sample := self._state_sub.try_recv()) is not None:
             payload = sample.payload.to_bytes()
             if not self.bus:  # a bundle: its newest state
-                states = wire.split_bundle(payload, _STATES)[0].get(wire.MessageType.STATE)
+                states = wire.split_bundle(payload, wire.STATE_BUNDLE_KINDS)[0].get(
+                    wire.MessageType.STATE
+                )
                 latest = states[-1] if states else latest
                 continue
             if len(payload) >= wire.HEADER.size:

@@ -84,6 +84,27 @@ def run_config(runs_dir: Path, role: str, timeout: float = 30.0) -> Path:
     raise TimeoutError(f"no {role}.json5 under {runs_dir}")
 
 
+def start_node(
+    args: list[str], log_path: Path, session: zenoh.Session, alive_key: str, timeout: float = 60.0
+) -> subprocess.Popen:
+    """``python -m *args``, its output in ``log_path``; returns once ``alive_key`` is seen.
+
+    A node that exits or is not alive within ``timeout`` [s] is killed, and its log is the
+    assertion's message.
+    """
+    with open(log_path, "w") as log_file:
+        process = subprocess.Popen(
+            [sys.executable, "-m", *args], stdout=log_file, stderr=subprocess.STDOUT
+        )
+    deadline = time.monotonic() + timeout
+    while not list(session.liveliness().get(alive_key, timeout=1.0)):
+        if time.monotonic() >= deadline or process.poll() is not None:
+            process.kill()
+            process.wait(10)
+            raise AssertionError(log_path.read_text())
+    return process
+
+
 def cli(*args, timeout=120, **kwargs):
     return subprocess.run(
         [sys.executable, "-m", "sas_stack.cli", *args],

@@ -8,7 +8,7 @@ import time
 import psutil
 import zenoh
 
-from tests.stack_helpers import cli, free_port, options, outsider_config, run
+from tests.stack_helpers import cli, free_port, options, outsider_config, run, start_node
 
 
 def test_robot_info_answers_dt_bounds_and_the_link_rules_before_any_start():
@@ -110,17 +110,14 @@ def test_a_lead_sas_follows_a_robot_that_sends_only_per_tick_states(tmp_path):
 
     subscriber = session.declare_subscriber("lt/sas/command", on_command)
     log_path = tmp_path / "sas.log"
-    with open(log_path, "w") as log_file:
-        sas = subprocess.Popen(
-            [sys.executable, "-m", "sas_service.node", "--connect", endpoint, "--mode", "peer"]
-            + ["--prefix", "lt", "--lead", "50", "-v"],
-            stdout=log_file,
-            stderr=subprocess.STDOUT,
-        )
+    sas = start_node(
+        ["sas_service.node", "--connect", endpoint, "--mode", "peer"]
+        + ["--prefix", "lt", "--lead", "50", "-v"],
+        log_path,
+        session,
+        "lt/alive/sas_service",
+    )
     try:
-        deadline = time.monotonic() + 60
-        while not list(session.liveliness().get("lt/alive/sas_service", timeout=1.0)):
-            assert time.monotonic() < deadline and sas.poll() is None, log_path.read_text()
         last = len(references) - 1
         for i, reference in enumerate(references):  # the whole path at once
             session.put("lt/planner/reference", wire.encode_reference(reference, last=i == last))

@@ -4,8 +4,6 @@ live process in the stack."""
 import re
 import signal
 import struct
-import subprocess
-import sys
 import threading
 import time
 
@@ -13,7 +11,16 @@ import numpy as np
 import pytest
 import zenoh
 from rerun.chunk import RrdReader
-from stack_helpers import cli, free_port, options, role_session, run, run_config, stack_session
+from stack_helpers import (
+    cli,
+    free_port,
+    options,
+    role_session,
+    run,
+    run_config,
+    stack_session,
+    start_node,
+)
 
 from monitor.alarms import AlarmTracker
 from sas_base import wire
@@ -371,17 +378,14 @@ def test_a_million_payloads_on_every_key_it_hears_crash_no_monitor(tmp_path):
     access = local_access(tmp_path / "z", "fz", [endpoint], None)
     router = zenoh.open(router_config(access, [endpoint]))
     out, log_path = tmp_path / "fuzz.rrd", tmp_path / "monitor.log"
-    with open(log_path, "w") as log_file:
-        monitor = subprocess.Popen(
-            [sys.executable, "-m", "monitor.node", "-c", str(access.node_configs["monitor"])]
-            + ["--prefix", "fz", "--out", str(out)],
-            stdout=log_file,
-            stderr=subprocess.STDOUT,
-        )
+    monitor = start_node(
+        ["monitor.node", "-c", str(access.node_configs["monitor"])]
+        + ["--prefix", "fz", "--out", str(out)],
+        log_path,
+        router,
+        "fz/alive/monitor",
+    )
     try:
-        deadline = time.monotonic() + 60
-        while not list(router.liveliness().get("fz/alive/monitor", timeout=1.0)):
-            assert time.monotonic() < deadline and monitor.poll() is None, log_path.read_text()
         keys = wire.Keys("fz")
         owners = {
             keys.state_bundle: "robot_sim",
