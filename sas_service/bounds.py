@@ -66,6 +66,8 @@ from sas_service.lp import (
 )
 
 N_VARIABLES = 13  # λ, Φ̇⁺ (3), -Φ̇⁻ (3), Φ̈⁺ (3), -Φ̈⁻ (3)
+_UNIT_WEIGHTS = np.ones(3)
+_UNIT_WEIGHTS.setflags(write=False)
 
 
 class Objective(enum.Enum):
@@ -73,6 +75,35 @@ class Objective(enum.Enum):
 
     HALF_WIDTHS = "half_widths"
     PAPER_WIDTHS = "paper_widths"
+    DIRECTED = "directed"  # half-widths weighted towards where the OM moves (room_weights)
+
+
+ROOM_FLOOR = 0.02  # the least weight a component keeps in the directed objective
+ROOM_HORIZON = 0.1  # [s]: how far ahead Φ̇ counts as a displacement in the weights
+
+
+def room_weights(
+    phi_hat: np.ndarray,
+    phi: np.ndarray,
+    phi_dot: np.ndarray,
+    floor: float = ROOM_FLOOR,
+    horizon: float = ROOM_HORIZON,
+) -> np.ndarray:
+    """Weights (3,) in [floor, 1] of the directed objective: room where the OM moves.
+
+    Component i's share of the displacement still to go, |Φ̂_i - Φ_i| + ``horizon`` |Φ̇_i|
+    (where the OM sends it, and the motion it must brake), relative to the largest; none
+    below ``floor``, so a held component can still be braked. With nothing to move, all 1 (the
+    plain half-widths). Any weights give a box that satisfies (31)-(32): they only choose
+    among the safe boxes (docs/sas.md, "EBE objective").
+    """
+    u0 = abs(phi_hat[0] - phi[0]) + horizon * abs(phi_dot[0])
+    u1 = abs(phi_hat[1] - phi[1]) + horizon * abs(phi_dot[1])
+    u2 = abs(phi_hat[2] - phi[2]) + horizon * abs(phi_dot[2])
+    top = max(u0, u1, u2)
+    if not top > 1e-12:
+        return _UNIT_WEIGHTS
+    return np.array([max(u0 / top, floor), max(u1 / top, floor), max(u2 / top, floor)])
 
 
 @dataclass(frozen=True)
@@ -355,7 +386,7 @@ def _objective_rows(objective: Objective, k: float) -> np.ndarray:
     """Rows (28) followed by 24 zero rows for the bounds: the constant part of G (cached)."""
     key = (objective, k)
     if key not in _TEMPLATES:
-        if objective is Objective.HALF_WIDTHS:
+        if objective in (Objective.HALF_WIDTHS, Objective.DIRECTED):
             rows = np.zeros((12, N_VARIABLES))
             rows[:, 0] = 1.0
             rows[0:6, 1:7] = -k * np.eye(6)
@@ -419,11 +450,14 @@ def evaluate_bounds(
     k: float,
     objective: Objective,
     basis: np.ndarray | None,
+    weights: np.ndarray | None = None,
 ) -> EbeResult:
     """Solve the LP for ``terms``, warm-started from ``basis``; never raises.
 
     The same LP as :func:`build_lp` and :func:`sas_service.lp.solve`, built and solved in one
-    compiled call (:func:`_evaluate`): this runs every 2 ms.
+    compiled call (:func:`_evaluate`): this runs every 2 ms. ``weights`` (3,), each in
+    (0, 1], scale the room the objective asks of α, β, γ (:func:`room_weights`); None: all 1,
+    the paper's equal room.
     """
     template = _objective_rows(objective, float(k))
     start = NO_BASIS if basis is None else basis
@@ -435,6 +469,7 @@ def evaluate_bounds(
         terms.qdd_upper,
         template,
         template.shape[0] - 24,
+        _UNIT_WEIGHTS if weights is None else weights,
         start,
         MAX_ITERATIONS,
     )
@@ -448,12 +483,23 @@ def evaluate_bounds(
     return EbeResult(status, EquivalentBounds.from_solution(x), result)
 
 
-@kernel(F2, F1, F1, F1, F1, F2, I8, I1, I8)
+@kernel(F2, F1, F1, F1, F1, F2, I8, F1, I1, I8)
 def _evaluate(
-    a_matrix, qd_lower, qd_upper, qdd_lower, qdd_upper, template, n_obj, basis, max_iterations
+    a_matrix,
+    qd_lower,
+    qd_upper,
+    qdd_lower,
+    qdd_upper,
+    template,
+    n_obj,
+    weights,
+    basis,
+    max_iterations,
 ):  # pragma: no cover - compiled
     """:func:`build_lp` (row form), the relaxation and ``lp.solve_dual``, in one call."""
     g = template.copy()
+    for row in range(n_obj):  # λ w_i <= room of component i (rows cycle α, β, γ)
+        g[row, 0] = weights[row % 3]
     h = np.zeros(template.shape[0])
     for j in range(6):
         h[n_obj + j] = qd_upper[j]

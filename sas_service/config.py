@@ -20,12 +20,22 @@ from sas_base.joint_bounds import JointBounds
 from sas_service.bounds import Objective
 from sas_service.detector import DetectorParams
 from sas_service.errors import ParameterError
-from sas_service.modifier import ModifierParams
+from sas_service.modifier import NEEDS, ModifierParams
 from sas_service.sas import SasParams
 
 SECTIONS = {
     "detector": {"a1", "a2", "b"},
-    "modifier": {"radius", "c1", "c2", "c3", "preview", "q5_margin", "levels"},
+    "modifier": {
+        "radius",
+        "c1",
+        "c2",
+        "c3",
+        "preview",
+        "q5_margin",
+        "levels",
+        "need",
+        "continuous",
+    },
     "bounds_evaluator": {"k", "objective", "margin"},
     "cycle": CYCLE_KEYS,  # the stack's tick, validated by the base
 }
@@ -56,6 +66,8 @@ def sas_params(file: ScenarioFile, joint_bounds: JointBounds) -> SasParams:
                 preview=_ticks(mod, "preview", where_of["modifier"]),
                 q5_margin=number(mod, "q5_margin", where_of["modifier"], 2.0),
                 levels=_whole(mod, "levels", where_of["modifier"], 4),
+                need=_choice(mod, "need", where_of["modifier"], "speed", NEEDS),
+                continuous=_flag(mod, "continuous", where_of["modifier"], False),
             ),
             k=number(ebe, "k", where_of["bounds_evaluator"], 10.0),
             margin=number(ebe, "margin", where_of["bounds_evaluator"], 0.02),
@@ -80,4 +92,18 @@ def _whole(section: dict, key: str, where: str, default: int) -> int:
     value = section.get(key, default)
     if not isinstance(value, int) or isinstance(value, bool):
         raise ConfigError(f"{where}.{key}: expected a whole number, got {value!r}")
+    return value
+
+
+def _choice(section: dict, key: str, where: str, default: str, allowed: tuple[str, ...]) -> str:
+    value = section.get(key, default)
+    if value not in allowed:
+        raise ConfigError(f"{where}.{key}: got {value!r}, allowed: {list(allowed)}")
+    return value
+
+
+def _flag(section: dict, key: str, where: str, default: bool) -> bool:
+    value = section.get(key, default)
+    if not isinstance(value, bool):
+        raise ConfigError(f"{where}.{key}: expected true or false, got {value!r}")
     return value

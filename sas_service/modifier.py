@@ -21,6 +21,8 @@ from sas_base.kinematics import RobotModel
 from sas_base.rotations import rpy_to_matrix_batch
 from sas_service.errors import ParameterError
 
+NEEDS = ("speed", "sweep")  # what sets the look-ahead's |q5| target (ModifierParams.need)
+
 
 def search_directions() -> np.ndarray:
     """The 26 unit directions σ/‖σ‖ of eq. (6), shape (26, 3)."""
@@ -47,6 +49,13 @@ class ModifierParams:
             grows like (‖v_T‖ / sin|q5|)²; docs/sas.md, "Look-ahead"), [rad^1.5 / m].
         levels: With a preview: how many magnitudes, fractions 1/levels ... 1 of the paper's
             c(q), the look-ahead tries.
+        need: With a preview: what sets the |q5| the horizon must keep. ``"speed"``:
+            q5_margin ‖v_T‖ / sqrt(q̈_max); ``"sweep"``: q5_margin ω / sqrt(q̈_max), with ω
+            [rad/s] the fastest rate of the nominal |q5| over the horizon, the speed at which
+            the forearm axis sweeps past the flange axis (docs/sas.md, "Magnitudes").
+        continuous: With a preview: the magnitude is interpolated between the two levels
+            that bracket the need, so that the worst |q5| just reaches it (False: the first
+            level that reaches it, as issue 10's look-ahead).
     """
 
     radius: float = 1e-3
@@ -56,6 +65,8 @@ class ModifierParams:
     preview: tuple[int, ...] = ()
     q5_margin: float = 2.0
     levels: int = 4
+    need: str = "speed"
+    continuous: bool = False
 
     def __post_init__(self) -> None:
         ticks = list(self.preview)
@@ -72,6 +83,12 @@ class ModifierParams:
             raise ParameterError(f"modifier.levels: need a whole number, got {self.levels!r}")
         if not 1 <= self.levels <= 64:
             raise ParameterError(f"modifier.levels: need 1 to 64, got {self.levels}")
+        if self.need not in NEEDS:
+            raise ParameterError(f"modifier.need: got {self.need!r}, allowed: {list(NEEDS)}")
+        if not isinstance(self.continuous, bool):
+            raise ParameterError(
+                f"modifier.continuous: need true or false, got {self.continuous!r}"
+            )
         for name in ("radius", "c3"):
             if not getattr(self, name) > 0.0:
                 raise ParameterError(f"modifier.{name}: must be > 0, got {getattr(self, name)}")
@@ -160,8 +177,8 @@ class HorizonBends:
     worst: np.ndarray
     gain: float
 
-    def candidate(self, level: int, direction: int) -> np.ndarray:
-        """Φ [rad] of candidate (``level``, ``direction``), (3,)."""
+    def candidate(self, level: float, direction: int) -> np.ndarray:
+        """Φ [rad] of candidate (``level``, ``direction``), (3,); a fractional level scales it."""
         levels = self.worst.shape[0]
         return self.gain * (level + 1) / levels * _DIRECTIONS[direction]
 

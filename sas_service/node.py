@@ -33,6 +33,7 @@ from sas_base.kinematics import RobotModel
 from sas_base.messages import CartesianReference
 from sas_base.wire import MessageType, RobotStatus
 from sas_service.config import sas_params
+from sas_service.modes import SAS_MODES, mode_params
 from sas_service.sas import SasCycle, SasState
 from sas_service.telemetry import telemetry_payload
 
@@ -532,7 +533,11 @@ def main(argv: list[str] | None = None) -> int:
         "--scenario", default="paper-test1", help="scenario whose SAS parameters and bounds to use"
     )
     p.add_argument("--bounds", help="bound set of config/bounds.toml (overrides the scenario)")
-    p.add_argument("--sas", default="on", help="on or off at start")
+    p.add_argument(
+        "--sas",
+        default="on",
+        help=f"at start, one of {list(SAS_MODES)} (paper: the paper's SAS, as written)",
+    )
     p.add_argument(
         "--reference-timeout",
         type=float,
@@ -558,8 +563,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = p.parse_args(argv)
     node.setup_logging(args.verbose, NAME)
-    if args.sas not in ("on", "off"):
-        raise node.NodeError(f"--sas: got {args.sas!r}, allowed: ['on', 'off']")
+    if args.sas not in SAS_MODES:
+        raise node.NodeError(f"--sas: got {args.sas!r}, allowed: {list(SAS_MODES)}")
     if args.link not in LINKS:
         raise node.NodeError(f"--link: got {args.link!r}, allowed: {list(LINKS)}")
     if not 1 <= args.lead <= 1000:
@@ -569,13 +574,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         scenario = read_scenario(args.scenario)
         joint_bounds, bounds_name = scenario_bounds(scenario, args.bounds)
-        params = sas_params(scenario, joint_bounds)
+        params = mode_params(sas_params(scenario, joint_bounds), args.sas)
         keys = wire.Keys(args.prefix)
     except (ConfigError, ValueError) as exc:
         raise node.NodeError(str(exc)) from None
     config = node.zenoh_config(args)
     started = time.monotonic()
-    cycle = SasCycle(RobotModel(urdf_path()), params, enabled=args.sas == "on")
+    cycle = SasCycle(RobotModel(urdf_path()), params, enabled=args.sas != "off")
     log.info("SAS kernels ready in %.1f s (compiled once, then loaded)", time.monotonic() - started)
     if args.compile_only:
         return node.EXIT_OK

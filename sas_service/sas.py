@@ -56,6 +56,7 @@ from sas_service.bounds import (
     first_unstoppable,
     joint_velocity_terms,
     range_velocity_limits,
+    room_weights,
 )
 from sas_service.detector import DetectorParams, singularity_alarm
 from sas_service.errors import ParameterError
@@ -386,7 +387,10 @@ class SasCycle:
                 range_velocity_limits(q, model.lower, model.upper, ebe_bounds, params.dt),
             )
             start = time.perf_counter_ns()
-            ebe = evaluate_bounds(terms, params.k, params.objective, state.basis)
+            weights = None
+            if params.objective is Objective.DIRECTED:
+                weights = room_weights(phi_hat, phi, phi_dot)
+            ebe = evaluate_bounds(terms, params.k, params.objective, state.basis, weights)
             lp_ns = time.perf_counter_ns() - start
             bounds, ebe_status = ebe.bounds, ebe.status
             lp_status, lp_case, lp_iterations = ebe.lp.status, ebe.lp.case, ebe.lp.iterations
@@ -502,7 +506,12 @@ class SasCycle:
         base = float(bends.nominal.min())
         # joint 4's acceleration near the singular point grows like (‖v_T‖ / sin|q5|)²: keep
         # |q5| >= q5_margin ‖v_T‖ / sqrt(q̈_max) over the horizon (docs/sas.md, "Look-ahead")
-        target = mod.q5_margin * max(speeds) / math.sqrt(self._qdd_min)
+        if mod.need == "sweep":  # how fast the forearm axis sweeps past the flange axis
+            ticks = np.array([ref.tick] + [r.tick for r in later], dtype=float)
+            rates = np.abs(np.diff(bends.nominal)) / (np.diff(ticks) * params.dt)
+            target = mod.q5_margin * float(rates.max()) / math.sqrt(self._qdd_min)
+        else:
+            target = mod.q5_margin * max(speeds) / math.sqrt(self._qdd_min)
         same_side: dict[int, bool] = {}  # per direction, checked at the largest magnitude
 
         def keeps_side(direction: int) -> bool:
@@ -520,16 +529,29 @@ class SasCycle:
             return same_side[direction]
 
         chosen = None
+        below = (0, -1, base)  # (level + 1, direction, worst |q5|) of the last level short of it
         for level in range(mod.levels):
             worst = bends.worst[level]
+            picked = direction = -1
             for direction in np.argsort(-worst)[:3].tolist():
                 if worst[direction] <= base:
                     break
                 if keeps_side(direction):
+                    picked = direction
                     chosen = bends.candidate(level, direction)
                     break
-            if chosen is not None and worst[direction] >= target:
+            if picked < 0:  # none kept here: the last level's stands if its test passes
+                if not mod.continuous and chosen is not None and worst[direction] >= target:
+                    break
+                continue
+            if worst[picked] >= target:
+                if mod.continuous and below[1] in (-1, picked) and worst[picked] > below[2]:
+                    # the magnitude where the worst |q5| reaches the target, linear between
+                    # the last level short of it (or none) and this one, in one direction
+                    share = max(target - below[2], 0.0) / (worst[picked] - below[2])
+                    chosen = bends.candidate(below[0] - 1 + share * (level + 1 - below[0]), picked)
                 break
+            below = (level + 1, picked, float(worst[picked]))
         return chosen
 
     def _nominal_as_command(

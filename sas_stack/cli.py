@@ -17,6 +17,7 @@ from typing import NoReturn
 
 from sas_base.wire import DEFAULT_LEAD
 from sas_service.errors import SasError
+from sas_service.modes import COMPARISON_MODES, SAS_MODES
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_VIOLATION, EXIT_STACK_FAILURE = 0, 2, 3, 4
 log = logging.getLogger("sas_stack")
@@ -38,7 +39,12 @@ def _parser() -> argparse.ArgumentParser:
 
     sim = sub.add_parser("simulate", help="run a scenario in-process, tick by tick")
     sim.add_argument("scenario", help="built-in scenario name or path of a TOML file")
-    sim.add_argument("--sas", choices=["on", "off"], default="on")
+    sim.add_argument(
+        "--sas",
+        choices=list(SAS_MODES),
+        default="on",
+        help="on: the project's SAS (default); paper: the paper's, as written; off: plain IK",
+    )
     sim.add_argument("--bounds", help="bound set of config/bounds.toml (overrides the scenario)")
     sim.add_argument("--trace", type=Path, metavar="FILE.csv", help="write the per-tick trace")
     sim.add_argument("--summary", type=Path, metavar="FILE.json", help="write the summary")
@@ -53,12 +59,22 @@ def _parser() -> argparse.ArgumentParser:
         "check", help="pre-flight a scenario (path, IK branch, ranges), then a dry run"
     )
     check.add_argument("scenario", help="built-in scenario name or path of a TOML file")
-    check.add_argument("--sas", choices=["on", "off"], default="on")
+    check.add_argument(
+        "--sas",
+        choices=list(SAS_MODES),
+        default="on",
+        help="on: the project's SAS (default); paper: the paper's, as written; off: plain IK",
+    )
     check.add_argument("--bounds", help="bound set of config/bounds.toml (overrides the scenario)")
 
     run = sub.add_parser("run", help="run a scenario through the distributed stack")
     run.add_argument("scenario", help="built-in scenario name or path of a TOML file")
-    run.add_argument("--sas", choices=["on", "off"], default="on")
+    run.add_argument(
+        "--sas",
+        choices=list(SAS_MODES),
+        default="on",
+        help="on: the project's SAS (default); paper: the paper's, as written; off: plain IK",
+    )
     run.add_argument(
         "--mode",
         choices=["lockstep", "realtime"],
@@ -184,7 +200,12 @@ def _parser() -> argparse.ArgumentParser:
     )
     scan.add_argument("--length", type=float, default=0.5, help="random: line length [m]")
     scan.add_argument("--bounds", default="paper", help="bound sets, comma-separated")
-    scan.add_argument("--sas", choices=["on", "off", "both"], default="on")
+    scan.add_argument(
+        "--sas",
+        choices=[*SAS_MODES, *COMPARISON_MODES, "both", "all"],
+        default="on",
+        help="both: on and off; all: on, paper, preview and off",
+    )
     scan.add_argument("--branch", help="start configuration: seed, auto or a branch name")
     scan.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     scan.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -382,17 +403,17 @@ def _simulate_report(scenario, args, result) -> int:
 def _run_simulate(args: argparse.Namespace) -> int:
     from sas_base.config import urdf_path
     from sas_base.kinematics import RobotModel
-    from sas_stack.config import load_scenario
+    from sas_stack.config import load_scenario, with_sas_mode
     from sas_stack.simulate import simulate
 
     _writable(args.trace, "--trace")
     _writable(args.summary, "--summary")
-    scenario = load_scenario(args.scenario, bounds_name=args.bounds)
+    scenario = with_sas_mode(load_scenario(args.scenario, bounds_name=args.bounds), args.sas)
     model = RobotModel(urdf_path())
     result = simulate(
         scenario,
         model,
-        sas_enabled=args.sas == "on",
+        sas_enabled=args.sas != "off",
         trace_path=args.trace,
         stop_on_violation=not args.no_stop,
     )
@@ -404,7 +425,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
 def _run_check(args: argparse.Namespace) -> int:
     from sas_base.config import urdf_path
     from sas_base.kinematics import RobotModel
-    from sas_stack.config import load_scenario
+    from sas_stack.config import load_scenario, with_sas_mode
     from sas_stack.simulate import references_of, run_preflight, simulate
 
     scenario = load_scenario(args.scenario, bounds_name=args.bounds)
@@ -418,7 +439,8 @@ def _run_check(args: argparse.Namespace) -> int:
         print(check.reason.message, file=sys.stderr)
         return EXIT_VIOLATION
     print(f"dry run (SAS {args.sas}, bounds {scenario.bounds_name}):")
-    result = simulate(scenario, model, sas_enabled=args.sas == "on", references=references)
+    scenario = with_sas_mode(scenario, args.sas)
+    result = simulate(scenario, model, sas_enabled=args.sas != "off", references=references)
     return _simulate_report(scenario, args, result)
 
 
@@ -585,7 +607,9 @@ def _run_scan(args: argparse.Namespace) -> int:
         except ValueError as exc:
             raise UsageError(f"--branch: {exc}") from None
     load_scenario(args.scenario)  # a bad base scenario is an error here, not in the workers
-    sas = ["on", "off"] if args.sas == "both" else [args.sas]
+    sas = {"both": ["on", "off"], "all": ["on", "paper", "preview", "off"]}.get(
+        args.sas, [args.sas]
+    )
     if args.family == "fig7":
         speeds = _floats(args.speeds, "--speeds")
         if not (args.z_step > 0 and args.z_min <= args.z_max):

@@ -20,6 +20,7 @@ from planner.planner import PlannerSpec
 from sas_base.config import read_scenario, robot_settings, scenario_bounds, scenario_dt
 from sas_base.joint_bounds import JointBounds
 from sas_service.config import sas_params
+from sas_service.modes import mode_params
 from sas_service.sas import SasParams
 
 
@@ -67,6 +68,11 @@ def load_scenario(name_or_path: str, bounds_name: str | None = None) -> Scenario
         initial_q=robot.initial_q,
         branch=robot.branch,
     )
+
+
+def with_sas_mode(scenario: Scenario, mode: str) -> Scenario:
+    """The scenario with its SAS parameters as ``mode`` runs them (:mod:`sas_service.modes`)."""
+    return replace(scenario, params=mode_params(scenario.params, mode))
 
 
 def with_bounds(scenario: Scenario, joint_bounds: JointBounds, name: str) -> Scenario:

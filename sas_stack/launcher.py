@@ -38,7 +38,7 @@ from sas_base.config import urdf_path
 from sas_base.kinematics import RobotModel
 from sas_base.stats import percentiles_us
 from sas_stack.access import Access, local_access, router_config
-from sas_stack.config import Scenario, load_scenario
+from sas_stack.config import Scenario, load_scenario, with_sas_mode
 from sas_stack.keys import keyed_access
 from sas_stack.preflight import Preflight
 from sas_stack.simulate import (
@@ -740,7 +740,7 @@ def run_stack(
     ``on_running`` is called (in a thread) once the robot has started, with the stack: tests
     use it to inject faults.
     """
-    scenario = load_scenario(opts.scenario, bounds_name=opts.bounds)
+    scenario = with_sas_mode(load_scenario(opts.scenario, bounds_name=opts.bounds), opts.sas)
     model = RobotModel(urdf_path())
     check = _preflight(opts, scenario, model)  # before any process starts or anything moves
     run_dir = new_run_dir(opts.runs_dir)
@@ -771,8 +771,9 @@ def run_stack(
         names += ["monitor"] if opts.monitor else []
         stack.wait_alive(names, stop)
         say(f"stack alive: {', '.join(sorted(names))}")
-        answer = query(stack.session, stack.keys.sas_enabled, opts.sas.encode())
-        if not answer or answer.get("enabled") != (opts.sas == "on"):
+        switch = b"off" if opts.sas == "off" else b"on"  # "paper" is on, with its parameters
+        answer = query(stack.session, stack.keys.sas_enabled, switch)
+        if not answer or answer.get("enabled") != (opts.sas != "off"):
             raise StackFailure(f"sas_service did not switch the SAS {opts.sas}: {answer}")
         ref0 = _wait_first_reference(stack, stop)
         if check is not None:

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from sas_stack import scan
-from sas_stack.config import load_scenario
+from sas_stack.config import load_scenario, with_sas_mode
 from sas_stack.simulate import references_of
 
 P_BAR = scan.SINGULAR_POINT
@@ -90,7 +90,9 @@ PAPER_TABLE1 = [
 ]
 # the extra modes each paper row also runs in: the look-ahead beside the paper's SAS, the
 # CSAS-like baseline's other end choice beside its default (sas_stack.csas)
-_ALSO = {"on": "preview", "csas": "csas-continuous"}
+_ALSO = {"on": ("paper", "preview"), "csas": ("csas-continuous",)}
+SAS_ROW_MODES = ("on", "paper", "preview")  # the modes a SAS row of Table I runs in
+_MODE_ORDER = {"paper": 0, "csas-continuous": 1, "preview": 2}
 
 
 def _case(index: int, line: str, speed: float, bounds: str, sas: str) -> scan.ScanCase:
@@ -109,7 +111,8 @@ def _case(index: int, line: str, speed: float, bounds: str, sas: str) -> scan.Sc
 
 def table1_rows(rows: Sequence[PaperRow] = PAPER_TABLE1) -> list[tuple[PaperRow, str]]:
     """(paper row, mode) of every Table I case: each row in its own mode, then in ``_ALSO``."""
-    return [(r, r.sas) for r in rows] + [(r, _ALSO[r.sas]) for r in rows if r.sas in _ALSO]
+    also = [(r, mode) for r in rows for mode in _ALSO.get(r.sas, ())]
+    return [(r, r.sas) for r in rows] + sorted(also, key=lambda rm: _MODE_ORDER[rm[1]])
 
 
 def table1_cases(rows: Sequence[PaperRow] = PAPER_TABLE1) -> list[scan.ScanCase]:
@@ -196,7 +199,7 @@ def run_table1(
         # the nominal duration at the case's speed, against the time-scaled one
         nominal_ticks = len(references_of(scan.scenario_of(base_scenario, case)))
         lost = None
-        if case.sas in ("on", "preview") and base["cycles"]:
+        if case.sas in SAS_ROW_MODES and base["cycles"]:
             lost = (base["cycles"] - nominal_ticks) * dt
         table.append(
             {
@@ -238,7 +241,7 @@ def markdown(table: Sequence[dict[str, Any]]) -> str:
     for r in table:
         verdict = r["verdict"] if r["verdict"] == "held" else f"{r['verdict']}: {r['message']}"
         scaling = "—"
-        if r["sas"] in ("on", "preview") and r["time_scaling_speed"] is not None:
+        if r["sas"] in SAS_ROW_MODES and r["time_scaling_speed"] is not None:
             scaling = f"{r['time_scaling_speed']:.3f}, {_fmt(r['time_scaling_lost_s'])}"
         deviation = r["deviation_deg"] if r["sas"] != "off" else None
         lines.append(
@@ -248,7 +251,8 @@ def markdown(table: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-FIG7_MODES = ("on", "preview", "csas", "off")  # the paper's SAS, look-ahead, baseline, none
+# ours, the paper's SAS as written, issue 10's look-ahead, the baseline, none
+FIG7_MODES = ("on", "paper", "preview", "csas", "off")
 PAPER_FIG7_PRECLUDED = {0.4: (1.065, 1.092), 0.1: None}  # [m]; None: p̄ "can even be crossed"
 
 
@@ -336,7 +340,7 @@ def _fig7_plot(table, path: Path) -> None:
     fig, (ax, ax_dev) = plt.subplots(
         2, 1, figsize=(8, 3.6 + 0.5 * len(table)), height_ratios=(0.6 + 0.5 * len(table), 3.0)
     )
-    styles = {"on": "k-", "preview": "b-", "csas": "k-.", "csas-continuous": "g-."}
+    styles = {"on": "k-", "paper": "m--", "preview": "b-", "csas": "k-.", "csas-continuous": "g-."}
     for i, (speed, mode, _, picked) in enumerate(table):
         z = [p["z"] for p in picked]
         colors = ["tab:green" if p["held"] else "tab:red" for p in picked]
@@ -373,7 +377,7 @@ FIG9_SPEEDS = (0.4, 0.3, 0.2, 0.1)  # [m/s], Fig. 9 (a)-(d)
 FIG9_LENGTH = 0.4  # [m] of each line, centred on its closest point to p̄
 # [mm] where each mode's scan starts; the CSAS-like baseline, which crosses p̄ on every line
 # tried (docs/results.md), at 20 mm to keep the full scan within 10 min on 2 cores
-FIG9_START_MM = {"off": 80, "on": 40, "preview": 40, "csas": 20}
+FIG9_START_MM = {"off": 80, "on": 40, "paper": 40, "preview": 40, "csas": 20}
 FIG9_COARSE_MM = 5  # [mm] its first steps (then 1 mm)
 
 
@@ -462,9 +466,15 @@ def _fig9_markdown(results, speeds, slopes, modes) -> str:
 
 # ------------------------------------------------------------------ Figs. 3-6
 # the paper's SAS (solid), none (dashed), CSAS (dash-dot); and the look-ahead (beyond the paper)
-FIG3_6_MODES = ("on", "off", "csas", "preview")
-_STYLE = {"on": "k-", "off": "r--", "csas": "b-.", "preview": "g-"}
-_LABEL = {"on": "SAS", "off": "SAS off", "csas": "CSAS-like", "preview": "SAS + look-ahead"}
+FIG3_6_MODES = ("on", "paper", "off", "csas", "preview")
+_STYLE = {"on": "k-", "paper": "m-", "off": "r--", "csas": "b-.", "preview": "g-"}
+_LABEL = {
+    "on": "SAS (this project)",
+    "paper": "SAS (paper, as written)",
+    "off": "SAS off",
+    "csas": "CSAS-like",
+    "preview": "SAS + issue 10 look-ahead",
+}
 DEVIATED_DEG = 0.05  # [deg]: |Φ| above this counts as "orientation changed"
 
 
@@ -569,10 +579,7 @@ def _fig3_6_run(mode: str, scenario, model) -> tuple[list[tuple], Any]:
         )
         rows.append((ref.t, ref.position_tool_in_base, out.command.q, out.phi, out, box))
 
-    if mode == "preview":
-        modifier = dataclasses.replace(scenario.params.modifier, preview=scan.PREVIEW)
-        params = dataclasses.replace(scenario.params, modifier=modifier)
-        scenario = dataclasses.replace(scenario, params=params)
+    scenario = with_sas_mode(scenario, mode)
     result = simulate(
         scenario, model, sas_enabled=mode != "off", observers=[keep], stop_on_violation=False
     )
@@ -632,10 +639,11 @@ def run_fig3_6(out_dir: Path, scenario_name: str = "paper-test1") -> list[dict[s
 
 
 _PAPER_FIG3_6 = {
-    "on": "feasible; γ = 0 throughout; deviation only near p̄",
+    "on": "(beyond the paper: its SAS with the look-ahead)",
+    "paper": "feasible; γ = 0 throughout; deviation only near p̄",
     "off": "joint 4 (and 6) velocity and acceleration bounds violated",
     "csas": "lower joint rates, but the orientation changed far from p̄, more and for longer",
-    "preview": "(beyond the paper)",
+    "preview": "(beyond the paper: issue 10's look-ahead)",
 }
 
 

@@ -35,16 +35,13 @@ from planner.path import Polyline
 from sas_base import wire
 from sas_base.config import ConfigError, load_bounds, urdf_path
 from sas_base.kinematics import RobotModel
-from sas_stack.config import Scenario, load_scenario, with_bounds
+from sas_stack.config import Scenario, load_scenario, with_bounds, with_sas_mode
 from sas_stack.csas import backward_differences, simulate_csas
 from sas_stack.simulate import PATH_TOLERANCE, simulate
 
 SINGULAR_POINT = np.array([0.0, 0.83, 1.077])  # p̄ of the paper [m]
 FIG7_X = (0.65, -0.2)  # [m]
 FIG7_Y = 0.83  # [m]
-PREVIEW = tuple(
-    range(25, 251, 25)
-)  # [ticks] the look-ahead of the "preview" SAS mode (docs/sas.md)
 CSAS_MODES = {"csas": "nearest", "csas-continuous": "continuous"}  # mode -> csas end choice
 _ROUND = 1e-9  # [rad/s, rad/s²]: the independent check's allowance for float rounding
 
@@ -60,7 +57,7 @@ class ScanCase:
         end: End point [m], (3,).
         speed: Cruise speed [m/s].
         bounds: Bound-set name.
-        sas: "on", "off", "preview" (on, with the look-ahead :data:`PREVIEW`), or a baseline:
+        sas: a SAS mode (:mod:`sas_service.modes`: "on", "paper", "preview", "off") or a baseline:
             "csas" / "csas-continuous" (:mod:`sas_stack.csas`, nearest / continuous end).
         distance: Distance of the line from p̄ [m].
     """
@@ -154,10 +151,8 @@ def scenario_of(base: Scenario, case: ScanCase) -> Scenario:
         limits=dataclasses.replace(base.planner.limits, speed=case.speed),
     )
     scenario = dataclasses.replace(base, planner=spec, name=f"{case.family}-{case.index}")
-    if case.sas == "preview":  # the SAS with the look-ahead, beyond the paper
-        modifier = dataclasses.replace(base.params.modifier, preview=PREVIEW)
-        params = dataclasses.replace(base.params, modifier=modifier)
-        scenario = dataclasses.replace(scenario, params=params)
+    if case.sas not in CSAS_MODES:  # "paper", "preview": the SAS's parameters for that mode
+        scenario = with_sas_mode(scenario, case.sas)
     return with_bounds(scenario, load_bounds(case.bounds), case.bounds)
 
 

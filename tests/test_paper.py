@@ -12,9 +12,10 @@ from sas_stack import paper, scan
 
 def test_table1_cases_are_the_papers_lines_and_speeds():
     cases = paper.table1_cases()
-    # 16 SAS rows and the 4 CSAS ones; then each SAS-on row with the look-ahead, each CSAS row
-    # with the other end choice
-    assert len(paper.PAPER_TABLE1) == 20 and len(cases) == 20 + 12 + 4
+    # 16 SAS rows and the 4 CSAS ones; then each SAS row as the paper wrote it and with issue
+    # 10's look-ahead, each CSAS row with the other end choice
+    assert len(paper.PAPER_TABLE1) == 20 and len(cases) == 20 + 12 + 4 + 12
+    assert [c.sas for c in cases].count("paper") == 12
     vertical = [c for c in cases if c.family == "table1-vertical"]
     horizontal = [c for c in cases if c.family == "table1-horizontal"]
     assert {round(c.distance * 1e3, 6) for c in vertical} == {5.0}  # Section VII: 5 mm
@@ -59,13 +60,17 @@ def test_every_row_is_verified_independently_and_printed_beside_the_paper(table1
     out, rows, stdout = table1
     expected = paper.table1_rows(paper.select_rows(TABLE1_ROWS))
     assert [(r["experiment"], r["sas"]) for r in rows] == [(p.experiment, m) for p, m in expected]
-    assert [r["sas"] for r in rows] == ["off", "on", "csas", "preview", "csas-continuous"]
-    off, on, csas, preview, continuous = rows
+    assert [r["sas"] for r in rows] == [
+        "off", "on", "csas", "paper", "csas-continuous", "preview"
+    ]  # fmt: skip
+    off, on, csas, paper_sas, continuous, preview = rows
     assert off["verdict"] == "violation"  # the paper's experiment 2: stopped by the controller
-    assert on["verdict"] == "bound_stop"  # the paper's SAS: a controlled stop on this model
-    # the look-ahead and the CSAS-like baseline hold, verified independently
-    for row in (preview, csas, continuous):
+    assert paper_sas["verdict"] == "bound_stop"  # the paper's SAS: a controlled stop here
+    # the project's SAS, issue 10's look-ahead and the CSAS-like baseline hold, verified
+    for row in (on, preview, csas, continuous):
         assert row["verdict"] == "held" and row["independent_ok"] == "True"
+    # within the paper's deviation on this row (6.58°)
+    assert float(on["deviation_deg"]) < 6.58
     for row in rows:
         if row["verdict"] == "held":
             assert row["independent_ok"] == "True"  # no silent pass
@@ -90,7 +95,7 @@ def test_the_time_scaling_baseline_is_the_fastest_held_speed(table1):
         assert paper._held(line, speed, bounds)[0]
         assert not paper._held(line, speed * 1.02, bounds)[0]
     for row in rows:
-        if row["sas"] in ("on", "preview"):
+        if row["sas"] in paper.SAS_ROW_MODES:
             assert float(row["time_scaling_lost_s"]) > 0  # slower than the case's speed
 
 
@@ -120,7 +125,7 @@ def test_fig7_writes_the_band_beside_the_papers(tmp_path):
     assert (tmp_path / "fig7.png").stat().st_size > 1000
     with open(tmp_path / "fig7_runs.csv") as stream:
         rows = list(csv.DictReader(stream))
-    assert len(rows) == 12 and all(r["silent"] == "False" for r in rows)  # 3 heights × 4 modes
+    assert len(rows) == 15 and all(r["silent"] == "False" for r in rows)  # 3 heights × 5 modes
 
 
 def test_fig9_stops_each_approach_at_its_first_line_that_does_not_hold(tmp_path):
@@ -159,7 +164,7 @@ def test_fig3_6_compares_the_sas_no_sas_and_the_csas_like_baseline(tmp_path):
     assert text in done.stdout
     with open(tmp_path / "fig3_6.csv") as stream:
         rows = list(csv.DictReader(stream))
-    by_mode = {m: [r for r in rows if r["mode"] == m] for m in ("on", "off", "csas", "preview")}
+    by_mode = {m: [r for r in rows if r["mode"] == m] for m in paper.FIG3_6_MODES}
     bound_v, bound_a = 10.0, 100.0  # paper-test1's bounds
     for mode, trace in by_mode.items():
         qd4 = max(abs(float(r["qd4"])) for r in trace)
@@ -170,7 +175,7 @@ def test_fig3_6_compares_the_sas_no_sas_and_the_csas_like_baseline(tmp_path):
             assert qd4 <= bound_v and qdd4 <= bound_a + 1e-9
     # the SAS leaves γ alone on this path, as the paper notes; the CSAS-like one deviates
     # for longer and starts far from p̄ (Figs. 4-6)
-    assert max(abs(float(r["gamma"])) for r in by_mode["on"]) < 1e-9
+    assert max(abs(float(r["gamma"])) for r in by_mode["paper"]) < 1e-9
 
     def deviated(trace):  # (ticks with |Φ| > 0.05°, the tool's distance from p̄ at the first)
         rows = [

@@ -50,14 +50,17 @@ def test_the_scenario_sets_the_preview_and_a_wrong_type_is_a_one_line_error(tmp_
         load_scenario(bad)
 
 
-def test_without_a_preview_the_sas_is_the_papers(tmp_path):
-    """An empty preview changes nothing: the same trace as before the look-ahead existed."""
-    plain, empty = tmp_path / "plain.csv", tmp_path / "empty.csv"
+def test_sas_paper_is_the_sas_without_a_preview(tmp_path):
+    """``--sas paper`` is the default SAS with an empty preview: eqs. (5)-(10) on the current
+    reference only, the same trace bit for bit; the default (``on``) looks ahead."""
+    paper, empty, on = tmp_path / "paper.csv", tmp_path / "empty.csv", tmp_path / "on.csv"
     text = open(load_scenario("paper-test1").source).read() + "[sas.modifier]\npreview = []\n"
     (tmp_path / "empty.toml").write_text(text)
-    assert cli("simulate", "paper-test1", "--trace", str(plain)).returncode == 0
+    assert cli("simulate", "paper-test1", "--sas", "paper", "--trace", str(paper)).returncode == 0
     assert cli("simulate", str(tmp_path / "empty.toml"), "--trace", str(empty)).returncode == 0
-    assert plain.read_text() == empty.read_text()
+    assert cli("simulate", "paper-test1", "--trace", str(on)).returncode == 0
+    assert paper.read_text() == empty.read_text()
+    assert on.read_text() != paper.read_text()
 
 
 VERTICAL_5MM = """
@@ -85,14 +88,12 @@ branch = "auto"
 
 def test_the_look_ahead_holds_b1_where_the_papers_sas_stops_and_the_stack_agrees(tmp_path):
     """Table I's 5-B1 (vertical, 5 mm, 0.4 m/s): the paper's SAS ends in a controlled stop;
-    with the preview every bound holds, in simulate and through the stack (lockstep: the
-    same trace, bit for bit)."""
-    paper_sas = tmp_path / "paper.toml"
-    paper_sas.write_text(VERTICAL_5MM)
-    off = cli("simulate", str(paper_sas))
+    the default SAS (the look-ahead) holds every bound, in simulate and through the stack
+    (lockstep: the same trace, bit for bit)."""
+    scenario = tmp_path / "vertical.toml"
+    scenario.write_text(VERTICAL_5MM)
+    off = cli("simulate", str(scenario), "--sas", "paper")
     assert off.returncode == 3 and "bound_stop" in off.stderr + off.stdout
-    scenario = tmp_path / "preview.toml"
-    scenario.write_text(VERTICAL_5MM + PREVIEW_SCENARIO)
     simulated = tmp_path / "sim.csv"
     done = cli("simulate", str(scenario), "--trace", str(simulated))
     assert done.returncode == 0, done.stderr
