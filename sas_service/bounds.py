@@ -347,15 +347,19 @@ def build_lp(
     k: float = 10.0,
     objective: Objective = Objective.HALF_WIDTHS,
     vertex_form: bool = False,
+    weights: np.ndarray | None = None,
 ) -> LinearProgram:
     """The LP (28)-(32) in the form ``max cᵀx, G x <= h, x >= 0`` (see module docstring).
 
-    Variables: ``x = [λ, Φ̇⁺, -Φ̇⁻, Φ̈⁺, -Φ̈⁻]``.
+    Variables: ``x = [λ, Φ̇⁺, -Φ̇⁻, Φ̈⁺, -Φ̈⁻]``. ``weights`` (3,): λ w_i <= the room of
+    component i (as :func:`evaluate_bounds`).
     """
     if not k > 0:
         raise ParameterError(f"bounds_evaluator.k: must be > 0, got {k}")
-    template = _objective_rows(objective, float(k))
+    template = _objective_rows(objective, float(k)).copy()
     n_obj = template.shape[0] - 24  # the template ends with 24 zero rows for the bounds
+    if weights is not None:
+        template[:n_obj, 0] = np.tile(np.asarray(weights, dtype=float), n_obj // 3)
     rhs = (terms.qd_upper, -terms.qd_lower, terms.qdd_upper, -terms.qdd_lower)
     if vertex_form:
         blocks, rhs_rows = _vertex_rows(terms.A, list(rhs))

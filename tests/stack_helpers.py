@@ -173,11 +173,13 @@ def simulated_and_stack_traces(tmp_path, **kwargs):
     Returns:
         (simulated trace path, stack trace path, options without the monitor).
     """
+    scenario = kwargs.pop("scenario", "paper-test1")
     simulated = tmp_path / "sim.csv"
-    done = cli("simulate", "paper-test1", "--trace", str(simulated))
+    done = cli("simulate", scenario, "--trace", str(simulated))
     assert done.returncode == 0, done.stderr
     trace = tmp_path / "stack.csv"
-    return simulated, trace, options(tmp_path, trace=trace, monitor=False, **kwargs)
+    opts = options(tmp_path, trace=trace, monitor=False, scenario=scenario, **kwargs)
+    return simulated, trace, opts
 
 
 def latest_state(session: zenoh.Session, key: str, after: int = 20):

@@ -6,6 +6,8 @@ run; the verdicts come from robot_sim's own record and report.
 
 import json
 import stat
+import subprocess
+import sys
 import threading
 import time
 
@@ -16,6 +18,7 @@ from stack_helpers import (
     cli,
     free_port,
     latest_state,
+    long_scenario,
     motion_held,
     options,
     outsider_config,
@@ -28,6 +31,7 @@ from sas_base import wire
 from sas_base.messages import JointCommand
 from sas_stack.access import ROLES, local_access, new_zid, owned_keys, router_acl
 from sas_stack.keys import generate_keys
+from sas_stack.launcher import query
 
 
 def test_each_key_is_granted_to_its_owner_only():
@@ -91,19 +95,40 @@ def test_keys_makes_a_ca_and_one_certificate_per_node_and_refuses_to_overwrite(t
     assert bad.returncode == 2 and "tls/HOST:PORT" in bad.stderr and "Traceback" not in bad.stderr
 
 
+_PROBE = """
+import sys, time, zenoh
+try:
+    session = zenoh.open(zenoh.Config.from_json5(sys.argv[1]))
+except zenoh.ZError as exc:
+    print("refused:", str(exc).splitlines()[0], flush=True)
+    sys.exit(0)
+time.sleep(float(sys.argv[2]))
+print(len(list(session.info.transports())), flush=True)
+session.close()
+"""
+
+
 def _transports_after(config: zenoh.Config, wait: float = 0.5) -> int | str:
-    try:
-        session = zenoh.open(config)
-    except zenoh.ZError as exc:
-        return str(exc).splitlines()[0]
-    time.sleep(wait)
-    count = len(list(session.info.transports()))
-    session.close()
-    return count
+    """Transports an outsider session has after ``wait`` [s], or why it was refused.
+
+    In a process of its own: what a refused handshake does to its thread cannot touch the test.
+    """
+    done = subprocess.run(
+        [sys.executable, "-c", _PROBE, str(config), str(wait)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    out = done.stdout.strip()
+    if done.returncode != 0 or not out:
+        return f"probe died: exit {done.returncode}: {done.stderr.strip()[-300:]}"
+    return out if out.startswith("refused") else int(out)
 
 
 def test_an_outsider_without_credentials_reaches_nothing(tmp_path):
-    simulated, trace, opts = simulated_and_stack_traces(tmp_path)
+    # a motion of several seconds: the probes (a process each) are done while it runs
+    scenario = long_scenario(tmp_path, legs=4)
+    simulated, trace, opts = simulated_and_stack_traces(tmp_path, scenario=scenario)
     seen = {}
 
     def attack(stack):
@@ -122,8 +147,12 @@ def test_an_outsider_without_credentials_reaches_nothing(tmp_path):
             thread.start()
         for thread in threads:
             thread.join()
+        answer = query(stack.session, stack.keys.robot_info, b"") or {}
+        seen["robot_after"] = answer.get("status")
 
     result = run(opts, on_running=attack)
+    # the probes ran against the running stack, not one that had already ended
+    assert seen.get("robot_after") == "running", seen
     assert isinstance(seen["router"], str)  # a client is refused at the handshake
     assert seen["router_peer"] == 0 and seen["robot"] == 0  # a peer never gets a transport
     assert result.exit_code == 0 and trace.read_text() == simulated.read_text()

@@ -171,3 +171,36 @@ def test_box_keeps_every_joint_able_to_stop_in_its_range(model, rng):
             fastest[limits is None] = max(speeds)
         assert fastest[False] <= stop + 1e-9  # with the range terms: it can always stop
         assert fastest[True] > stop  # without them the same box would not let it
+
+
+def test_room_weights_follow_the_displacement_to_go_and_keep_a_floor():
+    from sas_service.bounds import ROOM_FLOOR, room_weights
+
+    zero = np.zeros(3)
+    assert np.array_equal(room_weights(zero, zero, zero), np.ones(3))  # nothing to move
+    w = room_weights(np.array([0.0, 0.1, 0.0]), zero, zero)  # the OM moves β alone
+    assert w[1] == 1.0 and w[0] == w[2] == ROOM_FLOOR
+    # unwinding: Φ̂ = 0 with Φ and Φ̇ on α and β, both get room in proportion
+    w = room_weights(zero, np.array([0.05, 0.1, 0.0]), np.array([0.1, 0.0, 0.0]))
+    assert w[1] == 1.0 and w[0] == pytest.approx((0.05 + 0.1 * 0.1) / 0.1) and w[2] == ROOM_FLOOR
+
+
+def test_directed_box_still_guarantees_the_joint_bounds(model, rng):
+    """Any weights only choose among safe boxes: sampled points of the directed box keep
+    (17) and (22), and β, the component the OM moves, gets more room than with equal weights."""
+    from sas_service.bounds import room_weights
+
+    position = np.array([0.1, 0.83, 1.12])
+    velocity = np.array([-0.4, 0.0, 0.0])
+    phi, phi_dot = np.array([0.0, 0.03, 0.0]), np.zeros(3)
+    _, j_inv, terms = terms_at(model, position, velocity, phi, phi_dot)
+    weights = room_weights(np.array([0.0, 0.1, 0.0]), phi, phi_dot)
+    directed = evaluate_bounds(terms, 10.0, Objective.DIRECTED, None, weights).bounds
+    equal = evaluate_bounds(terms, 10.0, Objective.HALF_WIDTHS, None).bounds
+    assert directed.acceleration_upper[1] > equal.acceleration_upper[1]
+    for _ in range(500):
+        phi_dot_s = rng.uniform(directed.velocity_lower, directed.velocity_upper)
+        phi_ddot_s = rng.uniform(directed.acceleration_lower, directed.acceleration_upper)
+        qd = j_inv @ np.concatenate([velocity, NOMINAL @ rpy_rate_matrix(phi) @ phi_dot_s])
+        assert np.all(np.abs(qd) <= 10.0 + 1e-9)
+        assert np.all(np.abs(terms.qdd_bias + terms.A @ phi_ddot_s) <= 100.0 + 1e-9)

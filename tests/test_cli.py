@@ -108,9 +108,8 @@ def test_no_stop_keeps_computing_for_comparisons(tmp_path):
 
 def test_summary_counts_ticks_per_status_and_case(tmp_path):
     summary_path = tmp_path / "s.json"
-    run = sas_stack(
-        "simulate", "paper-test1", "--sas", "paper", "--bounds", "B1", "--summary", str(summary_path)
-    )
+    args = ["paper-test1", "--sas", "paper", "--bounds", "B1", "--summary", str(summary_path)]
+    run = sas_stack("simulate", *args)
     assert run.returncode == 3  # the paper's SAS within B1 on paper-test1: a controlled stop
     s = json.loads(summary_path.read_text())
     statuses = s["sas_status_ticks"]

@@ -109,3 +109,34 @@ def test_vertex_form_equals_reduced_form(rng):
             vertex = solve(vertex_lp)
             assert reduced.objective == pytest.approx(vertex.objective, rel=1e-9, abs=1e-12)
             check_against_highs(vertex_lp, vertex)
+
+
+def test_weighted_ebe_lps_against_highs(rng):
+    """The directed objective's weights (λ w_i <= room_i): the compiled EBE, warm-started, gives
+    HiGHS's optimum on 1,000 drifting LPs whose weights change every cycle."""
+    from sas_service.bounds import evaluate_bounds
+
+    for _ in range(10):
+        terms, basis = random_terms(rng), None
+        for _ in range(100):
+            weights = rng.uniform(0.02, 1.0, 3)
+            weights[int(rng.integers(3))] = 1.0
+            lp = build_lp(terms, 10.0, Objective.DIRECTED, weights=weights)
+            result = evaluate_bounds(terms, 10.0, Objective.DIRECTED, basis, weights)
+            check_against_highs(lp, result.lp)
+            b = result.bounds
+            room = np.concatenate(
+                [10.0 * b.velocity_upper, -10.0 * b.velocity_lower, b.acceleration_upper,
+                 -b.acceleration_lower]
+            )  # fmt: skip
+            assert np.all(room >= result.lp.objective * np.tile(weights, 4) - 1e-7)
+            basis = result.lp.basis
+            terms = BoundTerms(
+                A=terms.A + rng.normal(scale=0.01, size=(6, 3)),
+                qd_lower=np.minimum(terms.qd_lower + rng.normal(scale=0.05, size=6), 0),
+                qd_upper=np.maximum(terms.qd_upper + rng.normal(scale=0.05, size=6), 0),
+                qdd_lower=np.minimum(terms.qdd_lower + rng.normal(scale=0.5, size=6), 0),
+                qdd_upper=np.maximum(terms.qdd_upper + rng.normal(scale=0.5, size=6), 0),
+                qd=terms.qd,
+                qdd_bias=terms.qdd_bias,
+            )

@@ -1,0 +1,71 @@
+"""SAS modes (``sas_service.modes``): what ``--sas on|paper|off`` and the comparisons run."""
+
+import pytest
+from stack_helpers import cli
+
+from sas_base.config import ConfigError
+from sas_service.errors import ParameterError
+from sas_service.modes import PREVIEW_TICKS, SAS_MODES, enabled, mode_params
+from sas_service.modifier import ModifierParams
+from sas_stack.config import load_scenario
+
+
+def test_on_is_the_configured_look_ahead_and_paper_is_the_papers_sas():
+    params = load_scenario("paper-test1").params
+    on = mode_params(params, "on")
+    assert on == params and on.modifier.preview == PREVIEW_TICKS
+    assert on.modifier.need == "sweep" and on.modifier.continuous
+    paper = mode_params(params, "paper")
+    assert paper.modifier.preview == ()  # eqs. (5)-(10) on the current reference only
+    assert (paper.modifier.c1, paper.modifier.c2, paper.modifier.c3) == (
+        params.modifier.c1,
+        params.modifier.c2,
+        params.modifier.c3,
+    )
+    old = mode_params(params, "preview").modifier  # issue 10's look-ahead
+    assert old.preview == PREVIEW_TICKS and old.need == "speed" and not old.continuous
+    assert old.q5_margin == 2.0
+    assert mode_params(params, "off") == params and not enabled("off")
+    assert all(enabled(m) for m in SAS_MODES if m != "off")
+
+
+def test_an_unknown_mode_names_the_allowed_ones():
+    with pytest.raises(ParameterError, match=r"allowed: \['on', 'paper', 'off', 'preview'\]"):
+        mode_params(load_scenario("paper-test1").params, "maybe")
+
+
+@pytest.mark.parametrize(
+    "bad, match",
+    [({"need": "fast"}, "modifier.need"), ({"continuous": 1}, "modifier.continuous")],
+)
+def test_bad_need_or_continuous_is_refused_with_its_value(bad, match):
+    with pytest.raises(ParameterError, match=match):
+        ModifierParams(**bad)
+
+
+@pytest.mark.parametrize(
+    "line, match",
+    [('need = "fast"', r"need: got 'fast', allowed"), ("continuous = 1", r"continuous: expected")],
+)
+def test_a_bad_need_in_a_scenario_is_a_one_line_error(tmp_path, line, match):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(open(load_scenario("paper-test1").source).read() + f"[sas.modifier]\n{line}\n")
+    with pytest.raises(ConfigError, match=match):
+        load_scenario(bad)
+
+
+def test_the_cli_and_the_node_take_the_modes_and_refuse_others():
+    bad = cli("simulate", "paper-test1", "--sas", "maybe")
+    assert bad.returncode == 2 and "'on', 'paper', 'off'" in bad.stderr
+    assert "Traceback" not in bad.stderr
+
+
+def test_paper_test1_within_b2_holds_by_default_not_with_the_papers_sas():
+    """paper-test1 within B2 (±10 rad/s, ±25 rad/s²): the default SAS and issue 10's
+    look-ahead hold, the paper's SAS as written ends in a controlled stop."""
+    out = {}
+    for mode in ("on", "preview", "paper"):
+        done = cli("simulate", "paper-test1", "--bounds", "B2", "--sas", mode)
+        out[mode] = done
+    assert out["on"].returncode == 0 and out["preview"].returncode == 0
+    assert out["paper"].returncode == 3
