@@ -13,7 +13,7 @@ from sas_service.errors import SasError
 from sas_service.highs_reference import solve_with_highs
 from sas_service.lp import LinearProgram
 from sas_service.sas import SasOutput
-from sas_stack.config import Scenario
+from sas_stack.config import Scenario, with_sas_mode
 from sas_stack.simulate import simulate
 
 
@@ -35,7 +35,10 @@ def bench(
         if out.terms is not None:
             programs.append(build_lp(out.terms, scenario.params.k, scenario.params.objective))
 
-    for run in range(repeat):
+    paper = with_sas_mode(scenario, "paper")
+    paper_ns: list[int] = []
+    paper_verdict: dict[str, Any] = {}
+    for run in range(repeat):  # the two modes alternate, so that both see the same machine
         last = run == repeat - 1
         result = simulate(
             scenario, model, sas_enabled=True, observers=[keep_lp] if last and compare_highs else []
@@ -44,10 +47,16 @@ def bench(
         lp_ns += result.lp_ns
         warm = result.summary["warm_start"]  # identical each run: the run is deterministic
         verdict = result.summary["verdict"]  # judged by the controller's checks, as every run
+        if paper.params != scenario.params:
+            result = simulate(paper, model, sas_enabled=True)
+            paper_ns += result.cycle_ns
+            paper_verdict = result.summary["verdict"]
     report: dict[str, Any] = {
         "scenario": scenario.name,
         "repeat": repeat,
         "sas_cycle_us": percentiles_us(cycle_ns),
+        "paper_sas_cycle_us": percentiles_us(paper_ns),
+        "paper_verdict": paper_verdict,
         "lp_us": percentiles_us(lp_ns),
         "warm_start": warm,
         "verdict": verdict,
@@ -69,23 +78,31 @@ def format_report(report: dict[str, Any]) -> str:
     """Human-readable table of :func:`bench`'s report."""
     lines = [f"scenario {report['scenario']}, {report['repeat']} runs"]
     for key, label in (
-        ("sas_cycle_us", "SAS cycle"),
+        ("sas_cycle_us", "SAS cycle (--sas on)"),
+        ("paper_sas_cycle_us", "SAS cycle (--sas paper)"),
         ("lp_us", "LP (ours)"),
         ("highspy_lp_us", "LP highspy"),
     ):
         r = report.get(key)
-        if r is None:
+        if not r:
             continue
         if isinstance(r, str):
-            lines.append(f"  {label:10s} {r}")
+            lines.append(f"  {label:23s} {r}")
             continue
         lines.append(
-            f"  {label:10s} [us]  p50 {r['p50']:8.1f}  p99 {r['p99']:8.1f}  max {r['max']:8.1f}"
-            f"  mean {r['mean']:8.1f}  (n={r['n']})"
+            f"  {label:23s} [us]  p50 {r['p50']:8.1f}  p99 {r['p99']:8.1f}"
+            f"  p99.9 {r['p999']:8.1f}  max {r['max']:8.1f}  mean {r['mean']:8.1f}  (n={r['n']})"
+        )
+    on, paper = report.get("sas_cycle_us"), report.get("paper_sas_cycle_us")
+    if on and paper:
+        lines.append(
+            f"  on / paper, same run: p50 x{on['p50'] / paper['p50']:.2f},"
+            f" p99 x{on['p99'] / paper['p99']:.2f}"
         )
     w = report["warm_start"]
     lines.append("  warm start: " + ", ".join(f"{name} {100 * w[name]:.2f} %" for name in w))
-    v = report.get("verdict") or {}
-    if v:
-        lines.append(f"  verdict: {'held' if v['held'] else v['kind'] + ': ' + v['message']}")
+    for key, label in (("verdict", "verdict (on)"), ("paper_verdict", "verdict (paper)")):
+        v = report.get(key) or {}
+        if v:
+            lines.append(f"  {label}: {'held' if v['held'] else v['kind'] + ': ' + v['message']}")
     return "\n".join(lines)

@@ -127,7 +127,7 @@ def _transports_after(config: zenoh.Config, wait: float = 0.5) -> int | str:
 
 def test_an_outsider_without_credentials_reaches_nothing(tmp_path):
     # a motion of several seconds: the probes (a process each) are done while it runs
-    scenario = long_scenario(tmp_path, legs=4)
+    scenario = long_scenario(tmp_path, legs=12)
     simulated, trace, opts = simulated_and_stack_traces(tmp_path, scenario=scenario)
     seen = {}
 

@@ -61,11 +61,9 @@ def test_the_cli_and_the_node_take_the_modes_and_refuse_others():
 
 
 def test_paper_test1_within_b2_holds_by_default_not_with_the_papers_sas():
-    """paper-test1 within B2 (±10 rad/s, ±25 rad/s²): the default SAS and issue 10's
-    look-ahead hold, the paper's SAS as written ends in a controlled stop."""
-    out = {}
-    for mode in ("on", "preview", "paper"):
-        done = cli("simulate", "paper-test1", "--bounds", "B2", "--sas", mode)
-        out[mode] = done
-    assert out["on"].returncode == 0 and out["preview"].returncode == 0
-    assert out["paper"].returncode == 3
+    """paper-test1 within B2 (±10 rad/s, ±25 rad/s²): the default SAS holds, the paper's SAS
+    as written ends in a controlled stop."""
+    on = cli("simulate", "paper-test1", "--bounds", "B2", "--sas", "on")
+    assert on.returncode == 0 and "every joint bound, range and the path held" in on.stdout
+    paper = cli("simulate", "paper-test1", "--bounds", "B2", "--sas", "paper")
+    assert paper.returncode == 3 and "bound_stop" in paper.stdout + paper.stderr

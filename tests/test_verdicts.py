@@ -21,7 +21,8 @@ def scenario_file(tmp_path, name, text):
 CASES = {
     # name: (scenario text, sas, bounds, expected verdict kind)
     "sas-off": (PAPER, "off", None, "violation"),
-    "b1-stop": (PAPER, "on", "B1", "bound_stop"),
+    "b1-stop": (PAPER, "paper", "B1", "bound_stop"),  # the paper's SAS as written
+    "b1-held": (PAPER, "on", "B1", "held"),  # the default SAS holds it
     "below-seed": (BELOW, "on", None, "preflight"),
     "below-auto": (BELOW.replace("[robot]", '[robot]\nbranch = "auto"'), "on", None, "held"),
 }
