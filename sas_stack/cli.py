@@ -475,7 +475,7 @@ def _paper_command(args: argparse.Namespace) -> int:
         slopes = _floats(args.slopes, "--slopes") if args.slopes else list(paper.FIG9_SLOPES)
         if not all(0 < v <= 2.0 for v in speeds):
             raise UsageError(f"--speeds: each in (0, 2] m/s, got {speeds}")
-        modes = ["on", "off", "csas", *(["preview"] if args.preview else [])]
+        modes = ["on", "paper", "off", "csas", *(["preview"] if args.preview else [])]
         results = paper.run_fig9(args.out, speeds, slopes, modes, args.jobs, not args.no_progress)
         print((args.out / "fig9.md").read_text(), end="")
         runs = sum(r["runs"] for r in results)

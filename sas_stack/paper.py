@@ -431,7 +431,7 @@ def run_fig9(
     out_dir: Path,
     speeds: Sequence[float] = FIG9_SPEEDS,
     slopes: Sequence[float] = FIG9_SLOPES,
-    modes: Sequence[str] = ("on", "off", "csas"),
+    modes: Sequence[str] = ("on", "paper", "off", "csas"),
     jobs: int = 2,
     progress: bool = True,
 ) -> list[dict[str, Any]]:
@@ -461,7 +461,25 @@ def _fig9_markdown(results, speeds, slopes, modes) -> str:
                 for mode in modes
             )
             lines.append(f"| {v} | {'∞' if math.isinf(m) else m} | {cells} |")
+    if "off" in modes:
+        lines.append("")
+        for mode in (m for m in modes if m != "off"):
+            keys = [(v, m, side) for v in speeds for m in slopes for side in (1, -1)]
+            closer = sum(_three_times_closer(by[(*k, mode)], by[(*k, "off")]) for k in keys)
+            lines.append(
+                f"SAS {mode}: at least 3 times closer than SAS off in {closer} of "
+                f"{len(keys)} approaches."
+            )
     return "\n".join(lines) + "\n"
+
+
+def _three_times_closer(mm: int | None, off_mm: int | None) -> bool:
+    """Whether a mode's closest held distance is at most a third of SAS off's [mm]."""
+    if mm is None:
+        return False
+    if off_mm is None:  # SAS off held no line of the scan
+        return True
+    return 3 * mm <= off_mm
 
 
 # ------------------------------------------------------------------ Figs. 3-6

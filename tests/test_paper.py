@@ -144,7 +144,7 @@ def test_fig9_stops_each_approach_at_its_first_line_that_does_not_hold(tmp_path)
     assert done.returncode == 0, done.stderr[-2000:]
     with open(tmp_path / "fig9.csv") as stream:
         rows = list(csv.DictReader(stream))
-    assert len(rows) == 6  # the vertical, above and below p̄, SAS on and off, CSAS-like
+    assert len(rows) == 8  # the vertical, above and below p̄: SAS on, paper, off, CSAS-like
     scan._init_worker("paper-test1", paper.BRANCH)
     for row in rows:
         if row["mm"] in ("", "0"):
@@ -152,7 +152,10 @@ def test_fig9_stops_each_approach_at_its_first_line_that_does_not_hold(tmp_path)
         slope, side, mm, sas = float(row["slope"]), int(row["side"]), int(row["mm"]), row["sas"]
         assert paper._fig9_held(slope, side, mm, 0.4, sas)  # the distance reported holds
         assert not paper._fig9_held(slope, side, mm - 1, 0.4, sas)  # 1 mm closer does not
-    assert "| 0.4 | ∞ |" in (tmp_path / "fig9.md").read_text()
+    text = (tmp_path / "fig9.md").read_text()
+    assert "| 0.4 | ∞ |" in text and "SAS on: at least 3 times closer than SAS off in" in text
+    assert paper._three_times_closer(0, 12) and paper._three_times_closer(4, 12)
+    assert not paper._three_times_closer(5, 12) and not paper._three_times_closer(None, 12)
 
 
 def test_fig3_6_compares_the_sas_no_sas_and_the_csas_like_baseline(tmp_path):

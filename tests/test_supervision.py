@@ -48,7 +48,9 @@ def test_a_frozen_launcher_brakes_the_robot_and_every_node_exits(tmp_path):
 
 
 def test_a_killed_launcher_leaves_no_process_and_a_braked_robot(tmp_path):
-    launcher, children = start_launcher(tmp_path)  # lockstep: the motion is under way for sure
+    # lockstep, on a motion of twelve legs: still under way when the launcher is killed (the
+    # lockstep robot runs paper-test1's line alone in about half a second here)
+    launcher, children = start_launcher(tmp_path, scenario=long_scenario(tmp_path, legs=12))
     assert len(children) == 4
     wait_for_motion(tmp_path)
     launcher.send_signal(signal.SIGKILL)
