@@ -529,7 +529,6 @@ class SasCycle:
             return same_side[direction]
 
         chosen = None
-        below = (0, -1, base)  # (level + 1, direction, worst |q5|) of the last level short of it
         for level in range(mod.levels):
             worst = bends.worst[level]
             picked = direction = -1
@@ -545,13 +544,13 @@ class SasCycle:
                     break
                 continue
             if worst[picked] >= target:
-                if mod.continuous and below[1] in (-1, picked) and worst[picked] > below[2]:
+                short = float(bends.worst[level - 1, picked]) if level else base
+                if mod.continuous and worst[picked] > short:
                     # the magnitude where the worst |q5| reaches the target, linear between
-                    # the last level short of it (or none) and this one, in one direction
-                    share = max(target - below[2], 0.0) / (worst[picked] - below[2])
-                    chosen = bends.candidate(below[0] - 1 + share * (level + 1 - below[0]), picked)
+                    # the level below (or none) and this one, in this direction
+                    share = max(target - short, 0.0) / (worst[picked] - short)
+                    chosen = bends.candidate(level - 1 + share, picked)
                 break
-            below = (level + 1, picked, float(worst[picked]))
         return chosen
 
     def _nominal_as_command(
