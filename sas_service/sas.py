@@ -474,9 +474,14 @@ class SasCycle:
         whose *worst* |q5| over the horizon is largest is kept if it improves on the nominal
         worst and keeps the tool on the same side of the singular point (joint 4 within π/2 of
         its nominal value where the nominal passes closest, so joint 4 does not swing the
-        other way round, towards its range); the first fraction whose worst |q5| reaches
-        ``q5_margin`` ‖v_T‖ / sqrt(q̈_max) (the horizon's top speed, the smallest acceleration
-        bound) is Φ̂, else the largest one kept.
+        other way round, towards its range); the first fraction whose worst |q5| reaches the
+        need is Φ̂, else the largest one kept. The need is ``q5_margin`` · w / sqrt(q̈_max),
+        q̈_max the smallest acceleration bound, w the horizon's top speed ‖v_T‖ (``need =
+        "speed"``) or the fastest rate of the nominal |q5| over it [rad/s] (``"sweep"``: how
+        fast the forearm axis sweeps past the flange axis). With ``continuous`` the magnitude
+        is interpolated, in that direction, between the level below and that one, to where the
+        worst |q5| just meets the need (zero if the nominal already meets it; docs/sas.md,
+        "SAS modes").
         """
         model, params = self.model, self.params
         mod = params.modifier
