@@ -509,14 +509,7 @@ class SasCycle:
                 return None
             q_critical = solved.q
         base = float(bends.nominal.min())
-        # joint 4's acceleration near the singular point grows like (‖v_T‖ / sin|q5|)²: keep
-        # |q5| >= q5_margin ‖v_T‖ / sqrt(q̈_max) over the horizon (docs/sas.md, "Look-ahead")
-        if mod.need == "sweep":  # how fast the forearm axis sweeps past the flange axis
-            ticks = np.array([ref.tick] + [r.tick for r in later], dtype=float)
-            rates = np.abs(np.diff(bends.nominal)) / (np.diff(ticks) * params.dt)
-            target = mod.q5_margin * float(rates.max()) / math.sqrt(self._qdd_min)
-        else:
-            target = mod.q5_margin * max(speeds) / math.sqrt(self._qdd_min)
+        target = self._need(ref, later, bends.nominal, speeds)
         same_side: dict[int, bool] = {}  # per direction, checked at the largest magnitude
 
         def keeps_side(direction: int) -> bool:
@@ -557,6 +550,26 @@ class SasCycle:
                     chosen = bends.candidate(level - 1 + share, picked)
                 break
         return chosen
+
+    def _need(
+        self,
+        ref: CartesianReference,
+        later: Sequence[CartesianReference],
+        nominal: np.ndarray,
+        speeds: Sequence[float],
+    ) -> float:
+        """The |q5| [rad] the look-ahead keeps over the horizon (``ModifierParams.need``).
+
+        Joint 4's acceleration near the singular point grows like (w / sin|q5|)²: keep
+        |q5| >= q5_margin w / sqrt(q̈_max) (docs/sas.md, "SAS modes"), w the horizon's top
+        speed ‖v_T‖ or the fastest rate of the nominal |q5| over it (the forearm axis's sweep).
+        """
+        mod = self.params.modifier
+        if mod.need == "sweep":
+            ticks = np.array([ref.tick] + [r.tick for r in later], dtype=float)
+            rates = np.abs(np.diff(nominal)) / (np.diff(ticks) * self.params.dt)
+            return mod.q5_margin * float(rates.max()) / math.sqrt(self._qdd_min)
+        return mod.q5_margin * max(speeds) / math.sqrt(self._qdd_min)
 
     def _nominal_as_command(
         self, nominal: IkResult, p: np.ndarray, o_r_t: np.ndarray, q_near: np.ndarray, branch
