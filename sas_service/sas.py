@@ -521,9 +521,14 @@ class SasCycle:
                     branch,
                     check_ranges=False,
                 )
-                same_side[direction] = bool(
-                    side.ok and abs(side.q[3] - q_critical[3]) < 0.5 * math.pi
-                )
+                kept = bool(side.ok and abs(side.q[3] - q_critical[3]) < 0.5 * math.pi)
+                if kept and mod.continuous:
+                    # where the wrist passes closest, joint 4 has made about half of its swing:
+                    # the whole swing must end inside joint 4's range (on a line through p̄
+                    # the nominal's joint 4 there tells neither way round apart)
+                    end = q_nom[3] + 2.0 * (side.q[3] - q_nom[3])
+                    kept = bool(model.lower[3] <= end <= model.upper[3])
+                same_side[direction] = kept
             return same_side[direction]
 
         chosen = None

@@ -67,3 +67,17 @@ def test_paper_test1_within_b2_holds_by_default_not_with_the_papers_sas():
     assert on.returncode == 0 and "every joint bound, range and the path held" in on.stdout
     paper = cli("simulate", "paper-test1", "--bounds", "B2", "--sas", "paper")
     assert paper.returncode == 3 and "bound_stop" in paper.stdout + paper.stderr
+
+
+def test_the_vertical_line_through_the_singular_point_turns_joint_4_the_way_that_stays_in_range():
+    """Fig. 9's vertical line through p̄ at 0.1 m/s: joint 4 starts at +180° (range ±210°) and
+    turns by about π past p̄; the default SAS deviates to the side whose turn ends in range.
+    Verified from the commanded q, as every scan run."""
+    import math
+
+    from sas_stack import paper, scan
+
+    scan._init_worker("paper-test1", paper.BRANCH)
+    start, end = paper.fig9_line(math.inf, 1, 0.0)
+    row = scan.run_case(scan.ScanCase(0, "fig9", tuple(start), tuple(end), 0.1, "paper", "on", 0))
+    assert row["verdict"] == "held" and row["independent_ok"] and not row["silent"], row
