@@ -67,6 +67,8 @@ from sas_service.lp import LpStatus, WarmStartCase
 from sas_service.modifier import ModifierParams, OrientationModifier, horizon_bends
 from sas_service.synthesizer import joint_acceleration
 
+HOLD_BAND = 0.05  # a continuous look-ahead holds its Φ̂ while the new one is up to 5 % smaller
+HOLD_COSINE = 0.999  # ... and in the same direction (cosine of the angle between them)
 CONTINUITY_FACTOR = 10.0  # a step beyond 10x the velocity bound over one tick is a jump
 BRAKING_FRACTION = 0.98  # the controlled stop brakes at 98 % of the acceleration bounds
 
@@ -161,6 +163,8 @@ class SasState:
         branch: IK branch the motion keeps (None: the branch of ``q_command``, set by the
             first cycle).
         halt: Why a controlled stop started, once it has (None while running).
+        phi_hat: The look-ahead's last Φ̂ [rad], (3,) (None: none yet), which a continuous
+            look-ahead holds while its new one is the same but up to :data:`HOLD_BAND` smaller.
     """
 
     filter: FilterState
@@ -171,6 +175,7 @@ class SasState:
     q_command_before: np.ndarray | None = None
     branch: Branch | None = None
     halt: StopReason | None = None
+    phi_hat: np.ndarray | None = None
 
     @property
     def q_before(self) -> np.ndarray:
@@ -238,6 +243,27 @@ class SasOutput:
 
 _ZERO3 = np.zeros(3)
 _WARMED: list[bool] = []  # non-empty once a cycle has warmed the kernels up in this process
+
+
+def _held(new: np.ndarray | None, last: np.ndarray | None) -> np.ndarray | None:
+    """The look-ahead's Φ̂: ``last`` while ``new`` is in its direction and a bit smaller.
+
+    A bit: at most :data:`HOLD_BAND`; otherwise ``new``.
+
+    The look-ahead re-chooses Φ̂ every tick; as the horizon slides its magnitude moves by
+    fractions of a percent, and the NFS, landing exactly on every new target, switched between
+    its acceleration bounds (joint 4's acceleration chattered by ±80 rad/s² on paper-test1).
+    Holding a slightly larger Φ̂ still meets the need; a larger new one, another direction or
+    none is taken at once.
+    """
+    if new is None or last is None:
+        return new
+    n_new = math.sqrt(float(new @ new))
+    n_last = math.sqrt(float(last @ last))
+    if n_new == 0.0 or n_last == 0.0:
+        return new
+    same = float(new @ last) / (n_new * n_last) > HOLD_COSINE
+    return last if same and n_last * (1.0 - HOLD_BAND) <= n_new <= n_last else new
 
 
 def _nonzero(vector: np.ndarray) -> bool:
@@ -336,6 +362,8 @@ class SasCycle:
             later = [r for r in preview if r.tick > ref.tick]
             if later:
                 phi_hat = self._look_ahead(ref, later, q_nom, branch, sd)
+                if params.modifier.continuous:
+                    phi_hat = _held(phi_hat, state.phi_hat)
             elif sd:
                 speed = math.hypot(*ref.velocity_tool_in_base.tolist())
                 phi_hat = self.modifier(p, o_r_t, q_nom, speed).phi_hat
@@ -455,7 +483,10 @@ class SasCycle:
             oRtool=o_r_mod,
             ebe_status=ebe_status,
         )
-        return output, SasState(next_filter, q_nom, q, basis, False, state.q_command, branch)
+        held = phi_hat if phi_hat is not _ZERO3 else None
+        return output, SasState(
+            next_filter, q_nom, q, basis, False, state.q_command, branch, phi_hat=held
+        )
 
     def _look_ahead(
         self,

@@ -81,3 +81,45 @@ def test_the_vertical_line_through_the_singular_point_turns_joint_4_the_way_that
     start, end = paper.fig9_line(math.inf, 1, 0.0)
     row = scan.run_case(scan.ScanCase(0, "fig9", tuple(start), tuple(end), 0.1, "paper", "on", 0))
     assert row["verdict"] == "held" and row["independent_ok"] and not row["silent"], row
+
+
+def test_the_look_ahead_holds_its_target_through_small_decreases():
+    """A new Φ̂ up to 5 % smaller in the same direction keeps the last one; a larger one, another
+    direction or none replaces it (the NFS no longer chases every tick's rounding)."""
+    import numpy as np
+
+    from sas_service.sas import _held
+
+    last = np.array([0.0, 0.05, 0.0])
+    assert _held(0.97 * last, last) is last
+    larger = 1.01 * last
+    assert np.array_equal(_held(larger, last), larger)
+    assert np.allclose(_held(0.9 * last, last), 0.9 * last)
+    other = np.array([0.05, 0.0, 0.0])
+    assert _held(other, last) is other and _held(None, last) is None
+    assert _held(last, None) is last
+
+
+def test_the_default_sas_is_smoother_than_without_the_hold():
+    """paper-test1: joint 4's acceleration (backward differences of the commanded q) changes by
+    less per tick with the hold than the issue-10 look-ahead's, and every bound holds."""
+    import dataclasses
+
+    import numpy as np
+
+    from sas_base.config import urdf_path
+    from sas_base.kinematics import RobotModel
+    from sas_service.modes import mode_params
+    from sas_stack.simulate import simulate
+
+    model, scenario = RobotModel(urdf_path()), load_scenario("paper-test1")
+
+    def chatter(params):
+        q = []
+        keep = [lambda ref, out: q.append(out.command.q)]
+        result = simulate(dataclasses.replace(scenario, params=params), model, observers=keep)
+        assert result.summary["verdict"]["held"]
+        qdd4 = np.diff(np.array(q)[:, 3], 2) / scenario.params.dt**2
+        return float(np.abs(np.diff(qdd4)).mean())
+
+    assert chatter(scenario.params) < 0.7 * chatter(mode_params(scenario.params, "preview"))
