@@ -52,6 +52,19 @@ def random_terms(rng, scale=1.0):
     )
 
 
+def drift(terms, rng):
+    """The next cycle's terms: a slight random perturbation, the margins keeping their sign."""
+    return BoundTerms(
+        A=terms.A + rng.normal(scale=0.01, size=(6, 3)),
+        qd_lower=np.minimum(terms.qd_lower + rng.normal(scale=0.05, size=6), 0),
+        qd_upper=np.maximum(terms.qd_upper + rng.normal(scale=0.05, size=6), 0),
+        qdd_lower=np.minimum(terms.qdd_lower + rng.normal(scale=0.5, size=6), 0),
+        qdd_upper=np.maximum(terms.qdd_upper + rng.normal(scale=0.5, size=6), 0),
+        qd=terms.qd,
+        qdd_bias=terms.qdd_bias,
+    )
+
+
 def test_warm_started_ebe_sequences(rng):
     """4,000 slowly drifting EBE LPs solved with warm start, both objectives."""
     cases = set()
@@ -60,15 +73,7 @@ def test_warm_started_ebe_sequences(rng):
             terms = random_terms(rng)
             basis = None
             for _ in range(100):
-                terms = BoundTerms(
-                    A=terms.A + rng.normal(scale=0.01, size=(6, 3)),
-                    qd_lower=np.minimum(terms.qd_lower + rng.normal(scale=0.05, size=6), 0),
-                    qd_upper=np.maximum(terms.qd_upper + rng.normal(scale=0.05, size=6), 0),
-                    qdd_lower=np.minimum(terms.qdd_lower + rng.normal(scale=0.5, size=6), 0),
-                    qdd_upper=np.maximum(terms.qdd_upper + rng.normal(scale=0.5, size=6), 0),
-                    qd=terms.qd,
-                    qdd_bias=terms.qdd_bias,
-                )
+                terms = drift(terms, rng)
                 lp = build_lp(terms, 10.0, objective)
                 result = solve(lp, basis)
                 cases.add(result.case)
@@ -131,12 +136,4 @@ def test_weighted_ebe_lps_against_highs(rng):
             )  # fmt: skip
             assert np.all(room >= result.lp.objective * np.tile(weights, 4) - 1e-7)
             basis = result.lp.basis
-            terms = BoundTerms(
-                A=terms.A + rng.normal(scale=0.01, size=(6, 3)),
-                qd_lower=np.minimum(terms.qd_lower + rng.normal(scale=0.05, size=6), 0),
-                qd_upper=np.maximum(terms.qd_upper + rng.normal(scale=0.05, size=6), 0),
-                qdd_lower=np.minimum(terms.qdd_lower + rng.normal(scale=0.5, size=6), 0),
-                qdd_upper=np.maximum(terms.qdd_upper + rng.normal(scale=0.5, size=6), 0),
-                qd=terms.qd,
-                qdd_bias=terms.qdd_bias,
-            )
+            terms = drift(terms, rng)
