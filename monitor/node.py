@@ -36,6 +36,8 @@ RED, YELLOW, RESET = "\033[31m", "\033[33m", "\033[0m"
 BUFFER = 50_000  # samples, about 12 s of all streams at 500 Hz
 CHANNEL = 12_500  # samples per 500 Hz stream between two drains (25 s at 500 Hz)
 BUNDLE_CHANNEL = 1_000  # bundles per bundle stream between two drains (25-50 s at 500 Hz)
+END_QUIET = 0.3  # [s] of no sample on any stream that ends the drain after a stop
+END_GRACE = 2.0  # [s] at most of that drain
 STREAM_ORDER = ("state", "command", "telemetry", "reference")
 STREAM_TYPES = {
     "state": MessageType.STATE,
@@ -73,6 +75,7 @@ class MonitorNode:
         self.buffer: collections.deque = collections.deque(maxlen=BUFFER)
         self.dropped = 0
         self.dropped_total = 0
+        self.received = 0  # samples taken from the streams, all told
         self.rejected = 0
         self.tick = 0
         self.status = "-"
@@ -134,6 +137,7 @@ class MonitorNode:
             count = 0
             while (sample := sub.try_recv()) is not None:
                 count += 1
+                self.received += 1
                 if kind == "bundle":
                     self._unbundle(sample.payload.to_bytes(), now)
                 else:
@@ -294,7 +298,18 @@ class MonitorNode:
             self.process(flush=rounds % FLUSH_EVERY == 0)
             self.print_status()
             self.print_held_warnings()
-        time.sleep(0.2)  # the last samples in flight
+        # the last samples in flight: drain until the streams have been quiet for
+        # END_QUIET s (at most END_GRACE s), not a fixed pause, which a loaded machine outlasts
+        deadline = time.monotonic() + END_GRACE
+        quiet_since = time.monotonic()
+        while time.monotonic() < deadline:
+            time.sleep(0.05)
+            before = self.received
+            self._drain()
+            if self.received != before:
+                quiet_since = time.monotonic()
+            elif time.monotonic() - quiet_since >= END_QUIET:
+                break
         self.process()
         self.print_held_warnings(force=True)
 

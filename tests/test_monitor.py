@@ -14,6 +14,7 @@ from rerun.chunk import RrdReader
 from stack_helpers import (
     cli,
     free_port,
+    long_scenario,
     options,
     role_session,
     run,
@@ -209,7 +210,9 @@ def test_replay_and_plot_bad_input(args, message):
 
 
 def test_monitor_survives_malformed_payloads_and_reports_a_lost_node(tmp_path):
-    opts = options(tmp_path)
+    # twelve legs: the planner is killed about 0.5 s into the motion, and the lockstep robot
+    # runs paper-test1's line alone in about that here
+    opts = options(tmp_path, scenario=long_scenario(tmp_path, legs=12))
     keys = wire.Keys(opts.prefix)
     lost_at = {}
 
