@@ -46,11 +46,9 @@ def sas_params(file: ScenarioFile, joint_bounds: JointBounds) -> SasParams:
     merged, where_of = merged_sections(file, SECTIONS)
     dt = scenario_dt(file)
     det, mod, ebe = (merged[s] for s in ("detector", "modifier", "bounds_evaluator"))
-    objective = ebe.get("objective", "half_widths")
-    allowed = [o.value for o in Objective]
-    if objective not in allowed:
-        where = where_of["bounds_evaluator"]
-        raise ConfigError(f"{where}.objective: got {objective!r}, allowed: {allowed}")
+    objectives = tuple(o.value for o in Objective)
+    where = where_of["bounds_evaluator"]
+    objective = _choice(ebe, "objective", where, "half_widths", objectives)
     try:
         return SasParams(
             detector=DetectorParams(

@@ -33,7 +33,7 @@ from sas_base.kinematics import RobotModel
 from sas_base.messages import CartesianReference
 from sas_base.wire import MessageType, RobotStatus
 from sas_service.config import sas_params
-from sas_service.modes import SAS_MODES, mode_params
+from sas_service.modes import SAS_MODES, enabled, mode_params
 from sas_service.sas import SasCycle, SasState
 from sas_service.telemetry import telemetry_payload
 
@@ -580,7 +580,7 @@ def main(argv: list[str] | None = None) -> int:
         raise node.NodeError(str(exc)) from None
     config = node.zenoh_config(args)
     started = time.monotonic()
-    cycle = SasCycle(RobotModel(urdf_path()), params, enabled=args.sas != "off")
+    cycle = SasCycle(RobotModel(urdf_path()), params, enabled=enabled(args.sas))
     log.info("SAS kernels ready in %.1f s (compiled once, then loaded)", time.monotonic() - started)
     if args.compile_only:
         return node.EXIT_OK

@@ -17,7 +17,7 @@ from typing import NoReturn
 
 from sas_base.wire import DEFAULT_LEAD
 from sas_service.errors import SasError
-from sas_service.modes import COMPARISON_MODES, SAS_MODES
+from sas_service.modes import COMPARISON_MODES, SAS_MODES, enabled
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_VIOLATION, EXIT_STACK_FAILURE = 0, 2, 3, 4
 log = logging.getLogger("sas_stack")
@@ -413,7 +413,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
     result = simulate(
         scenario,
         model,
-        sas_enabled=args.sas != "off",
+        sas_enabled=enabled(args.sas),
         trace_path=args.trace,
         stop_on_violation=not args.no_stop,
     )
@@ -440,7 +440,7 @@ def _run_check(args: argparse.Namespace) -> int:
         return EXIT_VIOLATION
     print(f"dry run (SAS {args.sas}, bounds {scenario.bounds_name}):")
     scenario = with_sas_mode(scenario, args.sas)
-    result = simulate(scenario, model, sas_enabled=args.sas != "off", references=references)
+    result = simulate(scenario, model, sas_enabled=enabled(args.sas), references=references)
     return _simulate_report(scenario, args, result)
 
 

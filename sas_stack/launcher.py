@@ -37,6 +37,7 @@ from sas_base.checks import StopReason
 from sas_base.config import urdf_path
 from sas_base.kinematics import RobotModel
 from sas_base.stats import percentiles_us
+from sas_service.modes import enabled
 from sas_stack.access import Access, local_access, router_config
 from sas_stack.config import Scenario, load_scenario, with_sas_mode
 from sas_stack.keys import keyed_access
@@ -771,9 +772,9 @@ def run_stack(
         names += ["monitor"] if opts.monitor else []
         stack.wait_alive(names, stop)
         say(f"stack alive: {', '.join(sorted(names))}")
-        switch = b"off" if opts.sas == "off" else b"on"  # "paper" is on, with its parameters
+        switch = b"on" if enabled(opts.sas) else b"off"  # "paper" is on, with its parameters
         answer = query(stack.session, stack.keys.sas_enabled, switch)
-        if not answer or answer.get("enabled") != (opts.sas != "off"):
+        if not answer or answer.get("enabled") != enabled(opts.sas):
             raise StackFailure(f"sas_service did not switch the SAS {opts.sas}: {answer}")
         ref0 = _wait_first_reference(stack, stop)
         if check is not None:
