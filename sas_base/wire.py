@@ -31,7 +31,7 @@ import numpy as np
 from sas_base.messages import CartesianReference, JointCommand, float_list
 
 MAGIC = 0x5A53
-VERSION = 2  # 2: STATE carries the run epoch, COMMAND echoes it
+VERSION = 3  # 2: STATE carries the run epoch, COMMAND echoes it; 3: TELEMETRY carries s, ṡ
 JSON_VERSION = 1  # JSON alarms, queries and answers (fields are only ever added)
 HEADER = struct.Struct("<HBBQd")
 
@@ -99,10 +99,11 @@ REFERENCE_VALUES = 24  # the floats of a reference
 _STATE = struct.Struct("<IQ18d")  # status, epoch, q(6) measured, qd(6) measured, q(6) command
 _COMMAND = struct.Struct("<IQ18d")  # flags, epoch, q(6) qd(6) qdd(6)
 COMMAND_BODY_SIZE = _COMMAND.size
-_TELEMETRY = struct.Struct("<IIIIIQ26d")
+_TELEMETRY = struct.Struct("<IIIIIQ28d")
 # sd_alarm, sas_status, lp_status, lp_case, lp_iterations, compute_ns,
 # phi_hat(3) phi(3) phi_dot(3) phi_ddot(3) bounds(12: dphi_min dphi_max ddphi_min ddphi_max)
-# q5_nominal, lp_objective
+# q5_nominal, lp_objective, s (reference time [s]), rate (ṡ)
+TELEMETRY_VALUES = 28  # the floats of a telemetry sample
 FLAG_LAST = 1  # reference/command: last tick of the trajectory
 FLAG_SAS_ALARM = 2  # command: the SAS raised its alarm flag this tick
 
@@ -115,12 +116,13 @@ _BODIES = {
 _TYPES = {int(kind): kind for kind in MessageType}
 
 # versions a receiver accepts per type: those whose layout of that type is the current one
-# (REFERENCE and TELEMETRY did not change in version 2, so version-1 planners still work)
+# (REFERENCE did not change in versions 2 and 3, so version-1 planners still work; STATE and
+# COMMAND did not change in version 3; TELEMETRY grew by s and ṡ in version 3)
 ACCEPTED_VERSIONS = {
-    MessageType.REFERENCE: (1, 2),
-    MessageType.STATE: (2,),
-    MessageType.COMMAND: (2,),
-    MessageType.TELEMETRY: (1, 2),
+    MessageType.REFERENCE: (1, 2, 3),
+    MessageType.STATE: (2, 3),
+    MessageType.COMMAND: (2, 3),
+    MessageType.TELEMETRY: (3,),
 }
 
 
@@ -408,6 +410,9 @@ class Telemetry:
         bounds: (12,) Φ̇⁻, Φ̇⁺, Φ̈⁻, Φ̈⁺.
         q5_nominal: [rad].
         lp_objective: λ of the LP (NaN encoded as 0 when off).
+        s: Where the command is on the path's own time line [s] (the reference time the
+            SAS followed; ``t`` unless the hybrid slowed the path, docs/sas.md "Hybrid").
+        rate: ṡ, the path speed as a share of the nominal (1 unless slowed).
     """
 
     tick: int
@@ -425,6 +430,12 @@ class Telemetry:
     bounds: np.ndarray
     q5_nominal: float
     lp_objective: float
+    s: float = math.nan  # NaN: the tick's own time t
+    rate: float = 1.0
+
+    def __post_init__(self) -> None:
+        if math.isnan(self.s):
+            object.__setattr__(self, "s", self.t)
 
 
 SAS_STATUS_CODES = (
@@ -461,6 +472,8 @@ def encode_telemetry(tel: Telemetry) -> bytes:
         *tel.bounds.tolist(),
         float(tel.q5_nominal),
         float(tel.lp_objective),
+        float(tel.s),
+        float(tel.rate),
     ]
     return encode_telemetry_values(
         tel.tick,
@@ -488,13 +501,14 @@ def encode_telemetry_values(
 ) -> bytes:
     """Payload of a telemetry sample from plain values (the SAS service's per-tick path).
 
-    ``values`` are the 26 floats of the body in their order (docs/wire.md): Φ̂, Φ, Φ̇, Φ̈, the
-    12 bounds, q5 of the nominal pose, λ (a non-finite λ, the LP being off, is sent as 0).
+    ``values`` are the 28 floats of the body in their order (docs/wire.md): Φ̂, Φ, Φ̇, Φ̈, the
+    12 bounds, q5 of the nominal pose, λ (a non-finite λ, the LP being off, is sent as 0),
+    s [s] and ṡ.
     """
-    if len(values) != 26:
-        raise ValueError(f"telemetry: expected 26 values, got {len(values)}")
+    if len(values) != TELEMETRY_VALUES:
+        raise ValueError(f"telemetry: expected {TELEMETRY_VALUES} values, got {len(values)}")
     if not math.isfinite(values[25]):
-        values = [*values[:25], 0.0]
+        values = [*values[:25], 0.0, *values[26:]]
     body = _TELEMETRY.pack(
         int(sd_alarm),
         SAS_STATUS_CODES.index(sas_status),
@@ -517,6 +531,11 @@ def decode_telemetry(payload: bytes) -> Telemetry | Rejection:
         names = (SAS_STATUS_CODES[sas], LP_STATUS_CODES[lp], LP_CASE_CODES[case])
     except IndexError:
         return Rejection(f"telemetry: unknown status code at tick {tick}")
+    path_s, rate = v[26], v[27]
+    if not 0.0 < rate <= 1.0:
+        return Rejection(f"telemetry: rate (ṡ) {rate!r} at tick {tick}, allowed (0, 1]")
+    if not 0.0 <= path_s <= t + 1e-9:
+        return Rejection(f"telemetry: s {path_s!r} s at tick {tick}, allowed [0, t = {t!r}]")
     a = np.array(v)
     return Telemetry(
         tick,
@@ -532,6 +551,8 @@ def decode_telemetry(payload: bytes) -> Telemetry | Rejection:
         a[12:24],
         float(a[24]),
         float(a[25]),
+        float(a[26]),
+        float(a[27]),
     )
 
 

@@ -22,6 +22,7 @@ from sas_service.detector import DetectorParams
 from sas_service.errors import ParameterError
 from sas_service.modifier import NEEDS, ModifierParams
 from sas_service.sas import SasParams
+from sas_service.time_scaling import TimeScalingParams
 
 SECTIONS = {
     "detector": {"a1", "a2", "b"},
@@ -37,6 +38,19 @@ SECTIONS = {
         "continuous",
     },
     "bounds_evaluator": {"k", "objective", "margin"},
+    "time_scaling": {
+        "enabled",
+        "max_deviation_deg",
+        "min_rate",
+        "max_rate_change",
+        "share",
+        "time_constant",
+        "plan_ticks",
+        "rewind_ticks",
+        "cap_factor",
+        "release_ticks",
+        "max_rewinds",
+    },
     "cycle": CYCLE_KEYS,  # the stack's tick, validated by the base
 }
 
@@ -46,6 +60,7 @@ def sas_params(file: ScenarioFile, joint_bounds: JointBounds) -> SasParams:
     merged, where_of = merged_sections(file, SECTIONS)
     dt = scenario_dt(file)
     det, mod, ebe = (merged[s] for s in ("detector", "modifier", "bounds_evaluator"))
+    ts, ts_where = merged["time_scaling"], where_of["time_scaling"]
     objectives = tuple(o.value for o in Objective)
     where = where_of["bounds_evaluator"]
     objective = _choice(ebe, "objective", where, "half_widths", objectives)
@@ -70,6 +85,19 @@ def sas_params(file: ScenarioFile, joint_bounds: JointBounds) -> SasParams:
             k=number(ebe, "k", where_of["bounds_evaluator"], 10.0),
             margin=number(ebe, "margin", where_of["bounds_evaluator"], 0.02),
             objective=Objective(objective),
+            time_scaling=TimeScalingParams(
+                enabled=_flag(ts, "enabled", ts_where, False),
+                max_deviation_deg=number(ts, "max_deviation_deg", ts_where, 10.0),
+                min_rate=number(ts, "min_rate", ts_where, 0.02),
+                max_rate_change=number(ts, "max_rate_change", ts_where, 4.0),
+                share=number(ts, "share", ts_where, 0.5),
+                time_constant=number(ts, "time_constant", ts_where, 0.1),
+                plan_ticks=_whole(ts, "plan_ticks", ts_where, 250),
+                rewind_ticks=_whole(ts, "rewind_ticks", ts_where, 150),
+                cap_factor=number(ts, "cap_factor", ts_where, 0.7),
+                release_ticks=_whole(ts, "release_ticks", ts_where, 250),
+                max_rewinds=_whole(ts, "max_rewinds", ts_where, 16),
+            ),
             dt=dt,
             joint_bounds=joint_bounds,
         )

@@ -66,7 +66,9 @@ from sas_service.linalg import compile_kernels, inverse_or_raise
 from sas_service.lp import LpStatus, WarmStartCase
 from sas_service.modifier import ModifierParams, OrientationModifier, horizon_bends
 from sas_service.synthesizer import joint_acceleration
+from sas_service.time_scaling import TimeScalingParams
 
+BUDGET_SHARE = 0.95  # the hybrid's look-ahead asks for at most 95 % of the deviation budget
 HOLD_BAND = 0.05  # a continuous look-ahead holds its Φ̂ while the new one is up to 5 % smaller
 HOLD_COSINE = 0.999  # ... and in the same direction (cosine of the angle between them)
 CONTINUITY_FACTOR = 10.0  # a step beyond 10x the velocity bound over one tick is a jump
@@ -122,6 +124,7 @@ class SasParams:
         joint_bounds: Bounds (1)-(2).
         margin: Fraction of each bound the EBE keeps in reserve for the backward differences
             the controller checks (docs/sas.md, "Discrete time"); in [0, 0.5).
+        time_scaling: The hybrid's parameters (disabled by default; docs/sas.md, "Hybrid").
     """
 
     detector: DetectorParams = field(default_factory=DetectorParams)
@@ -131,6 +134,7 @@ class SasParams:
     dt: float = 0.002
     joint_bounds: JointBounds = field(default_factory=lambda: JointBounds.symmetric(10, 100))
     margin: float = 0.02
+    time_scaling: TimeScalingParams = field(default_factory=TimeScalingParams)
 
     def __post_init__(self) -> None:
         if not 0.0 < self.dt <= 0.1:
@@ -335,12 +339,15 @@ class SasCycle:
         state: SasState,
         ref: CartesianReference,
         preview: Sequence[CartesianReference] = (),
+        s_tick: float | None = None,
     ) -> tuple[SasOutput, SasState]:
         """Run one cycle for the reference of tick ``ref.tick``.
 
         ``preview``, later references of the same path, lets the SD and the OM act on the
         whole horizon (:meth:`_look_ahead`): the deviation starts earlier and is chosen to
-        keep |q5| up until the tool is past the singular point, not only now.
+        keep |q5| up until the tool is past the singular point, not only now. ``s_tick`` is
+        where ``ref`` is on the path's own time line [ticks] when the hybrid plays it slower
+        (default: ``ref.tick``); the preview's ticks count on that line.
         """
         model, params = self.model, self.params
         if state.halt is not None:
@@ -359,9 +366,10 @@ class SasCycle:
         sd = phi_hat = None
         if self.enabled and nominal.ok:
             sd = singularity_alarm(q_nom[4], q5_dot, params.detector)
-            later = [r for r in preview if r.tick > ref.tick]
+            s_now = float(ref.tick) if s_tick is None else s_tick
+            later = [r for r in preview if r.tick > s_now]
             if later:
-                phi_hat = self._look_ahead(ref, later, q_nom, branch, sd)
+                phi_hat = self._look_ahead(ref, later, q_nom, branch, sd, s_now)
                 if params.modifier.continuous:
                     phi_hat = _held(phi_hat, state.phi_hat)
             elif sd:
@@ -495,8 +503,11 @@ class SasCycle:
         q_nom: np.ndarray,
         branch: Branch,
         sd: bool,
+        s_now: float,
     ) -> np.ndarray | None:
         """The look-ahead's Φ̂ for the horizon ``ref`` + ``later``, or None if the SD is quiet.
+
+        With the hybrid on, a Φ̂ beyond its deviation budget is scaled down to it.
 
         The SD runs on every pose of the horizon (|q5| from the vectorised wrist bend, q̇5 as
         the difference to the current nominal q5). If it alarms anywhere, the gain is the
@@ -524,11 +535,12 @@ class SasCycle:
         q5 = branch.wrist * nominal
         gains = [mod.gain(speeds[0], q_nom[4])] if sd else []
         for k, r in enumerate(later, start=1):
-            q5_dot = (q5[k] - q_nom[4]) / ((r.tick - ref.tick) * params.dt)
+            q5_dot = (q5[k] - q_nom[4]) / ((r.tick - s_now) * params.dt)
             if singularity_alarm(float(q5[k]), q5_dot, params.detector):
                 gains.append(mod.gain(speeds[k], float(q5[k])))
         if not gains:
             return None
+        hybrid = params.time_scaling
         bends = horizon_bends(model, positions, rotations, q_nom, max(gains), mod.levels)
         critical = int(np.argmin(bends.nominal))
         q_critical = q_nom
@@ -540,7 +552,7 @@ class SasCycle:
                 return None
             q_critical = solved.q
         base = float(bends.nominal.min())
-        target = self._need(ref, later, bends.nominal, speeds)
+        target = self._need(ref, later, bends.nominal, speeds, s_now)
         same_side: dict[int, bool] = {}  # per direction, checked at the largest magnitude
 
         def keeps_side(direction: int) -> bool:
@@ -585,6 +597,11 @@ class SasCycle:
                     share = max(target - short, 0.0) / (worst[picked] - short)
                     chosen = bends.candidate(level - 1 + share, picked)
                 break
+        if hybrid.enabled and chosen is not None:
+            # within the budget, less a reserve: the NFS may overshoot a Φ̂ that turns a little
+            largest = float(np.abs(chosen).max())
+            if largest > BUDGET_SHARE * hybrid.max_deviation:
+                chosen = chosen * (BUDGET_SHARE * hybrid.max_deviation / largest)
         return chosen
 
     def _need(
@@ -593,6 +610,7 @@ class SasCycle:
         later: Sequence[CartesianReference],
         nominal: np.ndarray,
         speeds: Sequence[float],
+        s_now: float,
     ) -> float:
         """The |q5| [rad] the look-ahead keeps over the horizon (``ModifierParams.need``).
 
@@ -602,7 +620,7 @@ class SasCycle:
         """
         mod = self.params.modifier
         if mod.need == "sweep":
-            ticks = np.array([ref.tick] + [r.tick for r in later], dtype=float)
+            ticks = np.array([s_now] + [r.tick for r in later], dtype=float)
             rates = np.abs(np.diff(nominal)) / (np.diff(ticks) * self.params.dt)
             return mod.q5_margin * float(rates.max()) / math.sqrt(self._qdd_min)
         return mod.q5_margin * max(speeds) / math.sqrt(self._qdd_min)

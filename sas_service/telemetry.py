@@ -29,11 +29,14 @@ def _bounds(out: SasOutput) -> list[float]:
     ]
 
 
-def telemetry_payload(out: SasOutput, compute_ns: int) -> bytes:
+def telemetry_payload(
+    out: SasOutput, compute_ns: int, s: float | None = None, rate: float = 1.0
+) -> bytes:
     """The wire payload of :func:`telemetry_of` (the same bytes), built without the message.
 
     The SAS service's per-tick path: a third of the cost of building the checked message and
-    encoding it.
+    encoding it. ``s`` [s] and ``rate`` are the path clock of the hybrid (default: the tick's
+    own time, at the nominal speed).
     """
     values = [
         *out.phi_hat.tolist(),
@@ -43,6 +46,8 @@ def telemetry_payload(out: SasOutput, compute_ns: int) -> bytes:
         *_bounds(out),
         float(out.q5_nominal),
         float(out.lp_objective),
+        float(out.command.t if s is None else s),
+        float(rate),
     ]
     return encode_telemetry_values(
         out.command.tick,
@@ -55,8 +60,10 @@ def telemetry_payload(out: SasOutput, compute_ns: int) -> bytes:
     )
 
 
-def telemetry_of(out: SasOutput, compute_ns: int) -> Telemetry:
-    """The telemetry sample of one SAS cycle."""
+def telemetry_of(
+    out: SasOutput, compute_ns: int, s: float | None = None, rate: float = 1.0
+) -> Telemetry:
+    """The telemetry sample of one SAS cycle (``s`` [s], ``rate``: the hybrid's path clock)."""
     sas_status, lp_status, lp_case = _codes(out)
     return Telemetry(
         tick=out.command.tick,
@@ -74,4 +81,6 @@ def telemetry_of(out: SasOutput, compute_ns: int) -> Telemetry:
         bounds=np.array(_bounds(out)),
         q5_nominal=out.q5_nominal,
         lp_objective=out.lp_objective,
+        s=out.command.t if s is None else s,
+        rate=rate,
     )

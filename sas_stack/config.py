@@ -75,6 +75,12 @@ def with_sas_mode(scenario: Scenario, mode: str) -> Scenario:
     return replace(scenario, params=mode_params(scenario.params, mode))
 
 
+def with_time_scaling(scenario: Scenario, on: bool) -> Scenario:
+    """The scenario with the hybrid's time scaling switched on or off (``--time-scaling``)."""
+    hybrid = replace(scenario.params.time_scaling, enabled=on)
+    return replace(scenario, params=replace(scenario.params, time_scaling=hybrid))
+
+
 def with_bounds(scenario: Scenario, joint_bounds: JointBounds, name: str) -> Scenario:
     """The scenario with another bound set."""
     return replace(

@@ -247,6 +247,8 @@ def run_case(case: ScanCase) -> dict[str, Any]:
         message=verdict.get("message", ""),
         cycles=executed,
         max_deviation_deg=s["max_deviation_deg"],
+        time_lost_s=s["time_scaling"]["time_lost_s"],
+        min_rate=s["time_scaling"]["min_rate"],
         independent_ok=ok,
         independent_qd_ratio=v_ratio,
         independent_qdd_ratio=a_ratio,

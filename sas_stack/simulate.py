@@ -10,7 +10,6 @@ launcher alike, so both give the same verdict on the same commands.
 from __future__ import annotations
 
 import math
-import time
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -26,6 +25,7 @@ from sas_base.messages import CartesianReference, JointCommand
 from sas_base.stats import percentiles_us
 from sas_base.trace import TraceWriter
 from sas_base.wire import Telemetry
+from sas_service.hybrid import HybridRunner
 from sas_service.sas import SasCycle, SasOutput, SasState, SasStatus
 from sas_service.telemetry import telemetry_of
 from sas_stack.config import Scenario
@@ -109,6 +109,11 @@ class RunRecorder:
         self.path_error: StopReason | None = None
         self.external: StopReason | None = None  # controller, pre-flight, failure
         self.preflight: dict | None = None
+        self.slow_ticks = 0  # ticks the hybrid played the path below its nominal speed
+        self.slow_span: list[int] = []  # first and last such tick
+        self.min_rate = 1.0
+        self.time_lost = 0.0  # [s]: the last recorded tick's t - s
+        self.replays: int | None = None  # the hybrid's replays (in-process runs only)
 
     def record(
         self,
@@ -168,6 +173,11 @@ class RunRecorder:
                 bound=PATH_TOLERANCE,
             )
         self.sd_ticks += tel.sd_alarm
+        if tel.rate < 1.0:
+            self.slow_ticks += 1
+            self.slow_span = [self.slow_span[0] if self.slow_span else tel.tick, tel.tick]
+            self.min_rate = min(self.min_rate, tel.rate)
+        self.time_lost = tel.t - tel.s
         if tel.lp_case != "off":
             self.cases[tel.lp_case] += 1
         return None
@@ -237,6 +247,16 @@ class RunRecorder:
                 name: list(row) for name, row in zip(RATIO_NAMES, self.max_ratio, strict=True)
             },
             "max_deviation_deg": math.degrees(self.max_dev),
+            "time_scaling": {
+                "enabled": self.scenario.params.time_scaling.enabled,
+                "scaled": self.slow_ticks > 0,
+                "slow_ticks": self.slow_ticks,
+                "first_slow_tick": self.slow_span[0] if self.slow_span else None,
+                "last_slow_tick": self.slow_span[-1] if self.slow_span else None,
+                "min_rate": self.min_rate,
+                "time_lost_s": self.time_lost,
+                "replays": self.replays,
+            },
             "max_deviation_angle_deg": math.degrees(self.max_dev_angle),
             "max_position_error_m": self.max_pos_err,
             "sd_alarm_ticks": self.sd_ticks,
@@ -364,20 +384,23 @@ def simulate(
             stop_reason = check.reason.message
         by_tick = {ref.tick: ref for ref in references}
         last = references[-1].tick if references else None
-        modifier = scenario.params.modifier
-        for ref in references if check.ok else ():
-            start = time.perf_counter_ns()
-            preview = [by_tick[t] for t in modifier.preview_ticks(ref.tick, last) if t in by_tick]
-            out, state = cycle.step(state, ref, preview)
-            elapsed = time.perf_counter_ns() - start
-            reason = recorder.record(ref, out.command, telemetry_of(out, elapsed), out.halt)
-            for observer in observers:
-                observer(ref, out)
-            if out.lp_case is not None:
-                lp_ns.append(out.lp_ns)
-            if reason is not None and stop_on_violation:
-                completed, stop_reason = False, f"controller stop: {reason.message}"
-                break
+        dt = scenario.params.dt
+        runner = HybridRunner(cycle, state, references[0].tick if references else 0)
+        stopped = False
+        while check.ok and references and not runner.finished and not stopped:
+            for planned in runner.step(by_tick, last):
+                out, ref = planned.output, planned.at.reference
+                tel = telemetry_of(out, planned.compute_ns, planned.at.s * dt, planned.rate)
+                reason = recorder.record(ref, out.command, tel, out.halt)
+                for observer in observers:
+                    observer(ref, out)
+                if out.lp_case is not None:
+                    lp_ns.append(out.lp_ns)
+                if reason is not None and stop_on_violation:
+                    completed, stop_reason = False, f"controller stop: {reason.message}"
+                    stopped = True
+                    break
+        recorder.replays = runner.replays
     finally:
         recorder.close()
     summary = recorder.summary(completed, stop_reason)

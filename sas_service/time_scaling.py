@@ -1,0 +1,355 @@
+"""Time scaling beside the orientation change: the hybrid SAS (issue 22; docs/sas.md, "Hybrid").
+
+The paper's conclusion names the combination of the SAS with a trajectory scaling system as its
+next step. Here the SAS keeps the path and changes only its time law where it must: the
+command of robot tick k follows the nominal references at a reference time s_k [ticks], which
+advances at ṡ ∈ [``min_rate``, 1] of the nominal speed:
+
+    s_{k+1} = s_k + ṡ_k + ½ s̈_k dt,      ṡ_{k+1} = ṡ_k + s̈_k dt          (s in ticks)
+
+The reference of tick k is the path at s_k, interpolated between the two buffered references
+around it (cubic Hermite in position, geodesic in orientation, linear in the derivatives), with
+its derivatives scaled by the time law:
+
+    v = v(s) ṡ,   a = a(s) ṡ² + v(s) s̈,   ω = ω(s) ṡ,   α = α(s) ṡ² + ω(s) s̈.
+
+The SAS chain then runs unchanged on that reference: its equivalent bounds, its NFS and the
+controller's own checks see the scaled q̇ = J⁻¹ v ṡ and q̈ = J⁻¹ (a ṡ² + v s̈ − J̇ q̇).
+
+Everything here is pure: :func:`reference_at`, :func:`rate_change_room` and
+:func:`clock_step` on plain values, :class:`Playback` the small state machine that strings them
+together for a runner (``simulate`` and the SAS service).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from sas_base.messages import CartesianReference
+from sas_service.errors import ParameterError
+
+RATE_SNAP = 1e-4  # ṡ this close to 1 is the nominal time law again
+
+
+@dataclass(frozen=True)
+class TimeScalingParams:
+    """Parameters of the hybrid (``[time_scaling]`` in the configuration).
+
+    Attributes:
+        enabled: Whether the SAS may slow the path down (``--time-scaling on``).
+        max_deviation_deg: The deviation budget: no component of Φ beyond it [deg].
+        min_rate: The slowest path speed, a share of the nominal (ṡ >= it).
+        max_rate_change: |s̈| at most [1/s]: from full speed to a stop in 1/it seconds.
+        share: Share of each joint's remaining acceleration room that a change of s̈ may take
+            in one tick (the rest is the SAS's, for Φ̈ and for the nominal motion).
+        time_constant: ṡ approaches its target as a first-order lag of this time constant
+            [s] (within ``max_rate_change`` and the joints' room).
+        plan_ticks: How far the SAS computes ahead of the commands it releases [ticks]: a
+            controlled stop found in that plan is replaced by a slower replay.
+        rewind_ticks: A stop at plan tick F replays from tick F - rewind_ticks (or the oldest
+            command not yet released).
+        cap_factor: Each replay of the same pass lowers the cap on ṡ by this factor.
+        release_ticks: The cap holds until the path is this many reference ticks past the
+            stop's point, then ṡ returns to 1.
+        max_rewinds: Replays of one pass at most; then the stop stands.
+    """
+
+    enabled: bool = False
+    max_deviation_deg: float = 10.0
+    min_rate: float = 0.02
+    max_rate_change: float = 4.0
+    share: float = 0.5
+    time_constant: float = 0.1
+    plan_ticks: int = 250
+    rewind_ticks: int = 150
+    cap_factor: float = 0.7
+    release_ticks: int = 250
+    max_rewinds: int = 16
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.enabled, bool):
+            raise ParameterError(f"time_scaling.enabled: need true or false, got {self.enabled!r}")
+        checks = (
+            ("max_deviation_deg", self.max_deviation_deg, 0.0, 45.0),
+            ("min_rate", self.min_rate, 0.0, 1.0),
+            ("max_rate_change", self.max_rate_change, 0.0, 100.0),
+            ("share", self.share, 0.0, 1.0),
+            ("time_constant", self.time_constant, 0.0, 10.0),
+            ("cap_factor", self.cap_factor, 0.0, 0.99),
+        )
+        for name, value, low, high in checks:
+            if not (isinstance(value, int | float) and low < value <= high):
+                raise ParameterError(f"time_scaling.{name}: need ({low}, {high}], got {value!r}")
+
+        for name in ("plan_ticks", "rewind_ticks", "release_ticks", "max_rewinds"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 5000:
+                raise ParameterError(
+                    f"time_scaling.{name}: need whole ticks in [1, 5000], got {value!r}"
+                )
+        if self.rewind_ticks > self.plan_ticks:
+            raise ParameterError(
+                f"time_scaling.rewind_ticks: {self.rewind_ticks} beyond"
+                f" plan_ticks {self.plan_ticks}"
+            )
+
+    @property
+    def max_deviation(self) -> float:
+        """The deviation budget [rad]."""
+        return math.radians(self.max_deviation_deg)
+
+
+@dataclass(frozen=True)
+class PathClock:
+    """Where the commands are on the path's own time line.
+
+    Attributes:
+        s: Reference time [ticks of the nominal references] (a tick is ``dt`` of path time).
+        rate: ṡ, path speed as a share of the nominal, in (0, 1].
+        rate_change: s̈ [1/s] over the coming tick.
+    """
+
+    s: float
+    rate: float = 1.0
+    rate_change: float = 0.0
+
+    @property
+    def nominal(self) -> bool:
+        """Whether the clock runs exactly at the nominal time law (ṡ = 1, s̈ = 0)."""
+        return self.rate == 1.0 and self.rate_change == 0.0
+
+
+def clock_step(
+    clock: PathClock,
+    target_rate: float,
+    room: tuple[float, float],
+    params: TimeScalingParams,
+    dt: float,
+    last: float | None = None,
+) -> PathClock:
+    """The clock one tick later, its ṡ heading for ``target_rate`` with s̈ within ``room``.
+
+    Args:
+        clock: This tick's clock.
+        target_rate: ṡ wanted, clipped to [``min_rate``, 1].
+        room: (lowest, highest) s̈ [1/s] the joints allow (:func:`rate_change_room`),
+            intersected here with ±``max_rate_change``.
+        params: Hybrid parameters.
+        dt: Sample time [s].
+        last: The path's last reference tick: s stops there.
+
+    Returns:
+        The next clock. At ṡ = 1 with a target of 1 it advances by exactly one tick.
+    """
+    target = min(1.0, max(params.min_rate, target_rate))
+    low = max(room[0], -params.max_rate_change)
+    high = min(room[1], params.max_rate_change)
+    if low > high:  # no change the joints allow: keep s̈ (within its own bound)
+        low = high = min(params.max_rate_change, max(-params.max_rate_change, clock.rate_change))
+    # first order towards the target: s̈ fades out as ṡ gets there, so ending a slow-down or a
+    # return to the nominal speed is no step of s̈ (each step of s̈ is a step of every q̈)
+    change = min(high, max(low, (target - clock.rate) / max(params.time_constant, dt)))
+    rate = clock.rate + change * dt
+    if rate > 1.0 - RATE_SNAP:
+        rate = 1.0  # back on the nominal time law
+    rate = max(params.min_rate, rate)
+    change = (rate - clock.rate) / dt  # what the snap and the floor leave
+    if rate == clock.rate:
+        change = 0.0
+    s = clock.s + clock.rate + 0.5 * change * dt  # [ticks]: ∫ ṡ over the tick
+    if last is not None and s >= last:
+        s = float(last)
+    return PathClock(s, rate, change)
+
+
+def rate_change_room(
+    qd: np.ndarray,
+    qdd: np.ndarray,
+    clock: PathClock,
+    qdd_lower: np.ndarray,
+    qdd_upper: np.ndarray,
+    share: float,
+) -> tuple[float, float]:
+    """The s̈ [1/s] the joints leave room for, from this tick's command.
+
+    A change of s̈ by Δ changes each joint's acceleration by q'_j Δ, q' = q̇ / ṡ the joint
+    velocity per unit of path speed. Each joint allows the Δ that keeps its acceleration
+    within ``share`` of its remaining room to its bounds; the interval of all joints, around
+    the current s̈. A joint already beyond that share restricts nothing in the direction
+    that takes it back.
+
+    Args:
+        qd: Commanded joint velocities [rad/s], (6,).
+        qdd: Commanded joint accelerations [rad/s²], (6,).
+        clock: The clock they were commanded at.
+        qdd_lower: Lower acceleration bounds [rad/s²], (6,).
+        qdd_upper: Upper acceleration bounds [rad/s²], (6,).
+        share: Share of the room a change may take, in (0, 1].
+
+    Returns:
+        (lowest, highest) s̈ [1/s]; possibly low > high when the joints disagree.
+    """
+    low, high = -math.inf, math.inf
+    rate = clock.rate
+    for q_prime, acc, lo, hi in zip(
+        (np.asarray(qd) / rate).tolist(),
+        np.asarray(qdd).tolist(),
+        np.asarray(qdd_lower).tolist(),
+        np.asarray(qdd_upper).tolist(),
+        strict=True,
+    ):
+        if abs(q_prime) < 1e-9:
+            continue
+        up = max(0.0, share * (hi - acc))  # room above [rad/s²]
+        down = max(0.0, share * (acc - lo))  # room below
+        if q_prime > 0.0:
+            low, high = max(low, -down / q_prime), min(high, up / q_prime)
+        else:
+            low, high = max(low, up / q_prime), min(high, -down / q_prime)
+    return clock.rate_change + low, clock.rate_change + high
+
+
+def reference_at(
+    refs: Mapping[int, CartesianReference], clock: PathClock, tick: int, dt: float
+) -> CartesianReference:
+    """The reference of robot tick ``tick``: the path at ``clock.s``, on the clock's time law.
+
+    With ``s`` whole, ṡ = 1, s̈ = 0 and ``tick`` == ``s`` it is the buffered reference itself.
+
+    Args:
+        refs: Buffered nominal references by tick; must hold floor(s) and, unless s is whole,
+            the next one.
+        clock: Where the commands are on the path's time line.
+        tick: Robot tick the reference is for.
+        dt: Sample time [s].
+
+    Raises:
+        KeyError: A reference needed is not buffered.
+    """
+    i = math.floor(clock.s)
+    f = clock.s - i
+    a = refs[i]
+    if f == 0.0 and clock.nominal and tick == i:
+        return a
+    if f == 0.0:
+        p, v, acc = a.position_tool_in_base, a.velocity_tool_in_base, a.acceleration_tool_in_base
+        rot, w, alpha = a.oRtool, a.angular_velocity, a.angular_acceleration
+    else:
+        b = refs[i + 1]
+        h = (b.tick - a.tick) * dt  # [s] of path time between them
+        f2, f3 = f * f, f * f * f
+        h00, h10 = 2 * f3 - 3 * f2 + 1, f3 - 2 * f2 + f
+        h01, h11 = -2 * f3 + 3 * f2, f3 - f2
+        p = (
+            h00 * a.position_tool_in_base
+            + h10 * h * a.velocity_tool_in_base
+            + h01 * b.position_tool_in_base
+            + h11 * h * b.velocity_tool_in_base
+        )
+        v = (1 - f) * a.velocity_tool_in_base + f * b.velocity_tool_in_base
+        acc = (1 - f) * a.acceleration_tool_in_base + f * b.acceleration_tool_in_base
+        rot = a.oRtool @ pin.exp3(f * pin.log3(a.oRtool.T @ b.oRtool))
+        w = (1 - f) * a.angular_velocity + f * b.angular_velocity
+        alpha = (1 - f) * a.angular_acceleration + f * b.angular_acceleration
+    rate, change = clock.rate, clock.rate_change
+    values = (
+        *p.tolist(),
+        *(v * rate).tolist(),
+        *(acc * rate * rate + v * change).tolist(),
+        *rot.ravel().tolist(),
+        *(w * rate).tolist(),
+        *(alpha * rate * rate + w * change).tolist(),
+    )
+    return CartesianReference.from_checked_values(tick, tick * dt, values)
+
+
+@dataclass(frozen=True)
+class PlaybackTick:
+    """What the SAS runs at one robot tick.
+
+    Attributes:
+        reference: The reference of the robot tick (:func:`reference_at`).
+        preview: Later nominal references of the look-ahead, counted from floor(s).
+        s: Reference time [ticks].
+        last: Whether this is the path's end (the last command).
+    """
+
+    reference: CartesianReference
+    preview: list[CartesianReference]
+    s: float
+    last: bool
+
+
+class Playback:
+    """The clock of one motion and the references it needs (``simulate``, the SAS service).
+
+    Args:
+        params: Hybrid parameters (disabled: the clock never leaves the nominal law).
+        preview: Look-ahead offsets [ticks] (``ModifierParams.preview``).
+        dt: Sample time [s].
+        first: The first reference tick.
+    """
+
+    def __init__(
+        self, params: TimeScalingParams, preview: Sequence[int], dt: float, first: int = 0
+    ) -> None:
+        self.params, self.preview, self.dt = params, tuple(preview), dt
+        self.clock = PathClock(float(first))
+
+    @property
+    def base(self) -> int:
+        """The oldest reference tick still needed (older ones may be dropped)."""
+        return math.floor(self.clock.s)
+
+    def needed(self, last: int | None) -> list[int]:
+        """Reference ticks the next robot tick needs: floor(s), the next one, the preview's."""
+        i = self.base
+        ticks = [i] if self.clock.s == i else [i, i + 1]
+        ahead = [i + t for t in self.preview]
+        if last is not None:
+            ticks = [min(t, last) for t in ticks]
+            ahead = [min(t, last) for t in ahead if min(t, last) > i]
+        return sorted(set(ticks)) + [t for t in sorted(set(ahead)) if t not in ticks]
+
+    def tick(
+        self, refs: Mapping[int, CartesianReference], robot_tick: int, last: int | None
+    ) -> PlaybackTick:
+        """The reference and the preview of ``robot_tick``.
+
+        Raises:
+            KeyError: A reference needed is not in ``refs``.
+        """
+        clock = self.clock
+        i = self.base
+        reference = reference_at(refs, clock, robot_tick, self.dt)
+        ahead = [i + t for t in self.preview]
+        if last is not None:
+            ahead = sorted({min(t, last) for t in ahead if min(t, last) > i})
+        preview = [refs[t] for t in ahead if t in refs]
+        return PlaybackTick(reference, preview, clock.s, last is not None and clock.s >= last)
+
+    def advance(
+        self,
+        target_rate: float,
+        qd: np.ndarray,
+        qdd: np.ndarray,
+        qdd_lower: np.ndarray,
+        qdd_upper: np.ndarray,
+        last: int | None,
+    ) -> PathClock:
+        """Move the clock one robot tick on, after the command (q̇, q̈) of this tick."""
+        clock = self.clock
+        if not self.params.enabled:
+            self.clock = PathClock(clock.s + 1.0)
+            return self.clock
+        if clock.nominal and target_rate >= 1.0:
+            room = (0.0, 0.0)
+        else:
+            room = rate_change_room(qd, qdd, clock, qdd_lower, qdd_upper, self.params.share)
+        self.clock = clock_step(clock, target_rate, room, self.params, self.dt, last)
+        return self.clock
