@@ -99,11 +99,11 @@ REFERENCE_VALUES = 24  # the floats of a reference
 _STATE = struct.Struct("<IQ18d")  # status, epoch, q(6) measured, qd(6) measured, q(6) command
 _COMMAND = struct.Struct("<IQ18d")  # flags, epoch, q(6) qd(6) qdd(6)
 COMMAND_BODY_SIZE = _COMMAND.size
-_TELEMETRY = struct.Struct("<IIIIIQ28d")
+_TELEMETRY = struct.Struct("<IIIIIQ29d")
 # sd_alarm, sas_status, lp_status, lp_case, lp_iterations, compute_ns,
 # phi_hat(3) phi(3) phi_dot(3) phi_ddot(3) bounds(12: dphi_min dphi_max ddphi_min ddphi_max)
-# q5_nominal, lp_objective, s (reference time [s]), rate (ṡ)
-TELEMETRY_VALUES = 28  # the floats of a telemetry sample
+# q5_nominal, lp_objective, s (reference time [s]), rate (ṡ), rate_change (s̈ [1/s])
+TELEMETRY_VALUES = 29  # the floats of a telemetry sample
 FLAG_LAST = 1  # reference/command: last tick of the trajectory
 FLAG_SAS_ALARM = 2  # command: the SAS raised its alarm flag this tick
 
@@ -413,6 +413,7 @@ class Telemetry:
         s: Where the command is on the path's own time line [s] (the reference time the
             SAS followed; ``t`` unless the hybrid slowed the path, docs/sas.md "Hybrid").
         rate: ṡ, the path speed as a share of the nominal (1 unless slowed).
+        rate_change: s̈ [1/s] of the path clock the reference was scaled with.
     """
 
     tick: int
@@ -432,6 +433,7 @@ class Telemetry:
     lp_objective: float
     s: float = math.nan  # NaN: the tick's own time t
     rate: float = 1.0
+    rate_change: float = 0.0
 
     def __post_init__(self) -> None:
         if math.isnan(self.s):
@@ -474,6 +476,7 @@ def encode_telemetry(tel: Telemetry) -> bytes:
         float(tel.lp_objective),
         float(tel.s),
         float(tel.rate),
+        float(tel.rate_change),
     ]
     return encode_telemetry_values(
         tel.tick,
@@ -503,7 +506,7 @@ def encode_telemetry_values(
 
     ``values`` are the 28 floats of the body in their order (docs/wire.md): Φ̂, Φ, Φ̇, Φ̈, the
     12 bounds, q5 of the nominal pose, λ (a non-finite λ, the LP being off, is sent as 0),
-    s [s] and ṡ.
+    s [s], ṡ and s̈ [1/s].
     """
     if len(values) != TELEMETRY_VALUES:
         raise ValueError(f"telemetry: expected {TELEMETRY_VALUES} values, got {len(values)}")
@@ -553,6 +556,7 @@ def decode_telemetry(payload: bytes) -> Telemetry | Rejection:
         float(a[25]),
         float(a[26]),
         float(a[27]),
+        float(a[28]),
     )
 
 

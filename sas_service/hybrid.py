@@ -40,14 +40,14 @@ class Planned:
         at: The reference, preview and path time it was computed from.
         output: The SAS cycle's output (its command's tick is ``robot_tick``).
         compute_ns: Time the cycle took [ns] (a duration, for telemetry only).
-        rate: ṡ at this tick.
+        clock: The path clock the reference was taken at (s, ṡ, s̈).
     """
 
     robot_tick: int
     at: PlaybackTick
     output: SasOutput
     compute_ns: int
-    rate: float
+    clock: PathClock
 
 
 @dataclass(frozen=True)
@@ -116,7 +116,7 @@ class HybridRunner:
         elapsed = time.perf_counter_ns() - start
         if self.delay and out.halt is not None and self.state.halt is None and self._rewind(clock):
             return []
-        self.pending.append((Planned(self.robot_tick, at, out, elapsed, clock.rate), snapshot))
+        self.pending.append((Planned(self.robot_tick, at, out, elapsed, clock), snapshot))
         self.state = state
         if at.last:
             self.finished = True

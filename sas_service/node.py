@@ -20,6 +20,7 @@ switched on or off at run time with a query on ``<prefix>/sas/enabled`` (payload
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import queue
 import threading
@@ -33,6 +34,7 @@ from sas_base.kinematics import RobotModel
 from sas_base.messages import CartesianReference
 from sas_base.wire import MessageType, RobotStatus
 from sas_service.config import sas_params
+from sas_service.hybrid import HybridRunner, Planned
 from sas_service.modes import SAS_MODES, enabled, mode_params
 from sas_service.sas import SasCycle, SasState
 from sas_service.telemetry import telemetry_payload
@@ -93,6 +95,7 @@ class SasServiceNode:
         self.received_references: list[bytes] = []  # the record of this motion's references
         self.sent_telemetry: list[bytes] = []  # and of its telemetry
         self.sas_state: SasState | None = None
+        self.runner: HybridRunner | None = None  # the motion under way's clock and plan
         self.halt: dict | None = None  # why the current motion's controlled stop started
         self.epoch = 0  # the run epoch of the motion under way (from its READY state)
         self._new_epoch = 0
@@ -290,6 +293,23 @@ class SasServiceNode:
                 "counted_from": "the tick of the latest robot STATE",
             },
             "enabled": self.cycle.enabled,
+            "time_scaling": self._time_scaling(),
+        }
+
+    def _time_scaling(self) -> dict:
+        """The hybrid's part of ``sas/info``: whether it is on, and the reference cursor."""
+        hybrid = self.cycle.params.time_scaling
+        runner = self.runner
+        clock = runner.playback.clock if runner is not None else None
+        return {
+            "enabled": hybrid.enabled,
+            "plan_ticks": runner.delay if runner is not None else 0,
+            "max_deviation_deg": hybrid.max_deviation_deg,
+            # the oldest reference tick the SAS still needs: a planner's window counts from
+            # it when the hybrid plays the path slower than the robot's tick
+            "reference_cursor": runner.oldest_kept if runner is not None else 0,
+            "s_ticks": clock.s if clock is not None else 0.0,
+            "rate": clock.rate if clock is not None else 1.0,
         }
 
     def _report(self, _payload: bytes) -> dict:
@@ -307,20 +327,20 @@ class SasServiceNode:
             "halt": self.halt,
         }
 
-    def _reference(
-        self, tick: int, stop: node.StopFlag
-    ) -> tuple[CartesianReference, bool, list[CartesianReference]] | None:
-        """The reference of ``tick``, its last flag, and the later ones the SAS previews.
+    def _references(
+        self, runner: HybridRunner, stop: node.StopFlag
+    ) -> dict[int, CartesianReference] | None:
+        """The references the runner's next cycle needs, by tick (None: not in time).
 
-        With a preview (``[modifier] preview``) the cycle waits for those later references
-        too, as ``simulate`` has them: the planner's window must reach that far ahead.
+        Those are the reference at the path time s (and the next one, between two ticks)
+        and the later ones the SAS previews (``[modifier] preview``), as ``simulate`` has
+        them: the planner's window must reach that far ahead of the path time s (which the
+        telemetry carries; s falls behind the robot's tick when the hybrid slows down).
         """
-        modifier = self.cycle.params.modifier
         deadline = time.monotonic() + self.reference_timeout
 
         def ready() -> bool:
-            needed = [tick, *modifier.preview_ticks(tick, self.last_tick)]
-            return all(t in self.references for t in needed)
+            return all(t in self.references for t in runner.needed(self.last_tick))
 
         self._drain_references(DRAIN_PER_TICK)
         if not ready() and self.link == "lead" and self.ready:
@@ -337,22 +357,20 @@ class SasServiceNode:
                 break
             if self.link == "lead":  # the planner streams one a tick: wait for a few
                 self._poll_states()
-                time.sleep(self._lead_pause(tick))
+                time.sleep(self._lead_pause(runner.released_until))
             else:
                 time.sleep(pause)
                 pause = min(2 * pause, 1e-3)
+        if not ready():
+            return None
         with self._lock:
-            ahead = [
-                self.references[t][0]
-                for t in modifier.preview_ticks(tick, self.last_tick)
-                if t in self.references
-            ]
-            entry = self.references.pop(tick, None)
-            if self._lowest < tick:  # only then can one be older: no scan of the window a tick
-                for old in [k for k in self.references if k < tick]:
+            needed = {t: self.references[t][0] for t in runner.needed(self.last_tick)}
+            keep = runner.oldest_kept  # a replay may go back there
+            if self._lowest < keep:  # only then can one be older: no scan of the window a tick
+                for old in [k for k in self.references if k < keep]:
                     del self.references[old]
-            self._lowest = tick + 1
-        return None if entry is None else (*entry, ahead)
+                self._lowest = keep
+        return needed
 
     def run(self, stop: node.StopFlag) -> None:
         """Compute commands tick by tick until stopped."""
@@ -368,6 +386,7 @@ class SasServiceNode:
             try:  # a new motion (robot reset): start over from its pose
                 state = self.states.get_nowait()
                 self.sas_state = SasState.initial(state.q_command)
+                self.runner = HybridRunner(self.cycle, self.sas_state, 0)
                 self.halt = None
                 self.sent_telemetry = []
                 self._prefill_until = time.monotonic() + PREFILL_MAX
@@ -407,15 +426,27 @@ class SasServiceNode:
                 self._refilling = True
             if not self.states.empty():
                 continue
-            entry = self._reference(next_tick, stop)
-            if entry is None:
+            runner = self.runner
+            if runner.finished:
+                stop.wait(0.01)  # the motion's last command is out: wait for the next motion
+                continue
+            refs = self._references(runner, stop)
+            if refs is None:
                 if stop.is_set():
                     break
                 self.late_references += 1
-                self.alarm("no_reference", f"no reference for tick {next_tick}", next_tick)
+                missing = [t for t in runner.needed(self.last_tick) if t not in self.references]
+                self.alarm(
+                    "no_reference",
+                    f"no reference for tick {missing[0] if missing else next_tick}"
+                    f" (path time s = {runner.playback.clock.s:.3f} ticks)",
+                    next_tick,
+                )
                 continue
-            self._compute(next_tick, *entry)
-            next_tick += 1
+            for planned in runner.step(refs, self.last_tick):
+                self._compute(planned)
+                next_tick = planned.robot_tick + 1
+            self.sas_state = runner.state
 
     def _ahead(self) -> int:
         """How many ticks before the robot asks a command may be computed."""
@@ -472,14 +503,15 @@ class SasServiceNode:
         if last:
             self.bundle.flush()
 
-    def _compute(
-        self, tick: int, ref: CartesianReference, last: bool, preview: list[CartesianReference]
-    ) -> None:
-        start = time.perf_counter_ns()
-        out, self.sas_state = self.cycle.step(self.sas_state, ref, preview)
+    def _compute(self, planned: Planned) -> None:
+        """Send (lead link: queue) one released command of the plan and its telemetry."""
+        out, tick, last = planned.output, planned.robot_tick, planned.at.last
         payload = wire.encode_command(out.command, self.epoch, last=last, alarm=out.alarm)
-        elapsed = time.perf_counter_ns() - start
-        telemetry = telemetry_payload(out, elapsed)
+        dt = self.cycle.params.dt
+        clock = planned.clock
+        telemetry = telemetry_payload(
+            out, planned.compute_ns, clock.s * dt, clock.rate, clock.rate_change
+        )
         self.sent_telemetry.append(telemetry)
         if self.link == "lead":
             # the first `lead` commands go out together, so the robot starts on a full queue
@@ -539,6 +571,11 @@ def main(argv: list[str] | None = None) -> int:
         help=f"at start, one of {list(SAS_MODES)} (paper: the paper's SAS, as written)",
     )
     p.add_argument(
+        "--time-scaling",
+        choices=["on", "off"],
+        help="the hybrid (default: [time_scaling] enabled of the configuration)",
+    )
+    p.add_argument(
         "--reference-timeout",
         type=float,
         default=10.0,
@@ -575,6 +612,9 @@ def main(argv: list[str] | None = None) -> int:
         scenario = read_scenario(args.scenario)
         joint_bounds, bounds_name = scenario_bounds(scenario, args.bounds)
         params = mode_params(sas_params(scenario, joint_bounds), args.sas)
+        if args.time_scaling is not None:
+            hybrid = dataclasses.replace(params.time_scaling, enabled=args.time_scaling == "on")
+            params = dataclasses.replace(params, time_scaling=hybrid)
         keys = wire.Keys(args.prefix)
     except (ConfigError, ValueError) as exc:
         raise node.NodeError(str(exc)) from None

@@ -30,13 +30,17 @@ def _bounds(out: SasOutput) -> list[float]:
 
 
 def telemetry_payload(
-    out: SasOutput, compute_ns: int, s: float | None = None, rate: float = 1.0
+    out: SasOutput,
+    compute_ns: int,
+    s: float | None = None,
+    rate: float = 1.0,
+    rate_change: float = 0.0,
 ) -> bytes:
     """The wire payload of :func:`telemetry_of` (the same bytes), built without the message.
 
     The SAS service's per-tick path: a third of the cost of building the checked message and
-    encoding it. ``s`` [s] and ``rate`` are the path clock of the hybrid (default: the tick's
-    own time, at the nominal speed).
+    encoding it. ``s`` [s], ``rate`` and ``rate_change`` [1/s] are the hybrid's path clock
+    (default: the tick's own time, at the nominal speed).
     """
     values = [
         *out.phi_hat.tolist(),
@@ -48,6 +52,7 @@ def telemetry_payload(
         float(out.lp_objective),
         float(out.command.t if s is None else s),
         float(rate),
+        float(rate_change),
     ]
     return encode_telemetry_values(
         out.command.tick,
@@ -61,7 +66,11 @@ def telemetry_payload(
 
 
 def telemetry_of(
-    out: SasOutput, compute_ns: int, s: float | None = None, rate: float = 1.0
+    out: SasOutput,
+    compute_ns: int,
+    s: float | None = None,
+    rate: float = 1.0,
+    rate_change: float = 0.0,
 ) -> Telemetry:
     """The telemetry sample of one SAS cycle (``s`` [s], ``rate``: the hybrid's path clock)."""
     sas_status, lp_status, lp_case = _codes(out)
@@ -83,4 +92,5 @@ def telemetry_of(
         lp_objective=out.lp_objective,
         s=out.command.t if s is None else s,
         rate=rate,
+        rate_change=rate_change,
     )

@@ -7,6 +7,7 @@ complete, 2 bad input (one line on stderr saying what and where).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import os
@@ -32,6 +33,15 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(f"{self.prog}: {message}")
 
 
+def _time_scaling_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--time-scaling",
+        choices=["on", "off"],
+        help="the hybrid: the SAS may also slow the path down where no deviation within the"
+        " budget holds it (default: [time_scaling] enabled of config/sas.toml, off)",
+    )
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="sas-stack", description="Singularity Avoidance System stack")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
@@ -46,6 +56,7 @@ def _parser() -> argparse.ArgumentParser:
         help="on: the project's SAS (default); paper: the paper's, as written; off: plain IK",
     )
     sim.add_argument("--bounds", help="bound set of config/bounds.toml (overrides the scenario)")
+    _time_scaling_argument(sim)
     sim.add_argument("--trace", type=Path, metavar="FILE.csv", help="write the per-tick trace")
     sim.add_argument("--summary", type=Path, metavar="FILE.json", help="write the summary")
     sim.add_argument(
@@ -66,6 +77,7 @@ def _parser() -> argparse.ArgumentParser:
         help="on: the project's SAS (default); paper: the paper's, as written; off: plain IK",
     )
     check.add_argument("--bounds", help="bound set of config/bounds.toml (overrides the scenario)")
+    _time_scaling_argument(check)
 
     run = sub.add_parser("run", help="run a scenario through the distributed stack")
     run.add_argument("scenario", help="built-in scenario name or path of a TOML file")
@@ -88,6 +100,7 @@ def _parser() -> argparse.ArgumentParser:
         " planner/examples/) or none (start your own)",
     )
     run.add_argument("--bounds", help="bound set of config/bounds.toml (overrides the scenario)")
+    _time_scaling_argument(run)
     run.add_argument("--trace", type=Path, metavar="FILE.csv")
     run.add_argument("--summary", type=Path, metavar="FILE.json")
     run.add_argument(
@@ -207,6 +220,7 @@ def _parser() -> argparse.ArgumentParser:
         help="both: on and off; all: on, paper, preview and off",
     )
     scan.add_argument("--branch", help="start configuration: seed, auto or a branch name")
+    _time_scaling_argument(scan)
     scan.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     scan.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -409,6 +423,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
     _writable(args.trace, "--trace")
     _writable(args.summary, "--summary")
     scenario = with_sas_mode(load_scenario(args.scenario, bounds_name=args.bounds), args.sas)
+    scenario = _with_time_scaling(scenario, args)
     model = RobotModel(urdf_path())
     result = simulate(
         scenario,
@@ -420,6 +435,15 @@ def _run_simulate(args: argparse.Namespace) -> int:
     if args.summary:
         args.summary.write_text(json.dumps(result.summary, indent=2) + "\n")
     return _simulate_report(scenario, args, result)
+
+
+def _with_time_scaling(scenario, args: argparse.Namespace):
+    """``scenario`` with ``--time-scaling`` applied, if given."""
+    from sas_stack.config import with_time_scaling
+
+    if args.time_scaling is None:
+        return scenario
+    return with_time_scaling(scenario, args.time_scaling == "on")
 
 
 def _run_check(args: argparse.Namespace) -> int:
@@ -439,7 +463,7 @@ def _run_check(args: argparse.Namespace) -> int:
         print(check.reason.message, file=sys.stderr)
         return EXIT_VIOLATION
     print(f"dry run (SAS {args.sas}, bounds {scenario.bounds_name}):")
-    scenario = with_sas_mode(scenario, args.sas)
+    scenario = _with_time_scaling(with_sas_mode(scenario, args.sas), args)
     result = simulate(scenario, model, sas_enabled=enabled(args.sas), references=references)
     return _simulate_report(scenario, args, result)
 
@@ -551,6 +575,7 @@ def _run_stack(args: argparse.Namespace) -> int:
     options = StackOptions(
         scenario=args.scenario,
         sas=args.sas,
+        time_scaling=args.time_scaling,
         timing=args.mode,
         planner=args.planner,
         bounds=args.bounds,
@@ -633,6 +658,9 @@ def _run_scan(args: argparse.Namespace) -> int:
             sas,
             args.length,
         )
+    if args.time_scaling is not None:
+        on = args.time_scaling == "on"
+        cases = [dataclasses.replace(case, time_scaling=on) for case in cases]
     rows = scan.run_scan(
         cases, args.out, args.scenario, args.branch, args.jobs, progress=not args.no_progress
     )

@@ -14,6 +14,7 @@ import base64
 import datetime
 import json
 import logging
+import math
 import os
 import struct
 import subprocess
@@ -36,10 +37,12 @@ from sas_base import node, wire
 from sas_base.checks import StopReason
 from sas_base.config import urdf_path
 from sas_base.kinematics import RobotModel
+from sas_base.messages import CartesianReference
 from sas_base.stats import percentiles_us
 from sas_service.modes import enabled
+from sas_service.time_scaling import PathClock, reference_at
 from sas_stack.access import Access, local_access, router_config
-from sas_stack.config import Scenario, load_scenario, with_sas_mode
+from sas_stack.config import Scenario, load_scenario, with_sas_mode, with_time_scaling
 from sas_stack.keys import keyed_access
 from sas_stack.preflight import Preflight
 from sas_stack.simulate import (
@@ -102,6 +105,7 @@ class StackOptions:
 
     scenario: str
     sas: str = "on"
+    time_scaling: str | None = None  # "on", "off" or None: the configuration's
     timing: str = "lockstep"
     planner: str = "line"
     bounds: str | None = None
@@ -460,6 +464,7 @@ class Stack:
                 *bounds,
                 "--sas",
                 opts.sas,
+                *(["--time-scaling", opts.time_scaling] if opts.time_scaling else []),
                 "--link",
                 opts.link,
                 "--lead",
@@ -742,6 +747,8 @@ def run_stack(
     use it to inject faults.
     """
     scenario = with_sas_mode(load_scenario(opts.scenario, bounds_name=opts.bounds), opts.sas)
+    if opts.time_scaling is not None:
+        scenario = with_time_scaling(scenario, opts.time_scaling == "on")
     model = RobotModel(urdf_path())
     check = _preflight(opts, scenario, model)  # before any process starts or anything moves
     run_dir = new_run_dir(opts.runs_dir)
@@ -986,6 +993,28 @@ class _Outcome:
     executed: dict[int, bytes] | None
 
 
+def path_reference(
+    payloads: dict[int, bytes],
+    tel: wire.Telemetry,
+    dt: float,
+    decoded: dict[int, CartesianReference],
+) -> CartesianReference | None:
+    """The reference the SAS followed at ``tel``'s tick: the path at its s, on its clock.
+
+    From the planner's references as captured (``payloads``, decoded once into ``decoded``);
+    None if one it needs was not captured or does not decode.
+    """
+    clock = PathClock(tel.s / dt, tel.rate, tel.rate_change)
+    base = math.floor(clock.s)
+    for tick in (base, base + 1) if clock.s != base else (base,):
+        if tick not in decoded:
+            ref = wire.decode_reference(payloads[tick]) if tick in payloads else None
+            if ref is None or isinstance(ref, wire.Rejection):
+                return None
+            decoded[tick] = ref.reference
+    return reference_at(decoded, clock, tel.tick, dt)
+
+
 def _summarize(opts, scenario, model, stack, outcome: _Outcome, run_dir: Path) -> dict[str, Any]:
     """Judge what the robot executed with the controller's checks; the summary content.
 
@@ -1008,6 +1037,7 @@ def _summarize(opts, scenario, model, stack, outcome: _Outcome, run_dir: Path) -
     # in realtime, a tick whose command came late ran on an extrapolated one: not executed
     missed = set(report.get("missed_ticks") or []) if report else set()
     expected = 0
+    decoded: dict[int, CartesianReference] = {}  # planner references, for path_reference
     try:
         for tick in sorted(commands):
             if tick > last:
@@ -1029,6 +1059,10 @@ def _summarize(opts, scenario, model, stack, outcome: _Outcome, run_dir: Path) -
                 ref = tel = None
             at_halt = halt if halt is not None and halt.tick == tick else None
             reference = ref.reference if ref is not None else None
+            if tel is not None and not (tel.rate == 1.0 and tel.s == tel.t):
+                # the hybrid played the path slower: the reference of this tick is the path
+                # at the telemetry's s (what the SAS followed), not the planner's of the tick
+                reference = path_reference(cap.references, tel, scenario.params.dt, decoded)
             if recorder.record(reference, cmd.command, tel, at_halt) is not None:
                 break
     finally:

@@ -35,7 +35,13 @@ from planner.path import Polyline
 from sas_base import wire
 from sas_base.config import ConfigError, load_bounds, urdf_path
 from sas_base.kinematics import RobotModel
-from sas_stack.config import Scenario, load_scenario, with_bounds, with_sas_mode
+from sas_stack.config import (
+    Scenario,
+    load_scenario,
+    with_bounds,
+    with_sas_mode,
+    with_time_scaling,
+)
 from sas_stack.csas import backward_differences, simulate_csas
 from sas_stack.simulate import PATH_TOLERANCE, simulate
 
@@ -60,6 +66,7 @@ class ScanCase:
         sas: a SAS mode (:mod:`sas_service.modes`: "on", "paper", "preview", "off") or a baseline:
             "csas" / "csas-continuous" (:mod:`sas_stack.csas`, nearest / continuous end).
         distance: Distance of the line from p̄ [m].
+        time_scaling: The hybrid on or off (None: as the base scenario's configuration).
     """
 
     index: int
@@ -70,6 +77,7 @@ class ScanCase:
     bounds: str
     sas: str
     distance: float
+    time_scaling: bool | None = None
 
 
 def distance_to_singular_point(start: np.ndarray, end: np.ndarray) -> float:
@@ -153,6 +161,8 @@ def scenario_of(base: Scenario, case: ScanCase) -> Scenario:
     scenario = dataclasses.replace(base, planner=spec, name=f"{case.family}-{case.index}")
     if case.sas not in CSAS_MODES:  # "paper", "preview": the SAS's parameters for that mode
         scenario = with_sas_mode(scenario, case.sas)
+    if case.time_scaling is not None:
+        scenario = with_time_scaling(scenario, case.time_scaling)
     return with_bounds(scenario, load_bounds(case.bounds), case.bounds)
 
 
@@ -207,6 +217,7 @@ def run_case(case: ScanCase) -> dict[str, Any]:
         "speed": case.speed,
         "bounds": case.bounds,
         "sas": case.sas,
+        "time_scaling": scenario.params.time_scaling.enabled,
     }
     commands: list[np.ndarray] = []
     positions: list[np.ndarray] = []

@@ -390,7 +390,10 @@ def simulate(
         while check.ok and references and not runner.finished and not stopped:
             for planned in runner.step(by_tick, last):
                 out, ref = planned.output, planned.at.reference
-                tel = telemetry_of(out, planned.compute_ns, planned.at.s * dt, planned.rate)
+                clock = planned.clock
+                tel = telemetry_of(
+                    out, planned.compute_ns, clock.s * dt, clock.rate, clock.rate_change
+                )
                 reason = recorder.record(ref, out.command, tel, out.halt)
                 for observer in observers:
                     observer(ref, out)
