@@ -40,7 +40,7 @@ _BODY_FIELDS = {
         ("case", "<u4"),
         ("iterations", "<u4"),
         ("compute_ns", "<u8"),
-        ("v", "<f8", (26,)),
+        ("v", "<f8", (wire.TELEMETRY_VALUES,)),
     ],
 }
 DTYPES = {kind: np.dtype(_HEADER_FIELDS + fields) for kind, fields in _BODY_FIELDS.items()}
@@ -91,6 +91,11 @@ def _vector_ok(kind: MessageType, rows: np.ndarray) -> np.ndarray:
             (rows["sas"] < len(wire.SAS_STATUS_CODES))
             & (rows["lp"] < len(wire.LP_STATUS_CODES))
             & (rows["case"] < len(wire.LP_CASE_CODES))
+            # the path clock: 0 < ṡ <= 1 and 0 <= s <= t (the decoder allows s up to t + 1e-9)
+            & (rows["v"][:, 27] > 0.0)
+            & (rows["v"][:, 27] <= 1.0)
+            & (rows["v"][:, 26] >= 0.0)
+            & (rows["v"][:, 26] <= rows["t"])
         )
     elif kind is MessageType.REFERENCE:
         ok &= _rotation_ok(rows["v"][:, 9:18])

@@ -1,0 +1,175 @@
+"""The hybrid's clock, interpolation and plan (sas_service.time_scaling, sas_service.hybrid)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sas_base import wire
+from sas_base.config import load_bounds
+from sas_base.messages import CartesianReference
+from sas_service.errors import ParameterError
+from sas_service.time_scaling import (
+    PathClock,
+    TimeScalingParams,
+    clock_step,
+    rate_change_room,
+    reference_at,
+)
+from sas_stack import scan
+from sas_stack.config import load_scenario, with_time_scaling
+from sas_stack.csas import backward_differences
+from sas_stack.simulate import references_of, simulate
+
+DT = 0.002
+# random line 20 of `scan random --seed 1`: the SAS alone stops at tick 590 (joint 4
+# acceleration, B2); the hybrid holds it
+LINE_START = (0.141215, 0.635579, 1.148435)
+LINE_END = (-0.129109, 1.041027, 1.036470)
+
+
+def _line_case(time_scaling: bool) -> scan.ScanCase:
+    return scan.ScanCase(
+        0, "random", LINE_START, LINE_END, 0.3245, "B2", "on", 0.0186, time_scaling
+    )
+
+
+def test_nominal_clock_gives_the_buffered_reference_itself():
+    refs = {r.tick: r for r in references_of(load_scenario("paper-test1"))[:10]}
+    assert reference_at(refs, PathClock(4.0), 4, DT) is refs[4]
+
+
+def test_interpolated_reference_is_on_the_path_and_scaled():
+    refs = {r.tick: r for r in references_of(load_scenario("paper-test1"))}
+    a, b = refs[600], refs[601]
+    ref = reference_at(refs, PathClock(600.25, 0.5, -1.0), 900, DT)
+    assert ref.tick == 900 and ref.t == pytest.approx(900 * DT)
+    # the line is straight: the interpolated point lies between the two, on it
+    d = b.position_tool_in_base - a.position_tool_in_base
+    off = ref.position_tool_in_base - a.position_tool_in_base
+    assert np.linalg.norm(np.cross(d, off)) < 1e-12
+    assert off @ d / (d @ d) == pytest.approx(0.25, abs=1e-3)
+    v = 0.75 * a.velocity_tool_in_base + 0.25 * b.velocity_tool_in_base
+    acc = 0.75 * a.acceleration_tool_in_base + 0.25 * b.acceleration_tool_in_base
+    np.testing.assert_allclose(ref.velocity_tool_in_base, 0.5 * v)
+    np.testing.assert_allclose(ref.acceleration_tool_in_base, 0.25 * acc - v)
+
+
+def test_clock_stays_nominal_without_a_target_below_one():
+    params = TimeScalingParams(enabled=True)
+    clock = PathClock(7.0)
+    for _ in range(100):
+        clock = clock_step(clock, 1.0, (0.0, 0.0), params, DT)
+    assert clock == PathClock(107.0)
+
+
+def test_clock_law_keeps_its_bounds(rng):
+    """Seeded draws: ṡ in [min_rate, 1], s̈ within the room and its bound, s never back."""
+    params = TimeScalingParams(enabled=True, max_rate_change=3.0)
+    clock = PathClock(0.0)
+    for _ in range(5000):
+        target = float(rng.uniform(-0.5, 1.5))
+        low = float(rng.uniform(-5.0, 0.5))
+        room = (low, low + float(rng.uniform(0.0, 6.0)))
+        after = clock_step(clock, target, room, params, DT, last=10**6)
+        assert params.min_rate <= after.rate <= 1.0
+        assert abs(after.rate_change) <= params.max_rate_change + 1e-9
+        if room[0] <= 0.0 <= room[1] or after.rate in (1.0, params.min_rate):
+            pass  # the snap to 1 and the floor may leave the room by their small step
+        elif max(room[0], -3.0) <= min(room[1], 3.0):  # else s̈ is kept, within its bound
+            assert room[0] - 1e-9 <= after.rate_change <= room[1] + 1e-9
+        assert after.s > clock.s
+        clock = after
+
+
+def test_rate_change_room_keeps_each_joint_within_its_share(rng):
+    lower, upper = -np.full(6, 40.0), np.full(6, 40.0)
+    for _ in range(500):
+        qd = rng.uniform(-8, 8, 6)
+        qdd = rng.uniform(-39, 39, 6)
+        clock = PathClock(0.0, float(rng.uniform(0.1, 1.0)), float(rng.uniform(-2, 2)))
+        low, high = rate_change_room(qd, qdd, clock, lower, upper, 0.5)
+        assert low <= clock.rate_change <= high
+        for change in (low, high):
+            after = qdd + qd / clock.rate * (change - clock.rate_change)
+            room_up, room_down = 0.5 * (upper - qdd), 0.5 * (qdd - lower)
+            assert np.all(after - qdd <= room_up + 1e-9)
+            assert np.all(qdd - after <= room_down + 1e-9)
+
+
+def test_parameters_are_validated():
+    with pytest.raises(ParameterError, match="time_scaling.min_rate"):
+        TimeScalingParams(min_rate=0.0)
+    with pytest.raises(ParameterError, match="time_scaling.rewind_ticks"):
+        TimeScalingParams(rewind_ticks=300, plan_ticks=250)
+
+
+def test_a_line_the_sas_alone_holds_is_not_slowed(model):
+    """paper-test1: the same commands, bit for bit, with the hybrid on."""
+    base = load_scenario("paper-test1")
+    runs = []
+    for on in (False, True):
+        commands = []
+        result = simulate(
+            with_time_scaling(base, on),
+            model,
+            observers=[lambda ref, out, c=commands: c.append(out.command.q.copy())],
+        )
+        assert result.verdict.held
+        runs.append(np.array(commands))
+        assert result.summary["time_scaling"]["time_lost_s"] == 0.0
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_the_hybrid_holds_a_line_the_sas_alone_stops_on(model):
+    scan._init_worker("paper-test1", "auto")
+    base = scan._WORKER["base"]
+    alone = simulate(scan.scenario_of(base, _line_case(False)), model)
+    assert alone.verdict.kind == "bound_stop"
+    scenario = scan.scenario_of(base, _line_case(True))
+    commands, positions = [], []
+
+    def keep(ref: CartesianReference, out) -> None:
+        commands.append(out.command.q.copy())
+        positions.append(ref.position_tool_in_base.copy())
+
+    result = simulate(scenario, model, observers=[keep])
+    assert result.verdict.held, result.verdict.line()
+    ts = result.summary["time_scaling"]
+    assert ts["scaled"] and 0.0 < ts["time_lost_s"] < 10.0 and ts["replays"] >= 1
+    assert result.summary["max_deviation_deg"] <= 10.0
+    # independently, from the commanded q: bounds by backward differences, and on the line
+    q = np.array(commands)
+    q_start = np.radians(result.summary["preflight"]["chosen"]["q_start_deg"])
+    velocity, acceleration = backward_differences(q, q_start, DT)
+    bounds = load_bounds("B2")
+    assert np.all(velocity <= bounds.qd_upper + 1e-9) and np.all(velocity >= bounds.qd_lower - 1e-9)
+    assert np.all(acceleration <= bounds.qdd_upper * 1.0001)
+    assert np.all(acceleration >= bounds.qdd_lower * 1.0001)
+    start, end = np.array(LINE_START), np.array(LINE_END)
+    axis = (end - start) / np.linalg.norm(end - start)
+    for qk in q[::25]:
+        p, _ = model.forward(qk)
+        off = p - start
+        assert np.linalg.norm(off - (off @ axis) * axis) < 1e-6
+    # and the commands ran the path in order, to its end
+    along = [(p - start) @ axis for p in positions]
+    assert np.diff(along).min() >= -1e-9, np.diff(along).min()
+    assert along[-1] == pytest.approx(np.linalg.norm(end - start), abs=1e-6)
+
+
+def test_telemetry_carries_the_path_clock_and_rejects_a_bad_rate():
+    values = [0.0] * 25 + [1.0, 0.01, 0.7, -0.2]
+    payload = wire.encode_telemetry_values(10, 0.02, False, "ok", "off", "off", 0, 5, values)
+    tel = wire.decode_telemetry(payload)
+    assert isinstance(tel, wire.Telemetry)
+    assert (tel.s, tel.rate, tel.rate_change) == (0.01, 0.7, -0.2)
+    bad = wire.encode_telemetry_values(
+        10, 0.02, False, "ok", "off", "off", 0, 5, values[:27] + [1.5, 0.0]
+    )
+    rejected = wire.decode_telemetry(bad)
+    assert isinstance(rejected, wire.Rejection) and "rate" in rejected.reason
+    late = wire.encode_telemetry_values(
+        10, 0.02, False, "ok", "off", "off", 0, 5, values[:26] + [0.5, 1.0, 0.0]
+    )
+    assert isinstance(wire.decode_telemetry(late), wire.Rejection)  # s beyond t
