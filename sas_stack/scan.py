@@ -276,6 +276,7 @@ def run_case(case: ScanCase) -> dict[str, Any]:
 def columns() -> list[str]:
     """The CSV header."""
     head = ["index", "family", "start", "end", "distance_mm", "speed", "bounds", "sas"]
+    head += ["time_scaling", "time_lost_s", "min_rate"]
     head += ["verdict", "branch", "tick", "joint", "quantity", "value", "bound", "message"]
     head += ["cycles", "max_deviation_deg", "independent_ok", "independent_qd_ratio"]
     head += ["independent_qdd_ratio", "silent"]

@@ -8,6 +8,7 @@ import time
 import psutil
 import zenoh
 
+from sas_base import wire
 from tests.stack_helpers import cli, free_port, options, outsider_config, run, start_node
 
 
@@ -31,7 +32,7 @@ def test_robot_info_answers_dt_bounds_and_the_link_rules_before_any_start():
                     info = json.loads(reply.ok.payload.to_bytes())
             time.sleep(0.1)
         assert info is not None, "robot/info never answered"
-        assert info["ok"] and info["status"] == "idle" and info["contract"] == 2
+        assert info["ok"] and info["status"] == "idle" and info["contract"] == wire.VERSION == 3
         assert info["dt"] == 1 / 250 and info["timing"] == "realtime"
         assert info["velocity_bounds"]["upper"] == [8.0] * 6
         assert info["acceleration_bounds"]["lower"] == [-40.0] * 6
