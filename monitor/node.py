@@ -222,6 +222,8 @@ class MonitorNode:
                         *(values[:, 3 * i : 3 * i + 3] for i in (1, 0, 2, 3)),  # Φ, Φ̂, Φ̇, Φ̈
                         values[:, 12:24],
                         *(rows[f] for f in ("sd", "sas", "case", "iterations", "compute_ns")),
+                        values[:, 27],  # ṡ
+                        rows["t"] - values[:, 26],  # time lost: t - s [s]
                     )
                 else:
                     recorder.add_references(ticks, values[:, 0:3])

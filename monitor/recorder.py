@@ -43,6 +43,7 @@ SERIES = {  # entity suffix -> names of its series, in order
     "rate": ["first derivative", "lower bound", "upper bound"],
     "acc": ["second derivative", "lower bound", "upper bound"],
     "flags": ["SD alarm", "SAS status", "LP case"],
+    "path_clock": ["ṡ (path speed / nominal)", "time lost [s]"],
 }
 
 
@@ -81,6 +82,7 @@ def blueprint() -> rrb.Blueprint:
         series("sas/flags", "SD alarm, SAS status, LP case"),
         series("sas/lp_iterations", "LP pivots"),
         series("sas/compute_us", "SAS compute time [µs]"),
+        series("sas/path_clock", "hybrid: path speed ṡ and time lost [s]"),
         name="SAS and link",
     )
     return rrb.Blueprint(
@@ -244,7 +246,8 @@ class MonitorRecorder:
         # per-tick samples in chunks of rows (a batch from the live monitor, or one row from a
         # replay), turned into one array per stream at each flush
         self._commands: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # ticks, q̇, q̈
-        # ticks, (n, 29): Φ, Φ̂, Φ̇, Φ̈, bounds, SD alarm, SAS status, LP case, pivots, µs
+        # ticks, (n, 31): Φ, Φ̂, Φ̇, Φ̈, bounds, SD alarm, SAS status, LP case, pivots, µs, ṡ,
+        # time lost [s]
         self._telemetry: list[tuple[np.ndarray, np.ndarray]] = []
         self._references: list[tuple[np.ndarray, np.ndarray]] = []  # ticks, p_T (n, 3)
         self._joints: list[tuple[np.ndarray, np.ndarray]] = []  # ticks, q (n, 6): the pose
@@ -301,6 +304,8 @@ class MonitorRecorder:
             np.array([LP_CASE_CODES.index(tel.lp_case)]),
             np.array([tel.lp_iterations]),
             np.array([tel.compute_ns]),
+            np.array([tel.rate]),
+            np.array([tel.t - tel.s]),
         )
 
     def add_telemetry_columns(
@@ -316,6 +321,8 @@ class MonitorRecorder:
         lp_case: np.ndarray,
         lp_iterations: np.ndarray,
         compute_ns: np.ndarray,
+        rate: np.ndarray | None = None,
+        time_lost: np.ndarray | None = None,
     ) -> None:
         """SAS telemetry samples as columns, n rows each.
 
@@ -331,8 +338,15 @@ class MonitorRecorder:
             lp_case: Index in ``LP_CASE_CODES``, (n,).
             lp_iterations: LP pivots, (n,).
             compute_ns: SAS compute time [ns], (n,).
+            rate: The hybrid's path speed ṡ, (n,) (default 1).
+            time_lost: t - s [s], what the hybrid's slow-downs have cost so far, (n,)
+                (default 0).
         """
+        n = len(ticks)
+        rate = np.ones(n) if rate is None else rate
+        time_lost = np.zeros(n) if time_lost is None else time_lost
         scalars = [sd_alarm != 0, sas_status, lp_case, lp_iterations, compute_ns / 1e3]
+        scalars += [rate, time_lost]
         rows = np.column_stack([phi, phi_hat, phi_dot, phi_ddot, bounds, *scalars]).astype(float)
         self._telemetry.append((ticks, rows))
 
@@ -381,6 +395,7 @@ class MonitorRecorder:
             out.append(("sas/flags", ticks, tel[:, 24:27]))
             out.append(("sas/lp_iterations", ticks, tel[:, 27:28]))
             out.append(("sas/compute_us", ticks, tel[:, 28:29]))
+            out.append(("sas/path_clock", ticks, tel[:, 29:31]))
         if self._references:
             ticks = np.concatenate([c[0] for c in self._references]).tolist()
             positions = np.concatenate([c[1] for c in self._references])

@@ -111,6 +111,8 @@ def replay(path: Path, out: Path) -> int:
             _v(columns, bound_names, i),
             float(columns["q5_nominal"][i]),
             0.0,
+            float(columns["s"][i]) if "s" in columns else t,
+            float(columns["rate"][i]) if "rate" in columns else 1.0,
         )
         recorder.add_reference(ref)
         recorder.add_command(cmd)

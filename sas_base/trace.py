@@ -31,6 +31,7 @@ COLUMNS = (
     + [f"dd{a}_min" for a in _AXES]
     + [f"dd{a}_max" for a in _AXES]
     + ["q5_nominal", "sd_alarm", "sas_status", "lp_status", "lp_case", "lp_iterations"]
+    + ["s", "rate"]  # the hybrid's path clock: path time [s] and ṡ (t and 1 without it)
 )
 
 
@@ -71,6 +72,8 @@ class TraceWriter:
             tel.lp_status,
             tel.lp_case,
             str(tel.lp_iterations),
+            _f(tel.s),
+            _f(tel.rate),
         ]
         self._writer.writerow(row)
 

@@ -179,6 +179,7 @@ def _parser() -> argparse.ArgumentParser:
         "--slopes", help="fig9: slopes m, 'inf' for the vertical (default: the paper's 10)"
     )
     paper.add_argument("--preview", action="store_true", help="fig9: also with the look-ahead")
+    _time_scaling_argument(paper)
     paper.add_argument("--z-step", type=float, default=0.001, help="fig7: height step [m]")
     paper.add_argument(
         "--experiments", help="table1: only these rows, e.g. 5-B1,11-B2 (default: every row)"
@@ -494,13 +495,25 @@ def _paper_command(args: argparse.Namespace) -> int:
     from sas_stack.paper import run_fig7, run_table1
 
     started = time.monotonic()
+    if args.time_scaling is not None and args.what not in ("table1", "fig9"):
+        raise UsageError(
+            f"--time-scaling: only table1 and fig9 have hybrid columns, not {args.what}"
+        )
     if args.what == "fig9":
         speeds = _floats(args.speeds, "--speeds") if args.speeds else list(paper.FIG9_SPEEDS)
         slopes = _floats(args.slopes, "--slopes") if args.slopes else list(paper.FIG9_SLOPES)
         if not all(0 < v <= 2.0 for v in speeds):
             raise UsageError(f"--speeds: each in (0, 2] m/s, got {speeds}")
         modes = ["on", "paper", "off", "csas", *(["preview"] if args.preview else [])]
-        results = paper.run_fig9(args.out, speeds, slopes, modes, args.jobs, not args.no_progress)
+        results = paper.run_fig9(
+            args.out,
+            speeds,
+            slopes,
+            modes,
+            args.jobs,
+            not args.no_progress,
+            hybrid=args.time_scaling == "on",
+        )
         print((args.out / "fig9.md").read_text(), end="")
         runs = sum(r["runs"] for r in results)
         print(
@@ -535,7 +548,11 @@ def _paper_command(args: argparse.Namespace) -> int:
         except ValueError as exc:
             raise UsageError(str(exc)) from None
     table = run_table1(
-        args.out, jobs=args.jobs, progress=not args.no_progress, experiments=experiments
+        args.out,
+        jobs=args.jobs,
+        progress=not args.no_progress,
+        experiments=experiments,
+        hybrid=args.time_scaling == "on",
     )
     print((args.out / "table1.md").read_text(), end="")
     print(

@@ -173,9 +173,12 @@ def run_table1(
     jobs: int = 2,
     progress: bool = True,
     experiments: Sequence[str] | None = None,
+    hybrid: bool = False,
 ) -> list[dict[str, Any]]:
     """Run Table I (or its rows ``experiments``) and the time-scaling baseline of their lines.
 
+    With ``hybrid`` (``--time-scaling on``) the SAS rows also run with the hybrid, beside
+    TOPP-RA's time-optimal law of the same line (:mod:`sas_stack.hybrid_results`).
     Writes ``table1.csv`` and ``table1.md``.
     """
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -218,9 +221,23 @@ def run_table1(
                 "time_scaling_lost_s": lost,
             }
         )
-    scan.write_csv(out_dir / "table1.csv", table, list(table[0]))
+    if hybrid:
+        from sas_stack import hybrid_results
+
+        picked = [i for i, row in enumerate(table) if row["sas"] == "on"]
+        extra = hybrid_results.baselines(
+            [cases[i] for i in picked], jobs, progress, BRANCH, uniform=False
+        )
+        for i, columns in zip(picked, extra, strict=True):
+            table[i].update(columns)
+    scan.write_csv(out_dir / "table1.csv", table, _columns(table))
     (out_dir / "table1.md").write_text(markdown(table))
     return table
+
+
+def _columns(table: Sequence[dict[str, Any]]) -> list[str]:
+    """Every key of the rows, in first-seen order (the hybrid's only on its rows)."""
+    return list(dict.fromkeys(key for row in table for key in row))
 
 
 def _fmt(value: Any, digits: int = 2) -> str:
@@ -238,6 +255,12 @@ def markdown(table: Sequence[dict[str, Any]]) -> str:
         "| ours: verdict | time scaling: speed [m/s], time lost [s] |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
+    hybrid = any("hybrid_verdict" in r for r in table)
+    if hybrid:
+        lines[0] += (
+            " hybrid: verdict, time lost [s] | hybrid max \\|α,β,γ\\| [°] | TOPP-RA time lost [s] |"
+        )
+        lines[1] += "---|---|---|"
     for r in table:
         verdict = r["verdict"] if r["verdict"] == "held" else f"{r['verdict']}: {r['message']}"
         scaling = "—"
@@ -247,8 +270,20 @@ def markdown(table: Sequence[dict[str, Any]]) -> str:
         lines.append(
             f"| {r['experiment']} | {r['line']} | {r['sas']} | {r['bounds']} | {r['speed']} "
             f"| {_fmt(r['paper_deviation_deg'])} | {_fmt(deviation)} | {verdict} | {scaling} |"
+            + (_hybrid_cells(r) if hybrid else "")
         )
     return "\n".join(lines) + "\n"
+
+
+def _hybrid_cells(row: dict[str, Any]) -> str:
+    from sas_stack.hybrid_results import fmt_lost, hybrid_cell
+
+    if "hybrid_verdict" not in row:
+        return " — | — | — |"
+    return (
+        f" {hybrid_cell(row)} | {_fmt(row['hybrid_deviation_deg'])}"
+        f" | {fmt_lost(row['topp_lost_s'])} |"
+    )
 
 
 # ours, the paper's SAS as written, issue 10's look-ahead, the baseline, none
@@ -434,16 +469,95 @@ def run_fig9(
     modes: Sequence[str] = ("on", "paper", "off", "csas"),
     jobs: int = 2,
     progress: bool = True,
+    hybrid: bool = False,
 ) -> list[dict[str, Any]]:
-    """Scan Fig. 9's approaches (both sides of p̄) on ``jobs`` processes; CSV and markdown."""
+    """Scan Fig. 9's approaches (both sides of p̄) on ``jobs`` processes; CSV and markdown.
+
+    With ``hybrid`` (``--time-scaling on``) also, per approach, the hybrid on the line 1 mm
+    from p̄ beside TOPP-RA and the uniform slowdown on it, and the hybrid on the line through
+    p̄ (``fig9_hybrid.csv``, a second table in ``fig9.md``).
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
     work = [(m, s, v, mode) for v in speeds for m in slopes for s in (1, -1) for mode in modes]
     results = scan.parallel_map(
         fig9_approach, work, "paper-test1", BRANCH, jobs, progress, "approach"
     )
     scan.write_csv(out_dir / "fig9.csv", results, list(results[0]))
-    (out_dir / "fig9.md").write_text(_fig9_markdown(results, speeds, slopes, modes))
+    text = _fig9_markdown(results, speeds, slopes, modes)
+    if hybrid:
+        text += "\n" + _fig9_hybrid(out_dir, results, speeds, slopes, jobs, progress)
+    (out_dir / "fig9.md").write_text(text)
     return results
+
+
+def _fig9_case(slope: float, side: int, mm: int, speed: float) -> scan.ScanCase:
+    start, end = fig9_line(slope, side, mm / 1e3)
+    return scan.ScanCase(0, "fig9", tuple(start), tuple(end), speed, "paper", "on", mm / 1e3)
+
+
+def _fig9_hybrid(out_dir, results, speeds, slopes, jobs, progress) -> str:
+    """The hybrid's table of Fig. 9: time lost beside TOPP-RA and the uniform slowdown."""
+    from sas_stack import hybrid_results
+
+    near = [(v, m, s) for v in speeds for m in slopes for s in (1, -1)]
+    through = [(v, m) for v in speeds for m in slopes]
+    cases = [_fig9_case(m, s, 1, v) for v, m, s in near]
+    rows = hybrid_results.baselines(cases, jobs, progress, BRANCH)
+    crossed = scan.parallel_map(
+        hybrid_results.hybrid_case,
+        [_fig9_case(m, 1, 0, v) for v, m in through],
+        "paper-test1",
+        BRANCH,
+        jobs,
+        progress,
+        "line",
+    )
+    records = [
+        {"speed": v, "slope": m, "side": s, "mm": 1, **row}
+        for (v, m, s), row in zip(near, rows, strict=True)
+    ]
+    records += [
+        {
+            "speed": v,
+            "slope": m,
+            "side": 0,
+            "mm": 0,
+            "hybrid_verdict": row["verdict"],
+            "hybrid_independent_ok": row["independent_ok"],
+            "hybrid_lost_s": row.get("time_lost_s"),
+            "hybrid_min_rate": row.get("min_rate"),
+            "hybrid_deviation_deg": row.get("max_deviation_deg"),
+            "hybrid_message": row.get("message", ""),
+        }
+        for (v, m), row in zip(through, crossed, strict=True)
+    ]
+    scan.write_csv(out_dir / "fig9_hybrid.csv", records, _columns(records))
+    alone = {(r["speed"], r["slope"], r["side"]): r["mm"] for r in results if r["sas"] == "on"}
+    by = {(r["speed"], r["slope"], r["side"]): r for r in records}
+    lost = hybrid_results.fmt_lost
+    lines = [
+        "| ‖v_T‖ [m/s] | slope m | SAS alone: closest held, above / below p̄ [mm] "
+        "| hybrid at 1 mm, above / below: verdict, time lost [s] "
+        "| TOPP-RA at 1 mm, time lost [s] | uniform slowdown at 1 mm, time lost [s] "
+        "| hybrid through p̄: verdict, time lost [s], max \\|α,β,γ\\| [°] |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for v in speeds:
+        for m in slopes:
+            up, down, centre = by[(v, m, 1)], by[(v, m, -1)], by[(v, m, 0)]
+            lines.append(
+                f"| {v} | {'∞' if math.isinf(m) else m} "
+                f"| {_mm(alone.get((v, m, 1)), 'on')} / {_mm(alone.get((v, m, -1)), 'on')} "
+                f"| {hybrid_results.hybrid_cell(up)} / {hybrid_results.hybrid_cell(down)} "
+                f"| {lost(up['topp_lost_s'])} / {lost(down['topp_lost_s'])} "
+                f"| {lost(up['uniform_lost_s'])} / {lost(down['uniform_lost_s'])} "
+                f"| {hybrid_results.hybrid_cell(centre)}, "
+                f"{_fmt(centre['hybrid_deviation_deg'])} |"
+            )
+    held = sum(r["hybrid_verdict"] == "held" and bool(r["hybrid_independent_ok"]) for r in records)
+    lines.append("")
+    lines.append(f"Hybrid: {held} of {len(records)} lines held (1 mm and through p̄).")
+    return "\n".join(lines) + "\n"
 
 
 def _mm(value: int | None, mode: str) -> str:

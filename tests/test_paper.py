@@ -45,6 +45,8 @@ def table1(tmp_path_factory):
         "table1",
         "--experiments",
         ",".join(TABLE1_ROWS),
+        "--time-scaling",
+        "on",
         "--out",
         str(out),
         "--no-progress",
@@ -77,6 +79,30 @@ def test_every_row_is_verified_independently_and_printed_beside_the_paper(table1
     text = (out / "table1.md").read_text()
     assert "| 5-B1 | vertical | on | B1 | 0.4 | 6.58 |" in text and text in stdout
     assert "| 6-B1 | vertical | csas | B1 | 0.4 | 15.61 |" in text
+
+
+def test_the_hybrid_columns_sit_beside_toppra_and_the_uniform_slowdown(table1):
+    """--time-scaling on: the SAS row also runs with the hybrid, beside TOPP-RA's law."""
+    out, rows, _ = table1
+    on = next(r for r in rows if r["sas"] == "on")
+    # the SAS alone holds 5-B1: the hybrid loses nothing there
+    assert on["hybrid_verdict"] == "held" and on["hybrid_independent_ok"] == "True"
+    assert float(on["hybrid_lost_s"]) == 0.0
+    # the time-optimal law of the nominal orientation slows down, less than the uniform one
+    assert on["topp_status"] == "ok"
+    assert 0.0 < float(on["topp_lost_s"]) < float(on["time_scaling_lost_s"])
+    assert float(on["topp_qdd_ratio"]) < 1.01  # sampled at dt, by backward differences
+    for row in rows:
+        if row["sas"] != "on":
+            assert row["hybrid_verdict"] == ""  # only the SAS rows run with the hybrid
+    text = (out / "table1.md").read_text()
+    assert "hybrid: verdict, time lost [s]" in text and "TOPP-RA time lost [s]" in text
+    assert "| held, 0.00 |" in text
+
+
+def test_time_scaling_is_refused_where_no_table_has_its_columns():
+    done = cli("paper", "fig7", "--time-scaling", "on")
+    assert done.returncode == 2 and "--time-scaling: only table1 and fig9" in done.stderr
 
 
 def test_a_table1_row_that_does_not_exist_is_a_one_line_error():
