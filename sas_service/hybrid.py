@@ -133,11 +133,13 @@ class HybridRunner:
             released.append(self.pending.popleft()[0])
         return released
 
-    def flush(self) -> list[Planned]:
-        """Release every command still held (the motion ends early)."""
-        released = [planned for planned, _ in self.pending]
-        self.pending.clear()
-        return released
+    def release(self, count: int = 1) -> list[Planned]:
+        """Release the ``count`` oldest commands still held, before their plan is complete.
+
+        For a planner whose window ends inside the plan: the robot must start (or go on) for
+        its window to move. Each one released is one tick less that a replay can go back.
+        """
+        return [self.pending.popleft()[0] for _ in range(min(count, len(self.pending)))]
 
     def _rewind(self, clock: PathClock) -> bool:
         """Replay from ``rewind_ticks`` back with a lower cap on ṡ; False if it cannot."""

@@ -288,13 +288,18 @@ class SasServiceNode:
             "reference_timeout_s": self.reference_timeout,
             "window": {
                 "min_ticks": 1 + max(modifier.preview, default=0),
-                "best_ticks": ahead + 1 + max(modifier.preview, default=0),
+                "best_ticks": ahead + 1 + max(modifier.preview, default=0) + self._plan_ticks(),
                 "max_ticks": None,
                 "counted_from": "the tick of the latest robot STATE",
             },
             "enabled": self.cycle.enabled,
             "time_scaling": self._time_scaling(),
         }
+
+    def _plan_ticks(self) -> int:
+        """How far the hybrid plans ahead of the commands it releases (0: off)."""
+        hybrid = self.cycle.params.time_scaling
+        return hybrid.plan_ticks if hybrid.enabled else 0
 
     def _time_scaling(self) -> dict:
         """The hybrid's part of ``sas/info``: whether it is on, and the reference cursor."""
@@ -303,7 +308,7 @@ class SasServiceNode:
         clock = runner.playback.clock if runner is not None else None
         return {
             "enabled": hybrid.enabled,
-            "plan_ticks": runner.delay if runner is not None else 0,
+            "plan_ticks": self._plan_ticks(),
             "max_deviation_deg": hybrid.max_deviation_deg,
             # the oldest reference tick the SAS still needs: a planner's window counts from
             # it when the hybrid plays the path slower than the robot's tick
@@ -350,11 +355,24 @@ class SasServiceNode:
         # ticks: the pause is a share of that slack (a 50 µs doubling pause cost 200-360 µs of
         # CPU per tick in the stack, measured); the sync link polls faster
         pause = 50e-6
+        dt = self.cycle.params.dt
+        release_at = time.monotonic() + 2 * dt
         while not ready() and not stop.is_set():
             if self._drain_references(DRAIN_PER_TICK):
                 continue  # the channel is in tick order: the one needed comes soon
-            if time.monotonic() >= deadline:
+            now = time.monotonic()
+            if now >= deadline:
                 break
+            if runner.pending and now >= release_at:
+                # the planner's window ends inside the hybrid's plan: release the oldest held
+                # command, so that the robot (and with it the window) moves on
+                for planned in runner.release(1):
+                    self._compute(planned)
+                if self.link == "lead":
+                    self._prefilled = True
+                    self._flush()
+                release_at = now + dt
+                continue
             if self.link == "lead":  # the planner streams one a tick: wait for a few
                 self._poll_states()
                 time.sleep(self._lead_pause(runner.released_until))
@@ -445,7 +463,7 @@ class SasServiceNode:
                 continue
             for planned in runner.step(refs, self.last_tick):
                 self._compute(planned)
-                next_tick = planned.robot_tick + 1
+            next_tick = runner.released_until
             self.sas_state = runner.state
 
     def _ahead(self) -> int:

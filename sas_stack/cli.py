@@ -272,6 +272,7 @@ def _parser() -> argparse.ArgumentParser:
     check_planner.add_argument("--listen", default="tcp/127.0.0.1:7447", metavar="ENDPOINT")
     check_planner.add_argument("--runs-dir", type=Path, default=Path("runs"))
     check_planner.add_argument("--no-monitor", action="store_true", help="without sas-monitor")
+    _time_scaling_argument(check_planner)
     return parser
 
 
@@ -295,6 +296,7 @@ def _run_check_planner(args: argparse.Namespace) -> int:
         timing=args.mode,
         planner="none",
         planner_command=command,
+        time_scaling=args.time_scaling,
         capture_bus=True,  # the references as the planner sent them: order, duplicates, time
         listen=[args.listen],
         runs_dir=args.runs_dir,

@@ -1,5 +1,6 @@
 """``sas-stack check-planner``: the rules as pure functions, then against real planners."""
 
+import json
 import sys
 from pathlib import Path
 
@@ -102,6 +103,39 @@ def _check(tmp_path, planner):
         "--no-monitor",
         timeout=240,
     )
+
+
+def test_the_example_planner_keeps_the_contract_while_the_hybrid_slows_the_path(tmp_path):
+    """--time-scaling on, on a line the SAS alone stops on: the SAS falls behind the robot's
+    tick, the example planner's window (counted from the robot's tick) still covers it."""
+    from tests.test_hybrid_stack import SCENARIO
+
+    scenario = tmp_path / "hybrid-line.toml"
+    scenario.write_text(SCENARIO)
+    line = "0.141215,0.635579,1.148435,-0.129109,1.041027,1.036470"
+    # a window beyond the hybrid's plan (250 ticks) and the look-ahead (250): sas/info's
+    # best_ticks in lockstep (with 250 only, the plan shrinks to what the window allows)
+    command = f"{sys.executable} {EXAMPLE} -c {{config}} --line {line} --speed 0.3245 --window 600"
+    run = cli(
+        "check-planner",
+        str(scenario),
+        "--command",
+        command,
+        "--time-scaling",
+        "on",
+        "--listen",
+        f"tcp/127.0.0.1:{free_port()}",
+        "--runs-dir",
+        str(tmp_path / "runs"),
+        "--no-monitor",
+        timeout=240,
+    )
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "every rule kept" in run.stdout
+    (summary,) = (tmp_path / "runs").glob("*/summary.json")
+    ts = json.loads(summary.read_text())["time_scaling"]
+    assert ts["enabled"] and ts["scaled"] and ts["time_lost_s"] > 0
+    assert json.loads(summary.read_text())["verdict"]["held"]
 
 
 def test_the_example_planner_keeps_the_contract(tmp_path):

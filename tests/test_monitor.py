@@ -41,6 +41,17 @@ def rows_per_entity(path):
     return {**static, **temporal}
 
 
+def missing_ticks(path, entity, cycles):
+    """The ticks below ``cycles`` that ``entity`` has no row of (first and last three)."""
+    ticks = set()
+    for chunk in RrdReader(str(path)).store().stream().to_chunks():
+        if str(chunk.entity_path) == entity and not chunk.is_static:
+            batch = chunk.to_record_batch()
+            ticks.update(batch.column("tick").to_pylist())
+    missing = sorted(set(range(cycles)) - ticks)
+    return f"{len(missing)} missing: {missing[:3]} ... {missing[-3:]}"
+
+
 def alarm_texts(path):
     texts = []
     for chunk in RrdReader(str(path)).store().stream().to_chunks():
@@ -163,7 +174,12 @@ def test_recording_holds_every_tick(tmp_path):
         # from the SAS service's bundles: in 2 of 5 fresh-clone suite runs today one of the
         # 1314 was missing (not reproduced alone, nor under two CPU hogs: 11 runs); kept to
         # at most one until found (the closing note of this stop)
-        assert cycles - 1 <= rows[entity] <= cycles, (entity, rows[entity], cycles)
+        assert cycles - 1 <= rows[entity] <= cycles, (
+            entity,
+            rows[entity],
+            cycles,
+            missing_ticks(result.run_dir / "recording.rrd", entity, cycles),
+        )
     for entity in ("/robot/link_4_0", "/robot/tool_0", "/world/tool/actual"):
         assert rows[entity] >= cycles  # the robot state of every tick (and a few after)
     assert rows["/world/singular_point"] == 1 and rows["/world/nominal_path"] == 1

@@ -94,7 +94,19 @@ def main():
     parser.add_argument("--mode")
     parser.add_argument("--prefix", default="sas")
     parser.add_argument("--window", type=int, default=250, help="ticks ahead of the robot")
+    parser.add_argument(
+        "--line",
+        default="0.65,0.83,1.12,-0.2,0.83,1.12",
+        help="start and end x,y,z [m], six numbers (default: the paper's test 1)",
+    )
+    parser.add_argument("--speed", type=float, default=0.4, help="cruise speed [m/s]")
     args = parser.parse_args()
+    try:
+        ends = [float(v) for v in args.line.split(",")]
+    except ValueError:
+        ends = []
+    if len(ends) != 6 or not 0.0 < args.speed <= 2.0:
+        parser.error("--line: six numbers x0,y0,z0,x1,y1,z1 [m]; --speed: in (0, 2] m/s")
 
     rotation = rotation_rpy(math.pi / 2, 0.0, math.pi / 2)
 
@@ -108,7 +120,7 @@ def main():
         config.insert_json5("listen/endpoints", json.dumps(args.listen))
     session = zenoh.open(config)
     dt = robot_dt(session, args.prefix)
-    samples = list(plan([0.65, 0.83, 1.12], [-0.2, 0.83, 1.12], speed=0.4, accel=2.0, dt=dt))
+    samples = list(plan(ends[:3], ends[3:], speed=args.speed, accel=2.0, dt=dt))
     robot_tick = [0]
     consumer = threading.Event()
     wake = threading.Event()
