@@ -204,3 +204,24 @@ def motion_held(stack):
         yield
     finally:
         stack.processes["sas_service"].send_signal(signal.SIGCONT)
+
+
+def line_scenario(start, end, speed: float, bounds: str, description: str) -> str:
+    """A scenario file's text: a straight line at ``speed`` with paper-test1's orientation."""
+    points = [[float(v) for v in start], [float(v) for v in end]]
+    return f"""description = "{description}"
+bounds = "{bounds}"
+[path]
+kind = "line"
+points = {points}
+[time_law]
+speed = {speed}
+acceleration = 2.0
+jerk = 20.0
+dwell = 0.1
+[orientation]
+rpy_deg = [90.0, 0.0, 90.0]
+[robot]
+initial_q_deg = [36.0, 0.0, -4.0, 93.0, 54.0, -95.0]
+branch = "auto"
+"""

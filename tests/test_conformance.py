@@ -90,10 +90,14 @@ def test_a_reflection_is_not_a_rotation():
     assert "rotation" in _broken(judge(_record(payloads)))
 
 
-def _check(tmp_path, planner):
-    command = f"{sys.executable} {planner} -c {{config}}"
+def _check(tmp_path, planner, *args):
+    """check-planner against ``planner``, with its ``args`` (``--`` ends them: the CLI's)."""
+    own = list(args[: args.index("--")]) if "--" in args else list(args)
+    cli_args = list(args[args.index("--") + 1 :]) if "--" in args else []
+    command = " ".join([sys.executable, str(planner), "-c", "{config}", *own])
     return cli(
         "check-planner",
+        *cli_args,
         "--command",
         command,
         "--listen",
@@ -108,28 +112,15 @@ def _check(tmp_path, planner):
 def test_the_example_planner_keeps_the_contract_while_the_hybrid_slows_the_path(tmp_path):
     """--time-scaling on, on a line the SAS alone stops on: the SAS falls behind the robot's
     tick, the example planner's window (counted from the robot's tick) still covers it."""
-    from tests.test_hybrid_stack import SCENARIO
+    from tests.test_hybrid_stack import LINE, SCENARIO
 
     scenario = tmp_path / "hybrid-line.toml"
     scenario.write_text(SCENARIO)
-    line = "0.141215,0.635579,1.148435,-0.129109,1.041027,1.036470"
+    line = ",".join(str(v) for point in LINE for v in point)
     # a window beyond the hybrid's plan (250 ticks) and the look-ahead (250): sas/info's
     # best_ticks in lockstep (with 250 only, the plan shrinks to what the window allows)
-    command = f"{sys.executable} {EXAMPLE} -c {{config}} --line {line} --speed 0.3245 --window 600"
-    run = cli(
-        "check-planner",
-        str(scenario),
-        "--command",
-        command,
-        "--time-scaling",
-        "on",
-        "--listen",
-        f"tcp/127.0.0.1:{free_port()}",
-        "--runs-dir",
-        str(tmp_path / "runs"),
-        "--no-monitor",
-        timeout=240,
-    )
+    planner = ["--line", line, "--speed", "0.3245", "--window", "600"]
+    run = _check(tmp_path, EXAMPLE, *planner, "--", str(scenario), "--time-scaling", "on")
     assert run.returncode == 0, run.stdout + run.stderr
     assert "every rule kept" in run.stdout
     (summary,) = (tmp_path / "runs").glob("*/summary.json")

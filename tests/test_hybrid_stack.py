@@ -6,30 +6,15 @@ import csv
 
 import numpy as np
 import pytest
+from stack_helpers import line_scenario, options, run
 
 from sas_stack.config import load_scenario, with_time_scaling
 from sas_stack.simulate import simulate
-from tests.stack_helpers import options, run
 
 # random line 20 of `scan random --seed 1` (18.6 mm from p̄, 0.32 m/s, B2): the SAS alone stops
 # at tick 590, the hybrid holds it by slowing down
-SCENARIO = """
-description = "a line the SAS alone stops on and the hybrid holds"
-bounds = "B2"
-[path]
-kind = "line"
-points = [[0.141215, 0.635579, 1.148435], [-0.129109, 1.041027, 1.036470]]
-[time_law]
-speed = 0.3245
-acceleration = 2.0
-jerk = 20.0
-dwell = 0.1
-[orientation]
-rpy_deg = [90.0, 0.0, 90.0]
-[robot]
-initial_q_deg = [36.0, 0.0, -4.0, 93.0, 54.0, -95.0]
-branch = "auto"
-"""
+LINE = ((0.141215, 0.635579, 1.148435), (-0.129109, 1.041027, 1.036470))
+SCENARIO = line_scenario(*LINE, 0.3245, "B2", "a line the SAS alone stops on, the hybrid holds")
 
 
 @pytest.fixture(scope="module")

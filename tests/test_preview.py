@@ -1,7 +1,7 @@
 """The SAS's look-ahead (``[modifier] preview``, beyond the paper): config, core and stack."""
 
 import pytest
-from stack_helpers import cli, options, run
+from stack_helpers import cli, line_scenario, options, run
 
 from sas_base.config import ConfigError
 from sas_service.errors import ParameterError
@@ -63,27 +63,13 @@ def test_sas_paper_is_the_sas_without_a_preview(tmp_path):
     assert on.read_text() != paper.read_text()
 
 
-VERTICAL_5MM = """
-description = "Table I, experiment 5-B1: the vertical line 5 mm from p-bar at 0.4 m/s"
-bounds = "B1"
-
-[path]
-kind = "line"
-points = [[0.005, 0.83, 0.90], [0.005, 0.83, 1.25]]
-
-[time_law]
-speed = 0.4
-acceleration = 2.0
-jerk = 20.0
-dwell = 0.1
-
-[orientation]
-rpy_deg = [90.0, 0.0, 90.0]
-
-[robot]
-initial_q_deg = [36.0, 0.0, -4.0, 93.0, 54.0, -95.0]
-branch = "auto"
-"""
+VERTICAL_5MM = line_scenario(
+    (0.005, 0.83, 0.90),
+    (0.005, 0.83, 1.25),
+    0.4,
+    "B1",
+    "Table I, experiment 5-B1: the vertical line 5 mm from p-bar at 0.4 m/s",
+)
 
 
 def test_the_look_ahead_holds_b1_where_the_papers_sas_stops_and_the_stack_agrees(tmp_path):
@@ -174,30 +160,16 @@ def test_a_wrongly_typed_level_count_in_a_scenario_is_a_one_line_error(tmp_path)
         load_scenario(bad)
 
 
-HORIZONTAL_35MM_B2 = """
-description = "Table I, experiment 11-B2: the horizontal line 3.5 mm above p-bar at 0.4 m/s"
-bounds = "B2"
-
-[path]
-kind = "line"
-points = [[0.65, 0.83, 1.0805], [-0.2, 0.83, 1.0805]]
-
-[time_law]
-speed = 0.4
-acceleration = 2.0
-jerk = 20.0
-dwell = 0.1
-
-[orientation]
-rpy_deg = [90.0, 0.0, 90.0]
-
-[robot]
-initial_q_deg = [36.0, 0.0, -4.0, 93.0, 54.0, -95.0]
-branch = "auto"
-
-[sas.modifier]
-preview = [25, 50, 75, 100, 125, 150, 175, 200, 225, 250]
-"""
+HORIZONTAL_35MM_B2 = (
+    line_scenario(
+        (0.65, 0.83, 1.0805),
+        (-0.2, 0.83, 1.0805),
+        0.4,
+        "B2",
+        "Table I, experiment 11-B2: the horizontal line 3.5 mm above p-bar at 0.4 m/s",
+    )
+    + "[sas.modifier]\npreview = [25, 50, 75, 100, 125, 150, 175, 200, 225, 250]\n"
+)
 
 
 def test_the_look_ahead_holds_the_hardest_table1_row_where_the_papers_sas_stops(tmp_path):
