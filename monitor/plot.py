@@ -2,7 +2,8 @@
 
 - ``fig3_joint4.png``, ``fig3_joint6.png``: joint velocity and acceleration with their bounds;
 - ``fig4_alpha.png``, ``fig5_beta.png``, ``fig6_gamma.png``: the deviation with the OM's
-  candidate, its first and second derivatives with the equivalent bounds.
+  candidate, its first and second derivatives with the equivalent bounds;
+- ``path_clock.png`` (a trace with the hybrid's columns): the path speed ṡ and the time lost.
 """
 
 from __future__ import annotations
@@ -64,6 +65,22 @@ def plot_trace(
         )
         axes[2].set_xlabel("t [s]")
         path = out / f"fig{number}_{axis}.png"
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+    if "rate" in columns and "s" in columns:
+        fig, (ax_rate, ax_lost) = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+        ax_rate.plot(t, columns["rate"], "k-", lw=1.2)
+        ax_rate.set_ylabel("ṡ (path speed / nominal)")
+        ax_rate.set_ylim(0.0, 1.05)
+        ax_lost.plot(t, t - columns["s"], "k-", lw=1.2)
+        ax_lost.set_ylabel("time lost t − s [s]")
+        ax_lost.set_xlabel("t [s]")
+        for ax in (ax_rate, ax_lost):
+            ax.grid(alpha=0.3)
+        ax_rate.set_title(f"Hybrid: the path's time law {title}".strip())
+        path = out / "path_clock.png"
         fig.tight_layout()
         fig.savefig(path, dpi=110)
         plt.close(fig)

@@ -169,6 +169,7 @@ def test_recording_holds_every_tick(tmp_path):
         "/sas/flags",
         "/sas/lp_iterations",
         "/sas/compute_us",
+        "/sas/path_clock",  # the hybrid's ṡ and time lost (1 and 0 here)
         "/world/tool/nominal",
     ):
         # from the SAS service's bundles: in 2 of 5 fresh-clone suite runs today one of the
@@ -212,6 +213,7 @@ def test_plots_in_the_papers_style(sas_off_run, tmp_path):
         "fig4_alpha.png",
         "fig5_beta.png",
         "fig6_gamma.png",
+        "path_clock.png",  # the trace has the hybrid's s and ṡ (here t and 1)
     ]
     assert all((tmp_path / "png" / n).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for n in names)
 
