@@ -173,3 +173,29 @@ def test_telemetry_carries_the_path_clock_and_rejects_a_bad_rate():
         10, 0.02, False, "ok", "off", "off", 0, 5, values[:26] + [0.5, 1.0, 0.0]
     )
     assert isinstance(wire.decode_telemetry(late), wire.Rejection)  # s beyond t
+
+
+def test_the_configuration_section_is_validated_with_one_line(tmp_path):
+    from sas_base.config import ConfigError
+
+    text = open(load_scenario("paper-test1").source).read()
+    good = tmp_path / "good.toml"
+    good.write_text(text + "[sas.time_scaling]\nenabled = true\nmax_deviation_deg = 8.0\n")
+    params = load_scenario(str(good)).params.time_scaling
+    assert params.enabled and params.max_deviation_deg == 8.0
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text + "[sas.time_scaling]\nmin_rate = 0.0\n")
+    with pytest.raises(ConfigError, match=r"time_scaling.min_rate: need \(0.0, 1.0\], got 0.0"):
+        load_scenario(str(bad))
+    unknown = tmp_path / "unknown.toml"
+    unknown.write_text(text + "[sas.time_scaling]\nbudget = 3\n")
+    with pytest.raises(ConfigError, match="budget"):
+        load_scenario(str(unknown))
+
+
+def test_the_cli_takes_on_or_off_only():
+    from tests.stack_helpers import cli
+
+    done = cli("simulate", "paper-test1", "--time-scaling", "maybe")
+    assert done.returncode == 2 and "--time-scaling" in done.stderr
+    assert "Traceback" not in done.stderr
