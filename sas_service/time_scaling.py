@@ -67,9 +67,9 @@ class TimeScalingParams:
     time_constant: float = 0.1
     plan_ticks: int = 250
     rewind_ticks: int = 150
-    cap_factor: float = 0.7
-    release_ticks: int = 250
-    max_rewinds: int = 16
+    cap_factor: float = 0.85
+    release_ticks: int = 150
+    max_rewinds: int = 24
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
