@@ -13,7 +13,7 @@ returns to 1.
 So a path the SAS alone holds is never slowed: with no stop in the plan the released commands
 are the SAS's own, bit for bit (only later). Every released command passed the controller's
 own checks inside the cycle (:func:`sas_base.checks.check_command`), as without the hybrid;
-the deviation stays within the budget because the look-ahead's gain is capped at it.
+the deviation stays within the budget because the look-ahead scales a larger Φ̂ down to it.
 
 Without the time scaling the runner releases each command as soon as it is computed, on the
 nominal time law: the SAS as before.
@@ -70,7 +70,7 @@ class HybridRunner:
     def __init__(self, cycle: SasCycle, state: SasState, first: int = 0) -> None:
         params = cycle.params
         self.cycle, self.params = cycle, params.time_scaling
-        self.playback = Playback(self.params, params.modifier.preview, params.dt, first)
+        self.playback = Playback(self.params, params.modifier, params.dt, first)
         self.delay = self.params.plan_ticks if self.params.enabled else 0
         self.state = state
         self.robot_tick = first  # of the next cycle to compute
@@ -79,7 +79,6 @@ class HybridRunner:
         self.cap_until: float | None = None  # [reference ticks] the cap holds until then
         self.rewinds = 0  # of the current pass
         self.replays = 0  # rewinds in the whole motion
-        self.replayed_ticks = 0  # cycles computed again
         self.finished = False
         bounds = params.ebe_bounds
         self._acc = (bounds.qdd_lower, bounds.qdd_upper)
@@ -157,5 +156,4 @@ class HybridRunner:
         self.cap_until = clock.s + self.params.release_ticks
         self.rewinds += 1
         self.replays += 1
-        self.replayed_ticks += back
         return True

@@ -94,8 +94,7 @@ class SasServiceNode:
         self._telemetry_held: list[bytes] = []  # lead link: published with the commands
         self.received_references: list[bytes] = []  # the record of this motion's references
         self.sent_telemetry: list[bytes] = []  # and of its telemetry
-        self.sas_state: SasState | None = None
-        self.runner: HybridRunner | None = None  # the motion under way's clock and plan
+        self.runner: HybridRunner | None = None  # the motion under way's SAS state and plan
         self.halt: dict | None = None  # why the current motion's controlled stop started
         self.epoch = 0  # the run epoch of the motion under way (from its READY state)
         self._new_epoch = 0
@@ -403,8 +402,7 @@ class SasServiceNode:
                 self._poll_states()
             try:  # a new motion (robot reset): start over from its pose
                 state = self.states.get_nowait()
-                self.sas_state = SasState.initial(state.q_command)
-                self.runner = HybridRunner(self.cycle, self.sas_state, 0)
+                self.runner = HybridRunner(self.cycle, SasState.initial(state.q_command), 0)
                 self.halt = None
                 self.sent_telemetry = []
                 self._prefill_until = time.monotonic() + PREFILL_MAX
@@ -464,7 +462,6 @@ class SasServiceNode:
             for planned in runner.step(refs, self.last_tick):
                 self._compute(planned)
             next_tick = runner.released_until
-            self.sas_state = runner.state
 
     def _ahead(self) -> int:
         """How many ticks before the robot asks a command may be computed."""

@@ -24,7 +24,7 @@ together for a runner (``simulate`` and the SAS service).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,6 +32,7 @@ import pinocchio as pin
 
 from sas_base.messages import CartesianReference
 from sas_service.errors import ParameterError
+from sas_service.modifier import ModifierParams
 
 RATE_SNAP = 1e-4  # ṡ this close to 1 is the nominal time law again
 
@@ -159,8 +160,6 @@ def clock_step(
         rate = 1.0  # back on the nominal time law
     rate = max(params.min_rate, rate)
     change = (rate - clock.rate) / dt  # what the snap and the floor leave
-    if rate == clock.rate:
-        change = 0.0
     s = clock.s + clock.rate + 0.5 * change * dt  # [ticks]: ∫ ṡ over the tick
     if last is not None and s >= last:
         s = float(last)
@@ -290,15 +289,16 @@ class Playback:
 
     Args:
         params: Hybrid parameters (disabled: the clock never leaves the nominal law).
-        preview: Look-ahead offsets [ticks] (``ModifierParams.preview``).
+        modifier: The OM's parameters, whose look-ahead (``preview_ticks``) counts from
+            floor(s).
         dt: Sample time [s].
         first: The first reference tick.
     """
 
     def __init__(
-        self, params: TimeScalingParams, preview: Sequence[int], dt: float, first: int = 0
+        self, params: TimeScalingParams, modifier: ModifierParams, dt: float, first: int = 0
     ) -> None:
-        self.params, self.preview, self.dt = params, tuple(preview), dt
+        self.params, self.modifier, self.dt = params, modifier, dt
         self.clock = PathClock(float(first))
 
     @property
@@ -310,11 +310,9 @@ class Playback:
         """Reference ticks the next robot tick needs: floor(s), the next one, the preview's."""
         i = self.base
         ticks = [i] if self.clock.s == i else [i, i + 1]
-        ahead = [i + t for t in self.preview]
         if last is not None:
-            ticks = [min(t, last) for t in ticks]
-            ahead = [min(t, last) for t in ahead if min(t, last) > i]
-        return sorted(set(ticks)) + [t for t in sorted(set(ahead)) if t not in ticks]
+            ticks = sorted({min(t, last) for t in ticks})
+        return ticks + [t for t in self.modifier.preview_ticks(i, last) if t not in ticks]
 
     def tick(
         self, refs: Mapping[int, CartesianReference], robot_tick: int, last: int | None
@@ -325,12 +323,8 @@ class Playback:
             KeyError: A reference needed is not in ``refs``.
         """
         clock = self.clock
-        i = self.base
         reference = reference_at(refs, clock, robot_tick, self.dt)
-        ahead = [i + t for t in self.preview]
-        if last is not None:
-            ahead = sorted({min(t, last) for t in ahead if min(t, last) > i})
-        preview = [refs[t] for t in ahead if t in refs]
+        preview = [refs[t] for t in self.modifier.preview_ticks(self.base, last) if t in refs]
         return PlaybackTick(reference, preview, clock.s, last is not None and clock.s >= last)
 
     def advance(
