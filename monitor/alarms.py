@@ -30,7 +30,14 @@ SEVERITY = {
 
 # the SAS statuses that start a controlled stop (docs/wire.md)
 SAS_STOP_KINDS = frozenset(
-    ("ik_failed", "branch_lost", "ik_discontinuous", "bound_stop", "range_stop")
+    (
+        "ik_failed",
+        "branch_lost",
+        "ik_discontinuous",
+        "bound_stop",
+        "range_stop",
+        "reference_invalid",
+    )
 )
 
 

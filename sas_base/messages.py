@@ -11,8 +11,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-_EYE3 = np.eye(3)
-
 
 def _vector(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
     array = np.array(value, dtype=float)  # a private, read-only copy
@@ -42,7 +40,7 @@ ROTATION_TOLERANCE = 1e-6  # a rotation matrix has R Rᵀ = I to this, entry by 
 
 
 def _orthonormal_rows(r: list[float]) -> bool:
-    """Whether the row-major 3 x 3 ``r`` has R Rᵀ = I to :data:`ROTATION_TOLERANCE`.
+    """Whether the row-major 3 x 3 ``r`` is a rotation (R Rᵀ = I to within tolerance, det +1).
 
     On plain floats: three times NumPy's speed for one matrix.
     """
@@ -53,7 +51,13 @@ def _orthonormal_rows(r: list[float]) -> bool:
             dot = a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
             if not abs(dot - (1.0 if i == j else 0.0)) <= ROTATION_TOLERANCE:  # NaN fails
                 return False
-    return True
+    x, y, z = rows
+    det = (
+        x[0] * (y[1] * z[2] - y[2] * z[1])
+        - x[1] * (y[0] * z[2] - y[2] * z[0])
+        + x[2] * (y[0] * z[1] - y[1] * z[0])
+    )
+    return det > 0.0  # orthonormal with det -1 is a reflection
 
 
 @dataclass(frozen=True)
@@ -90,8 +94,11 @@ class CartesianReference:
             ("angular_acceleration", (3,)),
         ):
             object.__setattr__(self, name, _vector(name, getattr(self, name), shape))
-        if np.abs(self.oRtool @ self.oRtool.T - _EYE3).max() > ROTATION_TOLERANCE:
-            raise ValueError("oRtool: not a rotation matrix")
+        if not _orthonormal_rows(self.oRtool.ravel().tolist()):
+            raise ValueError(
+                f"oRtool: not a rotation matrix (need R Rᵀ = I within {ROTATION_TOLERANCE:g}"
+                " and det R = +1)"
+            )
 
     @classmethod
     def from_checked_values(
@@ -110,7 +117,10 @@ class CartesianReference:
             raise ValueError(f"reference: expected 24 values, got shape {array.shape}")
         array.flags.writeable = False
         if not _orthonormal_rows(array[9:18].tolist()):
-            raise ValueError("oRtool: not a rotation matrix")
+            raise ValueError(
+                f"oRtool: not a rotation matrix (need R Rᵀ = I within {ROTATION_TOLERANCE:g}"
+                " and det R = +1)"
+            )
         rotation = array[9:18].reshape(3, 3)
         ref = object.__new__(cls)
         fields = (

@@ -89,9 +89,15 @@ class Keys:
 
 @dataclass(frozen=True)
 class Rejection:
-    """Why a payload was rejected."""
+    """Why a payload was rejected.
+
+    Attributes:
+        reason: One line naming the field and the value.
+        tick: The tick of its header, when the header was readable (a body that failed).
+    """
 
     reason: str
+    tick: int | None = None
 
 
 _REFERENCE = struct.Struct("<I24d")  # flags, p(3) v(3) a(3) R(9, row-major) ω(3) α(3)
@@ -159,7 +165,7 @@ def _split(payload: bytes, kind: MessageType) -> tuple[int, float, tuple] | Reje
     if not finite and not (
         math.isfinite(t) and all(math.isfinite(v) for v in values if isinstance(v, float))
     ):
-        return Rejection(f"{kind.name.lower()}: non-finite value at tick {tick}")
+        return Rejection(f"{kind.name.lower()}: non-finite value at tick {tick}", tick)
     return tick, t, values
 
 
@@ -212,7 +218,7 @@ def decode_reference(payload: bytes) -> WireReference | Rejection:
     try:
         ref = CartesianReference.from_checked_values(tick, t, v)
     except ValueError as exc:
-        return Rejection(f"reference: {exc}")
+        return Rejection(f"reference: {exc} (tick {tick})", tick)
     return WireReference(ref, bool(flags & FLAG_LAST))
 
 
@@ -451,6 +457,7 @@ SAS_STATUS_CODES = (
     "stopping",
     "stopped",
     "range_stop",
+    "reference_invalid",
 )
 LP_STATUS_CODES = (
     "off",

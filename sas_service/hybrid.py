@@ -17,18 +17,28 @@ the deviation stays within the budget because the look-ahead scales a larger Î¦Ì
 
 Without the time scaling the runner releases each command as soon as it is computed, on the
 nominal time law: the SAS as before.
+
+Once a controlled stop has started (the SAS's own, or :meth:`HybridRunner.step`'s ``fault``: a
+reference that failed its checks), the runner needs no more references: every joint brakes to
+rest, holds there, and the motion ends :data:`STOP_HOLD_TICKS` ticks after the last joint came
+to rest (its last command carries the last flag), or at the path's end if that comes first.
+A planner that stops streaming after a fault therefore cannot leave the robot waiting.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from sas_base.checks import StopReason
 from sas_base.messages import CartesianReference
-from sas_service.sas import SasCycle, SasOutput, SasState
+from sas_service.sas import SasCycle, SasOutput, SasState, SasStatus
 from sas_service.time_scaling import PathClock, Playback, PlaybackTick
+
+STOP_HOLD_TICKS = 50  # after a controlled stop, the motion ends 0.1 s after every joint is at rest
 
 
 @dataclass(frozen=True)
@@ -80,6 +90,9 @@ class HybridRunner:
         self.rewinds = 0  # of the current pass
         self.replays = 0  # rewinds in the whole motion
         self.finished = False
+        self._reference: CartesianReference | None = None  # of the last cycle computed
+        self._reference_clock = PathClock(float(first))  # and where it was on the path
+        self._at_rest = 0  # ticks held at rest after a controlled stop
         bounds = params.ebe_bounds
         self._acc = (bounds.qdd_lower, bounds.qdd_upper)
 
@@ -88,9 +101,14 @@ class HybridRunner:
         """The robot tick of the next command to release."""
         return self.robot_tick - len(self.pending)
 
+    @property
+    def stopping(self) -> bool:
+        """Whether a controlled stop has started (no reference is needed any more)."""
+        return self.state.halt is not None
+
     def needed(self, last: int | None) -> list[int]:
-        """The reference ticks the next cycle needs (:meth:`Playback.needed`)."""
-        return self.playback.needed(last)
+        """The reference ticks the next cycle needs (:meth:`Playback.needed`; none if stopping)."""
+        return [] if self.stopping else self.playback.needed(last)
 
     @property
     def oldest_kept(self) -> int:
@@ -99,14 +117,24 @@ class HybridRunner:
             return int(self.pending[0][1].clock.s)
         return self.playback.base
 
-    def step(self, refs: Mapping[int, CartesianReference], last: int | None) -> list[Planned]:
+    def step(
+        self,
+        refs: Mapping[int, CartesianReference],
+        last: int | None,
+        fault: StopReason | None = None,
+    ) -> list[Planned]:
         """Compute the next cycle of the plan; the commands it releases, oldest first.
+
+        ``fault`` starts a controlled stop at this cycle (a reference failed its checks): no
+        replay can mend it, so it is never rewound.
 
         Raises:
             KeyError: A reference :meth:`needed` names is not in ``refs``.
         """
         if self.finished:
             return []
+        if self.stopping or fault is not None:
+            return self._stop_step(refs, fault)
         clock = self.playback.clock
         snapshot = _Snapshot(self.state, clock, self.cap, self.cap_until)
         start = time.perf_counter_ns()
@@ -115,18 +143,52 @@ class HybridRunner:
         elapsed = time.perf_counter_ns() - start
         if self.delay and out.halt is not None and self.state.halt is None and self._rewind(clock):
             return []
+        self._reference, self._reference_clock = at.reference, clock
         self.pending.append((Planned(self.robot_tick, at, out, elapsed, clock), snapshot))
         self.state = state
         if at.last:
-            self.finished = True
-            released = [planned for planned, _ in self.pending]
-            self.pending.clear()
-            return released
+            return self._finish()
         if self.cap_until is not None and at.s > self.cap_until:
             self.cap, self.cap_until, self.rewinds = 1.0, None, 0  # past the pass: full speed
         cmd = out.command
         self.playback.advance(self.cap, cmd.qd, cmd.qdd, *self._acc, last)
         self.robot_tick += 1
+        released = []
+        while len(self.pending) > self.delay:
+            released.append(self.pending.popleft()[0])
+        return released
+
+    def _finish(self) -> list[Planned]:
+        self.finished = True
+        released = [planned for planned, _ in self.pending]
+        self.pending.clear()
+        return released
+
+    def _stop_step(
+        self, refs: Mapping[int, CartesianReference], fault: StopReason | None
+    ) -> list[Planned]:
+        """One tick of the controlled stop: brake, hold at rest, end the motion.
+
+        The path clock stays where the stop began (the reference reported with each command).
+        """
+        clock = dataclasses.replace(self._reference_clock, rate_change=0.0)
+        reference = self._reference
+        if reference is None:  # a fault before the first cycle: any reference gives R
+            reference = refs[min(refs)]
+        dt = self.cycle.params.dt
+        reference = dataclasses.replace(reference, tick=self.robot_tick, t=self.robot_tick * dt)
+        snapshot = _Snapshot(self.state, clock, self.cap, self.cap_until)
+        start = time.perf_counter_ns()
+        out, state = self.cycle.halt(self.state, reference, fault or self.state.halt)
+        elapsed = time.perf_counter_ns() - start
+        self._at_rest = self._at_rest + 1 if out.status is SasStatus.STOPPED else 0
+        end = self._at_rest >= STOP_HOLD_TICKS
+        at = PlaybackTick(reference, [], clock.s, end)
+        self.pending.append((Planned(self.robot_tick, at, out, elapsed, clock), snapshot))
+        self.state = state
+        self.robot_tick += 1
+        if end:
+            return self._finish()
         released = []
         while len(self.pending) > self.delay:
             released.append(self.pending.popleft()[0])

@@ -32,9 +32,11 @@ from sas_base import node, wire
 from sas_base.config import ConfigError, read_scenario, scenario_bounds, urdf_path
 from sas_base.kinematics import RobotModel
 from sas_base.messages import CartesianReference
+from sas_base.reference_checks import ReferenceFault
 from sas_base.wire import MessageType, RobotStatus
 from sas_service.config import sas_params
 from sas_service.hybrid import HybridRunner, Planned
+from sas_service.intake import ReferenceIntake, stop_reason
 from sas_service.modes import SAS_MODES, enabled, mode_params
 from sas_service.sas import SasCycle, SasState
 from sas_service.telemetry import telemetry_payload
@@ -82,6 +84,7 @@ class SasServiceNode:
         self._refilling = False  # sync link: computing a burst into the buffer
         self.requested = -1  # latest tick the robot asked for
         self.references: dict[int, tuple[CartesianReference, bool]] = {}
+        self.intake = ReferenceIntake(cycle.params.dt)  # each reference checked as it enters
         self._lowest = 0  # no reference kept is older than this tick
         self.last_tick: int | None = None  # of the path, once its last reference arrived
         self.states: queue.Queue[wire.RobotState] = queue.Queue()
@@ -169,11 +172,14 @@ class SasServiceNode:
             decoded = wire.decode_reference(payload)
             if isinstance(decoded, wire.Rejection):
                 self._reject(decoded.reason)
+                if decoded.tick is not None:  # a body that failed: the motion stops before it
+                    self.intake.reject(decoded.tick, decoded.reason)
                 continue
             tick = decoded.reference.tick
             if tick in self.references:
                 self.duplicate_references += 1
                 continue  # the first one of a tick is kept
+            self.intake.add(decoded.reference)
             self.references[tick] = (decoded.reference, decoded.last)
             self._lowest = min(self._lowest, tick)
             self.received_references.append(payload)
@@ -324,6 +330,7 @@ class SasServiceNode:
             "rejected_payloads": self.rejected,
             "late_references": self.late_references,
             "duplicate_references": self.duplicate_references,
+            "reference_faults": len(self.intake.faults),
             "link": self.link,
             "lead_ticks": self.lead if self.link == "lead" else 0,
             "epoch": self.epoch,
@@ -331,19 +338,29 @@ class SasServiceNode:
             "halt": self.halt,
         }
 
+    def _fault(self, runner: HybridRunner) -> ReferenceFault | None:
+        """The first reference fault within what the next cycle needs (None: none)."""
+        needed = runner.needed(self.last_tick)
+        return self.intake.first_fault(max(needed)) if needed else None
+
     def _references(
         self, runner: HybridRunner, stop: node.StopFlag
-    ) -> dict[int, CartesianReference] | None:
-        """The references the runner's next cycle needs, by tick (None: not in time).
+    ) -> tuple[dict[int, CartesianReference], ReferenceFault | None] | None:
+        """The references the runner's next cycle needs, by tick, and a fault among them.
 
         Those are the reference at the path time s (and the next one, between two ticks)
         and the later ones the SAS previews (``[modifier] preview``), as ``simulate`` has
         them: the planner's window must reach that far ahead of the path time s (which the
         telemetry carries; s falls behind the robot's tick when the hybrid slows down).
+        A reference up to the last one needed that failed its checks (:class:`ReferenceIntake`)
+        is returned instead of waiting for the rest: the cycle starts a controlled stop.
+        None: not in time.
         """
         deadline = time.monotonic() + self.reference_timeout
 
         def ready() -> bool:
+            if self._fault(runner) is not None:
+                return True
             return all(t in self.references for t in runner.needed(self.last_tick))
 
         self._drain_references(DRAIN_PER_TICK)
@@ -380,6 +397,12 @@ class SasServiceNode:
                 pause = min(2 * pause, 1e-3)
         if not ready():
             return None
+        fault = self._fault(runner)
+        if fault is not None:
+            if not self.references:
+                return None  # nothing to stop from yet
+            lowest = min(self.references)
+            return {lowest: self.references[lowest][0]}, fault
         with self._lock:
             needed = {t: self.references[t][0] for t in runner.needed(self.last_tick)}
             keep = runner.oldest_kept  # a replay may go back there
@@ -387,7 +410,7 @@ class SasServiceNode:
                 for old in [k for k in self.references if k < keep]:
                     del self.references[old]
                 self._lowest = keep
-        return needed
+        return needed, None
 
     def run(self, stop: node.StopFlag) -> None:
         """Compute commands tick by tick until stopped."""
@@ -404,6 +427,9 @@ class SasServiceNode:
                 state = self.states.get_nowait()
                 self.runner = HybridRunner(self.cycle, SasState.initial(state.q_command), 0)
                 self.halt = None
+                self.intake.reset()
+                for _, (ref, _last) in sorted(self.references.items()):
+                    self.intake.add(ref)
                 self.sent_telemetry = []
                 self._prefill_until = time.monotonic() + PREFILL_MAX
                 self._prefilled = False
@@ -446,8 +472,8 @@ class SasServiceNode:
             if runner.finished:
                 stop.wait(0.01)  # the motion's last command is out: wait for the next motion
                 continue
-            refs = self._references(runner, stop)
-            if refs is None:
+            got = self._references(runner, stop)
+            if got is None:
                 if stop.is_set():
                     break
                 self.late_references += 1
@@ -459,7 +485,11 @@ class SasServiceNode:
                     next_tick,
                 )
                 continue
-            for planned in runner.step(refs, self.last_tick):
+            refs, fault = got
+            reason = None
+            if fault is not None and not runner.stopping:
+                reason = stop_reason(fault, runner.robot_tick)
+            for planned in runner.step(refs, self.last_tick, reason):
                 self._compute(planned)
             next_tick = runner.released_until
 

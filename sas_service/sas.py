@@ -78,7 +78,7 @@ BRAKING_FRACTION = 0.98  # the controlled stop brakes at 98 % of the acceleratio
 class SasStatus(enum.Enum):
     """Outcome of one cycle. Anything but OK raises the SAS alarm flag.
 
-    The last six start or continue a controlled stop (:attr:`stops`).
+    The last eight start or continue a controlled stop (:attr:`stops`).
     """
 
     OK = "ok"
@@ -89,6 +89,7 @@ class SasStatus(enum.Enum):
     IK_DISCONTINUOUS = "ik_discontinuous"  # the solution jumps: controlled stop
     BOUND_STOP = "bound_stop"  # the command would fail the controller's checks: stop
     RANGE_STOP = "range_stop"  # past this tick a joint could no longer stop in its range
+    REFERENCE_INVALID = "reference_invalid"  # a reference failed its checks: controlled stop
     STOPPING = "stopping"  # braking after one of the above
     STOPPED = "stopped"  # at rest after a controlled stop, holding
 
@@ -105,6 +106,7 @@ _STOP_STATUSES = frozenset(
         SasStatus.IK_DISCONTINUOUS,
         SasStatus.BOUND_STOP,
         SasStatus.RANGE_STOP,
+        SasStatus.REFERENCE_INVALID,
         SasStatus.STOPPING,
         SasStatus.STOPPED,
     )
@@ -495,6 +497,17 @@ class SasCycle:
         return output, SasState(
             next_filter, q_nom, q, basis, False, state.q_command, branch, phi_hat=held
         )
+
+    def halt(
+        self, state: SasState, ref: CartesianReference, fault: StopReason
+    ) -> tuple[SasOutput, SasState]:
+        """Start (or go on with) a controlled stop for a reason found outside the cycle.
+
+        For a reference that failed its checks where it entered (``sas_base.reference_checks``):
+        the cycle brakes from the last command as for its own faults; ``ref`` gives only the
+        tick, t and the nominal orientation reported with the command.
+        """
+        return self._brake(state, ref, None, state.halt or fault)
 
     def _look_ahead(
         self,

@@ -26,6 +26,8 @@ from sas_base.stats import percentiles_us
 from sas_base.trace import TraceWriter
 from sas_base.wire import Telemetry
 from sas_service.hybrid import HybridRunner
+from sas_service.intake import ReferenceIntake
+from sas_service.intake import stop_reason as fault_stop_reason
 from sas_service.sas import SasCycle, SasOutput, SasState, SasStatus
 from sas_service.telemetry import telemetry_of
 from sas_stack.config import Scenario
@@ -289,6 +291,7 @@ _HALT_STATUSES = {
         SasStatus.IK_DISCONTINUOUS,
         SasStatus.BOUND_STOP,
         SasStatus.RANGE_STOP,
+        SasStatus.REFERENCE_INVALID,
     )
 }
 
@@ -386,9 +389,15 @@ def simulate(
         last = references[-1].tick if references else None
         dt = scenario.params.dt
         runner = HybridRunner(cycle, state, references[0].tick if references else 0)
+        intake = ReferenceIntake(dt)  # the SAS service's checks where references enter
+        for ref in references:
+            intake.add(ref)
         stopped = False
         while check.ok and references and not runner.finished and not stopped:
-            for planned in runner.step(by_tick, last):
+            needed = runner.needed(last)
+            fault = intake.first_fault(max(needed)) if needed else None
+            reason = fault_stop_reason(fault, runner.robot_tick) if fault else None
+            for planned in runner.step(by_tick, last, reason):
                 out, ref = planned.output, planned.at.reference
                 clock = planned.clock
                 tel = telemetry_of(

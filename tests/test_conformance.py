@@ -73,20 +73,16 @@ def test_each_fault_breaks_its_rule_and_only_it():
 
 def test_a_reflection_is_not_a_rotation():
     payloads = _line(n=10)
-    flipped = np.diag([1.0, 1.0, -1.0])
     ref = wire.decode_reference(payloads[5]).reference
-    payloads[5] = wire.encode_reference(
-        CartesianReference(
-            5,
-            ref.t,
-            ref.position_tool_in_base,
-            ref.velocity_tool_in_base,
-            ref.acceleration_tool_in_base,
-            flipped,
-            ref.angular_velocity,
-            ref.angular_acceleration,
-        )
-    )
+    values = [
+        *ref.position_tool_in_base,
+        *ref.velocity_tool_in_base,
+        *ref.acceleration_tool_in_base,
+        *np.diag([1.0, 1.0, -1.0]).ravel(),  # orthonormal, det −1: a mirror
+        *ref.angular_velocity,
+        *ref.angular_acceleration,
+    ]
+    payloads[5] = wire.encode_reference_values(5, ref.t, values)
     assert "rotation" in _broken(judge(_record(payloads)))
 
 
