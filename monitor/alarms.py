@@ -28,6 +28,10 @@ SEVERITY = {
 }
 
 
+# the alarms of the launcher and the nodes that are listed under their own kind (docs/wire.md,
+# "Alarms"): a session that is none of the run's, a reference not there in time, a command
+# that came too early or too late for the controller
+NODE_ALARM_KINDS = frozenset(("foreign_session", "no_reference", "early_command", "stale_command"))
 # the SAS statuses that start a controlled stop (docs/wire.md)
 SAS_STOP_KINDS = frozenset(
     (
@@ -237,6 +241,8 @@ class AlarmTracker:
             return [self._emit(Alarm("rejected_payload", tick, f"{node}: {message}", node))]
         if kind in SAS_STOP_KINDS:  # the SAS started a controlled stop: say why, once
             return [self._emit(Alarm("sas_stop", tick, message, node, {"kind": kind}))]
+        if kind in NODE_ALARM_KINDS:  # a node's own alarm: listed as it is
+            return [self._emit(Alarm(kind, tick, f"{node}: {message}", node))]
         return []  # SAS statuses arrive with the commands; other kinds are informational
 
     def on_liveliness(self, node: str, alive: bool, tick: int) -> list[Alarm]:

@@ -24,11 +24,13 @@ from __future__ import annotations
 import json
 import os
 import secrets
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 ROLES = ("robot_sim", "sas_service", "planner", "monitor", "observer")
+ZID_BOUND_ROLES = ("robot_sim", "sas_service", "planner", "monitor")  # one session each per run
 # observer: an operator's or a tool's read-only identity (dashboards, alarm consumers, tests)
 LAUNCHER = "launcher"  # the router's own identity (its certificate's common name with TLS)
 SUBSCRIBE = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"]
@@ -93,8 +95,19 @@ def _rule(rule_id: str, messages: list[str], keys: list[str], flow: str, allow: 
     }
 
 
-def _subject(role: str, tls: bool) -> dict[str, Any]:
-    return {"id": role, ("cert_common_names" if tls else "usernames"): [role]}
+def _subject(role: str, tls: bool, zids: list[str] | None = None) -> dict[str, Any]:
+    subject: dict[str, Any] = {"id": role, ("cert_common_names" if tls else "usernames"): [role]}
+    if zids is not None:
+        subject["zids"] = zids  # and only these sessions of it (Zenoh matches both)
+    return subject
+
+
+def role_zids(zids: Mapping[str, str], extra: Mapping[str, Sequence[str]]) -> dict[str, list[str]]:
+    """Per role, its Zenoh ids: its config's (``role`` and ``role@keys``) and ``extra``'s."""
+    out: dict[str, list[str]] = {role: list(extra.get(role, ())) for role in ROLES}
+    for name, zid in zids.items():
+        out[name.split("@")[0].split("+")[0]].append(zid)
+    return out
 
 
 def _grants(owned: dict[str, list[str]]) -> list[tuple[str, list[str]]]:
@@ -103,12 +116,20 @@ def _grants(owned: dict[str, list[str]]) -> list[tuple[str, list[str]]]:
     return [(message, keys) for message, keys in grants if keys]
 
 
-def router_acl(prefix: str, tls: bool) -> dict[str, Any]:
+def router_acl(
+    prefix: str, tls: bool, zids: Mapping[str, Sequence[str]] | None = None
+) -> dict[str, Any]:
     """The router's access control: default deny; each role allowed only what it owns.
 
     Every role may subscribe to anything under the prefix and ask the read-only info queries
     (``robot/info``, ``sas/info``); only the router's own session (the launcher) sends the
     control queries, so no identity is allowed any other ``query``.
+
+    ``zids`` binds each role but the observer to the Zenoh ids its configs give it: a second
+    session with the role's credentials (a copy of the config without its ``id``, or with
+    another one) matches no subject and gets nothing at all, so one run has one planner, one
+    SAS, one robot and one monitor. The observer is read-only: any number of its sessions may
+    watch.
     """
     rules = [_rule("subscribe", SUBSCRIBE, [f"{prefix}/**"], "ingress", True)]
     rules.append(_rule("egress", ALL_MESSAGES, ["**"], "egress", True))
@@ -129,9 +150,16 @@ def router_acl(prefix: str, tls: bool) -> dict[str, Any]:
         "enabled": True,
         "default_permission": "deny",
         "rules": rules,
-        "subjects": [_subject(role, tls) for role in ROLES],
+        "subjects": [_subject(role, tls, _bound(role, zids)) for role in ROLES],
         "policies": policies,
     }
+
+
+def _bound(role: str, zids: Mapping[str, Sequence[str]] | None) -> list[str] | None:
+    """The Zenoh ids ``role`` is bound to (None: any; the observer always)."""
+    if zids is None or role not in ZID_BOUND_ROLES:
+        return None
+    return list(zids.get(role, ()))
 
 
 def robot_acl(prefix: str, tls: bool) -> dict[str, Any]:
@@ -297,7 +325,11 @@ def write_node_configs(
 
 
 def local_access(
-    directory: Path, prefix: str, router_endpoints: list[str], robot_endpoint: str | None
+    directory: Path,
+    prefix: str,
+    router_endpoints: list[str],
+    robot_endpoint: str | None,
+    extra_zids: Mapping[str, Sequence[str]] | None = None,
 ) -> Access:
     """Fresh user/password credentials for one run, in ``directory`` (created, mode 0700).
 
@@ -306,6 +338,8 @@ def local_access(
         prefix: The run's key prefix.
         router_endpoints: Where the nodes reach the router.
         robot_endpoint: robot_sim's private listener (None: the SAS reaches it via the router).
+        extra_zids: Per role, more Zenoh ids admitted as that role (sessions started on
+            purpose with a copy of its config and one of these ids, e.g. a fault injector).
     """
     directory.mkdir(mode=0o700, parents=True, exist_ok=True)
     passwords = {role: secrets.token_urlsafe(24) for role in ROLES}
@@ -322,8 +356,17 @@ def local_access(
     paths, zids = write_node_configs(
         directory, prefix, router_endpoints, robot_endpoint, auth_of, tls=False
     )
+    zids |= extra_names(extra_zids or {})
     router = {
         "transport/auth/usrpwd": {"dictionary_file": str(router_dict)},
-        "access_control": router_acl(prefix, tls=False),
+        "access_control": router_acl(prefix, False, role_zids(zids, {})),
     }
     return Access(directory, router, paths, zids, robot_endpoint, tls=False)
+
+
+def extra_names(extra: Mapping[str, Sequence[str]]) -> dict[str, str]:
+    """``extra_zids`` as :attr:`Access.zids` names them: ``role+1``, ``role+2``, ..."""
+    for role in extra:
+        if role not in ROLES:
+            raise ValueError(f"extra_zids: unknown role {role!r} (one of {', '.join(ROLES)})")
+    return {f"{role}+{i}": zid for role, ids in extra.items() for i, zid in enumerate(ids, 1)}

@@ -15,11 +15,21 @@ from __future__ import annotations
 import datetime
 import ipaddress
 import json
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from sas_base.node import NodeError
-from sas_stack.access import LAUNCHER, ROLES, Access, router_acl, write_node_configs, write_private
+from sas_stack.access import (
+    LAUNCHER,
+    ROLES,
+    Access,
+    extra_names,
+    role_zids,
+    router_acl,
+    write_node_configs,
+    write_private,
+)
 
 IDENTITIES = (LAUNCHER, *ROLES)
 
@@ -161,8 +171,11 @@ def keyed_access(
     prefix: str,
     router_endpoints: list[str],
     robot_endpoint: str | None,
+    extra_zids: Mapping[str, Sequence[str]] | None = None,
 ) -> Access:
     """A run's Zenoh settings with the certificates of ``keys_dir`` (mutual TLS everywhere).
+
+    ``extra_zids``: as for :func:`sas_stack.access.local_access`.
 
     Raises:
         NodeError: A missing certificate or key, or an endpoint that is not ``tls/``.
@@ -181,9 +194,10 @@ def keyed_access(
         directory, prefix, router_endpoints, robot_endpoint, auth_of, tls=True
     )
     zids |= _fixed_zids(keys_dir)  # nodes started by hand on other hosts use those configs
+    zids |= extra_names(extra_zids or {})
     router = {
         "transport/link/tls": tls_settings(keys_dir, LAUNCHER)["link"]["tls"],
-        "access_control": router_acl(prefix, tls=True),
+        "access_control": router_acl(prefix, True, role_zids(zids, {})),
     }
     return Access(directory, router, paths, zids, robot_endpoint, tls=True)
 

@@ -125,6 +125,9 @@ class StackOptions:
     view: bool = False
     serve_web: bool = False
     extra_env: dict[str, str] = field(default_factory=dict)
+    # per role, more Zenoh ids admitted as it: sessions started on purpose with a copy of its
+    # config and one of these ids (a fault injector); any other copy of a config gets nothing
+    extra_zids: dict[str, list[str]] = field(default_factory=dict)
     link: str = "lead"  # the SAS service's link mode (docs/wire.md): lead or sync
     lead: int = wire.DEFAULT_LEAD  # lead link: ticks computed ahead [ticks]
     deadline_policy: str = "franka"  # robot_sim's missed-deadline policy (realtime)
@@ -359,9 +362,10 @@ class Stack:
             proto = "tls" if opts.keys_dir is not None else "tcp"
             robot = f"{proto}/127.0.0.1:{_free_port()}"
         directory = self.run_dir / "zenoh"
+        extra = opts.extra_zids
         if opts.keys_dir is not None:
-            return keyed_access(opts.keys_dir, directory, opts.prefix, endpoints, robot)
-        return local_access(directory, opts.prefix, endpoints, robot)
+            return keyed_access(opts.keys_dir, directory, opts.prefix, endpoints, robot, extra)
+        return local_access(directory, opts.prefix, endpoints, robot, extra)
 
     def _router_config(self) -> zenoh.Config:
         try:
@@ -608,8 +612,9 @@ class Stack:
 
         A node's own link closing before the launcher stops the nodes, or opening a second
         time, is logged: what was in flight on it is lost. Zenoh itself refuses a session
-        without valid credentials (never seen here) and its access control drops whatever a
-        valid identity sends on keys it does not own.
+        without valid credentials (never seen here) and its access control binds each writing
+        identity to the run's Zenoh ids (:func:`sas_stack.access.router_acl`): a second session
+        with a node's credentials gets nothing, not even a subscription.
         """
         zid = str(event.transport.zid)
         names = [name for name, known in self.access.zids.items() if known == zid]
@@ -625,8 +630,8 @@ class Stack:
         self.foreign[zid] = self.foreign.get(zid, 0) + 1
         self.alarm(
             "foreign_session",
-            f"a session that is not one of this run's nodes joined the router (zid {zid});"
-            " the access control limits it to its identity's keys",
+            f"a session that is not one of this run's nodes joined the router (zid {zid}):"
+            " the access control lets it do nothing but, with the observer's credentials, watch",
             zid=zid,
         )
 

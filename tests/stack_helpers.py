@@ -13,7 +13,12 @@ import psutil
 import zenoh
 
 from sas_base.node import StopFlag
+from sas_stack.access import ZID_BOUND_ROLES, new_zid
 from sas_stack.launcher import StackOptions, run_stack
+
+# per role, a Zenoh id every test stack admits beside the node's own: the sessions a test
+# starts on purpose as that role (to inject faults) use it; any other copy gets nothing
+INSIDERS = {role: new_zid() for role in ZID_BOUND_ROLES}
 
 
 def free_port() -> int:
@@ -29,6 +34,7 @@ def options(tmp_path, **kwargs) -> StackOptions:
         listen=[f"tcp/127.0.0.1:{port}"],
         runs_dir=tmp_path / "runs",
         quiet=True,
+        extra_zids={role: [zid] for role, zid in INSIDERS.items()},
     )
     return StackOptions(**{**defaults, **kwargs})
 
@@ -47,17 +53,19 @@ def outsider_config(endpoint: str, mode: str = "client") -> zenoh.Config:
     return config
 
 
-def role_session(config_path: Path, timeout: float = 30.0) -> zenoh.Session:
-    """A second session with the credentials of one of a run's identities (a stolen config).
+def role_session(config_path: Path, timeout: float = 30.0, zid: str | None = None) -> zenoh.Session:
+    """A second session with the credentials of one of a run's identities.
 
-    Its Zenoh id and listeners are dropped (they belong to the real node); it is a client of
-    the router. Waits for the file and the router.
+    Its Zenoh id (or ``zid``: an insider the run admits) and listeners are replaced (they
+    belong to the real node); it is a client of the router. Waits for the file and the router.
     """
     deadline = time.monotonic() + timeout
     while True:
         try:
             data = json.loads(config_path.read_text())
             data.pop("id", None)
+            if zid is not None:
+                data["id"] = zid
             data["listen"] = {"endpoints": []}
             data["mode"] = "client"  # through the router, like any planner a user writes
             data["connect"] = {"endpoints": data["connect"]["endpoints"][:1]}
@@ -68,9 +76,14 @@ def role_session(config_path: Path, timeout: float = 30.0) -> zenoh.Session:
             time.sleep(0.1)
 
 
-def stack_session(stack, role: str) -> zenoh.Session:
-    """A second session with the credentials of ``role`` in the running ``stack``."""
-    return role_session(stack.access.node_configs[role])
+def stack_session(stack, role: str, insider: bool = True) -> zenoh.Session:
+    """A second session with the credentials of ``role`` in the running ``stack``.
+
+    ``insider``: with the id the test stacks admit (:data:`INSIDERS`); else a copy of the
+    config without its id (a stolen or duplicated config), which the access control ignores.
+    """
+    zid = INSIDERS.get(role) if insider else None
+    return role_session(stack.access.node_configs[role], zid=zid)
 
 
 def run_config(runs_dir: Path, role: str, timeout: float = 30.0) -> Path:

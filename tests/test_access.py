@@ -4,6 +4,7 @@ The attacks come from real second Zenoh sessions on loopback, against the real p
 run; the verdicts come from robot_sim's own record and report.
 """
 
+import dataclasses
 import json
 import stat
 import subprocess
@@ -201,8 +202,48 @@ def test_an_insider_with_the_planners_credentials_cannot_command_reset_or_switch
     assert s["controller"]["stale_commands"] == 0 and s["sas_service"]["enabled"] is True
     assert len(answers) == 3 and all(replies == [] for replies in answers.values())  # refused
     assert s["access"]["authentication"] == "user/password"
-    assert len(s["access"]["foreign_sessions"]) == 1  # the intruder was seen and alarmed
+    assert s["access"]["foreign_sessions"] == {}  # an id the run admits is not foreign
+
+
+def test_a_second_planner_from_a_copy_of_the_config_gets_nothing_into_the_motion(tmp_path, capfd):
+    """The duplicate-config case: the planner's credentials, the config without its ``id``,
+    streaming paper-test1 0.2 mm off ahead of the real planner. Not one of its references
+    reaches the SAS (the router's access control binds the identity to the run's Zenoh ids),
+    and the launcher's alarm is in the summary and in the monitor's end-of-run table."""
+    from sas_stack.config import load_scenario
+    from sas_stack.simulate import references_of
+
+    simulated, trace, opts = simulated_and_stack_traces(tmp_path)
+    opts.monitor = True
+    keys = wire.Keys(opts.prefix)
+    refs = references_of(load_scenario("paper-test1"))
+    shifted = [
+        wire.encode_reference(
+            dataclasses.replace(r, position_tool_in_base=r.position_tool_in_base + [0, 2e-4, 0]),
+            last=i == len(refs) - 1,
+        )
+        for i, r in enumerate(refs)
+    ]
+    seen = {}
+
+    def duplicate(stack):
+        session = stack_session(stack, "planner", insider=False)  # a copy without its id
+        with motion_held(stack):  # its references go out first, for every tick of the path
+            for payload in shifted:
+                session.put(keys.reference, payload)
+            seen["zid"] = str(session.info.zid())
+            time.sleep(0.3)
+        session.close()
+
+    result = run(opts, on_running=duplicate)
+    s = result.summary
+    assert result.exit_code == 0, s["verdict"]
+    assert trace.read_text() == simulated.read_text()  # the real planner's path, bit for bit
+    assert s["sas_service"]["duplicate_references"] == 0  # none of the copy's arrived
+    assert list(s["access"]["foreign_sessions"]) == [seen["zid"]]
     assert s["alarm_counts"]["foreign_session"] == 1
+    table = capfd.readouterr().out.split("alarms:")[-1]  # the monitor's, as the run prints it
+    assert "foreign_session" in table and seen["zid"] in table, table
 
 
 def test_commands_of_another_epoch_are_rejected_counted_and_never_executed(tmp_path):

@@ -418,7 +418,10 @@ def test_a_million_payloads_on_every_key_it_hears_crash_no_monitor(tmp_path):
             keys.alarm("robot_sim"): "robot_sim",
             keys.alarm("planner"): "planner",
         }
-        sessions = {role: role_session(access.node_configs[role]) for role in set(owners.values())}
+        sessions = {  # the owners' own ids: those nodes are not running here
+            role: role_session(access.node_configs[role], zid=access.zids[role])
+            for role in set(owners.values())
+        }
         publishers = [sessions[role].declare_publisher(key) for key, role in owners.items()]
         rng = np.random.default_rng(11)
         framed = {
