@@ -41,6 +41,7 @@ SAS_STOP_KINDS = frozenset(
         "bound_stop",
         "range_stop",
         "reference_invalid",
+        "reference_missing",
     )
 )
 

@@ -373,6 +373,7 @@ class RobotSimNode:
             ):
                 continue  # more are waiting: this tick's may be among them
             if deadline_ns is None:  # lockstep: wait, but never past a halt request or a signal
+                self.state_bundle.poll()  # a robot kept waiting shows its tick within 50 ms
                 halted = self.halt_request is not None or (stop is not None and stop.is_set())
                 if halted or time.monotonic() >= until:
                     break

@@ -74,8 +74,9 @@ class ReferenceFault:
     """A reference that disagrees with its tick or its predecessor.
 
     Attributes:
-        field: ``t``, ``v``, ``a``, ``omega``, ``alpha`` (the consistency checks) or ``payload``
-            (a body that does not decode: not a rotation, not finite).
+        field: ``t``, ``v``, ``a``, ``omega``, ``alpha`` (the consistency checks), ``payload``
+            (a body that does not decode: not a rotation, not finite) or ``missing`` (a
+            reference that will not come; value: the newest tick that did).
         tick: The reference's tick.
         value: The offending value: t [s], or the mean rate [unit of the field], its worst
             component.

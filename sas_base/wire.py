@@ -458,6 +458,7 @@ SAS_STATUS_CODES = (
     "stopped",
     "range_stop",
     "reference_invalid",
+    "reference_missing",
 )
 LP_STATUS_CODES = (
     "off",

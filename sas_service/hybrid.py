@@ -174,7 +174,7 @@ class HybridRunner:
         clock = dataclasses.replace(self._reference_clock, rate_change=0.0)
         reference = self._reference
         if reference is None:  # a fault before the first cycle: any reference gives R
-            reference = refs[min(refs)]
+            reference = self._reference = refs[min(refs)]
         dt = self.cycle.params.dt
         reference = dataclasses.replace(reference, tick=self.robot_tick, t=self.robot_tick * dt)
         snapshot = _Snapshot(self.state, clock, self.cap, self.cap_until)

@@ -8,7 +8,9 @@ arrives, so a planner that sends out of order is checked all the same.
 
 The SAS service stops the motion (a controlled stop, :attr:`SasStatus.REFERENCE_INVALID`) at
 the first cycle whose references reach a faulty tick: the look-ahead's horizon, so the stop
-starts before the bad sample would be followed.
+starts before the bad sample would be followed. A reference that will not come (a gap in the
+stream, the planner gone, nothing within the reference timeout) is recorded here too
+(:meth:`ReferenceIntake.missing`) and stops the motion as :attr:`SasStatus.REFERENCE_MISSING`.
 """
 
 from __future__ import annotations
@@ -60,6 +62,14 @@ class ReferenceIntake:
         self._keep(fault)
         return fault
 
+    def missing(self, tick: int, newest: int, why: str) -> ReferenceFault:
+        """The reference of ``tick`` will not come (``why``); ``newest``: the latest that did."""
+        fault = ReferenceFault(
+            "missing", tick, float(newest), float(tick), f"reference tick {tick} missing: {why}"
+        )
+        self._keep(fault)
+        return fault
+
     def _keep(self, fault: ReferenceFault) -> None:
         self.faults.setdefault(fault.tick, fault)
         if self._first_fault is None or fault.tick < self._first_fault:
@@ -75,7 +85,7 @@ class ReferenceIntake:
 def stop_reason(fault: ReferenceFault, tick: int) -> StopReason:
     """The controlled stop's reason, starting at robot tick ``tick``, for a reference fault."""
     return StopReason(
-        kind="reference_invalid",
+        kind="reference_missing" if fault.field == "missing" else "reference_invalid",
         tick=tick,
         message=f"SAS controlled stop at tick {tick}: {fault.message}",
         quantity=fault.field,

@@ -53,6 +53,10 @@ PREFILL_MAX = 5.0  # [s] lead link: the first commands are held back at most thi
 LEAD_BATCH_DIVISOR = 20  # lead link: bursts of at most lead / 20 ticks (25 at the default lead)
 RECORD_CHUNK = 150  # payloads per answer to a record query (under 64 KiB of JSON)
 REFERENCE_POLLS_PER_TICK = 4  # lead link: the shortest pause is a quarter tick
+MAX_DUE_WAITS = 100_000  # reference ticks whose due waits are kept (a flood cannot grow more)
+DUE_WAITS_REPORTED = 20  # the earliest ones reported by sas/report
+GAP_TICKS = 25  # a reference this many ticks past a missing one has arrived: it will not come
+PLANNER_CONFIRM = 0.5  # [s] to confirm that the planner's token has gone
 DRAIN_PER_TICK = 4  # references decoded per computed tick (all, when the one needed is missing)
 # sync link: commands computed up to this many ticks before the robot asks, refilled in bursts
 # of SYNC_BURST ticks once the buffer is down to the rest. One step at a time, a tick apart,
@@ -92,6 +96,13 @@ class SasServiceNode:
         self.cycles = 0
         self.late_references = 0
         self.duplicate_references = 0
+        # the window rule, measured: reference tick → how often the SAS waited for it while
+        # the robot was running with no command left beyond its current tick (docs/wire.md)
+        self.due_waits: dict[int, int] = {}
+        self.robot_running = False
+        self.robot_realtime = False  # the robot's ticks follow the clock (robot/info "timing")
+        self._timing: str | None = None
+        self._requested_at = 0.0  # [s] monotonic, when the latest robot tick was seen
         self._prefill_until = 0.0  # lead link: hold the first commands back until then [s]
         self._prefilled = False  # lead link: the first commands are out
         self._telemetry_held: list[bytes] = []  # lead link: published with the commands
@@ -150,7 +161,30 @@ class SasServiceNode:
             session.declare_queryable(keys.sas_info, self._on_info),
             session.declare_queryable(keys.sas_record, self._on_record),
         ]
+        # the planner's token: once it has gone (confirmed), a reference still missing will
+        # not come, and the motion stops at once rather than after the reference timeout
+        self.planner_gone = False
+        self.subs.append(
+            session.liveliness().declare_subscriber(
+                keys.alive("planner"), self._on_planner, history=True
+            )
+        )
         self.token = session.liveliness().declare_token(keys.alive(NAME))
+
+    def _on_planner(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.planner_gone = False
+            return
+        try:  # a DELETE of a token still alive has been seen under load: ask before believing
+            replies = self.session.liveliness().get(
+                self.keys.alive("planner"), timeout=PLANNER_CONFIRM
+            )
+            alive = any(reply.ok is not None for reply in replies)
+        except zenoh.ZError:
+            alive = False
+        if not alive:
+            self.planner_gone = True
+            log.info("the planner's liveliness token went away")
 
     def alarm(self, kind: str, message: str, tick: int = -1) -> None:
         """Publish an alarm (rate-limited per kind) and log it."""
@@ -237,7 +271,10 @@ class SasServiceNode:
                 return  # a motion of another epoch, already under way: not ours to answer
             if decoded.epoch != self.epoch:
                 return  # the new motion is being set up by the main thread
+            if decoded.tick > self.requested:
+                self._requested_at = time.monotonic()
             self.requested = max(self.requested, decoded.tick)
+            self.robot_running = decoded.status is RobotStatus.RUNNING
             payload = None
             if self.link == "sync":
                 payload = self.ready.pop(decoded.tick, None)
@@ -331,6 +368,8 @@ class SasServiceNode:
             "late_references": self.late_references,
             "duplicate_references": self.duplicate_references,
             "reference_faults": len(self.intake.faults),
+            "due_waits": sum(self.due_waits.values()),
+            "due_wait_ticks": sorted(self.due_waits)[:DUE_WAITS_REPORTED],
             "link": self.link,
             "lead_ticks": self.lead if self.link == "lead" else 0,
             "epoch": self.epoch,
@@ -338,10 +377,47 @@ class SasServiceNode:
             "halt": self.halt,
         }
 
+    def _robot_timing(self) -> str | None:
+        """The robot's ``timing`` (lockstep or realtime), from its ``robot/info``; None: unknown."""
+        try:
+            for reply in self.session.get(self.keys.robot_info, timeout=1.0):
+                if reply.ok is not None:
+                    info = wire.decode_json(reply.ok.payload.to_bytes())
+                    if not isinstance(info, wire.Rejection):
+                        timing = info.get("timing")
+                        return timing if timing in ("lockstep", "realtime") else None
+        except zenoh.ZError as exc:
+            log.warning("could not ask %s for the robot's timing: %s", self.keys.robot_info, exc)
+        return None
+
     def _fault(self, runner: HybridRunner) -> ReferenceFault | None:
         """The first reference fault within what the next cycle needs (None: none)."""
         needed = runner.needed(self.last_tick)
         return self.intake.first_fault(max(needed)) if needed else None
+
+    def _missing(self, runner: HybridRunner, timed_out: bool) -> ReferenceFault | None:
+        """A reference the next cycle needs that will not come (None: it may yet).
+
+        It will not when the planner's token has gone, when a reference :data:`GAP_TICKS` or
+        more later has arrived (one planner's stream arrives in order: a gap), or after the
+        reference timeout. Only with references to stop from (the robot is moving).
+        """
+        if not self.references:
+            return None
+        missing = [t for t in runner.needed(self.last_tick) if t not in self.references]
+        if not missing:
+            return None
+        tick, newest = missing[0], max(self.references)
+        if self.planner_gone:
+            why = "the planner's liveliness token went away"
+        elif newest >= tick + GAP_TICKS:
+            why = f"a gap in the planner's stream (tick {newest} arrived)"
+        elif timed_out:  # the window never reached it: a due wait too, robot running or not
+            why = f"not there after {self.reference_timeout:g} s"
+            self.due_waits[tick] = self.due_waits.get(tick, 0) + 1
+        else:
+            return None
+        return self.intake.missing(tick, newest, why)
 
     def _references(
         self, runner: HybridRunner, stop: node.StopFlag
@@ -357,11 +433,28 @@ class SasServiceNode:
         None: not in time.
         """
         deadline = time.monotonic() + self.reference_timeout
+        dt = self.cycle.params.dt
 
         def ready() -> bool:
             if self._fault(runner) is not None:
                 return True
             return all(t in self.references for t in runner.needed(self.last_tick))
+
+        def hopeless(timed_out: bool = False) -> bool:
+            return self._missing(runner, timed_out) is not None  # kept as a fault: ready
+
+        def robot_out() -> bool:
+            """Whether the robot has no command queued past its current tick."""
+            tick = self.requested
+            if self.robot_realtime:  # it moved on since its latest state was seen here
+                tick += int((time.monotonic() - self._requested_at) / dt)
+            return self.robot_running and runner.released_until <= tick + 1
+
+        def due() -> None:
+            """Count a wait the robot notices: it runs and has no command queued ahead."""
+            missing = [t for t in runner.needed(self.last_tick) if t not in self.references]
+            if missing and len(self.due_waits) < MAX_DUE_WAITS:
+                self.due_waits[missing[0]] = self.due_waits.get(missing[0], 0) + 1
 
         self._drain_references(DRAIN_PER_TICK)
         if not ready() and self.link == "lead" and self.ready:
@@ -371,13 +464,16 @@ class SasServiceNode:
         # ticks: the pause is a share of that slack (a 50 µs doubling pause cost 200-360 µs of
         # CPU per tick in the stack, measured); the sync link polls faster
         pause = 50e-6
-        dt = self.cycle.params.dt
         release_at = time.monotonic() + 2 * dt
+        waited_due = False
         while not ready() and not stop.is_set():
+            if not waited_due and robot_out():
+                due()
+                waited_due = True
             if self._drain_references(DRAIN_PER_TICK):
                 continue  # the channel is in tick order: the one needed comes soon
             now = time.monotonic()
-            if now >= deadline:
+            if hopeless(timed_out=now >= deadline) or now >= deadline:
                 break
             if runner.pending and now >= release_at:
                 # the planner's window ends inside the hybrid's plan: release the oldest held
@@ -427,6 +523,12 @@ class SasServiceNode:
                 state = self.states.get_nowait()
                 self.runner = HybridRunner(self.cycle, SasState.initial(state.q_command), 0)
                 self.halt = None
+                self.due_waits = {}
+                self.robot_running = False
+                if self._timing is None:  # asked once: the robot's timing does not change
+                    self._timing = self._robot_timing() or "lockstep"
+                    log.info("the robot's timing: %s", self._timing)
+                self.robot_realtime = self._timing == "realtime"
                 self.intake.reset()
                 for _, (ref, _last) in sorted(self.references.items()):
                     self.intake.add(ref)

@@ -78,7 +78,7 @@ BRAKING_FRACTION = 0.98  # the controlled stop brakes at 98 % of the acceleratio
 class SasStatus(enum.Enum):
     """Outcome of one cycle. Anything but OK raises the SAS alarm flag.
 
-    The last eight start or continue a controlled stop (:attr:`stops`).
+    The last nine start or continue a controlled stop (:attr:`stops`).
     """
 
     OK = "ok"
@@ -90,6 +90,7 @@ class SasStatus(enum.Enum):
     BOUND_STOP = "bound_stop"  # the command would fail the controller's checks: stop
     RANGE_STOP = "range_stop"  # past this tick a joint could no longer stop in its range
     REFERENCE_INVALID = "reference_invalid"  # a reference failed its checks: controlled stop
+    REFERENCE_MISSING = "reference_missing"  # a reference will not come: controlled stop
     STOPPING = "stopping"  # braking after one of the above
     STOPPED = "stopped"  # at rest after a controlled stop, holding
 
@@ -107,6 +108,7 @@ _STOP_STATUSES = frozenset(
         SasStatus.BOUND_STOP,
         SasStatus.RANGE_STOP,
         SasStatus.REFERENCE_INVALID,
+        SasStatus.REFERENCE_MISSING,
         SasStatus.STOPPING,
         SasStatus.STOPPED,
     )

@@ -174,7 +174,9 @@ def robot_acl(prefix: str, tls: bool) -> dict[str, Any]:
     robot = owned_keys(prefix)["robot_sim"]
     own = [*robot["put"], *robot["liveliness_token"], *robot["serve"]]
     rules = [
-        _rule("sas_not_control", ["query", "put", "liveliness_token"], own, "ingress", False),
+        # the SAS may ask robot/info (read-only: the robot's timing), nothing else of the robot's
+        _rule("sas_not_control", ["put", "liveliness_token"], own, "ingress", False),
+        _rule("sas_no_control_query", ["query"], [f"{prefix}/robot/control"], "ingress", False),
         _rule("others_nothing", ALL_MESSAGES, ["**"], "ingress", False),
     ]
     others = [role for role in ROLES if role not in ("sas_service", "robot_sim")]
@@ -184,7 +186,7 @@ def robot_acl(prefix: str, tls: bool) -> dict[str, Any]:
         "rules": rules,
         "subjects": [_subject(role, tls) for role in ("sas_service", *others)],
         "policies": [
-            {"rules": ["sas_not_control"], "subjects": ["sas_service"]},
+            {"rules": ["sas_not_control", "sas_no_control_query"], "subjects": ["sas_service"]},
             {"rules": ["others_nothing"], "subjects": others},
         ],
     }

@@ -269,10 +269,22 @@ def _parser() -> argparse.ArgumentParser:
     check_planner.add_argument(
         "--mode", choices=["lockstep", "realtime"], default="lockstep", help="robot timing"
     )
-    check_planner.add_argument("--listen", default="tcp/127.0.0.1:7447", metavar="ENDPOINT")
+    check_planner.add_argument(
+        "--listen",
+        metavar="ENDPOINT",
+        help="endpoint of the embedded router (default tcp/127.0.0.1:7447; tls/ with --keys)",
+    )
+    check_planner.add_argument(
+        "--keys",
+        type=Path,
+        metavar="DIR",
+        help="mutual TLS with the certificates of `sas-stack keys DIR` (the planner then uses"
+        " DIR/planner.json5 or the run's planner config)",
+    )
     check_planner.add_argument("--runs-dir", type=Path, default=Path("runs"))
     check_planner.add_argument("--no-monitor", action="store_true", help="without sas-monitor")
     _time_scaling_argument(check_planner)
+    _link_arguments(check_planner)
     return parser
 
 
@@ -281,7 +293,7 @@ def _run_check_planner(args: argparse.Namespace) -> int:
 
     from sas_base.node import NodeError
     from sas_stack.conformance import format_report, judge, record_of
-    from sas_stack.launcher import StackOptions, run_stack
+    from sas_stack.launcher import StackOptions, pin_launcher, run_stack
 
     command = None
     if args.planner_command is not None:
@@ -298,11 +310,14 @@ def _run_check_planner(args: argparse.Namespace) -> int:
         planner_command=command,
         time_scaling=args.time_scaling,
         capture_bus=True,  # the references as the planner sent them: order, duplicates, time
-        listen=[args.listen],
+        listen=[args.listen or f"{'tls' if args.keys else 'tcp'}/127.0.0.1:7447"],
         runs_dir=args.runs_dir,
         monitor=not args.no_monitor,
+        keys_dir=args.keys,
+        **_link_options(args),
     )
     try:
+        pin_launcher(options)
         result = run_stack(options)
     except NodeError as exc:
         raise UsageError(str(exc)) from None
@@ -310,15 +325,21 @@ def _run_check_planner(args: argparse.Namespace) -> int:
         return result.exit_code
     summary = result.summary
     dt = float((summary.get("controller") or {}).get("dt") or 0.0) or 1.0 / 500
-    record = record_of(result.capture, dt, summary.get("sas_service") or {})
-    results = judge(record)
+    judgement = judge(record_of(result.capture, dt, summary.get("sas_service") or {}))
     print("planner conformance (docs/wire.md):")
-    print(format_report(results))
-    broken = [r.rule for r in results if not r.held]
-    print("every rule kept" if not broken else f"BROKEN: {', '.join(broken)}")
-    if summary.get("failure") and not broken:
+    print(format_report(judgement))
+    held = bool((summary.get("verdict") or {}).get("held"))
+    if judgement.cause is not None:
+        print(f"BROKEN: {judgement.cause.rule}")
+        return EXIT_VIOLATION
+    if not held or summary.get("failure"):
+        print(
+            "every rule kept, but the run was NOT HELD: not the planner's doing (the stack's,"
+            " or the path's); see the verdict above"
+        )
         return EXIT_STACK_FAILURE
-    return EXIT_OK if not broken else EXIT_VIOLATION
+    print("every rule kept")
+    return EXIT_OK
 
 
 def _link_arguments(p: argparse.ArgumentParser) -> None:

@@ -518,9 +518,39 @@ class Stack:
             if name == "monitor" and motion:
                 self.check_monitor()
                 continue
-            if name == "planner" and code == 0 and motion:
+            if name == "planner" and code == 0 and (motion or self.capture.reference_first_ns):
                 continue  # done streaming: the SAS service holds its references (docs/wire.md)
-            raise StackFailure(f"{name} exited with code {code} (log: {log_path})")
+            why = f"; {self.planner_diagnosis()}" if name == "planner" else ""
+            raise StackFailure(f"{name} exited with code {code} (log: {log_path}){why}")
+
+    def planner_diagnosis(self) -> str:
+        """What the router saw of the planner's identity: for a planner that never came alive.
+
+        Zenoh refuses a bad handshake before any session exists, so a refusal shows here as
+        no session at all; the planner's own error says "Unable to connect".
+        """
+        if self._links_opened.get("planner"):
+            return (
+                f"a session with the planner's config (zid {self.access.zids['planner']})"
+                f" connected but declared no {self.keys.alive('planner')} token: another"
+                " --prefix, or its token was dropped by the access control"
+            )
+        if self._links_opened.get("observer"):
+            return (
+                "a session with the observer's config connected: it may only watch (its"
+                " token and references are dropped); a planner needs planner.json5"
+            )
+        if self.foreign:
+            return (
+                f"{len(self.foreign)} session(s) with an id none of this run's configs gives"
+                " connected (a copy of planner.json5 without its id?): the access control"
+                " gives them nothing"
+            )
+        return (
+            "no session with the planner's config reached the router: none was started, or"
+            " Zenoh refused its handshake (stale or wrong credentials, no -c, another CA, its"
+            ' id already connected), which the planner sees as "Unable to connect"'
+        )
 
     def check_monitor(self) -> None:
         """A monitor that has exited is one ``monitor_lost`` alarm (it is passive)."""
@@ -554,8 +584,9 @@ class Stack:
             waited = time.monotonic() - start
             late = sorted(n for n in set(names) - self.capture.alive if waited > allowed[n])
             if late:
+                why = f": {self.planner_diagnosis()}" if "planner" in late else ""
                 raise StackFailure(
-                    f"{', '.join(late)} not alive after {max(allowed[n] for n in late):.0f} s"
+                    f"{', '.join(late)} not alive after {max(allowed[n] for n in late):.0f} s" + why
                 )
             self.capture.changed.wait(0.1)
             self.capture.changed.clear()

@@ -292,6 +292,7 @@ _HALT_STATUSES = {
         SasStatus.BOUND_STOP,
         SasStatus.RANGE_STOP,
         SasStatus.REFERENCE_INVALID,
+        SasStatus.REFERENCE_MISSING,
     )
 }
 

@@ -1,16 +1,29 @@
 #!/usr/bin/env python3
-"""A planner that breaks the wire contract on purpose, for ``check-planner``'s test.
+"""A planner that breaks one rule of the wire contract on purpose (``--break``), for the tests.
 
-It streams paper-test1's line as the example does, but: its t is half a tick off, its
-velocities are zero while p moves, it flags the last reference one tick early and sends one
-more after it.
+It streams a short line (0.3 m at 0.4 m/s, paper-test1's orientation) as the example planner
+does, a window ahead of the robot, and breaks the rule it is told to at tick :data:`AT`:
+
+- ``none``: keeps every rule (the control case).
+- ``v``: v 1.5 times the time law's from tick AT on (p unchanged).
+- ``a``: a 1 m/s² off along x from tick AT on.
+- ``t``: every header's t is (tick + 1)·dt.
+- ``rotation``: the R of tick AT is not a rotation (scaled by 1.01).
+- ``gap``: tick AT is never sent.
+- ``silence``: a window of 300 ticks; 2 s of silence once the robot is at tick AT, then the
+  rest at once.
+- ``short-window``: a window of 25 ticks.
+- ``last-early``: the last flag one tick early, and one reference more after it.
+- ``early-exit``: exits (code 0) after tick AT, its token undeclared.
+- ``no-token``: never declares its liveliness token.
 """
 
 import argparse
-import json
+import math
 import signal
 import sys
 import threading
+import time
 from pathlib import Path
 
 import zenoh
@@ -29,17 +42,42 @@ from external_planner import (  # noqa: E402 - the example's layouts and line
     rotation_rpy,
 )
 
+BREAKS = (
+    "none",
+    "v",
+    "a",
+    "t",
+    "rotation",
+    "gap",
+    "silence",
+    "short-window",
+    "last-early",
+    "early-exit",
+    "no-token",
+)
+AT = 150  # the tick where the rule is broken (on the cruise: the line takes 476 ticks)
+START, END = [0.65, 0.83, 1.12], [0.35, 0.83, 1.12]
+
+
+def body(flags, p, v, a, rotation):
+    return REFERENCE.pack(flags, *p, *v, *a, *rotation, *([0.0] * 6))
+
 
 def main() -> None:
-    """Stream the broken references until SIGTERM."""
+    """Stream the line, broken as asked, until the line is out (and then until SIGTERM)."""
     parser = argparse.ArgumentParser()
     parser.add_argument("-c", "--config")
     parser.add_argument("--prefix", default="sas")
+    parser.add_argument("--break", dest="broken", choices=BREAKS, default="none")
+    parser.add_argument("--window", type=int, default=600)
     args = parser.parse_args()
     session = zenoh.open(zenoh.Config.from_file(args.config))
     dt = robot_dt(session, args.prefix)
-    samples = list(plan([0.65, 0.83, 1.12], [-0.2, 0.83, 1.12], 0.4, 2.0, dt))
-    rotation = rotation_rpy(1.5707963267948966, 0.0, 1.5707963267948966)
+    samples = list(plan(START, END, 0.4, 2.0, dt))
+    n = len(samples)
+    rotation = rotation_rpy(math.pi / 2, 0.0, math.pi / 2)
+    # short-window: below sas/info's min_ticks (251); silence: a little above it
+    window = {"short-window": 25, "silence": 300}.get(args.broken, args.window)
     stop, consumer = threading.Event(), threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     robot_tick = [0]
@@ -60,25 +98,40 @@ def main() -> None:
             f"{args.prefix}/alive/sas_service", on_alive, history=True
         ),
     ]
-    token = session.liveliness().declare_token(f"{args.prefix}/alive/planner")
+    token = None
+    if args.broken != "no-token":
+        token = session.liveliness().declare_token(f"{args.prefix}/alive/planner")
     consumer.wait(30)
-    next_tick, n = 0, len(samples)
-    while not stop.is_set() and next_tick <= n:
-        if next_tick > robot_tick[0] + 250:
-            stop.wait(0.01)
+    last_tick = n - 2 if args.broken == "last-early" else n - 1
+    k = 0
+    while not stop.is_set() and k < n:
+        if k > robot_tick[0] + window:
+            stop.wait(0.002)
             continue
-        p, _, a = samples[min(next_tick, n - 1)]
-        flags = FLAG_LAST if next_tick == n - 2 else 0  # one early, and one more after it
-        body = REFERENCE.pack(flags, *p, 0.0, 0.0, 0.0, *a, *rotation, *([0.0] * 6))
-        t = (next_tick + 0.5) * dt
-        pub.put(HEADER.pack(MAGIC, VERSION, TYPE_REFERENCE, next_tick, t) + body)
-        next_tick += 1
-    stop.wait(60)
-    token.undeclare()
+        if args.broken == "early-exit" and k > AT:
+            break
+        if args.broken == "silence" and k == AT + window:  # the robot is at about tick AT
+            time.sleep(2.0)
+        p, v, a = samples[k]
+        rot = rotation
+        if k >= AT and args.broken == "v":
+            v = [1.5 * x for x in v]
+        if k >= AT and args.broken == "a":
+            a = [a[0] + 1.0, a[1], a[2]]
+        if k == AT and args.broken == "rotation":
+            rot = [1.01 * x for x in rotation]
+        t = (k + 1) * dt if args.broken == "t" else k * dt
+        if not (k == AT and args.broken == "gap"):
+            flags = FLAG_LAST if k == last_tick else 0
+            pub.put(HEADER.pack(MAGIC, VERSION, TYPE_REFERENCE, k, t) + body(flags, p, v, a, rot))
+        k += 1
+    if args.broken != "early-exit":
+        stop.wait(60)  # as a planner that stays until told to go
+    if token is not None:
+        token.undeclare()
     for sub in subs:
         sub.undeclare()
     session.close()
-    print(json.dumps({"sent": next_tick}))
 
 
 if __name__ == "__main__":

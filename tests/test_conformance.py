@@ -5,10 +5,11 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from sas_base import wire
 from sas_base.messages import CartesianReference
-from sas_stack.conformance import PlannerRecord, judge
+from sas_stack.conformance import PlannerRecord, format_report, judge
 from tests.stack_helpers import cli, free_port
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -49,12 +50,13 @@ def _record(payloads, **kwargs):
     return PlannerRecord(payloads=payloads, **{**defaults, **kwargs})
 
 
-def _broken(results):
-    return {r.rule for r in results if not r.held}
+def _broken(judgement):
+    return {r.rule for r in judgement.results if not r.held}
 
 
 def test_a_consistent_stream_keeps_every_rule():
-    assert _broken(judge(_record(_line()))) == set()
+    judgement = judge(_record(_line()))
+    assert _broken(judgement) == set() and judgement.cause is None
 
 
 def test_each_fault_breaks_its_rule_and_only_it():
@@ -64,11 +66,27 @@ def test_each_fault_breaks_its_rule_and_only_it():
     gap = _line()
     del gap[77]
     assert _broken(judge(_record(gap))) == {"tick and t"}
+    assert judge(_record(gap)).cause.tick == 77
     assert _broken(judge(_record(_line(), duplicates=3))) == {"tick and t"}
-    assert _broken(judge(_record(_line(), late_references=4))) == {"window"}
+    late = judge(_record(_line(), due_waits=4, due_wait_ticks=[30, 31]))
+    assert _broken(late) == {"window"} and late.cause.tick == 30
     assert _broken(judge(_record(_line(), alive_events=[]))) == {"liveliness"}
-    # gone before its last reference was out
+    # gone before its last reference was out (and before the robot ended)
     assert _broken(judge(_record(_line(), alive_events=[(0, True), (1, False)]))) == {"exit"}
+
+
+def test_the_cause_is_the_earliest_broken_rule_the_rest_are_consequences():
+    early = _line(last_at=150)  # flagged at 150, then more: "last flag" at 150
+    early[120] = _line(t_offset=0.001)[120]  # but t is wrong at 120 already
+    judgement = judge(_record(early))
+    assert judgement.cause.rule == "tick and t" and judgement.cause.tick == 120
+    assert [r.rule for r in judgement.consequences] == ["last flag"]
+    # a planner that left early: no last flag either, at the same tick; the exit is the cause
+    cut = {k: v for k, v in _line().items() if k < 100}
+    judgement = judge(_record(cut, alive_events=[(0, True), (1, False)]))
+    assert judgement.cause.rule == "exit" and judgement.cause.tick == 100
+    assert [r.rule for r in judgement.consequences] == ["last flag"]
+    assert "consequences, not causes: last flag (tick 100)" in format_report(judgement)
 
 
 def test_a_reflection_is_not_a_rotation():
@@ -125,16 +143,53 @@ def test_the_example_planner_keeps_the_contract_while_the_hybrid_slows_the_path(
     assert json.loads(summary.read_text())["verdict"]["held"]
 
 
-def test_the_example_planner_keeps_the_contract(tmp_path):
-    run = _check(tmp_path, EXAMPLE)
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_the_example_planner_keeps_the_contract_and_exits_when_the_robot_is_done(tmp_path, mode):
+    run = _check(tmp_path, EXAMPLE, "--", "--mode", mode)
     assert run.returncode == 0, run.stdout + run.stderr
     assert "every rule kept" in run.stdout
     for rule in ("liveliness", "window", "tick and t", "rotation", "v and a", "last flag", "exit"):
         assert f"ok      {rule}" in run.stdout
+    (log,) = (tmp_path / "runs").glob("*/planner.log")
+    text = log.read_text()
+    assert "the robot is FINISHED: done" in text, text  # it left by itself
+    assert "a window of" not in text  # sas/info answered: its best_ticks
 
 
-def test_a_broken_planner_is_told_which_rules_it_broke(tmp_path):
-    run = _check(tmp_path, BROKEN)
+# (break, expected cause) through the whole stack: each rule broken alone exits 3 naming it
+LOCKSTEP_BREAKS = [
+    ("v", "v and a"),
+    ("a", "v and a"),
+    ("t", "tick and t"),
+    ("rotation", "rotation"),
+    ("gap", "tick and t"),
+    ("silence", "window"),
+    ("short-window", "window"),
+    ("last-early", "last flag"),
+    ("early-exit", "exit"),
+]
+REALTIME_BREAKS = [("v", "v and a"), ("silence", "window"), ("early-exit", "exit")]
+
+
+@pytest.mark.parametrize(
+    ("mode", "broken", "rule"),
+    [("lockstep", b, r) for b, r in LOCKSTEP_BREAKS]
+    + [("realtime", b, r) for b, r in REALTIME_BREAKS],
+)
+def test_a_broken_planner_is_told_the_one_rule_it_broke(tmp_path, mode, broken, rule):
+    run = _check(tmp_path, BROKEN, "--break", broken, "--", "--mode", mode)
     assert run.returncode == 3, run.stdout + run.stderr
-    assert "BROKEN: tick and t, v and a, last flag" in run.stdout
-    assert "ok      liveliness" in run.stdout
+    assert f"BROKEN: {rule}\n" in run.stdout, run.stdout
+    assert f"cause: {rule} (" in run.stdout
+    (summary,) = (tmp_path / "runs").glob("*/summary.json")
+    s = json.loads(summary.read_text())
+    # held: a flag one tick early ends the path one tick early; in lockstep the robot waits
+    # out a silence (yet it waited with no command: the window rule is broken all the same)
+    if broken != "last-early" and (broken, mode) != ("silence", "lockstep"):
+        assert not s["verdict"]["held"], s["verdict"]
+    if broken in ("v", "a", "t", "rotation"):  # the SAS's own checks stopped it
+        assert s["verdict"]["kind"] == "reference_invalid", s["verdict"]
+    if broken in ("gap", "early-exit"):
+        assert s["verdict"]["kind"] == "reference_missing", s["verdict"]
+    if broken == "early-exit":  # at once, not after the reference timeout
+        assert "liveliness token went away" in json.dumps(s["verdict"])

@@ -8,8 +8,10 @@ import pytest
 
 from sas_base.messages import CartesianReference
 from sas_base.reference_checks import T_TOLERANCE, check_pair, check_time, rotation_rate
+from sas_service.hybrid import STOP_HOLD_TICKS
+from sas_service.sas import SasStatus
 from sas_stack.config import load_scenario
-from sas_stack.simulate import references_of
+from sas_stack.simulate import references_of, simulate
 
 DT = 0.002
 
@@ -123,3 +125,41 @@ def test_omega_on_a_fixed_orientation_is_named():
     bad = [dataclasses.replace(r, angular_velocity=np.array([0.0, 0.0, 0.2])) for r in refs]
     faults = [f for f in _pairs(bad) if f is not None]
     assert faults[0].field == "omega" and faults[0].tick == 1
+
+
+def _broken_run(model, tick, **change):
+    """paper-test1 through ``simulate`` (the SAS service's intake and runner), its references
+    from ``tick`` on changed by ``change`` (field → function of the old value)."""
+    scenario = load_scenario("paper-test1")
+    refs = references_of(scenario)
+    refs = [
+        dataclasses.replace(r, **{k: f(getattr(r, k)) for k, f in change.items()})
+        if r.tick >= tick
+        else r
+        for r in refs
+    ]
+    rows = []
+    result = simulate(
+        scenario, model, observers=[lambda ref, out: rows.append(out)], references=refs
+    )
+    return result, rows
+
+
+@pytest.mark.parametrize(
+    ("change", "field"),
+    [
+        ({"velocity_tool_in_base": lambda v: 1.5 * v}, "a"),  # the jump: Δv/dt disagrees with a
+        ({"t": lambda t: t + 0.002}, "t"),
+    ],
+)
+def test_a_broken_reference_is_a_controlled_stop_never_a_held_run(model, change, field):
+    result, rows = _broken_run(model, 600, **change)
+    assert not result.verdict.held
+    statuses = [out.status for out in rows]
+    assert SasStatus.REFERENCE_INVALID in statuses
+    first = statuses.index(SasStatus.REFERENCE_INVALID)
+    assert rows[first].halt.quantity == field and "tick 600" in rows[first].halt.message
+    # the stop starts within the look-ahead, before tick 600 is followed, and ends at rest
+    assert first < 600 and statuses[-1] is SasStatus.STOPPED
+    q = np.array([out.command.q for out in rows])
+    assert np.abs(np.diff(q[-STOP_HOLD_TICKS:], axis=0)).max() == 0.0

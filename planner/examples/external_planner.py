@@ -9,7 +9,10 @@ and ``math``, and the layouts of docs/wire.md.
     python planner/examples/external_planner.py -c runs/<time>/zenoh/planner.json5 [--prefix sas]
 
 The Zenoh config (``-c``) carries the planner's credentials: ``sas-stack run`` writes one per
-run, ``sas-stack keys`` one per certificate (docs/wire.md, "Joining a run").
+run, ``sas-stack keys`` one per certificate (docs/wire.md, "Joining a run"). It waits for the
+router (``--wait``, one line and exit 1 if it never answers), sends a window ahead of the
+robot's tick (by default ``sas/info``'s ``best_ticks``) and exits 0 once the robot reports
+FINISHED or STOPPED after its motion started.
 """
 
 import argparse
@@ -17,6 +20,7 @@ import json
 import math
 import signal
 import struct
+import sys
 import threading
 import time
 
@@ -25,8 +29,11 @@ import zenoh
 HEADER = struct.Struct("<HBBQd")  # magic, version, type, tick, t
 REFERENCE = struct.Struct("<I24d")  # flags, p v a R(row-major) w alpha
 STATE_TICK = struct.Struct("<Q")  # tick field of any message: offset 4
+STATE_STATUS = struct.Struct("<I")  # status field of a STATE: offset 20 (after the header)
 MAGIC, VERSION, TYPE_REFERENCE, FLAG_LAST = 0x5A53, 1, 1, 1
+RUNNING, STOPPED, FINISHED = 2, 3, 4  # robot/state status values (docs/wire.md)
 DT = 0.002  # [s], until robot/info answers with the robot's dt
+WINDOW = 250  # [ticks] ahead of the robot, if sas/info does not answer
 
 
 def plan(start, end, speed, accel, dt=DT):
@@ -85,15 +92,56 @@ def robot_dt(session, prefix, timeout=30.0):
     return DT
 
 
+def sas_window(session, prefix, timeout=30.0):
+    """The window ``sas/info`` advises (``window.best_ticks``), or None if it never answers."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:  # the SAS service may still be starting
+        for reply in session.get(f"{prefix}/sas/info", timeout=2.0):
+            if reply.ok is not None:
+                try:
+                    return int(json.loads(reply.ok.payload.to_bytes())["window"]["best_ticks"])
+                except (ValueError, KeyError, TypeError):
+                    return None
+        time.sleep(0.2)
+    return None
+
+
+def open_session(config, wait):
+    """Open the Zenoh session, retrying for ``wait`` [s] until the router answers."""
+    deadline = time.monotonic() + wait
+    while True:
+        try:
+            return zenoh.open(config)
+        except zenoh.ZError as exc:
+            if time.monotonic() >= deadline:
+                reason = str(exc).split(" at /")[0].strip()  # Zenoh appends its source path
+                fail(
+                    f"cannot join the run after {wait:g} s ({reason}): is the stack up, is -c"
+                    " this run's planner config (credentials), is no other process using it?"
+                )
+            time.sleep(0.5)
+
+
+def fail(message, code=1):
+    """One line on stderr, then exit."""
+    print(f"external_planner: {message}", file=sys.stderr)
+    sys.exit(code)
+
+
 def main():
-    """Plan, then stream the references until SIGINT/SIGTERM."""
+    """Plan, then stream the references until the robot is done or SIGINT/SIGTERM."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("-c", "--config", help="Zenoh JSON5 config (credentials, endpoints)")
     parser.add_argument("-e", "--connect", action="append", default=[])
     parser.add_argument("-l", "--listen", action="append", default=[])
     parser.add_argument("--mode")
     parser.add_argument("--prefix", default="sas")
-    parser.add_argument("--window", type=int, default=250, help="ticks ahead of the robot")
+    parser.add_argument(
+        "--window", type=int, help="ticks ahead of the robot (default: sas/info's best_ticks)"
+    )
+    parser.add_argument(
+        "--wait", type=float, default=60.0, help="seconds to wait for the router (default 60)"
+    )
     parser.add_argument(
         "--line",
         default="0.65,0.83,1.12,-0.2,0.83,1.12",
@@ -107,21 +155,35 @@ def main():
         ends = []
     if len(ends) != 6 or not 0.0 < args.speed <= 2.0:
         parser.error("--line: six numbers x0,y0,z0,x1,y1,z1 [m]; --speed: in (0, 2] m/s")
+    if args.window is not None and args.window < 1:
+        parser.error(f"--window: must be >= 1 tick, got {args.window}")
+    if not args.wait >= 0.0:
+        parser.error(f"--wait: must be >= 0 s, got {args.wait}")
 
     rotation = rotation_rpy(math.pi / 2, 0.0, math.pi / 2)
 
-    config = zenoh.Config.from_file(args.config) if args.config else zenoh.Config()
-    if args.mode:
-        config.insert_json5("mode", json.dumps(args.mode))
-    config.insert_json5("scouting/multicast/enabled", "false")
-    if args.connect:
-        config.insert_json5("connect/endpoints", json.dumps(args.connect))
-    if args.listen:
-        config.insert_json5("listen/endpoints", json.dumps(args.listen))
-    session = zenoh.open(config)
+    try:
+        config = zenoh.Config.from_file(args.config) if args.config else zenoh.Config()
+        if args.mode:
+            config.insert_json5("mode", json.dumps(args.mode))
+        config.insert_json5("scouting/multicast/enabled", "false")
+        if args.connect:
+            config.insert_json5("connect/endpoints", json.dumps(args.connect))
+        if args.listen:
+            config.insert_json5("listen/endpoints", json.dumps(args.listen))
+    except (zenoh.ZError, ValueError) as exc:
+        fail(f"-c {args.config}: {str(exc).split(' at /')[0].strip()}", code=2)
+    session = open_session(config, args.wait)
     dt = robot_dt(session, args.prefix)
+    window = args.window or sas_window(session, args.prefix)
+    if window is None:
+        print(f"no answer from {args.prefix}/sas/info: a window of {WINDOW} ticks")
+        window = WINDOW
     samples = list(plan(ends[:3], ends[3:], speed=args.speed, accel=2.0, dt=dt))
     robot_tick = [0]
+    next_tick = 0
+    started = threading.Event()  # the robot ran this motion (seen RUNNING after a reference)
+    done = []  # the robot's final status, once seen
     consumer = threading.Event()
     wake = threading.Event()
     stop = threading.Event()
@@ -129,7 +191,14 @@ def main():
         signal.signal(sig, lambda *_: (stop.set(), wake.set()))
 
     def on_state(sample):
-        robot_tick[0] = STATE_TICK.unpack_from(sample.payload.to_bytes(), 4)[0]
+        payload = sample.payload.to_bytes()
+        robot_tick[0] = STATE_TICK.unpack_from(payload, 4)[0]
+        status = STATE_STATUS.unpack_from(payload, HEADER.size)[0]
+        if status == RUNNING and next_tick > 0:
+            started.set()
+        elif status in (FINISHED, STOPPED) and started.is_set() and not stop.is_set():
+            done.append("FINISHED" if status == FINISHED else "STOPPED")
+            stop.set()  # the robot is done with this motion: so is the planner
         wake.set()
 
     def on_alive(sample):
@@ -147,13 +216,12 @@ def main():
         ),
     ]
     token = session.liveliness().declare_token(f"{args.prefix}/alive/planner")
-    next_tick = 0
     while not stop.is_set():
         wake.wait(0.05)
         wake.clear()
         if not consumer.is_set():
             continue
-        while next_tick < len(samples) and next_tick <= robot_tick[0] + args.window:
+        while next_tick < len(samples) and next_tick <= robot_tick[0] + window:
             p, v, a = samples[next_tick]
             last = next_tick == len(samples) - 1
             body = REFERENCE.pack(
@@ -166,6 +234,8 @@ def main():
         sub.undeclare()
     pub.undeclare()
     session.close()
+    if done:
+        print(f"the robot is {done[0]}: done ({next_tick} references sent)", flush=True)
 
 
 if __name__ == "__main__":
