@@ -113,8 +113,9 @@ def test_summary_counts_ticks_per_status_and_case(tmp_path):
     assert run.returncode == 3  # the paper's SAS within B1 on paper-test1: a controlled stop
     s = json.loads(summary_path.read_text())
     statuses = s["sas_status_ticks"]
-    assert sum(statuses.values()) == s["cycles"] == 1314
-    assert statuses["lp_relaxed"] > 0 and statuses["bound_stop"] == 1 and statuses["stopped"] > 0
+    # the motion ends 50 ticks (STOP_HOLD_TICKS) after the stop came to rest, before the path's
+    assert sum(statuses.values()) == s["cycles"] < 1314
+    assert statuses["lp_relaxed"] > 0 and statuses["bound_stop"] == 1 and statuses["stopped"] == 50
     assert s["lp_status_ticks"]["relaxed"] == statuses["lp_relaxed"]
     assert (
         sum(s["lp_case_ticks"].values()) == s["lp_status_ticks"]["optimal"] + statuses["lp_relaxed"]

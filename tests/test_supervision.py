@@ -44,7 +44,11 @@ def test_a_frozen_launcher_brakes_the_robot_and_every_node_exits(tmp_path):
     run_dir = next((tmp_path / "runs").iterdir())
     sim_log = (run_dir / "robot_sim.log").read_text()
     assert "the launcher's liveliness token went away" in sim_log
-    assert "stopped the motion in a controlled way" in sim_log
+    # the robot braked: by its own supervision, or first by the SAS, which lost the planner's
+    # token with the router (a controlled stop, then the motion's end at rest)
+    sas_log = (run_dir / "sas_service.log").read_text()
+    braked_by_sas = "ALARM reference_missing" in sas_log and "trajectory finished" in sim_log
+    assert "stopped the motion in a controlled way" in sim_log or braked_by_sas, sim_log
 
 
 def test_a_killed_launcher_leaves_no_process_and_a_braked_robot(tmp_path):

@@ -114,12 +114,22 @@ def open_session(config, wait):
             return zenoh.open(config)
         except zenoh.ZError as exc:
             if time.monotonic() >= deadline:
-                reason = str(exc).split(" at /")[0].strip()  # Zenoh appends its source path
                 fail(
-                    f"cannot join the run after {wait:g} s ({reason}): is the stack up, is -c"
-                    " this run's planner config (credentials), is no other process using it?"
+                    f"cannot join the run after {wait:g} s ({one_line(exc)}): is the stack up,"
+                    " is -c this run's planner config (credentials), is no other process using"
+                    " it?"
                 )
             time.sleep(0.5)
+
+
+def one_line(exc):
+    """A Zenoh error as one line: its source path and a JSON5 excerpt's drawing left out."""
+    lines = [line.strip() for line in str(exc).split(" at /")[0].splitlines() if line.strip()]
+    where = [line[3:].strip() for line in lines if line.startswith("-->")]
+    what = [line[1:].strip() for line in lines if line.startswith("=")]
+    if where and what:
+        return f"line:column {where[0]}: {what[0]}"
+    return lines[0] if lines else type(exc).__name__
 
 
 def fail(message, code=1):
@@ -172,7 +182,7 @@ def main():
         if args.listen:
             config.insert_json5("listen/endpoints", json.dumps(args.listen))
     except (zenoh.ZError, ValueError) as exc:
-        fail(f"-c {args.config}: {str(exc).split(' at /')[0].strip()}", code=2)
+        fail(f"-c {args.config}: {one_line(exc)}", code=2)
     session = open_session(config, args.wait)
     dt = robot_dt(session, args.prefix)
     window = args.window or sas_window(session, args.prefix)
