@@ -245,8 +245,10 @@ def _window(record: PlannerRecord) -> RuleResult:
 def _last_flag(record: PlannerRecord, decoded: dict) -> RuleResult:
     last = [k for k, m in decoded.items() if m.last]
     sent = max(record.payloads, default=-1)
-    if not last:
-        return RuleResult("last flag", False, "no reference carries the last flag", sent + 1)
+    if not last:  # known only at the end: the cause only if no earlier rule broke
+        return RuleResult(
+            "last flag", False, f"no reference carries the last flag (sent up to tick {sent})"
+        )
     if len(last) > 1:
         carry = f"{len(last)} references carry it: {last[:5]}"
         return RuleResult("last flag", False, carry, last[1])
@@ -271,9 +273,14 @@ def format_report(judgement: Judgement) -> str:
         return "\n".join(lines)
     early = cause.tick is not None and cause.tick < 0
     at = "before any reference" if early else f"at tick {cause.tick}"
+    if cause.tick is None:
+        at = "at the end"
     lines.append(f"cause: {cause.rule} (the first rule broken, {at})")
     if judgement.consequences:
-        later = ", ".join(f"{r.rule} (tick {r.tick})" for r in judgement.consequences)
+        later = ", ".join(
+            f"{r.rule} (tick {r.tick})" if r.tick is not None else f"{r.rule} (at the end)"
+            for r in judgement.consequences
+        )
         lines.append(f"consequences, not causes: {later}")
     return "\n".join(lines)
 

@@ -86,7 +86,7 @@ def test_the_cause_is_the_earliest_broken_rule_the_rest_are_consequences():
     judgement = judge(_record(cut, alive_events=[(0, True), (1, False)]))
     assert judgement.cause.rule == "exit" and judgement.cause.tick == 100
     assert [r.rule for r in judgement.consequences] == ["last flag"]
-    assert "consequences, not causes: last flag (tick 100)" in format_report(judgement)
+    assert "consequences, not causes: last flag (at the end)" in format_report(judgement)
 
 
 def test_a_reflection_is_not_a_rotation():
