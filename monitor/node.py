@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import collections
 import logging
+import os
 import sys
 import time
 from pathlib import Path
@@ -32,7 +33,22 @@ from sas_base.wire import MessageType, RobotStatus
 
 log = logging.getLogger("monitor")
 NAME = "monitor"
-RED, YELLOW, RESET = "\033[31m", "\033[33m", "\033[0m"
+ANSI = {"red": "\033[31m", "yellow": "\033[33m", "reset": "\033[0m"}
+
+
+def terminal_colours(stream=None) -> dict[str, str]:
+    """ANSI colours for a terminal, empty strings for a pipe or a file.
+
+    Colours if ``stream`` (stdout by default) is a terminal and ``NO_COLOR`` is not set, or if
+    ``FORCE_COLOR`` is set; a log file then gets plain text.
+    """
+    stream = sys.stdout if stream is None else stream
+    if os.environ.get("FORCE_COLOR"):
+        return dict(ANSI)
+    tty = hasattr(stream, "isatty") and stream.isatty()
+    return dict(ANSI) if tty and not os.environ.get("NO_COLOR") else dict.fromkeys(ANSI, "")
+
+
 BUFFER = 50_000  # samples, about 12 s of all streams at 500 Hz
 CHANNEL = 12_500  # samples per 500 Hz stream between two drains (25 s at 500 Hz)
 BUNDLE_CHANNEL = 1_000  # bundles per bundle stream between two drains (25-50 s at 500 Hz)
@@ -72,6 +88,8 @@ class MonitorNode:
     ) -> None:
         self.session, self.keys, self.recorder, self.tracker = session, keys, recorder, tracker
         self.dt, self.status_line = dt, status_line
+        self.colours = terminal_colours()
+        self._cr = "\r" if self.colours["reset"] else ""  # over the status line, on a terminal
         self.buffer: collections.deque = collections.deque(maxlen=BUFFER)
         self.dropped = 0
         self.dropped_total = 0
@@ -117,7 +135,8 @@ class MonitorNode:
     # ------------------------------------------------------------------ worker
     def raise_alarm(self, alarm: Alarm) -> None:
         """Terminal (red line), Rerun text log and the alarm key."""
-        color = YELLOW if alarm.severity == "warning" else RED
+        colours = self.colours
+        color = colours["yellow"] if alarm.severity == "warning" else colours["red"]
         warning = alarm.severity == "warning"
         if warning and self._warnings_printed[alarm.kind] >= WARNINGS_PRINTED:
             self._warnings_held[alarm.kind] += 1
@@ -126,7 +145,7 @@ class MonitorNode:
             line = f"{alarm.severity.upper()} {alarm.kind}: {alarm.message}"
             if warning and self._warnings_printed[alarm.kind] == WARNINGS_PRINTED:
                 line += f" (later ones: a count every {WARNINGS_SUMMARY_EVERY:.0f} s)"
-            print(f"\r{color}{line}{RESET}", flush=True)
+            print(f"{self._cr}{color}{line}{colours['reset']}", flush=True)
         self.recorder.log_alarm(alarm.tick, f"{alarm.kind}: {alarm.message}", alarm.severity)
         self.alarm_pub.put(wire.encode_json(alarm.as_dict()))
 
@@ -275,7 +294,11 @@ class MonitorNode:
         self._last_summary = now
         counts = ", ".join(f"{n} {kind}" for kind, n in sorted(self._warnings_held.items()))
         self._warnings_held.clear()
-        print(f"\r{YELLOW}WARNING more since: {counts} (in the recording){RESET}", flush=True)
+        c = self.colours
+        print(
+            f"{self._cr}{c['yellow']}WARNING more since: {counts} (in the recording){c['reset']}",
+            flush=True,
+        )
 
     def print_status(self) -> None:
         """The live status line."""

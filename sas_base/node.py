@@ -29,7 +29,10 @@ from sas_base.errors import SasBaseError
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_VIOLATION, EXIT_STACK_FAILURE = 0, 2, 3, 4
 MODES = ("peer", "client", "router")
-_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/\S+$")
+_ENDPOINT = re.compile(
+    r"^(?:(?:tcp|udp|tls|quic|ws)/(?:\[[0-9a-fA-F:.]+\]|[^\s:/\[\]]+):(?P<port>\d{1,5})"
+    r"|unixsock-stream/\S+)$"
+)
 log = logging.getLogger("sas_base.node")
 
 
@@ -356,6 +359,24 @@ def bounds_and_keys(bounds_name: str, prefix: str):
         raise NodeError(str(exc)) from None
 
 
+_RUST_PATH = re.compile(r"\s*\bat /\S+\.rs:\d+\.?")
+
+
+def zenoh_error(exc: BaseException) -> str:
+    """A Zenoh error for people: its first line, without Rust source paths, with a hint."""
+    text = _RUST_PATH.sub("", str(exc)).strip()
+    line = text.splitlines()[0].strip() if text else type(exc).__name__
+    if "Address already in use" in line:
+        line += " (another run or router uses that port: choose one with --listen)"
+    return line
+
+
+def valid_endpoint(endpoint: str) -> bool:
+    """Whether ``endpoint`` is a Zenoh endpoint such as ``tcp/127.0.0.1:7447``."""
+    match = _ENDPOINT.match(endpoint)
+    return bool(match) and (match["port"] is None or int(match["port"]) <= 65535)
+
+
 def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
     """Build and validate the Zenoh configuration of ``args``; raises :class:`NodeError`."""
     if args.config is not None:
@@ -364,7 +385,7 @@ def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
         try:
             config = zenoh.Config.from_file(str(args.config))
         except (zenoh.ZError, ValueError) as exc:
-            raise NodeError(f"--config {args.config}: {str(exc).splitlines()[0]}") from None
+            raise NodeError(f"--config {args.config}: {zenoh_error(exc)}") from None
     else:
         config = zenoh.Config()
         # stay on the endpoints given: no multicast scouting on the network
@@ -377,7 +398,7 @@ def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
         config.insert_json5("mode", json.dumps(args.mode))
     for flag, endpoints in (("--connect", args.connect), ("--listen", args.listen)):
         for endpoint in endpoints:
-            if not _ENDPOINT.match(endpoint):
+            if not valid_endpoint(endpoint):
                 raise NodeError(
                     f"{flag} {endpoint!r}: not a zenoh endpoint (e.g. tcp/127.0.0.1:7447)"
                 )
@@ -445,7 +466,7 @@ def open_session(config: zenoh.Config) -> zenoh.Session:
     try:
         session = zenoh.open(config)
     except zenoh.ZError as exc:
-        raise NodeError(f"cannot open zenoh session: {str(exc).splitlines()[0]}") from None
+        raise NodeError(f"cannot open zenoh session: {zenoh_error(exc)}") from None
     wait_connected(session, config)
     return session
 

@@ -16,6 +16,7 @@ import json
 import logging
 import math
 import os
+import shutil
 import struct
 import subprocess
 import sys
@@ -335,7 +336,8 @@ class Stack:
             self.session = zenoh.open(config)
         except zenoh.ZError as exc:
             raise node.NodeError(
-                f"cannot start the zenoh router on {opts.listen}: {str(exc).splitlines()[0]}"
+                f"cannot start the zenoh router on {', '.join(opts.listen)}:"
+                f" {node.zenoh_error(exc)}"
             ) from None
         self.capture = Capture(self.session, self.keys, bus=opts.capture_bus)
         self.alarm = node.AlarmPublisher(self.session, self.keys.alarm("launcher"), "launcher", log)
@@ -772,6 +774,17 @@ class StackResult:
     capture: Capture | None = None  # what the launcher saw on the bus (None: refused)
 
 
+def _check_endpoints(opts: StackOptions) -> None:
+    """Every endpoint of ``opts`` is a Zenoh endpoint (before any folder or process exists)."""
+    named = [("--listen", e) for e in opts.listen]
+    named += [("--robot-endpoint", opts.robot_endpoint)] if opts.robot_endpoint else []
+    for option, endpoint in named:
+        if not node.valid_endpoint(endpoint):
+            raise node.NodeError(
+                f"{option} {endpoint!r}: not a zenoh endpoint (e.g. tcp/127.0.0.1:7447)"
+            )
+
+
 def run_stack(
     opts: StackOptions,
     stop: node.StopFlag | None = None,
@@ -786,14 +799,20 @@ def run_stack(
     if opts.time_scaling is not None:
         scenario = with_time_scaling(scenario, opts.time_scaling == "on")
     model = RobotModel(urdf_path())
+    _check_endpoints(opts)
     check = _preflight(opts, scenario, model)  # before any process starts or anything moves
     run_dir = new_run_dir(opts.runs_dir)
     say = (lambda *a: None) if opts.quiet else (lambda *a: print(*a, flush=True))
-    say(f"run folder: {run_dir}")
     if check is not None and not check.ok:
+        say(f"run folder: {run_dir}")
         return _refused(opts, scenario, model, check, run_dir, say)
     stop = stop or node.StopFlag()
-    stack = Stack(opts, scenario, run_dir)
+    try:
+        stack = Stack(opts, scenario, run_dir)
+    except node.NodeError:
+        shutil.rmtree(run_dir, ignore_errors=True)  # nothing ran: no folder left behind
+        raise
+    say(f"run folder: {run_dir}")
     if opts.planner == "none":
         planner_config = stack.access.node_configs["planner"]
         say(f"waiting for your planner; give it the Zenoh config {planner_config}")
@@ -1204,7 +1223,9 @@ def _print_outcome(summary: dict[str, Any], say) -> None:
     if summary.get("failure"):
         print(f"STACK FAILURE: {summary['failure']}", file=sys.stderr, flush=True)
     lat = summary.get("latency_us") or {}
-    if lat:
+    if lat and summary.get("timing") == "lockstep":  # the robot waits for each command
+        say("command latency: not a deadline measure in lockstep (the robot waits); see realtime")
+    elif lat:
         say(
             f"command latency [us]: p50 {lat['p50']:.0f} p99 {lat['p99']:.0f} "
             f"max {lat['max']:.0f}; deadline misses {summary['deadline_misses']}"

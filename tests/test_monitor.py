@@ -142,12 +142,29 @@ def sas_off_run(tmp_path_factory):
     return done["run"], run_dir, received
 
 
+def test_alarms_are_red_on_a_terminal_only(monkeypatch):
+    import io
+
+    from monitor.node import terminal_colours
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    monkeypatch.delenv("NO_COLOR", raising=False)
+    monkeypatch.delenv("FORCE_COLOR", raising=False)
+    assert terminal_colours(Tty())["red"] == "\033[31m"
+    assert terminal_colours(io.StringIO())["red"] == ""  # a pipe, a log file
+    monkeypatch.setenv("NO_COLOR", "1")
+    assert terminal_colours(Tty())["red"] == ""
+
+
 def test_sas_off_violation_on_terminal_alarm_key_and_recording(sas_off_run):
     run, run_dir, received = sas_off_run
     assert run.returncode == 3
     assert "ALARM bound_violation: joint 4 acceleration" in run.stdout
     assert "ALARM controller_stop" in run.stdout
-    assert "\033[31m" in run.stdout  # red
+    assert "\033[" not in run.stdout  # not a terminal: no colours in what is captured
     assert "open it with: rerun" in run.stdout
     kinds = {a["kind"] for a in received}
     assert {"bound_violation", "controller_stop"} <= kinds
