@@ -164,3 +164,39 @@ def test_bench_reports_figures(tmp_path):
     assert sum(warm.values()) == pytest.approx(1.0)
     assert warm["optimal"] > 0.9
     assert "p99" in run.stdout
+
+
+@pytest.mark.parametrize("endpoint", ["garbage", "tcp/garbage", "tcp/127.0.0.1:99999"])
+def test_a_bad_listen_endpoint_is_one_line_and_leaves_no_run_folder(tmp_path, endpoint):
+    done = sas_stack(
+        "run", "paper-test1", "--listen", endpoint, "--runs-dir", str(tmp_path / "runs")
+    )
+    assert done.returncode == 2
+    assert done.stderr.strip() == (
+        f"error: --listen {endpoint!r}: not a zenoh endpoint (e.g. tcp/127.0.0.1:7447)"
+    )
+    assert not (tmp_path / "runs").exists()
+
+
+def test_a_busy_port_says_to_choose_another_and_leaves_no_run_folder(tmp_path):
+    import socket
+
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        done = sas_stack(
+            "run",
+            "paper-test1",
+            "--no-monitor",
+            "--listen",
+            f"tcp/127.0.0.1:{port}",
+            "--runs-dir",
+            str(tmp_path / "runs"),
+        )
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Address already in use" in lines[0], done.stderr
+    assert "choose one with --listen" in lines[0] and ".cargo" not in lines[0]
+    assert list((tmp_path / "runs").iterdir()) == []
+    assert "run folder" not in done.stdout
