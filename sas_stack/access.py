@@ -134,10 +134,13 @@ def router_acl(
     rules = [_rule("subscribe", SUBSCRIBE, [f"{prefix}/**"], "ingress", True)]
     rules.append(_rule("egress", ALL_MESSAGES, ["**"], "egress", True))
     rules.append(_rule("info", ["query"], info_keys(prefix), "ingress", True))
+    # the operator's run-time SAS switch: asked of the launcher, which alone queries sas/enabled
+    rules.append(_rule("switch", ["query"], [f"{prefix}/launcher/sas"], "ingress", True))
     policies = [
         {"rules": ["subscribe"], "subjects": list(ROLES)},
         {"rules": ["egress"], "subjects": list(ROLES)},
         {"rules": ["info"], "subjects": list(ROLES)},
+        {"rules": ["switch"], "subjects": ["observer"]},
     ]
     for role, owned in owned_keys(prefix).items():
         ids = []

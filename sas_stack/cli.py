@@ -249,6 +249,8 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--no-monitor", action="store_true", help="--stack: without sas-monitor")
     _link_arguments(bench)
 
+    _bus_parsers(sub)
+
     check_planner = sub.add_parser(
         "check-planner",
         help="run the stack against your planner and check it keeps the wire contract",
@@ -286,6 +288,79 @@ def _parser() -> argparse.ArgumentParser:
     _time_scaling_argument(check_planner)
     _link_arguments(check_planner)
     return parser
+
+
+def _bus_parsers(sub) -> None:
+    """``echo``, ``topics`` and ``sas``: a running run's bus, with its observer identity."""
+    from sas_stack.bus import ECHO_KEYS
+
+    def run_option(p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            "--run",
+            type=Path,
+            metavar="RUN_DIR",
+            help="the run folder (default: the newest under --runs-dir)",
+        )
+        p.add_argument("--runs-dir", type=Path, default=Path("runs"))
+        p.add_argument("--prefix", default="sas", help="the run's key prefix (default sas)")
+
+    echo = sub.add_parser("echo", help="print each sample of a key of a running run, decoded")
+    echo.add_argument("key", help="below the prefix: " + ", ".join(ECHO_KEYS))
+    echo.add_argument("--count", type=int, default=0, help="stop after N lines (0: Ctrl-C)")
+    run_option(echo)
+    topics = sub.add_parser("topics", help="the keys of a running run, with their rates")
+    topics.add_argument("--seconds", type=float, default=2.0, help="listen this long [s]")
+    run_option(topics)
+    switch = sub.add_parser("sas", help="switch the SAS of a running run on or off (or read it)")
+    switch.add_argument("state", nargs="?", choices=["on", "off"], help="nothing: read it")
+    run_option(switch)
+
+
+def _run_bus(args: argparse.Namespace) -> int:
+    from sas_base.node import StopFlag
+    from sas_stack import bus
+
+    try:
+        if args.command == "echo":
+            bus.check_key(args.key)
+            if args.count < 0:
+                raise UsageError(f"--count: must be >= 0, got {args.count}")
+        if args.command == "topics" and not 0 < args.seconds <= 3600:
+            raise UsageError(f"--seconds: must be in (0, 3600], got {args.seconds}")
+        session = bus.open_observer(bus.observer_config(args.run, args.runs_dir))
+    except bus.BusError as exc:
+        raise UsageError(str(exc)) from None
+    try:
+        if args.command == "echo":
+            stop = StopFlag()
+            bus.echo(
+                session,
+                args.prefix,
+                args.key,
+                lambda line: print(line, flush=True),
+                args.count,
+                stop,
+            )
+            return EXIT_OK
+        if args.command == "topics":
+            rows = bus.topics(session, args.prefix, args.seconds)
+            if not rows:
+                print(f"no traffic under {args.prefix}/ in {args.seconds:g} s (is the run going?)")
+                return EXIT_OK
+            print(f"{'key':40s} {'samples':>8s} {'rate [Hz]':>10s} {'bytes':>10s}")
+            for key, count, rate, size in rows:
+                print(f"{key:40s} {count:8d} {rate:10.1f} {size:10d}")
+            return EXIT_OK
+        try:
+            answer = bus.switch(session, args.prefix, args.state)
+        except bus.BusError as exc:
+            raise UsageError(str(exc)) from None
+        if not answer.get("ok"):
+            raise UsageError(f"sas {args.state or ''}: {answer.get('error')}".replace("  ", " "))
+        print(f"SAS {'on' if answer.get('enabled') else 'off'}")
+        return EXIT_OK
+    finally:
+        session.close()
 
 
 def _run_check_planner(args: argparse.Namespace) -> int:
@@ -794,6 +869,9 @@ def main(argv: list[str] | None = None) -> int:
             "plot": _run_plot,
             "bench": _run_bench,
             "check-planner": _run_check_planner,
+            "echo": _run_bus,
+            "topics": _run_bus,
+            "sas": _run_bus,
         }[args.command]
         return handler(args)
     except (UsageError, SasBaseError, SasError) as exc:

@@ -43,6 +43,7 @@ from sas_base.stats import percentiles_us
 from sas_service.modes import enabled
 from sas_service.time_scaling import PathClock, reference_at
 from sas_stack.access import Access, local_access, router_config
+from sas_stack.bus import SWITCH_KEY
 from sas_stack.config import Scenario, load_scenario, with_sas_mode, with_time_scaling
 from sas_stack.keys import keyed_access
 from sas_stack.preflight import Preflight
@@ -349,6 +350,33 @@ class Stack:
         )
         # the nodes it starts are supervised: they stop when this token goes away
         self.token = self.session.liveliness().declare_token(self.keys.alive(node.LAUNCHER))
+        # the run-time SAS switch for operators (sas-stack sas on|off, the observer identity):
+        # only this session may query sas/enabled, so it forwards the request
+        self._switch = self.session.declare_queryable(f"{opts.prefix}/{SWITCH_KEY}")
+        self._switch_closed = threading.Event()
+        self._switch_thread = threading.Thread(
+            target=self._serve_switch, name="sas-switch", daemon=True
+        )
+        self._switch_thread.start()
+
+    def _serve_switch(self) -> None:
+        """Answer ``<prefix>/launcher/sas``: ``on``, ``off`` or nothing (read), via sas/enabled."""
+        while not self._switch_closed.wait(0.05):
+            while (request := self._switch.try_recv()) is not None:
+                payload = request.payload.to_bytes() if request.payload else b""
+                if payload not in (b"", b"on", b"off"):
+                    answer: dict | None = {"ok": False, "error": "expected 'on', 'off' or nothing"}
+                else:
+                    answer = query(self.session, self.keys.sas_enabled, payload, timeout=2.0)
+                    if answer is None:
+                        answer = {"ok": False, "error": "the SAS service did not answer"}
+                    elif payload:
+                        log.info("the SAS was switched %s at run time", payload.decode())
+                try:
+                    request.reply(request.key_expr, wire.encode_json(answer))
+                except zenoh.ZError as exc:
+                    log.warning("could not answer %s: %s", request.key_expr, exc)
+                request.drop()
 
     def _access(self) -> Access:
         """The run's credentials and node configs, in ``<run>/zenoh/`` (see :mod:`access`)."""
@@ -670,6 +698,9 @@ class Stack:
 
     def close(self) -> None:
         """Close the router."""
+        self._switch_closed.set()
+        self._switch_thread.join(timeout=1.0)
+        self._switch.undeclare()
         node.undeclare_all([self.token, self._transports, self.alarm])
         self.capture.close()
         self.session.close()
