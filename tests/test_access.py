@@ -54,7 +54,8 @@ def test_each_key_is_granted_to_its_owner_only():
     assert granted[("declare_queryable", "sas/robot/control")] == {"robot_sim"}
     # control queries come only from the launcher's own session; anyone may read the info
     queries = {key for (message, key) in granted if message == "query"}
-    assert queries == {"sas/robot/info", "sas/sas/info"}
+    assert queries == {"sas/robot/info", "sas/sas/info", "sas/launcher/sas"}
+    assert granted[("query", "sas/launcher/sas")] == {"observer"}  # the operator's switch
     assert granted[("declare_queryable", "sas/robot/info")] == {"robot_sim"}
     puts = {key for (message, key) in granted if message == "put"}
     owned = {key for o in owned_keys("sas").values() for key in o["put"]}

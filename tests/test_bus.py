@@ -1,23 +1,11 @@
 """``sas-stack echo``, ``topics`` and ``sas``: the bus of a running run, with its observer."""
 
-import subprocess
-import sys
-
 import numpy as np
-from stack_helpers import long_scenario, options, run, stack_session
+from stack_helpers import cli, long_scenario, options, run, stack_session
 
 from sas_base import wire
 from sas_base.messages import CartesianReference, JointCommand
 from sas_stack import bus
-
-
-def _cli(*args, timeout=60):
-    return subprocess.run(
-        [sys.executable, "-m", "sas_stack.cli", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-    )
 
 
 def test_each_payload_of_the_contract_is_one_line_in_degrees():
@@ -44,10 +32,10 @@ def test_echo_topics_and_the_run_time_switch_on_a_running_run(tmp_path):
 
     def operate(stack):
         where = ["--run", str(stack.run_dir)]
-        seen["topics"] = _cli("topics", "--seconds", "1", *where)
-        seen["echo"] = _cli("echo", "robot/state", "--count", "3", *where)
-        seen["read"] = _cli("sas", *where)
-        seen["off"] = _cli("sas", "off", *where)
+        seen["topics"] = cli("topics", "--seconds", "1", *where)
+        seen["echo"] = cli("echo", "robot/state", "--count", "3", *where)
+        seen["read"] = cli("sas", *where)
+        seen["off"] = cli("sas", "off", *where)
         # any other identity is refused the switch by the access control: no answer
         planner = stack_session(stack, "planner")
         seen["planner"] = list(
@@ -70,8 +58,8 @@ def test_echo_topics_and_the_run_time_switch_on_a_running_run(tmp_path):
 
 
 def test_bus_commands_without_a_run_are_one_line(tmp_path):
-    done = _cli("echo", "robot/state", "--runs-dir", str(tmp_path))
+    done = cli("echo", "robot/state", "--runs-dir", str(tmp_path))
     assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
     assert "no run under" in done.stderr
-    done = _cli("echo", "not/a/key", "--runs-dir", str(tmp_path))
+    done = cli("echo", "not/a/key", "--runs-dir", str(tmp_path))
     assert done.returncode == 2 and "not a key of the contract" in done.stderr
