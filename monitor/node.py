@@ -16,6 +16,7 @@ from __future__ import annotations
 import collections
 import logging
 import os
+import socket
 import sys
 import time
 from pathlib import Path
@@ -343,21 +344,44 @@ class MonitorNode:
         node.undeclare_all([self.token, *self.subs, self.alarm_pub])
 
 
-def open_recording(out: Path | None, view: bool, serve_web: bool) -> rr.RecordingStream:
-    """A recording stream to a file, the native viewer and/or the web viewer."""
+def _free_port(host: str) -> int:
+    with socket.socket() as sock:
+        sock.bind((host, 0))
+        return sock.getsockname()[1]
+
+
+def open_recording(
+    out: Path | None,
+    view: bool,
+    serve_web: bool,
+    web_host: str = "127.0.0.1",
+    web_port: int | None = None,
+    grpc_port: int | None = None,
+) -> rr.RecordingStream:
+    """A recording stream to a file, the native viewer and/or the web viewer, all at once.
+
+    The web viewer and its gRPC relay listen on ``web_host`` (loopback by default) at the
+    ports given, or at free ones; the file sink stays (the recording is complete either way).
+    """
     rec = rr.RecordingStream("sas_stack")
-    sinks = []
+    sinks: list = []
     if out is not None:
         sinks.append(rr.FileSink(str(out)))
     if view:
         rec.spawn(connect=False)
         sinks.append(rr.GrpcSink())
+    relay = None
+    if serve_web:
+        relay = rr.RelayServerSink(web_host, grpc_port or _free_port(web_host))
+        sinks.append(relay)
     if sinks:
         rec.set_sinks(*sinks)
-    if serve_web:
-        uri = rec.serve_grpc()
-        rr.serve_web_viewer(connect_to=uri, open_browser=False)
-        print(f"web viewer: http://localhost:9090/?url={uri}", flush=True)
+    if relay is not None:
+        port = web_port or _free_port(web_host)
+        rr.serve_web_viewer(
+            bind_ip=web_host, web_port=port, open_browser=False, connect_to=relay.uri
+        )
+        print(f"web viewer: http://{web_host}:{port}/?url={relay.uri}", flush=True)
     return rec
 
 
@@ -367,7 +391,10 @@ def main(argv: list[str] | None = None) -> int:
     node.add_zenoh_arguments(p)
     p.add_argument("--out", type=Path, default=None, help="save the recording there (.rrd)")
     p.add_argument("--view", action="store_true", help="spawn the native Rerun viewer")
-    p.add_argument("--serve-web", action="store_true", help="serve the web viewer on localhost")
+    p.add_argument("--serve-web", action="store_true", help="serve the web viewer (loopback)")
+    p.add_argument("--web-host", default="127.0.0.1", help="--serve-web: the address to bind")
+    p.add_argument("--web-port", type=int, help="--serve-web: HTTP port (default: a free one)")
+    p.add_argument("--grpc-port", type=int, help="--serve-web: the relay's port (default: free)")
     p.add_argument("--bounds", default="paper", help="bound set of config/bounds.toml")
     p.add_argument("--rate", type=float, default=500.0, help="tick rate [Hz] (default 500)")
     p.add_argument("--warn", type=float, default=0.9, help="warn at this fraction of a bound")
@@ -388,7 +415,12 @@ def main(argv: list[str] | None = None) -> int:
     node.pin_cpus(node.parse_cpus(args.cpus))
     session = node.open_session(config)  # first: a bad endpoint fails before any viewer starts
     watch = node.supervise(args, session, keys.alive(node.LAUNCHER), lambda _reason: stop.set())
-    rec = open_recording(args.out, args.view, args.serve_web)
+    for option, port in (("--web-port", args.web_port), ("--grpc-port", args.grpc_port)):
+        if port is not None and not 1 <= port <= 65535:
+            raise node.NodeError(f"{option}: must be in [1, 65535], got {port}")
+    rec = open_recording(
+        args.out, args.view, args.serve_web, args.web_host, args.web_port, args.grpc_port
+    )
     recorder = MonitorRecorder(rec, RobotVisual(model), bounds, 1.0 / args.rate)
     tracker = AlarmTracker(bounds, model.lower, model.upper, args.warn)
     monitor = MonitorNode(session, keys, recorder, tracker, 1.0 / args.rate, sys.stdout.isatty())

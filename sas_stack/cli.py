@@ -11,6 +11,8 @@ import dataclasses
 import json
 import logging
 import os
+import shutil
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -137,7 +139,15 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--runs-dir", type=Path, default=Path("runs"), help="where run folders go")
     run.add_argument("--no-monitor", action="store_true", help="do not start sas-monitor")
     run.add_argument("--view", action="store_true", help="monitor: spawn the Rerun viewer")
-    run.add_argument("--serve-web", action="store_true", help="monitor: serve the web viewer")
+    run.add_argument(
+        "--serve-web",
+        action="store_true",
+        help="monitor: serve the web viewer (on --web-host, loopback by default; the URL is"
+        " printed; the recording is written all the same)",
+    )
+    run.add_argument("--web-host", default="127.0.0.1", help="--serve-web: address to bind")
+    run.add_argument("--web-port", type=int, help="--serve-web: HTTP port (default: a free one)")
+    run.add_argument("--grpc-port", type=int, help="--serve-web: relay port (default: a free one)")
     _link_arguments(run)
 
     keys = sub.add_parser(
@@ -250,6 +260,11 @@ def _parser() -> argparse.ArgumentParser:
     _link_arguments(bench)
 
     _bus_parsers(sub)
+    view = sub.add_parser("view", help="open a finished run's recording (native or --web)")
+    view.add_argument("run_dir", type=Path, metavar="RUN_DIR")
+    view.add_argument("--web", action="store_true", help="serve it to a browser (headless)")
+    view.add_argument("--web-host", default="127.0.0.1", help="--web: address to bind")
+    view.add_argument("--web-port", type=int, help="--web: HTTP port (default: a free one)")
 
     check_planner = sub.add_parser(
         "check-planner",
@@ -703,6 +718,9 @@ def _run_stack(args: argparse.Namespace) -> int:
         monitor=not args.no_monitor,
         view=args.view,
         serve_web=args.serve_web,
+        web_host=args.web_host,
+        web_port=_port(args.web_port, "--web-port"),
+        grpc_port=_port(args.grpc_port, "--grpc-port"),
         keys_dir=args.keys,
         zenoh_config=args.config,
         robot_endpoint=args.robot_endpoint,
@@ -713,6 +731,34 @@ def _run_stack(args: argparse.Namespace) -> int:
         return run_stack(options, stop).exit_code
     except NodeError as exc:
         raise UsageError(str(exc)) from None
+
+
+def _port(port: int | None, option: str) -> int | None:
+    if port is not None and not 1 <= port <= 65535:
+        raise UsageError(f"{option}: must be in [1, 65535], got {port}")
+    return port
+
+
+def _run_view(args: argparse.Namespace) -> int:
+    """Open a finished run's recording: the native viewer, or (``--web``) a served page."""
+    rrd = args.run_dir / "recording.rrd"
+    if not rrd.is_file():
+        raise UsageError(f"view {args.run_dir}: no recording.rrd there (a run folder?)")
+    viewer = Path(sys.executable).parent / "rerun"
+    if not viewer.is_file():
+        viewer = Path(shutil.which("rerun") or "rerun")
+    command = [str(viewer), str(rrd)]
+    if args.web:
+        port = _port(args.web_port, "--web-port") or 0
+        command = [str(viewer), "--serve-web", "--bind", args.web_host]
+        command += ["--web-viewer-port", str(port), str(rrd)]
+        print(f"serving {rrd} on http://{args.web_host}:{port or '<free port>'} (Ctrl-C ends)")
+    try:
+        return subprocess.call(command)
+    except KeyboardInterrupt:
+        return EXIT_OK
+    except OSError as exc:
+        raise UsageError(f"view: cannot start the Rerun viewer {viewer}: {exc.strerror}") from None
 
 
 def _floats(text: str, option: str, count: int | None = None) -> list[float]:
@@ -869,6 +915,7 @@ def main(argv: list[str] | None = None) -> int:
             "plot": _run_plot,
             "bench": _run_bench,
             "check-planner": _run_check_planner,
+            "view": _run_view,
             "echo": _run_bus,
             "topics": _run_bus,
             "sas": _run_bus,

@@ -126,6 +126,9 @@ class StackOptions:
     monitor: bool = True
     view: bool = False
     serve_web: bool = False
+    web_host: str = "127.0.0.1"  # --serve-web: the address the web viewer and relay bind
+    web_port: int | None = None  # None: a free port
+    grpc_port: int | None = None
     extra_env: dict[str, str] = field(default_factory=dict)
     # per role, more Zenoh ids admitted as it: sessions started on purpose with a copy of its
     # config and one of these ids (a fault injector); any other copy of a config gets nothing
@@ -443,7 +446,11 @@ class Stack:
         bounds, rate = self._node_args()
         common = self._connect_args("monitor")
         opts = self.opts
-        view = (["--view"] if opts.view else []) + (["--serve-web"] if opts.serve_web else [])
+        view = ["--view"] if opts.view else []
+        if opts.serve_web:
+            view += ["--serve-web", "--web-host", opts.web_host]
+            view += ["--web-port", str(opts.web_port)] if opts.web_port else []
+            view += ["--grpc-port", str(opts.grpc_port)] if opts.grpc_port else []
         out = ["--out", str(self.run_dir / "recording.rrd")]
         self.spawn(
             "monitor",

@@ -200,3 +200,58 @@ def test_a_busy_port_says_to_choose_another_and_leaves_no_run_folder(tmp_path):
     assert "choose one with --listen" in lines[0] and ".cargo" not in lines[0]
     assert list((tmp_path / "runs").iterdir()) == []
     assert "run folder" not in done.stdout
+
+
+def test_view_serves_a_finished_run_to_a_browser_on_loopback(tmp_path):
+    import time
+    import urllib.request
+
+    import psutil
+    import rerun as rr
+    from stack_helpers import free_port
+
+    rec = rr.RecordingStream("sas_stack")
+    rec.set_sinks(rr.FileSink(str(tmp_path / "recording.rrd")))
+    rec.log("q4", rr.Scalars([1.0]))
+    rec.flush()
+    del rec
+    port = free_port()
+    viewer = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sas_stack.cli",
+            "view",
+            str(tmp_path),
+            "--web",
+            "--web-port",
+            str(port),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    try:
+        page, deadline = b"", time.monotonic() + 30
+        while not page and time.monotonic() < deadline:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2) as r:
+                    page = r.read(4096)
+            except OSError:
+                time.sleep(0.2)
+        assert b"<html" in page.lower()
+        tree = [psutil.Process(viewer.pid), *psutil.Process(viewer.pid).children(recursive=True)]
+        listening = {
+            c.laddr.ip for p in tree for c in p.net_connections("inet") if c.status == "LISTEN"
+        }
+        assert listening == {"127.0.0.1"}, listening
+    finally:
+        for child in psutil.Process(viewer.pid).children(recursive=True):
+            child.terminate()
+        viewer.terminate()
+        viewer.wait(10)
+
+
+def test_view_of_a_folder_without_a_recording_is_one_line(tmp_path):
+    done = sas_stack("view", str(tmp_path))
+    assert done.returncode == 2 and "no recording.rrd there" in done.stderr
+    assert done.stderr.count("\n") == 1

@@ -492,3 +492,34 @@ def test_a_million_payloads_on_every_key_it_hears_crash_no_monitor(tmp_path):
     print(f"monitor fuzz: {sent} sent, {rejected} rejected, {dropped} dropped while behind")
     assert rejected > 10_000, (rejected, dropped)  # a large share reached the decoders
     assert rows_per_entity(out) is not None  # the recording is complete and readable
+
+
+def test_serve_web_listens_on_loopback_only_and_the_recording_is_complete(tmp_path):
+    """--serve-web: the web viewer and its relay on 127.0.0.1 at free ports, a page that
+    answers, and recording.rrd written as without it."""
+    import urllib.request
+
+    import psutil
+    from stack_helpers import options, run
+
+    seen = {}
+
+    def look(stack):
+        monitor = psutil.Process(stack.processes["monitor"].pid)
+        listening = [c for c in monitor.net_connections("inet") if c.status == "LISTEN"]
+        seen["addresses"] = {c.laddr.ip for c in listening}
+        pages = []
+        for conn in listening:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{conn.laddr.port}/", timeout=3) as r:
+                    pages.append(r.read(4096))
+            except OSError:
+                pass  # the relay's gRPC port
+        seen["pages"] = pages
+
+    result = run(options(tmp_path, serve_web=True), on_running=look)
+    assert result.exit_code == 0, result.summary["failure"]
+    assert seen["addresses"] == {"127.0.0.1"}, seen["addresses"]
+    assert any(b"<html" in page.lower() for page in seen["pages"]), seen["pages"]
+    rrd = next((tmp_path / "runs").glob("*/recording.rrd"))
+    assert rrd.stat().st_size > 100_000  # the whole run, not an empty 3 KB file
