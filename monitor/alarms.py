@@ -237,7 +237,29 @@ class AlarmTracker:
             name = (
                 "communication_loss" if reason.get("kind") == "communication" else "controller_stop"
             )
-            return [self._emit(Alarm(name, tick, f"controller stop: {message}", node, reason))]
+            out = []
+            if reason.get("kind") == "violation" and reason.get("joint"):
+                # the command the controller refused was never executed: its values are known
+                # from the controller's own check, where it happened
+                joint, quantity = reason.get("joint"), str(reason.get("quantity", ""))[:32]
+                value, bound = (
+                    f"{x:+.3f}" if isinstance(x, int | float) else "?"
+                    for x in (reason.get("value"), reason.get("bound"))
+                )
+                out.append(
+                    self._emit(
+                        Alarm(
+                            "bound_violation",
+                            tick,
+                            f"joint {str(joint)[:4]} {quantity} {value} broke bound {bound} at"
+                            f" tick {tick} (refused by the controller)",
+                            node,
+                            {k: reason.get(k) for k in ("joint", "quantity", "value", "bound")},
+                        )
+                    )
+                )
+            out.append(self._emit(Alarm(name, tick, f"controller stop: {message}", node, reason)))
+            return out
         if kind == "rejected_payload":
             return [self._emit(Alarm("rejected_payload", tick, f"{node}: {message}", node))]
         if kind in SAS_STOP_KINDS:  # the SAS started a controlled stop: say why, once

@@ -21,6 +21,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import rerun as rr
 import zenoh
 
@@ -55,7 +56,10 @@ CHANNEL = 12_500  # samples per 500 Hz stream between two drains (25 s at 500 Hz
 BUNDLE_CHANNEL = 1_000  # bundles per bundle stream between two drains (25-50 s at 500 Hz)
 END_QUIET = 0.3  # [s] of no sample on any stream that ends the drain after a stop
 END_GRACE = 2.0  # [s] at most of that drain
-STREAM_ORDER = ("state", "command", "telemetry", "reference")
+# commands first: they only carry the SAS alarm flag of the ticks the states then report as
+# executed (the commands are sent ahead of execution, and never plotted themselves)
+STREAM_ORDER = ("command", "state", "telemetry", "reference")
+MAX_FLAGS = 100_000  # SAS alarm flags of commands not yet executed, kept at most
 STREAM_TYPES = {
     "state": MessageType.STATE,
     "command": MessageType.COMMAND,
@@ -89,6 +93,9 @@ class MonitorNode:
     ) -> None:
         self.session, self.keys, self.recorder, self.tracker = session, keys, recorder, tracker
         self.dt, self.status_line = dt, status_line
+        self._sas_flags: dict[int, bool] = {}  # tick → SAS alarm flag of the command sent
+        self._executed_tail: list[tuple[int, np.ndarray]] = []  # the last executed commands
+        self._ended = False  # the robot reported STOPPED or FINISHED in this motion
         self.colours = terminal_colours()
         self._cr = "\r" if self.colours["reset"] else ""  # over the status line, on a terminal
         self.buffer: collections.deque = collections.deque(maxlen=BUFFER)
@@ -231,11 +238,10 @@ class MonitorNode:
                     self.tick = int(ticks[-1])
                     self.status = RobotStatus(int(rows["status"][-1])).name
                     recorder.add_joint_rows(ticks, values[:, 0:6])
+                    alarms += self._on_executed(ticks, rows["status"], values[:, 12:18])
                 elif kind == "command":
-                    qd, qdd = values[:, 6:12], values[:, 12:18]
-                    recorder.add_commands(ticks, qd, qdd)
                     flagged = (rows["flags"] & wire.FLAG_SAS_ALARM) != 0
-                    alarms += tracker.on_commands(ticks, qd, qdd, flagged)
+                    self._keep_flags(ticks, flagged)
                 elif kind == "telemetry":  # on the wire Φ̂ comes first (docs/wire.md)
                     recorder.add_telemetry_columns(
                         ticks,
@@ -255,6 +261,61 @@ class MonitorNode:
         for alarm in alarms:
             self.raise_alarm(alarm)
 
+    def _keep_flags(self, ticks: np.ndarray, flagged: np.ndarray) -> None:
+        """The SAS alarm flags of commands sent, until the robot reports them executed."""
+        if len(self._sas_flags) < MAX_FLAGS:
+            self._sas_flags.update(zip(ticks.tolist(), flagged.tolist(), strict=True))
+
+    def _on_executed(
+        self, ticks: np.ndarray, statuses: np.ndarray, q_command: np.ndarray
+    ) -> list[Alarm]:
+        """Plot and check what the robot executed: the backward differences of its commands.
+
+        A STATE of tick k carries the last command robot_sim accepted, the one it executed at
+        tick k − 1 (docs/wire.md, "Bodies"): q̇ and q̈ are its first and second backward
+        differences, as the controller checks them. A command the controller refused never
+        shows here (its ``controller_stop`` alarm says where it was); nor do the commands
+        the SAS sent ahead of the robot, nor the ticks a stopped or finished robot holds (the
+        first FINISHED state carries the last command executed).
+        """
+        tail, dt = self._executed_tail, self.dt
+        out_ticks, out_qd, out_qdd = [], [], []
+        for tick, status, q in zip(ticks.tolist(), statuses.tolist(), q_command, strict=True):
+            if status == RobotStatus.READY:  # a new motion, from rest at the reset pose
+                self._ended = False
+                rest = np.array(q, dtype=float)
+                tail[:] = [(-2, rest), (-1, rest)]
+                continue
+            # RUNNING: the command of the tick before; the first FINISHED: the last command.
+            # STOPPED: the command the controller refused was not executed, and the last one
+            # it accepted came with the RUNNING state of the stop's tick
+            if status == RobotStatus.FINISHED and not self._ended:
+                self._ended = True
+            elif status != RobotStatus.RUNNING:
+                continue
+            k = tick - 1
+            if k < 0 or (tail and k <= tail[-1][0]):
+                continue  # before the first command, or a state seen already (READY repeats)
+            if tail and k != tail[-1][0] + 1:
+                tail.clear()  # a state the monitor never got: the differences start again
+            tail.append((k, np.array(q, dtype=float)))
+            del tail[:-3]
+            if len(tail) == 3:
+                (_, q0), (_, q1), (_, q2) = tail
+                out_ticks.append(k)
+                out_qd.append((q2 - q1) / dt)
+                out_qdd.append((q2 - 2.0 * q1 + q0) / (dt * dt))
+        if not out_ticks:
+            return []
+        exec_ticks = np.array(out_ticks)
+        qd, qdd = np.array(out_qd), np.array(out_qdd)
+        flags = np.array([self._sas_flags.pop(t, False) for t in out_ticks])
+        if self._sas_flags and min(self._sas_flags) < out_ticks[0]:
+            for old in [t for t in self._sas_flags if t < out_ticks[0]]:
+                del self._sas_flags[old]
+        self.recorder.add_commands(exec_ticks, qd, qdd)
+        return self.tracker.on_commands(exec_ticks, qd, qdd, flags)
+
     def _handle(self, kind, payload, received) -> list[Alarm]:
         if kind == "alive":
             name, alive = payload
@@ -273,11 +334,14 @@ class MonitorNode:
         if kind == "state":
             self.tick, self.status = message.tick, message.status.name
             self.recorder.add_joints(message.tick, message.q)
-            return []
+            return self._on_executed(
+                np.array([message.tick]),
+                np.array([int(message.status)]),
+                message.q_command[None, :],
+            )
         if kind == "command":
-            cmd = message.command
-            self.recorder.add_command(cmd)
-            return self.tracker.on_command(cmd.tick, cmd.qd, cmd.qdd, message.alarm)
+            self._keep_flags(np.array([message.command.tick]), np.array([message.alarm]))
+            return []
         if kind == "telemetry":
             self.recorder.add_telemetry(message)
             return []

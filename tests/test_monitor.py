@@ -1,6 +1,7 @@
 """The monitor: alarms (pure), recordings read back with the Rerun SDK, replay, plots, and the
 live process in the stack."""
 
+import json
 import re
 import signal
 import struct
@@ -27,7 +28,6 @@ from monitor.alarms import AlarmTracker
 from sas_base import wire
 from sas_base.joint_bounds import JointBounds
 from sas_base.messages import JointCommand
-from sas_service.node import DEFAULT_LEAD
 
 BOUNDS = JointBounds.symmetric(10.0, 100.0)
 
@@ -172,6 +172,26 @@ def test_sas_off_violation_on_terminal_alarm_key_and_recording(sas_off_run):
     assert any("bound_violation: joint 4 acceleration" in t for t in texts)
 
 
+def _entity_ticks(path, entity):
+    ticks = set()
+    for chunk in RrdReader(str(path)).store().stream().to_chunks():
+        if str(chunk.entity_path) == entity and not chunk.is_static:
+            ticks.update(chunk.to_record_batch().column("tick").to_pylist())
+    return ticks
+
+
+def test_the_monitor_shows_what_the_robot_executed_not_what_was_sent(sas_off_run):
+    """SAS off: the lead link sends commands up to 500 ticks past the controller's stop; the
+    plots and the alarms end where the robot stopped, and the violation is dated there."""
+    run, run_dir, received = sas_off_run
+    stop = json.loads((run_dir / "summary.json").read_text())["controller_stop"]
+    ticks = _entity_ticks(run_dir / "recording.rrd", "/joints/j4/acceleration")
+    assert ticks and max(ticks) < stop["tick"], (max(ticks), stop["tick"])
+    violations = [a for a in received if a["kind"] == "bound_violation"]
+    assert violations and all(a["tick"] <= stop["tick"] for a in violations), violations
+    assert any(a["tick"] == stop["tick"] for a in violations)
+
+
 def test_recording_holds_every_tick(tmp_path):
     result = run(options(tmp_path))
     assert result.exit_code == 0
@@ -211,10 +231,10 @@ def test_replay_gives_the_same_entities(sas_off_run, tmp_path):
     live, offline = rows_per_entity(run_dir / "recording.rrd"), rows_per_entity(out)
     live_entities = {e for e in live if not e.startswith("/link")}  # link stats: live only
     assert live_entities == set(offline)
-    # live: every command published, the rejected one and those the SAS had already sent
-    # ahead (lead link, up to DEFAULT_LEAD ticks); the trace: only those the robot executed
-    extra = live["/joints/j4/velocity"] - offline["/joints/j4/velocity"]
-    assert 1 <= extra <= 1 + DEFAULT_LEAD
+    # both show what the robot executed (the live view no longer draws the commands the SAS
+    # had sent ahead, up to DEFAULT_LEAD ticks past the stop); the trace may add the refused one
+    extra = offline["/joints/j4/velocity"] - live["/joints/j4/velocity"]
+    assert 0 <= extra <= 1, (live["/joints/j4/velocity"], offline["/joints/j4/velocity"])
     assert any("bound_violation: joint 4" in t for t in alarm_texts(out))
     assert any("controller_stop" in t for t in alarm_texts(out))
 
