@@ -260,6 +260,9 @@ def _parser() -> argparse.ArgumentParser:
     _link_arguments(bench)
 
     _bus_parsers(sub)
+    export = sub.add_parser("export", help="a run as MCAP with ROS 2 message types (Foxglove)")
+    export.add_argument("run_dir", type=Path, metavar="RUN_DIR")
+    export.add_argument("--mcap", type=Path, required=True, metavar="FILE", help="the output")
     view = sub.add_parser("view", help="open a finished run's recording (native or --web)")
     view.add_argument("run_dir", type=Path, metavar="RUN_DIR")
     view.add_argument("--web", action="store_true", help="serve it to a browser (headless)")
@@ -739,6 +742,19 @@ def _port(port: int | None, option: str) -> int | None:
     return port
 
 
+def _run_export(args: argparse.Namespace) -> int:
+    from sas_stack.export import ExportError, export_mcap
+
+    _writable(args.mcap, "--mcap")
+    try:
+        counts = export_mcap(args.run_dir, args.mcap)
+    except ExportError as exc:
+        raise UsageError(str(exc)) from None
+    topics = ", ".join(f"{topic} {n}" for topic, n in counts.items())
+    print(f"wrote {args.mcap}: {topics}")
+    return EXIT_OK
+
+
 def _run_view(args: argparse.Namespace) -> int:
     """Open a finished run's recording: the native viewer, or (``--web``) a served page."""
     rrd = args.run_dir / "recording.rrd"
@@ -916,6 +932,7 @@ def main(argv: list[str] | None = None) -> int:
             "bench": _run_bench,
             "check-planner": _run_check_planner,
             "view": _run_view,
+            "export": _run_export,
             "echo": _run_bus,
             "topics": _run_bus,
             "sas": _run_bus,
