@@ -25,12 +25,14 @@ import rerun.blueprint as rrb
 from sas_base.joint_bounds import JointBounds
 from sas_base.kinematics import RobotModel
 from sas_base.messages import CartesianReference, JointCommand
+from sas_base.style import rgb
 from sas_base.wire import LP_CASE_CODES, SAS_STATUS_CODES, Telemetry
 
 log = logging.getLogger("monitor.recorder")
 DURABLE_FLUSH_TIMEOUT = 0.5  # [s] to wait for the recording's sinks at each flush
 SINGULAR_POINT = [0.0, 0.83, 1.077]  # the paper's wrist singularity [m]
 AXES = ("alpha", "beta", "gamma")
+GREEK = {"alpha": "α", "beta": "β", "gamma": "γ"}
 _VELOCITY = [f"joints/j{j}/velocity" for j in range(1, 7)]
 _ACCELERATION = [f"joints/j{j}/acceleration" for j in range(1, 7)]
 _DEVIATION = [(f"sas/{a}/angle", f"sas/{a}/rate", f"sas/{a}/acc") for a in AXES]
@@ -44,6 +46,16 @@ SERIES = {  # entity suffix -> names of its series, in order
     "acc": ["second derivative", "lower bound", "upper bound"],
     "flags": ["SD alarm", "SAS status", "LP case"],
     "path_clock": ["ṡ (path speed / nominal)", "time lost [s]"],
+}
+_BOUNDED = ["signal", "bound", "bound"]
+SERIES_COLORS = {  # entity suffix -> the palette's colour of each series (sas_base.style)
+    "velocity": _BOUNDED,
+    "acceleration": _BOUNDED,
+    "angle": ["signal", "om_candidate"],
+    "rate": _BOUNDED,
+    "acc": _BOUNDED,
+    "flags": ["violation", "sas", "nominal"],
+    "path_clock": ["signal", "violation"],
 }
 
 
@@ -67,9 +79,9 @@ def blueprint() -> rrb.Blueprint:
     )
     deviation = [
         rrb.Vertical(
-            series(f"sas/{a}/angle", f"{a} and the OM's candidate [rad]"),
-            series(f"sas/{a}/rate", f"d{a}/dt and its equivalent bounds [rad/s]"),
-            series(f"sas/{a}/acc", f"d²{a}/dt² and its equivalent bounds [rad/s²]"),
+            series(f"sas/{a}/angle", f"{GREEK[a]} and the OM's {GREEK[a]}̂ [deg]"),
+            series(f"sas/{a}/rate", f"{GREEK[a]}̇ and its equivalent bounds [deg/s]"),
+            series(f"sas/{a}/acc", f"{GREEK[a]}̈ and its equivalent bounds [deg/s²]"),
             name=f"Fig. {4 + i}: {a}",
         )
         for i, a in enumerate(AXES)
@@ -186,7 +198,7 @@ class RobotVisual:
         """Static shapes, each in its link's frame."""
         for obj in self.geometry.geometryObjects:
             shape = obj.geometry
-            color = [150, 155, 165] if "tool" not in obj.name else [230, 120, 40]
+            color = [150, 155, 165] if "tool" not in obj.name else rgb("om_candidate")
             if hasattr(shape, "halfSide"):
                 archetype = rr.Boxes3D(half_sizes=[list(shape.halfSide)], colors=[color])
             else:
@@ -262,7 +274,7 @@ class MonitorRecorder:
             rr.Points3D(
                 [SINGULAR_POINT],
                 radii=[0.012],
-                colors=[[220, 40, 40]],
+                colors=[rgb("violation")],
                 labels=["wrist singularity"],
             ),
             static=True,
@@ -386,12 +398,13 @@ class MonitorRecorder:
             tel = np.concatenate([c[1] for c in self._telemetry])
             phi, phi_hat, phi_dot, phi_ddot = (tel[:, 3 * i : 3 * i + 3] for i in range(4))
             bounds = tel[:, 12:24]
+            deg = np.degrees  # the deviation is read in degrees (sas_base.style)
             for i, (angle, rate, acc) in enumerate(_DEVIATION):
-                out.append((angle, ticks, np.column_stack([phi[:, i], phi_hat[:, i]])))
+                out.append((angle, ticks, deg(np.column_stack([phi[:, i], phi_hat[:, i]]))))
                 rate_bounds = [phi_dot[:, i], bounds[:, i], bounds[:, 3 + i]]
-                out.append((rate, ticks, np.column_stack(rate_bounds)))
+                out.append((rate, ticks, deg(np.column_stack(rate_bounds))))
                 acc_bounds = [phi_ddot[:, i], bounds[:, 6 + i], bounds[:, 9 + i]]
-                out.append((acc, ticks, np.column_stack(acc_bounds)))
+                out.append((acc, ticks, deg(np.column_stack(acc_bounds))))
             out.append(("sas/flags", ticks, tel[:, 24:27]))
             out.append(("sas/lp_iterations", ticks, tel[:, 27:28]))
             out.append(("sas/compute_us", ticks, tel[:, 28:29]))
@@ -411,9 +424,11 @@ class MonitorRecorder:
             columns = rr.Points3D.columns(positions=values)
         else:
             if entity not in self._named:
-                names = SERIES.get(entity.rsplit("/", 1)[-1])
+                suffix = entity.rsplit("/", 1)[-1]
+                names = SERIES.get(suffix)
                 if names:
-                    rec.log(entity, rr.SeriesLines(names=names), static=True)
+                    colors = [rgb(c) for c in SERIES_COLORS[suffix]]
+                    rec.log(entity, rr.SeriesLines(names=names, colors=colors), static=True)
                 self._named.add(entity)
             width = values.shape[1]
             columns = rr.Scalars.columns(scalars=values.ravel()).partition([width] * len(ticks))
@@ -462,8 +477,8 @@ class MonitorRecorder:
         """Flush, draw the whole nominal and actual paths, and close the stream."""
         self.flush()
         for name, path, color in (
-            ("nominal_path", self.nominal_path, [60, 120, 255]),
-            ("actual_path", self.actual_path, [40, 200, 90]),
+            ("nominal_path", self.nominal_path, rgb("nominal")),
+            ("actual_path", self.actual_path, rgb("signal")),
         ):
             if len(path) > 1:
                 self.rec.log(

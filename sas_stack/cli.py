@@ -239,10 +239,17 @@ def _parser() -> argparse.ArgumentParser:
     replay.add_argument("path", type=Path, help="run folder (runs/<time>/) or trace CSV")
     replay.add_argument("--out", type=Path, help="recording to write (default: replay.rrd beside)")
 
-    plot = sub.add_parser("plot", help="PNG figures of a trace in the paper's style")
+    plot = sub.add_parser("plot", help="figures of a trace in the paper's style (PNG, SVG, PDF)")
     plot.add_argument("trace", type=Path, help="trace CSV")
-    plot.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder for PNGs")
+    plot.add_argument("--out", type=Path, required=True, metavar="DIR", help="their folder")
     plot.add_argument("--bounds", help="bound set (default: the run's, else paper)")
+    plot.add_argument(
+        "--format",
+        dest="fmt",
+        choices=["png", "svg", "pdf"],
+        default="png",
+        help="png (200 dpi, default), svg or pdf",
+    )
 
     bench = sub.add_parser("bench", help="time the SAS cycle and the LP on a scenario")
     bench.add_argument("--scenario", default="paper-test1")
@@ -873,7 +880,8 @@ def _run_plot(args: argparse.Namespace) -> int:
         raise UsageError(f"--out {args.out}: not a folder")
     bounds = load_bounds(args.bounds or summary.get("bounds", "paper"))
     title = f"(SAS {summary['sas']})" if "sas" in summary else ""
-    for path in plot_trace(columns, bounds, args.out, title):
+    stop = summary.get("controller_stop") or None  # marked where it happened
+    for path in plot_trace(columns, bounds, args.out, title, stop, args.fmt):
         print(path)
     return EXIT_OK
 

@@ -253,6 +253,20 @@ def test_plots_in_the_papers_style(sas_off_run, tmp_path):
         "path_clock.png",  # the trace has the hybrid's s and ṡ (here t and 1)
     ]
     assert all((tmp_path / "png" / n).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for n in names)
+    width, height = struct.unpack(">II", (tmp_path / "png" / names[0]).read_bytes()[16:24])
+    assert (width, height) == (1600, 1200)  # 8 x 6 in at 200 dpi
+
+
+def test_plot_marks_the_stop_with_unicode_labels_and_degrees_in_svg(sas_off_run, tmp_path):
+    _, run_dir, _ = sas_off_run
+    done = cli("plot", str(run_dir / "trace.csv"), "--out", str(tmp_path), "--format", "svg")
+    assert done.returncode == 0, done.stderr
+    stop = json.loads((run_dir / "summary.json").read_text())["controller_stop"]
+    joint4 = (tmp_path / "fig3_joint4.svg").read_text()
+    assert f"stop: {stop['value']:+.1f} at tick {stop['tick']}" in joint4  # where it happened
+    assert "q\u03074" in joint4 and "q\u03084" in joint4  # q̇4, q̈4
+    beta = (tmp_path / "fig5_beta.svg").read_text()
+    assert "β\u0308 [deg/s²]" in beta and "[rad" not in beta  # one unit: degrees
 
 
 @pytest.mark.parametrize(
@@ -543,3 +557,24 @@ def test_serve_web_listens_on_loopback_only_and_the_recording_is_complete(tmp_pa
     assert any(b"<html" in page.lower() for page in seen["pages"]), seen["pages"]
     rrd = next((tmp_path / "runs").glob("*/recording.rrd"))
     assert rrd.stat().st_size > 100_000  # the whole run, not an empty 3 KB file
+
+
+def test_every_bound_has_the_palettes_bound_colour_and_the_signal_its_own(sas_off_run):
+    from sas_base.style import rgb
+
+    _, run_dir, _ = sas_off_run
+    colours = {}
+    for chunk in RrdReader(str(run_dir / "recording.rrd")).store().stream().to_chunks():
+        if chunk.is_static and str(chunk.entity_path).startswith(("/joints/", "/sas/alpha")):
+            batch = chunk.to_record_batch()
+            names = [c for c in batch.schema.names if c.endswith("SeriesLines:colors")]
+            if names:
+                colours[str(chunk.entity_path)] = batch.column(names[0]).to_pylist()[0]
+
+    def packed(name):
+        r, g, b = rgb(name)
+        return (r << 24) | (g << 16) | (b << 8) | 0xFF
+
+    assert colours["/joints/j4/velocity"] == [packed("signal"), packed("bound"), packed("bound")]
+    assert colours["/joints/j6/acceleration"] == colours["/joints/j4/velocity"]
+    assert colours["/sas/alpha/angle"] == [packed("signal"), packed("om_candidate")]
