@@ -408,6 +408,13 @@ class MonitorNode:
         node.undeclare_all([self.token, *self.subs, self.alarm_pub])
 
 
+def has_display() -> bool:
+    """Whether a native viewer can open a window here (always on macOS and Windows)."""
+    if not sys.platform.startswith("linux"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
 def _free_port(host: str) -> int:
     with socket.socket() as sock:
         sock.bind((host, 0))
@@ -431,6 +438,13 @@ def open_recording(
     sinks: list = []
     if out is not None:
         sinks.append(rr.FileSink(str(out)))
+    if view and not has_display():
+        print(
+            "--view: no display here (DISPLAY and WAYLAND_DISPLAY are unset): recording only;"
+            " afterwards: sas-stack view RUN_DIR --web",
+            flush=True,
+        )
+        view = False
     if view:
         rec.spawn(connect=False)
         sinks.append(rr.GrpcSink())
@@ -496,8 +510,11 @@ def main(argv: list[str] | None = None) -> int:
             watch.close()
         monitor.close()
         node.close_session(session)
-        recorder.finish()
-        print(f"\n{tracker.table()}", flush=True)
+        print(f"\n{tracker.table()}", flush=True)  # first: a viewer gone must not hide it
+        try:
+            recorder.finish()
+        except RuntimeError as exc:  # a viewer that went away: the file sink is written
+            log.warning("the viewer did not take the end of the recording: %s", str(exc)[:200])
         log.info(
             "payloads: %d rejected, %d dropped while behind (visualization only)",
             monitor.rejected,

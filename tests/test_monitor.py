@@ -578,3 +578,25 @@ def test_every_bound_has_the_palettes_bound_colour_and_the_signal_its_own(sas_of
     assert colours["/joints/j4/velocity"] == [packed("signal"), packed("bound"), packed("bound")]
     assert colours["/joints/j6/acceleration"] == colours["/joints/j4/velocity"]
     assert colours["/sas/alpha/angle"] == [packed("signal"), packed("om_candidate")]
+
+
+def test_view_on_a_headless_host_says_so_and_records(tmp_path):
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    done = cli(
+        "run",
+        "paper-test1",
+        "--view",
+        "--listen",
+        f"tcp/127.0.0.1:{free_port()}",
+        "--runs-dir",
+        str(tmp_path / "runs"),
+        env=env,
+        timeout=180,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "--view: no display here" in done.stdout and "alarms: none" in done.stdout
+    run_dir = next((tmp_path / "runs").iterdir())
+    assert "Traceback" not in (run_dir / "monitor.log").read_text()
+    assert (run_dir / "recording.rrd").stat().st_size > 100_000
