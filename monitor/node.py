@@ -96,6 +96,7 @@ class MonitorNode:
         self._sas_flags: dict[int, bool] = {}  # tick → SAS alarm flag of the command sent
         self._executed_tail: list[tuple[int, np.ndarray]] = []  # the last executed commands
         self._ended = False  # the robot reported STOPPED or FINISHED in this motion
+        self._last_q = np.zeros(6)  # [rad] the robot's latest measured joints (an IK seed)
         self.colours = terminal_colours()
         self._cr = "\r" if self.colours["reset"] else ""  # over the status line, on a terminal
         self.buffer: collections.deque = collections.deque(maxlen=BUFFER)
@@ -238,6 +239,7 @@ class MonitorNode:
                     self.tick = int(ticks[-1])
                     self.status = RobotStatus(int(rows["status"][-1])).name
                     recorder.add_joint_rows(ticks, values[:, 0:6])
+                    self._last_q = values[-1, 0:6].copy()
                     alarms += self._on_executed(ticks, rows["status"], values[:, 12:18])
                 elif kind == "command":
                     flagged = (rows["flags"] & wire.FLAG_SAS_ALARM) != 0
@@ -251,8 +253,10 @@ class MonitorNode:
                         values[:, 27],  # ṡ
                         rows["t"] - values[:, 26],  # time lost: t - s [s]
                     )
+                    recorder.note_q5(ticks, values[:, 24], self._last_q)  # the singular point
                 else:
                     recorder.add_references(ticks, values[:, 0:3])
+                    recorder.note_nominal(ticks, values[:, 0:3], values[:, 9:18])
         except Exception:  # noqa: BLE001 - passive: fall back to the one-by-one path
             log.exception("monitor: the %s batch failed; handled one by one", kind)
             for payload in payloads:
@@ -334,6 +338,7 @@ class MonitorNode:
         if kind == "state":
             self.tick, self.status = message.tick, message.status.name
             self.recorder.add_joints(message.tick, message.q)
+            self._last_q = np.array(message.q, dtype=float)
             return self._on_executed(
                 np.array([message.tick]),
                 np.array([int(message.status)]),
@@ -344,6 +349,8 @@ class MonitorNode:
             return []
         if kind == "telemetry":
             self.recorder.add_telemetry(message)
+            q5 = np.array([message.q5_nominal])
+            self.recorder.note_q5(np.array([message.tick]), q5, self._last_q)
             return []
         if kind == "reference":
             self.recorder.add_reference(message.reference)

@@ -30,7 +30,9 @@ from sas_base.wire import LP_CASE_CODES, SAS_STATUS_CODES, Telemetry
 
 log = logging.getLogger("monitor.recorder")
 DURABLE_FLUSH_TIMEOUT = 0.5  # [s] to wait for the recording's sinks at each flush
-SINGULAR_POINT = [0.0, 0.83, 1.077]  # the paper's wrist singularity [m]
+NOMINAL_KEPT = 20_000  # nominal poses kept for the singular point (40 s at 500 Hz)
+SINGULAR_ITERATIONS = 8  # Newton steps onto the singular surface (3-4 are enough here)
+SINGULAR_STEP = 1e-4  # [m] for q5's gradient by central differences
 AXES = ("alpha", "beta", "gamma")
 GREEK = {"alpha": "α", "beta": "β", "gamma": "γ"}
 _VELOCITY = [f"joints/j{j}/velocity" for j in range(1, 7)]
@@ -185,6 +187,7 @@ class RobotVisual:
     """
 
     def __init__(self, robot: RobotModel) -> None:
+        self.robot = robot
         self.model = robot.model
         self.geometry = pin.buildGeomFromUrdf(
             self.model, str(robot.urdf_path), pin.GeometryType.VISUAL
@@ -269,16 +272,11 @@ class MonitorRecorder:
         self.ticks_logged = 0
         rec.send_blueprint(blueprint())
         visual.log_shapes(rec)
-        rec.log(
-            "world/singular_point",
-            rr.Points3D(
-                [SINGULAR_POINT],
-                radii=[0.012],
-                colors=[rgb("violation")],
-                labels=["wrist singularity"],
-            ),
-            static=True,
-        )
+        self.robot = visual.robot
+        self._nominal: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # tick → p, ⁰_TR (recent)
+        self._closest_q5 = np.inf  # [rad] the smallest |q5| of the nominal pose so far
+        self.singular_point: np.ndarray | None = None  # where it was drawn, once known
+        self._singular_label: str | None = None  # set when it moved: drawn at the next flush
         rec.log(
             "world/tool/frame",
             rr.Arrows3D(vectors=np.eye(3) * 0.1, colors=[[255, 0, 0], [0, 255, 0], [0, 0, 255]]),
@@ -288,6 +286,85 @@ class MonitorRecorder:
     def add_reference(self, ref: CartesianReference) -> None:
         """A nominal reference."""
         self.add_references(np.array([ref.tick]), ref.position_tool_in_base[None, :])
+        self.note_nominal(
+            np.array([ref.tick]), ref.position_tool_in_base[None, :], ref.oRtool.reshape(1, 9)
+        )
+
+    def note_nominal(self, ticks: np.ndarray, positions: np.ndarray, rotations: np.ndarray) -> None:
+        """Keep the nominal poses (p (n, 3) [m], ⁰_TR row-major (n, 9)) for the singular point."""
+        for tick, p, r in zip(ticks.tolist(), positions, rotations, strict=True):
+            self._nominal[tick] = (np.array(p, dtype=float), np.array(r, dtype=float).reshape(3, 3))
+        if len(self._nominal) > NOMINAL_KEPT:
+            for old in sorted(self._nominal)[: len(self._nominal) - NOMINAL_KEPT]:
+                del self._nominal[old]
+
+    def note_q5(self, ticks: np.ndarray, q5_nominal: np.ndarray, q_near: np.ndarray) -> None:
+        """Draw the wrist singularity nearest the path, from the robot model.
+
+        Where the nominal pose's |q5| is smallest so far (the SAS's telemetry), the nearest
+        tool position with q5 = 0 at that orientation (:meth:`_singular_near`, from the IK
+        near ``q_near`` [rad]) is the marker: the paper's p̄ for its test 1, not a constant.
+        """
+        if not len(ticks):
+            return
+        i = int(np.argmin(np.abs(q5_nominal)))
+        tick, q5 = int(ticks[i]), float(q5_nominal[i])
+        if not abs(q5) < self._closest_q5 or tick not in self._nominal:
+            return
+        p, o_r_t = self._nominal[tick]
+        point = self._singular_near(p, o_r_t, q_near)
+        if point is None:
+            return
+        self._closest_q5 = abs(q5)
+        self.singular_point = point
+        self._singular_label = f"nearest wrist singularity (path |q5| ≥ {np.degrees(abs(q5)):.1f}°)"
+
+    def _singular_near(
+        self, p: np.ndarray, o_r_t: np.ndarray, q_near: np.ndarray
+    ) -> np.ndarray | None:
+        """The tool position nearest ``p`` where q5 = 0 with the orientation ``o_r_t`` [m].
+
+        Newton's method on q5(p), the IK's wrist bend as a function of the tool position (its
+        gradient by central differences): the point of the singular surface the path passes.
+        """
+        point = np.array(p, dtype=float)
+        for _ in range(SINGULAR_ITERATIONS):
+            result = self.robot.inverse(point, o_r_t, q_near)
+            if not result.ok:
+                return None
+            q_near, q5 = result.q, float(result.q[4])
+            if abs(q5) < 1e-9:
+                break
+            grad = np.zeros(3)
+            for axis in range(3):
+                step = np.zeros(3)
+                step[axis] = SINGULAR_STEP
+                ahead = self.robot.inverse(point + step, o_r_t, q_near)
+                behind = self.robot.inverse(point - step, o_r_t, q_near)
+                if not (ahead.ok and behind.ok):
+                    return None
+                grad[axis] = (ahead.q[4] - behind.q[4]) / (2 * SINGULAR_STEP)
+            norm2 = float(grad @ grad)
+            if norm2 == 0.0:
+                return None
+            point = point - q5 * grad / norm2
+        return point
+
+    def _log_singular_point(self) -> None:
+        """Draw the singular point if it moved since it was drawn (once a flush at most)."""
+        if self.singular_point is None or self._singular_label is None:
+            return
+        self.rec.log(
+            "world/singular_point",
+            rr.Points3D(
+                [self.singular_point],
+                radii=[0.012],
+                colors=[rgb("violation")],
+                labels=[self._singular_label],
+            ),
+            static=True,
+        )
+        self._singular_label = None
 
     def add_references(self, ticks: np.ndarray, positions: np.ndarray) -> None:
         """Nominal references: ticks (n,), p_T (n, 3) [m]."""
@@ -438,6 +515,7 @@ class MonitorRecorder:
     def flush(self) -> None:
         """Send everything buffered: one ``send_columns`` per entity."""
         rec = self.rec
+        self._log_singular_point()
         for entity, ticks, values in self._signal_columns():
             self._send(entity, ticks, values)
         if self._joints:

@@ -117,6 +117,7 @@ def replay(path: Path, out: Path) -> int:
         recorder.add_reference(ref)
         recorder.add_command(cmd)
         recorder.add_telemetry(tel)
+        recorder.note_q5(np.array([int(tick)]), np.array([tel.q5_nominal]), q)
         recorder.add_joints(int(tick), q)
         for alarm in tracker.on_command(int(tick), cmd.qd, cmd.qdd, tel.sas_status != "ok"):
             recorder.log_alarm(alarm.tick, f"{alarm.kind}: {alarm.message}", alarm.severity)

@@ -220,7 +220,7 @@ def test_recording_holds_every_tick(tmp_path):
         )
     for entity in ("/robot/link_4_0", "/robot/tool_0", "/world/tool/actual"):
         assert rows[entity] >= cycles  # the robot state of every tick (and a few after)
-    assert rows["/world/singular_point"] == 1 and rows["/world/nominal_path"] == 1
+    assert rows["/world/singular_point"] >= 1 and rows["/world/nominal_path"] == 1
 
 
 def test_replay_gives_the_same_entities(sas_off_run, tmp_path):
@@ -600,3 +600,32 @@ def test_view_on_a_headless_host_says_so_and_records(tmp_path):
     run_dir = next((tmp_path / "runs").iterdir())
     assert "Traceback" not in (run_dir / "monitor.log").read_text()
     assert (run_dir / "recording.rrd").stat().st_size > 100_000
+
+
+def test_the_singular_point_comes_from_the_robot_model_not_a_constant(model):
+    """paper-test1 through the recorder as the monitor feeds it: the marker is the point of
+    the singular surface (q5 = 0 at the path's orientation) nearest the path, found from the
+    nominal poses' |q5| and the IK: near the paper's p̄, which is 43 mm straight below."""
+    import rerun as rr
+
+    from monitor.recorder import MonitorRecorder, RobotVisual
+    from sas_stack.config import load_scenario
+    from sas_stack.simulate import references_of
+
+    refs = references_of(load_scenario("paper-test1"))
+    recorder = MonitorRecorder(rr.RecordingStream("t"), RobotVisual(model), BOUNDS, 0.002)
+    seed = np.radians([36.0, 0.0, -4.0, 93.0, 54.0, -95.0])
+    q = seed
+    q5 = []
+    for ref in refs:
+        q = model.inverse(ref.position_tool_in_base, ref.oRtool, q).q
+        q5.append(q[4])
+        recorder.note_nominal(
+            np.array([ref.tick]), ref.position_tool_in_base[None, :], ref.oRtool.reshape(1, 9)
+        )
+    recorder.note_q5(np.array([r.tick for r in refs]), np.array(q5), seed)
+    point = recorder.singular_point
+    assert abs(model.inverse(point, refs[0].oRtool, seed).q[4]) < 1e-5  # on the surface
+    line_point = np.array([point[0], 0.83, 1.12])  # the line is along x
+    assert np.linalg.norm(point - line_point) <= 0.043 + 1e-3  # no farther than p̄ is
+    assert np.linalg.norm(point - [0.0, 0.83, 1.077]) < 0.025
