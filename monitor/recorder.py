@@ -30,6 +30,7 @@ from sas_base.wire import LP_CASE_CODES, SAS_STATUS_CODES, Telemetry
 
 log = logging.getLogger("monitor.recorder")
 DURABLE_FLUSH_TIMEOUT = 0.5  # [s] to wait for the recording's sinks at each flush
+ROBOT_HEIGHT = 1.5  # [m] about the Smart SiX's reach above its base, for the 3D framing
 NOMINAL_KEPT = 20_000  # nominal poses kept for the singular point (40 s at 500 Hz)
 SINGULAR_ITERATIONS = 8  # Newton steps onto the singular surface (3-4 are enough here)
 SINGULAR_STEP = 1e-4  # [m] for q5's gradient by central differences
@@ -66,8 +67,29 @@ def _with_bounds(values: np.ndarray, lower: float, upper: float) -> np.ndarray:
     return np.column_stack([values, np.full(len(values), lower), np.full(len(values), upper)])
 
 
-def blueprint() -> rrb.Blueprint:
-    """The layout: the robot in 3D, Figs. 3-6 of the paper, SAS and link status, alarms."""
+def framing(points: np.ndarray) -> rrb.archetypes.EyeControls3D:
+    """A 3D eye that shows the robot and the path: ``points`` (n, 3) [m], the base included.
+
+    It looks at the middle of their bounding box (and of the arm's height) from the front
+    right, above, from far enough for the whole box to fit in the view.
+    """
+    box = np.vstack([points, [[0.0, 0.0, 0.0], [0.0, 0.0, ROBOT_HEIGHT]]])
+    low, high = box.min(axis=0), box.max(axis=0)
+    target = (low + high) / 2.0
+    size = float(np.linalg.norm(high - low))
+    direction = np.array([1.0, -1.3, 0.7]) / np.linalg.norm([1.0, -1.3, 0.7])
+    return rrb.archetypes.EyeControls3D(
+        position=(target + direction * (1.4 * size + 0.5)).tolist(),
+        look_target=target.tolist(),
+        eye_up=[0.0, 0.0, 1.0],
+    )
+
+
+def blueprint(points: np.ndarray | None = None) -> rrb.Blueprint:
+    """The layout: the robot in 3D, Figs. 3-6 of the paper, SAS and link status, alarms.
+
+    ``points``: where the path goes [m] (n, 3), to frame the 3D view on it and the robot.
+    """
 
     def series(origin: str, title: str) -> rrb.TimeSeriesView:
         return rrb.TimeSeriesView(origin=origin, name=title)
@@ -102,7 +124,12 @@ def blueprint() -> rrb.Blueprint:
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
-                rrb.Spatial3DView(origin="/", contents=["robot/**", "world/**"], name="Robot"),
+                rrb.Spatial3DView(
+                    origin="/",
+                    contents=["robot/**", "world/**"],
+                    name="Robot",
+                    eye_controls=framing(np.zeros((1, 3)) if points is None else points),
+                ),
                 rrb.TextLogView(origin="alarms", name="Alarms"),
                 row_shares=[3, 1],
             ),
@@ -369,7 +396,10 @@ class MonitorRecorder:
     def add_references(self, ticks: np.ndarray, positions: np.ndarray) -> None:
         """Nominal references: ticks (n,), p_T (n, 3) [m]."""
         self._references.append((ticks, positions))
+        first = not self.nominal_path
         self.nominal_path.extend(positions)
+        if first and len(positions):  # the path's first window: frame the 3D view on it
+            self.rec.send_blueprint(blueprint(np.array(positions)))
 
     def add_command(self, cmd: JointCommand) -> None:
         """A joint command (signals against their bounds)."""
@@ -554,6 +584,8 @@ class MonitorRecorder:
     def finish(self) -> None:
         """Flush, draw the whole nominal and actual paths, and close the stream."""
         self.flush()
+        if self.nominal_path:  # the whole path is known now: frame the view on all of it
+            self.rec.send_blueprint(blueprint(np.array(self.nominal_path)))
         for name, path, color in (
             ("nominal_path", self.nominal_path, rgb("nominal")),
             ("actual_path", self.actual_path, rgb("signal")),

@@ -629,3 +629,18 @@ def test_the_singular_point_comes_from_the_robot_model_not_a_constant(model):
     line_point = np.array([point[0], 0.83, 1.12])  # the line is along x
     assert np.linalg.norm(point - line_point) <= 0.043 + 1e-3  # no farther than p̄ is
     assert np.linalg.norm(point - [0.0, 0.83, 1.077]) < 0.025
+
+
+def test_the_3d_view_is_framed_on_the_robot_and_the_path():
+    from monitor.recorder import ROBOT_HEIGHT, framing
+
+    path = np.array([[0.65, 0.83, 1.12], [-0.2, 0.83, 1.12]])
+    eye = framing(path)
+    target = np.array(eye.look_target.as_arrow_array().to_pylist()[0])
+    position = np.array(eye.position.as_arrow_array().to_pylist()[0])
+    box = np.vstack([path, [[0, 0, 0], [0, 0, ROBOT_HEIGHT]]])
+    np.testing.assert_allclose(target, (box.min(axis=0) + box.max(axis=0)) / 2, atol=1e-6)
+    # far enough for the whole box (a 60° field of view needs about 0.87 of its diagonal)
+    diagonal = np.linalg.norm(box.max(axis=0) - box.min(axis=0))
+    assert np.linalg.norm(position - target) >= diagonal
+    assert position[2] > target[2]  # from above
