@@ -170,6 +170,19 @@ class SasServiceNode:
             )
         )
         self.token = session.liveliness().declare_token(keys.alive(NAME))
+        # the robot's timing, for the window rule's due waits: asked once, off the cycle's
+        # thread (a motion never waits for it; until it is known the robot counts as lockstep)
+        threading.Thread(target=self._learn_timing, name="robot-timing", daemon=True).start()
+
+    def _learn_timing(self) -> None:
+        for _ in range(60):
+            timing = self._robot_timing()
+            if timing is not None:
+                self._timing = timing
+                self.robot_realtime = timing == "realtime"
+                log.info("the robot's timing: %s", timing)
+                return
+            time.sleep(0.5)
 
     def _on_planner(self, sample: zenoh.Sample) -> None:
         if sample.kind == zenoh.SampleKind.PUT:
@@ -525,10 +538,7 @@ class SasServiceNode:
                 self.halt = None
                 self.due_waits = {}
                 self.robot_running = False
-                if self._timing is None:  # asked once: the robot's timing does not change
-                    self._timing = self._robot_timing() or "lockstep"
-                    log.info("the robot's timing: %s", self._timing)
-                self.robot_realtime = self._timing == "realtime"
+                self.robot_realtime = self._timing == "realtime"  # None yet: as lockstep
                 self.intake.reset()
                 for _, (ref, _last) in sorted(self.references.items()):
                     self.intake.add(ref)
