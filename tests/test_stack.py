@@ -103,7 +103,7 @@ def test_watchdog_stops_within_25_ms_when_the_sas_service_is_killed(tmp_path):
         stack.processes["sas_service"].send_signal(signal.SIGKILL)
 
     # the precondition is a healthy realtime link until the kill: on this shared 2-core machine
-    # a run can miss 10 deadlines on its own first (docs/performance.md, known limits); then run it again
+    # a run can miss 10 deadlines on its own first (docs/performance.md); then run it again
     for attempt in range(3):
         killed_at.clear()
         opts = options(tmp_path / str(attempt), timing="realtime", deadline_policy="ur")
