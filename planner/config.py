@@ -28,6 +28,11 @@ def default_window_ticks(dt: float, lead: int = DEFAULT_LEAD) -> int:
     return max(round(DEFAULT_WINDOW / dt), 2 * lead)
 
 
+PATH_KEYS = {"kind", "points"}  # a scenario's [path]
+TIME_LAW_KEYS = {"speed", "acceleration", "jerk", "dwell"}  # its [time_law]
+ORIENTATION_KEYS = {"rpy", "rpy_deg", "end_rpy", "end_rpy_deg"}  # its [orientation]
+
+
 def planner_spec(file: ScenarioFile, dt: float) -> PlannerSpec:
     """The :class:`PlannerSpec` of a scenario, ticking at ``dt`` [s]."""
     where = file.where
@@ -35,7 +40,7 @@ def planner_spec(file: ScenarioFile, dt: float) -> PlannerSpec:
         file.section(section)  # each must exist, in this order of messages
 
     path_table = file.section("path")
-    check_keys(path_table, {"kind", "points"}, f"{where} [path]")
+    check_keys(path_table, PATH_KEYS, f"{where} [path]")
     kind = path_table.get("kind", "line")
     if kind not in ("line", "polyline"):
         raise ConfigError(f"{where} [path].kind: got {kind!r}, allowed: ['line', 'polyline']")
@@ -53,7 +58,7 @@ def planner_spec(file: ScenarioFile, dt: float) -> PlannerSpec:
 
     law = file.section("time_law")
     law_where = f"{where} [time_law]"
-    check_keys(law, {"speed", "acceleration", "jerk", "dwell"}, law_where)
+    check_keys(law, TIME_LAW_KEYS, law_where)
     try:
         limits = TimeLawLimits(
             speed=number(law, "speed", law_where),
@@ -68,7 +73,7 @@ def planner_spec(file: ScenarioFile, dt: float) -> PlannerSpec:
 
     orientation = file.section("orientation")
     o_where = f"{where} [orientation]"
-    check_keys(orientation, {"rpy", "rpy_deg", "end_rpy", "end_rpy_deg"}, o_where)
+    check_keys(orientation, ORIENTATION_KEYS, o_where)
     start = rpy_angles(orientation, "rpy", o_where, required=True)
     end = rpy_angles(orientation, "end_rpy", o_where, required=False)
     o_r_start = rpy_to_matrix(start)

@@ -107,7 +107,7 @@ def bounds_from_table(table: Any, where: str) -> JointBounds:
     """A bound set from its table (``velocity`` and ``acceleration``, scalars or 6 values)."""
     if not isinstance(table, dict):
         raise ConfigError(f"{where}: expected a table with 'velocity' and 'acceleration'")
-    check_keys(table, {"velocity", "acceleration"}, where)
+    check_keys(table, BOUND_KEYS, where)
     values = []
     for key in ("velocity", "acceleration"):
         if key not in table:
@@ -125,6 +125,8 @@ def bounds_from_table(table: Any, where: str) -> JointBounds:
 
 # ------------------------------------------------------------------ scenario files
 SCENARIO_SECTIONS = {"description", "bounds", "path", "time_law", "orientation", "robot", "sas"}
+ROBOT_KEYS = {"initial_q_deg", "branch"}  # a scenario's [robot]
+BOUND_KEYS = {"velocity", "acceleration"}  # a bound set (config/bounds.toml, a scenario's bounds)
 
 
 @dataclass(frozen=True)
@@ -211,7 +213,7 @@ def robot_settings(file: ScenarioFile) -> RobotSettings:
     where = f"{file.where} [robot]"
     if not isinstance(robot, dict):
         raise ConfigError(f"{where}: expected a table")
-    check_keys(robot, {"initial_q_deg", "branch"}, where)
+    check_keys(robot, ROBOT_KEYS, where)
     branch = robot.get("branch", "seed")
     if branch not in ("seed", "auto"):
         try:
