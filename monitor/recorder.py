@@ -483,6 +483,25 @@ class MonitorRecorder:
         self.rec.set_time("sim_time", duration=max(tick, 0) * self.dt)
         self.rec.log("alarms", rr.TextLog(text, level="WARN" if level == "warning" else "ERROR"))
 
+    def mark_violation(self, tick: int, joint: int, quantity: str, value: float) -> None:
+        """A labelled point where a bound broke, in that joint's panel.
+
+        ``quantity`` is ``velocity`` or ``acceleration``, ``value`` in its unit.
+        """
+        if quantity not in ("velocity", "acceleration") or not 1 <= joint <= 6 or tick < 0:
+            return
+        entity = f"joints/j{joint}/{quantity}/violation"
+        if entity not in self._named:
+            label = f"violation (joint {joint} {quantity})"
+            points = rr.SeriesPoints(
+                names=[label], colors=[rgb("violation")], markers=["cross"], marker_sizes=[6.0]
+            )
+            self.rec.log(entity, points, static=True)
+            self._named.add(entity)
+        self.rec.set_time("tick", sequence=tick)
+        self.rec.set_time("sim_time", duration=tick * self.dt)
+        self.rec.log(entity, rr.Scalars([value]))
+
     def _indexes(self, ticks: list[int]) -> list[rr.TimeColumn]:
         array = np.asarray(ticks, dtype=np.int64)
         return [

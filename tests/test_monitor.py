@@ -190,6 +190,9 @@ def test_the_monitor_shows_what_the_robot_executed_not_what_was_sent(sas_off_run
     violations = [a for a in received if a["kind"] == "bound_violation"]
     assert violations and all(a["tick"] <= stop["tick"] for a in violations), violations
     assert any(a["tick"] == stop["tick"] for a in violations)
+    # and the violation is a labelled point in that joint's panel, at the stop's tick
+    marker = f"/joints/j{stop['joint']}/{stop['quantity']}/violation"
+    assert _entity_ticks(run_dir / "recording.rrd", marker) == {stop["tick"]}
 
 
 def test_recording_holds_every_tick(tmp_path):
