@@ -146,6 +146,11 @@ def _parser() -> argparse.ArgumentParser:
         " printed; the recording is written all the same)",
     )
     run.add_argument("--web-host", default="127.0.0.1", help="--serve-web: address to bind")
+    run.add_argument(
+        "--keep-serving",
+        action="store_true",
+        help="--serve-web: after the run, keep serving its recording until Ctrl-C",
+    )
     run.add_argument("--web-port", type=int, help="--serve-web: HTTP port (default: a free one)")
     run.add_argument("--grpc-port", type=int, help="--serve-web: relay port (default: a free one)")
     _link_arguments(run)
@@ -736,11 +741,16 @@ def _run_stack(args: argparse.Namespace) -> int:
         robot_endpoint=args.robot_endpoint,
         **_link_options(args),
     )
+    if args.keep_serving and (args.no_monitor or not args.serve_web):
+        raise UsageError("--keep-serving: only with --serve-web (and the monitor)")
     try:
         pin_launcher(options)
-        return run_stack(options, stop).exit_code
+        result = run_stack(options, stop)
     except NodeError as exc:
         raise UsageError(str(exc)) from None
+    if args.keep_serving and (result.run_dir / "recording.rrd").is_file():
+        _serve_recording(result.run_dir / "recording.rrd", args.web_host, args.web_port)
+    return result.exit_code
 
 
 def _port(port: int | None, option: str) -> int | None:
@@ -767,21 +777,35 @@ def _run_view(args: argparse.Namespace) -> int:
     rrd = args.run_dir / "recording.rrd"
     if not rrd.is_file():
         raise UsageError(f"view {args.run_dir}: no recording.rrd there (a run folder?)")
+    if args.web:
+        return _serve_recording(rrd, args.web_host, args.web_port)
+    return _viewer([str(rrd)])
+
+
+def _viewer(arguments: list[str]) -> int:
+    """Run the Rerun viewer of this environment with ``arguments`` until it ends or Ctrl-C."""
     viewer = Path(sys.executable).parent / "rerun"
     if not viewer.is_file():
         viewer = Path(shutil.which("rerun") or "rerun")
-    command = [str(viewer), str(rrd)]
-    if args.web:
-        port = _port(args.web_port, "--web-port") or 0
-        command = [str(viewer), "--serve-web", "--bind", args.web_host]
-        command += ["--web-viewer-port", str(port), str(rrd)]
-        print(f"serving {rrd} on http://{args.web_host}:{port or '<free port>'} (Ctrl-C ends)")
     try:
-        return subprocess.call(command)
+        return subprocess.call([str(viewer), *arguments])
     except KeyboardInterrupt:
         return EXIT_OK
     except OSError as exc:
         raise UsageError(f"view: cannot start the Rerun viewer {viewer}: {exc.strerror}") from None
+
+
+def _serve_recording(rrd: Path, host: str, port: int | None) -> int:
+    """Serve ``rrd`` to a browser on ``host`` until Ctrl-C (``port``: a free one if None)."""
+    import socket
+
+    if port is None:
+        with socket.socket() as sock:
+            sock.bind((host, 0))
+            port = sock.getsockname()[1]
+    port = _port(port, "--web-port")
+    print(f"serving {rrd} on http://{host}:{port} (Ctrl-C ends)", flush=True)
+    return _viewer(["--serve-web", "--bind", host, "--web-viewer-port", str(port), str(rrd)])
 
 
 def _floats(text: str, option: str, count: int | None = None) -> list[float]:

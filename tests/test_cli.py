@@ -1,6 +1,7 @@
 """``sas-stack`` as a user runs it: real processes, exit codes, trace and summary files."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -255,3 +256,57 @@ def test_view_of_a_folder_without_a_recording_is_one_line(tmp_path):
     done = sas_stack("view", str(tmp_path))
     assert done.returncode == 2 and "no recording.rrd there" in done.stderr
     assert done.stderr.count("\n") == 1
+
+
+def test_keep_serving_serves_the_recording_after_the_run_until_ctrl_c(tmp_path):
+    import signal
+    import time
+    import urllib.request
+
+    from stack_helpers import free_port
+
+    port = free_port()
+    launcher = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sas_stack.cli",
+            "run",
+            "paper-test1",
+            "--serve-web",
+            "--keep-serving",
+            "--web-port",
+            str(port),
+            "--listen",
+            f"tcp/127.0.0.1:{free_port()}",
+            "--runs-dir",
+            str(tmp_path / "runs"),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # Ctrl-C on a terminal reaches the whole process group
+    )
+    try:
+        deadline = time.monotonic() + 240
+        while not list((tmp_path / "runs").glob("*/summary.json")):
+            assert launcher.poll() is None and time.monotonic() < deadline
+            time.sleep(0.5)
+        page = b""
+        while not page and time.monotonic() < deadline:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2) as r:
+                    page = r.read(4096)
+            except OSError:
+                time.sleep(0.3)
+        assert b"<html" in page.lower()  # the run is over, the view stays
+        assert launcher.poll() is None
+    finally:
+        os.killpg(launcher.pid, signal.SIGINT)  # Ctrl-C
+        try:
+            out, err = launcher.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(launcher.pid, signal.SIGKILL)
+            raise
+    assert launcher.returncode == 0, err
+    assert f"serving {next((tmp_path / 'runs').iterdir())}/recording.rrd" in out
