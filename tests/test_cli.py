@@ -203,9 +203,22 @@ def test_a_busy_port_says_to_choose_another_and_leaves_no_run_folder(tmp_path):
     assert "run folder" not in done.stdout
 
 
-def test_view_serves_a_finished_run_to_a_browser_on_loopback(tmp_path):
+def _page(port: int, deadline: float) -> bytes:
+    """The page served on 127.0.0.1:``port``, polled until ``deadline`` (b"": none)."""
     import time
     import urllib.request
+
+    while time.monotonic() < deadline:
+        try:
+            with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2) as r:
+                return r.read(4096)
+        except OSError:
+            time.sleep(0.2)
+    return b""
+
+
+def test_view_serves_a_finished_run_to_a_browser_on_loopback(tmp_path):
+    import time
 
     import psutil
     import rerun as rr
@@ -232,14 +245,7 @@ def test_view_serves_a_finished_run_to_a_browser_on_loopback(tmp_path):
         stderr=subprocess.PIPE,
     )
     try:
-        page, deadline = b"", time.monotonic() + 30
-        while not page and time.monotonic() < deadline:
-            try:
-                with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2) as r:
-                    page = r.read(4096)
-            except OSError:
-                time.sleep(0.2)
-        assert b"<html" in page.lower()
+        assert b"<html" in _page(port, time.monotonic() + 30).lower()
         tree = [psutil.Process(viewer.pid), *psutil.Process(viewer.pid).children(recursive=True)]
         listening = {
             c.laddr.ip for p in tree for c in p.net_connections("inet") if c.status == "LISTEN"
@@ -261,7 +267,6 @@ def test_view_of_a_folder_without_a_recording_is_one_line(tmp_path):
 def test_keep_serving_serves_the_recording_after_the_run_until_ctrl_c(tmp_path):
     import signal
     import time
-    import urllib.request
 
     from stack_helpers import free_port
 
@@ -292,14 +297,7 @@ def test_keep_serving_serves_the_recording_after_the_run_until_ctrl_c(tmp_path):
         while not list((tmp_path / "runs").glob("*/summary.json")):
             assert launcher.poll() is None and time.monotonic() < deadline
             time.sleep(0.5)
-        page = b""
-        while not page and time.monotonic() < deadline:
-            try:
-                with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2) as r:
-                    page = r.read(4096)
-            except OSError:
-                time.sleep(0.3)
-        assert b"<html" in page.lower()  # the run is over, the view stays
+        assert b"<html" in _page(port, deadline).lower()  # the run is over, the view stays
         assert launcher.poll() is None
     finally:
         os.killpg(launcher.pid, signal.SIGINT)  # Ctrl-C
