@@ -614,12 +614,13 @@ class Stack:
             else self.opts.startup_timeout
             for name in names
         }
-        while not set(names) <= self.capture.alive:
+        while not set(names) <= self.capture.alive | self._came_and_went():
             self.check_processes()
             if stop.is_set():
                 raise KeyboardInterrupt
             waited = time.monotonic() - start
-            late = sorted(n for n in set(names) - self.capture.alive if waited > allowed[n])
+            up = self.capture.alive | self._came_and_went()
+            late = sorted(n for n in set(names) - up if waited > allowed[n])
             if late:
                 why = f": {self.planner_diagnosis()}" if "planner" in late else ""
                 raise StackFailure(
@@ -627,6 +628,15 @@ class Stack:
                 )
             self.capture.changed.wait(0.1)
             self.capture.changed.clear()
+
+    def _came_and_went(self) -> set[str]:
+        """The nodes that came alive and went away, and count as having come alive.
+
+        Only a planner that sent references: a short path, or a planner done before the rest
+        of the stack was up.
+        """
+        seen = {name for _, name, alive in list(self.capture.alive_events) if alive}
+        return {"planner"} & seen if self.capture.reference_first_ns is not None else set()
 
     def cpu_seconds(self) -> dict[str, float]:
         """CPU time used so far by each process (and the launcher with its router)."""

@@ -14,7 +14,8 @@ does, a window ahead of the robot, and breaks the rule it is told to at tick :da
   rest at once.
 - ``short-window``: a window of 25 ticks.
 - ``last-early``: the last flag one tick early, and one reference more after it.
-- ``early-exit``: exits (code 0) after tick AT, its token undeclared.
+- ``early-exit``: sends up to tick 400, exits (code 0) once the robot is at tick AT − 50
+  (its references let the SAS go on to about tick AT).
 - ``no-token``: never declares its liveliness token.
 """
 
@@ -56,6 +57,7 @@ BREAKS = (
     "no-token",
 )
 AT = 150  # the tick where the rule is broken (on the cruise: the line takes 476 ticks)
+EXIT_AT = 400  # early-exit: the last tick sent (past the look-ahead of tick AT), once at AT
 START, END = [0.65, 0.83, 1.12], [0.35, 0.83, 1.12]
 
 
@@ -108,7 +110,9 @@ def main() -> None:
         if k > robot_tick[0] + window:
             stop.wait(0.002)
             continue
-        if args.broken == "early-exit" and k > AT:
+        if args.broken == "early-exit" and k > EXIT_AT:
+            while not stop.is_set() and robot_tick[0] < AT - 50:  # mid-run: the robot moves
+                stop.wait(0.002)
             break
         if args.broken == "silence" and k == AT + window:  # the robot is at about tick AT
             time.sleep(2.0)
