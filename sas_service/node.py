@@ -55,6 +55,7 @@ RECORD_CHUNK = 150  # payloads per answer to a record query (under 64 KiB of JSO
 REFERENCE_POLLS_PER_TICK = 4  # lead link: the shortest pause is a quarter tick
 MAX_DUE_WAITS = 100_000  # reference ticks whose due waits are kept (a flood cannot grow more)
 DUE_WAITS_REPORTED = 20  # the earliest ones reported by sas/report
+FIRST_COMMAND_GRACE = 1.0  # [s] a wait for the first command's references is due after it
 GAP_TICKS = 25  # a reference this many ticks past a missing one has arrived: it will not come
 PLANNER_CONFIRM = 0.5  # [s] to confirm that the planner's token has gone
 DRAIN_PER_TICK = 4  # references decoded per computed tick (all, when the one needed is missing)
@@ -100,6 +101,7 @@ class SasServiceNode:
         # the robot was running with no command left beyond its current tick (docs/wire.md)
         self.due_waits: dict[int, int] = {}
         self.robot_running = False
+        self.robot_ready = False
         self.robot_realtime = False  # the robot's ticks follow the clock (robot/info "timing")
         self._timing: str | None = None
         self._requested_at = 0.0  # [s] monotonic, when the latest robot tick was seen
@@ -288,6 +290,7 @@ class SasServiceNode:
                 self._requested_at = time.monotonic()
             self.requested = max(self.requested, decoded.tick)
             self.robot_running = decoded.status is RobotStatus.RUNNING
+            self.robot_ready = decoded.status is RobotStatus.READY
             payload = None
             if self.link == "sync":
                 payload = self.ready.pop(decoded.tick, None)
@@ -479,8 +482,14 @@ class SasServiceNode:
         pause = 50e-6
         release_at = time.monotonic() + 2 * dt
         waited_due = False
+        started = time.monotonic()
         while not ready() and not stop.is_set():
-            if not waited_due and robot_out():
+            # a robot waiting for its first command (READY, nothing sent) notices a wait too,
+            # once it outlasts the start-up's own latencies
+            first = self.robot_ready and runner.released_until == 0
+            if not waited_due and (
+                robot_out() or (first and time.monotonic() - started > FIRST_COMMAND_GRACE)
+            ):
                 due()
                 waited_due = True
             if self._drain_references(DRAIN_PER_TICK):
