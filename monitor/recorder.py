@@ -85,14 +85,20 @@ def framing(points: np.ndarray) -> rrb.archetypes.EyeControls3D:
     )
 
 
-def blueprint(points: np.ndarray | None = None) -> rrb.Blueprint:
+def blueprint(points: np.ndarray | None = None, whole_run: bool = False) -> rrb.Blueprint:
     """The layout: the robot in 3D, Figs. 3-6 of the paper, SAS and link status, alarms.
 
     ``points``: where the path goes [m] (n, 3), to frame the 3D view on it and the robot.
+    ``whole_run``: the run has ended; every plot shows all of it, from the first tick to the
+    last (while it runs the plots follow the latest ticks).
     """
+    everything = rrb.TimeRange(
+        start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()
+    )
+    axis = rrb.TimeAxis(view_range=everything) if whole_run else None
 
     def series(origin: str, title: str) -> rrb.TimeSeriesView:
-        return rrb.TimeSeriesView(origin=origin, name=title)
+        return rrb.TimeSeriesView(origin=origin, name=title, axis_x=axis)
 
     figure3 = rrb.Grid(
         series("joints/j4/velocity", "Fig. 3a: joint 4 velocity [rad/s]"),
@@ -603,8 +609,9 @@ class MonitorRecorder:
     def finish(self) -> None:
         """Flush, draw the whole nominal and actual paths, and close the stream."""
         self.flush()
-        if self.nominal_path:  # the whole path is known now: frame the view on all of it
-            self.rec.send_blueprint(blueprint(np.array(self.nominal_path)))
+        # the run has ended: frame the 3D view on the whole path, and every plot on the run
+        path = np.array(self.nominal_path) if self.nominal_path else None
+        self.rec.send_blueprint(blueprint(path, whole_run=True))
         for name, path, color in (
             ("nominal_path", self.nominal_path, rgb("nominal")),
             ("actual_path", self.actual_path, rgb("signal")),

@@ -647,3 +647,21 @@ def test_the_3d_view_is_framed_on_the_robot_and_the_path():
     diagonal = np.linalg.norm(box.max(axis=0) - box.min(axis=0))
     assert np.linalg.norm(position - target) >= diagonal
     assert position[2] > target[2]  # from above
+
+
+def test_when_the_run_ends_every_plot_shows_all_of_it():
+    from monitor.recorder import blueprint
+
+    def views(item):
+        found = [item] if hasattr(item, "properties") and "TimeAxis" in item.properties else []
+        for child in getattr(item, "contents", []) or []:
+            if not isinstance(child, str):
+                found += views(child)
+        return found
+
+    live = blueprint(np.zeros((2, 3)))
+    ended = blueprint(np.zeros((2, 3)), whole_run=True)
+    assert views(live.root_container) == []  # while it runs: the plots follow the latest ticks
+    axes = views(ended.root_container)
+    assert len(axes) >= 12  # Figs. 3-6, all joints, the status
+    assert all("None" in repr(v.properties["TimeAxis"]) for v in axes)  # unbounded both ways
