@@ -155,13 +155,7 @@ class MonitorNode:
             if warning and self._warnings_printed[alarm.kind] == WARNINGS_PRINTED:
                 line += f" (later ones: a count every {WARNINGS_SUMMARY_EVERY:.0f} s)"
             print(f"{self._cr}{color}{line}{colours['reset']}", flush=True)
-        self.recorder.log_alarm(alarm.tick, f"{alarm.kind}: {alarm.message}", alarm.severity)
-        details = alarm.details
-        if alarm.kind == "bound_violation" and isinstance(details.get("value"), int | float):
-            joint = details.get("joint")
-            if isinstance(joint, int):
-                quantity = str(details.get("quantity"))
-                self.recorder.mark_violation(alarm.tick, joint, quantity, float(details["value"]))
+        self.recorder.show_alarm(alarm)
         self.alarm_pub.put(wire.encode_json(alarm.as_dict()))
 
     def _drain(self) -> None:

@@ -489,6 +489,18 @@ class MonitorRecorder:
         self.rec.set_time("sim_time", duration=max(tick, 0) * self.dt)
         self.rec.log("alarms", rr.TextLog(text, level="WARN" if level == "warning" else "ERROR"))
 
+    def show_alarm(self, alarm) -> None:
+        """An alarm (:class:`monitor.alarms.Alarm`) in the alarm log.
+
+        A bound violation is also a labelled point where it happened (:meth:`mark_violation`).
+        """
+        self.log_alarm(alarm.tick, f"{alarm.kind}: {alarm.message}", alarm.severity)
+        details = alarm.details
+        joint, value = details.get("joint"), details.get("value")
+        kind_ok = alarm.kind == "bound_violation" and isinstance(joint, int)
+        if kind_ok and isinstance(value, int | float):
+            self.mark_violation(alarm.tick, joint, str(details.get("quantity")), float(value))
+
     def mark_violation(self, tick: int, joint: int, quantity: str, value: float) -> None:
         """A labelled point where a bound broke, in that joint's panel.
 

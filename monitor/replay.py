@@ -120,7 +120,7 @@ def replay(path: Path, out: Path) -> int:
         recorder.note_q5(np.array([int(tick)]), np.array([tel.q5_nominal]), q)
         recorder.add_joints(int(tick), q)
         for alarm in tracker.on_command(int(tick), cmd.qd, cmd.qdd, tel.sas_status != "ok"):
-            recorder.log_alarm(alarm.tick, f"{alarm.kind}: {alarm.message}", alarm.severity)
+            recorder.show_alarm(alarm)
         if i % 200 == 199:
             recorder.flush()
     verdict = summary.get("verdict") or {}
@@ -132,6 +132,6 @@ def replay(path: Path, out: Path) -> int:
         )
     for node_alarm in summary.get("alarms", []):
         for alarm in tracker.on_node_alarm(node_alarm):
-            recorder.log_alarm(alarm.tick, f"{alarm.kind}: {alarm.message}", alarm.severity)
+            recorder.show_alarm(alarm)
     recorder.finish()
     return len(ticks)
