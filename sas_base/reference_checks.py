@@ -60,6 +60,9 @@ TOLERANCES = {
     "omega": Tolerance(1e-3, 0.02),  # [rad/s]
     "alpha": Tolerance(0.05, 0.05),  # [rad/s²]
 }
+FIELDS = ("v", "a", "omega", "alpha")  # the order they are checked and reported in
+_ABSOLUTE = np.array([TOLERANCES[f].absolute for f in FIELDS])
+_RELATIVE = np.array([TOLERANCES[f].relative for f in FIELDS])
 UNITS = {"v": "m/s", "a": "m/s²", "omega": "rad/s", "alpha": "rad/s²"}
 WHAT = {
     "v": "Δp/dt",
@@ -115,51 +118,41 @@ def check_pair(
     before: CartesianReference, after: CartesianReference, dt: float
 ) -> ReferenceFault | None:
     """Whether ``after`` (tick k) agrees with ``before`` (tick k−1): v, a, ω, α; first fault."""
-    pairs = (
-        (
-            "v",
-            before.position_tool_in_base,
-            after.position_tool_in_base,
-            before.velocity_tool_in_base,
-            after.velocity_tool_in_base,
-        ),
-        (
-            "a",
-            before.velocity_tool_in_base,
-            after.velocity_tool_in_base,
-            before.acceleration_tool_in_base,
-            after.acceleration_tool_in_base,
-        ),
-        ("omega", None, None, before.angular_velocity, after.angular_velocity),
-        (
-            "alpha",
-            before.angular_velocity,
-            after.angular_velocity,
-            before.angular_acceleration,
-            after.angular_acceleration,
-        ),
+    b, a = before, after
+    # the four checks at once, rows v, a, ω, α: the mean rate over the tick, and the
+    # derivative at its two ends (numpy on (4, 3) arrays: a reference a tick, on the SAS
+    # service's compute thread; 44-60 µs here against 75-122 µs one field after the other, in
+    # the same runs, with the same faults and messages)
+    rates, start, end = np.empty((4, 3)), np.empty((4, 3)), np.empty((4, 3))
+    rates[0] = a.position_tool_in_base - b.position_tool_in_base
+    rates[1] = a.velocity_tool_in_base - b.velocity_tool_in_base
+    rates[2] = rotation_rate(b.oRtool, a.oRtool, 1.0)
+    rates[3] = a.angular_velocity - b.angular_velocity
+    rates /= dt
+    start[0], end[0] = b.velocity_tool_in_base, a.velocity_tool_in_base
+    start[1], end[1] = b.acceleration_tool_in_base, a.acceleration_tool_in_base
+    start[2], end[2] = b.angular_velocity, a.angular_velocity
+    start[3], end[3] = b.angular_acceleration, a.angular_acceleration
+    low, high = np.minimum(start, end), np.maximum(start, end)
+    excess = np.maximum(low - rates, rates - high)
+    largest = np.maximum(np.abs(start).max(axis=1), np.abs(end).max(axis=1))
+    slack = _ABSOLUTE + _RELATIVE * largest
+    failed = excess.max(axis=1) > slack
+    if not failed.any():
+        return None
+    row = int(np.argmax(failed))  # the first field that fails, in the order of FIELDS
+    name, axis = FIELDS[row], int(np.argmax(excess[row]))
+    value = float(rates[row, axis])
+    lo, hi = float(low[row, axis]), float(high[row, axis])
+    nearest = lo if value < lo else hi
+    unit, tol = UNITS[name], float(slack[row])
+    return ReferenceFault(
+        name,
+        a.tick,
+        value,
+        nearest,
+        f"reference tick {a.tick}: {name} disagrees with the path:"
+        f" {WHAT[name]} [{'xyz'[axis]}] = {value:+.6g} {unit}, expected within"
+        f" [{lo:+.6g}, {hi:+.6g}] {unit} (the {name} of ticks"
+        f" {b.tick} and {a.tick}) ± {tol:.3g} {unit}",
     )
-    for name, lo, hi, rate_lo, rate_hi in pairs:
-        if lo is None:
-            rate = rotation_rate(before.oRtool, after.oRtool, dt)
-        else:
-            rate = (hi - lo) / dt
-        low, high = np.minimum(rate_lo, rate_hi), np.maximum(rate_lo, rate_hi)
-        excess = np.maximum(low - rate, rate - high)
-        slack = TOLERANCES[name].slack(rate_lo, rate_hi)
-        axis = int(np.argmax(excess))
-        if excess[axis] > slack:
-            value = float(rate[axis])
-            nearest = float(low[axis] if value < low[axis] else high[axis])
-            unit = UNITS[name]
-            return ReferenceFault(
-                name,
-                after.tick,
-                value,
-                nearest,
-                f"reference tick {after.tick}: {name} disagrees with the path:"
-                f" {WHAT[name]} [{'xyz'[axis]}] = {value:+.6g} {unit}, expected within"
-                f" [{low[axis]:+.6g}, {high[axis]:+.6g}] {unit} (the {name} of ticks"
-                f" {before.tick} and {after.tick}) ± {slack:.3g} {unit}",
-            )
-    return None
