@@ -515,14 +515,15 @@ class SasServiceNode:
                 pause = min(2 * pause, 1e-3)
         if not ready():
             return None
-        fault = self._fault(runner)
+        ticks = runner.needed(self.last_tick)  # once: the fault's horizon and the references
+        fault = self.intake.first_fault(max(ticks)) if ticks else None
         if fault is not None:
             if not self.references:
                 return None  # nothing to stop from yet
             lowest = min(self.references)
             return {lowest: self.references[lowest][0]}, fault
         with self._lock:
-            needed = {t: self.references[t][0] for t in runner.needed(self.last_tick)}
+            needed = {t: self.references[t][0] for t in ticks}
             keep = runner.oldest_kept  # a replay may go back there
             if self._lowest < keep:  # only then can one be older: no scan of the window a tick
                 for old in [k for k in self.references if k < keep]:
