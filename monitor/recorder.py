@@ -34,6 +34,13 @@ ROBOT_HEIGHT = 1.5  # [m] about the Smart SiX's reach above its base, for the 3D
 NOMINAL_KEPT = 20_000  # nominal poses kept for the singular point (40 s at 500 Hz)
 SINGULAR_ITERATIONS = 8  # Newton steps onto the singular surface (3-4 are enough here)
 SINGULAR_STEP = 1e-4  # [m] for q5's gradient by central differences
+MARKS_KEPT = 20  # ticks marked by a vertical line in the joint panels (violations, stops)
+MARK_REACH = 1.25  # a mark runs from 1.25 x the lower bound to 1.25 x the upper one
+MARKED_KINDS = {  # alarm kinds marked by a vertical line, and the line's label
+    "bound_violation": "violation",
+    "controller_stop": "controller stop",
+    "communication_loss": "controller stop (link)",
+}
 AXES = ("alpha", "beta", "gamma")
 GREEK = {"alpha": "α", "beta": "β", "gamma": "γ"}
 _VELOCITY = [f"joints/j{j}/velocity" for j in range(1, 7)]
@@ -300,6 +307,7 @@ class MonitorRecorder:
         self._references: list[tuple[np.ndarray, np.ndarray]] = []  # ticks, p_T (n, 3)
         self._joints: list[tuple[np.ndarray, np.ndarray]] = []  # ticks, q (n, 6): the pose
         self._named: set[str] = set()
+        self._marked: set[int] = set()  # ticks with a vertical line (mark_tick)
         self.nominal_path: list[np.ndarray] = []
         self.actual_path: list[np.ndarray] = []
         self.ticks_logged = 0
@@ -495,6 +503,8 @@ class MonitorRecorder:
         A bound violation is also a labelled point where it happened (:meth:`mark_violation`).
         """
         self.log_alarm(alarm.tick, f"{alarm.kind}: {alarm.message}", alarm.severity)
+        if alarm.kind in MARKED_KINDS:
+            self.mark_tick(alarm.tick, MARKED_KINDS[alarm.kind])
         details = alarm.details
         joint, value = details.get("joint"), details.get("value")
         kind_ok = alarm.kind == "bound_violation" and isinstance(joint, int)
@@ -519,6 +529,26 @@ class MonitorRecorder:
         self.rec.set_time("tick", sequence=tick)
         self.rec.set_time("sim_time", duration=tick * self.dt)
         self.rec.log(entity, rr.Scalars([value]))
+
+    def mark_tick(self, tick: int, what: str) -> None:
+        """A vertical line at ``tick`` in every joint panel: where a bound broke or the robot stopped.
+
+        Each mark is its own series (two samples at one tick, from below the lower bound to
+        above the upper one), so marks at different ticks are never joined. At most
+        :data:`MARKS_KEPT` ticks are marked; a run that stops has one or two.
+        """
+        if tick < 0 or tick in self._marked or len(self._marked) >= MARKS_KEPT:
+            return
+        self._marked.add(tick)
+        indexes = self._indexes([tick, tick])
+        label = f"{what} (tick {tick})"
+        for j, (lo, hi, lo2, hi2) in enumerate(self._bound_rows):
+            for entity, low, high in ((_VELOCITY[j], lo, hi), (_ACCELERATION[j], lo2, hi2)):
+                mark = f"{entity}/mark_{tick}"
+                line = rr.SeriesLines(names=[label], colors=[rgb("violation")], widths=[1.5])
+                self.rec.log(mark, line, static=True)
+                span = MARK_REACH * np.array([low, high])
+                self.rec.send_columns(mark, indexes=indexes, columns=rr.Scalars.columns(scalars=span))
 
     def _indexes(self, ticks: list[int]) -> list[rr.TimeColumn]:
         array = np.asarray(ticks, dtype=np.int64)

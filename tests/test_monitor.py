@@ -180,6 +180,17 @@ def _entity_ticks(path, entity):
     return ticks
 
 
+def _entity_scalars(path, entity):
+    """The scalars of ``entity``'s per-tick rows, in the recording's order."""
+    values = []
+    for chunk in RrdReader(str(path)).store().stream().to_chunks():
+        if str(chunk.entity_path) == entity and not chunk.is_static:
+            batch = chunk.to_record_batch()
+            column = [c for c in batch.schema.names if c.endswith("Scalars:scalars")][0]
+            values += [v for row in batch.column(column).to_pylist() for v in row]
+    return values
+
+
 def test_the_monitor_shows_what_the_robot_executed_not_what_was_sent(sas_off_run):
     """SAS off: the lead link sends commands up to 500 ticks past the controller's stop; the
     plots and the alarms end where the robot stopped, and the violation is dated there."""
@@ -193,6 +204,13 @@ def test_the_monitor_shows_what_the_robot_executed_not_what_was_sent(sas_off_run
     # and the violation is a labelled point in that joint's panel, at the stop's tick
     marker = f"/joints/j{stop['joint']}/{stop['quantity']}/violation"
     assert _entity_ticks(run_dir / "recording.rrd", marker) == {stop["tick"]}
+    # and a vertical line at that tick in every joint panel: two samples there, below the
+    # lower bound and above the upper one
+    for panel in ("/joints/j1/velocity", "/joints/j4/acceleration", "/joints/j6/acceleration"):
+        line = f"{panel}/mark_{stop['tick']}"
+        assert _entity_ticks(run_dir / "recording.rrd", line) == {stop["tick"]}, line
+        values = _entity_scalars(run_dir / "recording.rrd", line)
+        assert len(values) == 2 and values[0] < 0 < values[1], values
 
 
 def test_recording_holds_every_tick(tmp_path):
