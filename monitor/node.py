@@ -20,6 +20,7 @@ import socket
 import sys
 import time
 from pathlib import Path
+from urllib.parse import quote
 
 import numpy as np
 import rerun as rr
@@ -287,6 +288,7 @@ class MonitorNode:
         for tick, status, q in zip(ticks.tolist(), statuses.tolist(), q_command, strict=True):
             if status == RobotStatus.READY:  # a new motion, from rest at the reset pose
                 self._ended = False
+                self.recorder.drop_held()
                 rest = np.array(q, dtype=float)
                 tail[:] = [(-2, rest), (-1, rest)]
                 continue
@@ -318,6 +320,7 @@ class MonitorNode:
             for old in [t for t in self._sas_flags if t < out_ticks[0]]:
                 del self._sas_flags[old]
         self.recorder.add_commands(exec_ticks, qd, qdd)
+        self.recorder.release_executed(out_ticks[-1])
         return self.tracker.on_commands(exec_ticks, qd, qdd, flags)
 
     def _handle(self, kind, payload, received) -> list[Alarm]:
@@ -466,7 +469,8 @@ def open_recording(
         rr.serve_web_viewer(
             bind_ip=web_host, web_port=port, open_browser=False, connect_to=relay.uri
         )
-        print(f"web viewer: http://{web_host}:{port}/?url={relay.uri}", flush=True)
+        url = quote(relay.uri, safe="")  # a bare '+' in a query is a space
+        print(f"web viewer: http://{web_host}:{port}/?url={url}", flush=True)
     return rec
 
 
@@ -506,7 +510,9 @@ def main(argv: list[str] | None = None) -> int:
     rec = open_recording(
         args.out, args.view, args.serve_web, args.web_host, args.web_port, args.grpc_port
     )
-    recorder = MonitorRecorder(rec, RobotVisual(model), bounds, 1.0 / args.rate)
+    recorder = MonitorRecorder(
+        rec, RobotVisual(model), bounds, 1.0 / args.rate, hold_telemetry=True
+    )
     tracker = AlarmTracker(bounds, model.lower, model.upper, args.warn)
     monitor = MonitorNode(session, keys, recorder, tracker, 1.0 / args.rate, sys.stdout.isatty())
     log.info("monitor up: recording to %s", args.out or "viewer")

@@ -34,6 +34,7 @@ ROBOT_HEIGHT = 1.5  # [m] about the Smart SiX's reach above its base, for the 3D
 NOMINAL_KEPT = 20_000  # nominal poses kept for the singular point (40 s at 500 Hz)
 SINGULAR_ITERATIONS = 8  # Newton steps onto the singular surface (3-4 are enough here)
 SINGULAR_STEP = 1e-4  # [m] for q5's gradient by central differences
+TELEMETRY_HELD = 5_000  # telemetry rows held for the robot to execute (10 s at 500 Hz)
 MARKS_KEPT = 20  # ticks marked by a vertical line in the joint panels (violations, stops)
 MARK_REACH = 1.25  # a mark runs from 1.25 x the lower bound to 1.25 x the upper one
 MARKED_KINDS = {  # alarm kinds marked by a vertical line, and the line's label
@@ -69,6 +70,9 @@ SERIES_COLORS = {  # entity suffix -> the palette's colour of each series (sas_b
 }
 
 
+_PEAKS_KEPT = {"velocity", "acceleration", "rate", "acc"}  # series drawn with their extremes
+
+
 def _with_bounds(values: np.ndarray, lower: float, upper: float) -> np.ndarray:
     """(n, 3): each value beside its lower and upper bound."""
     return np.column_stack([values, np.full(len(values), lower), np.full(len(values), upper)])
@@ -92,12 +96,16 @@ def framing(points: np.ndarray) -> rrb.archetypes.EyeControls3D:
     )
 
 
-def blueprint(points: np.ndarray | None = None, whole_run: bool = False) -> rrb.Blueprint:
+def blueprint(
+    points: np.ndarray | None = None, whole_run: bool = False, dt: float = 0.002
+) -> rrb.Blueprint:
     """The layout: the robot in 3D, Figs. 3-6 of the paper, SAS and link status, alarms.
 
     ``points``: where the path goes [m] (n, 3), to frame the 3D view on it and the robot.
     ``whole_run``: the run has ended; every plot shows all of it, from the first tick to the
     last (while it runs the plots follow the latest ticks).
+    ``dt``: the tick [s]; the viewer plays a run back at the robot's own rate (1/dt ticks per
+    second), not at 30 ticks per second.
     """
     everything = rrb.TimeRange(
         start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()
@@ -149,7 +157,11 @@ def blueprint(points: np.ndarray | None = None, whole_run: bool = False) -> rrb.
             rrb.Tabs(figure3, *deviation, joints, status),
             column_shares=[2, 3],
         ),
-        collapse_panels=True,
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        # the plots' time is the tick (the SDK's own log_time would show nothing: every
+        # sample is logged on ``tick`` and ``sim_time``); the bar stays to scrub the run
+        rrb.TimePanel(state="collapsed", timeline="tick", fps=1.0 / dt),
     )
 
 
@@ -285,9 +297,21 @@ class MonitorRecorder:
     """
 
     def __init__(
-        self, rec: rr.RecordingStream, visual: RobotVisual, bounds: JointBounds, dt: float
+        self,
+        rec: rr.RecordingStream,
+        visual: RobotVisual,
+        bounds: JointBounds,
+        dt: float,
+        hold_telemetry: bool = False,
     ) -> None:
         self.rec, self.visual, self.bounds, self.dt = rec, visual, bounds, dt
+        # live, the SAS's telemetry runs ahead of the robot (the lead link): each sample waits
+        # until the robot executed its tick (release_executed), and a sample of a tick the
+        # robot never executed (after a stop) is never drawn
+        self._hold = hold_telemetry
+        self._held: list[tuple[np.ndarray, np.ndarray]] = []
+        self._held_rows = 0
+        self._executed_through = -1  # the last tick the robot executed (this motion)
         # per joint: q̇ and q̈ bounds as plain floats, drawn beside every command
         self._bound_rows = list(
             zip(
@@ -311,7 +335,7 @@ class MonitorRecorder:
         self.nominal_path: list[np.ndarray] = []
         self.actual_path: list[np.ndarray] = []
         self.ticks_logged = 0
-        rec.send_blueprint(blueprint())
+        rec.send_blueprint(blueprint(dt=dt))
         visual.log_shapes(rec)
         self.robot = visual.robot
         self._nominal: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # tick → p, ⁰_TR (recent)
@@ -413,7 +437,7 @@ class MonitorRecorder:
         first = not self.nominal_path
         self.nominal_path.extend(positions)
         if first and len(positions):  # the path's first window: frame the 3D view on it
-            self.rec.send_blueprint(blueprint(np.array(positions)))
+            self.rec.send_blueprint(blueprint(np.array(positions), dt=self.dt))
 
     def add_command(self, cmd: JointCommand) -> None:
         """A joint command (signals against their bounds)."""
@@ -481,7 +505,31 @@ class MonitorRecorder:
         scalars = [sd_alarm != 0, sas_status, lp_case, lp_iterations, compute_ns / 1e3]
         scalars += [rate, time_lost]
         rows = np.column_stack([phi, phi_hat, phi_dot, phi_ddot, bounds, *scalars]).astype(float)
-        self._telemetry.append((ticks, rows))
+        if not self._hold:
+            self._telemetry.append((ticks, rows))
+            return
+        self._held.append((np.asarray(ticks), rows))
+        self.release_executed(self._executed_through)  # what came after its tick's state
+        self._held_rows += n
+        while self._held_rows > TELEMETRY_HELD and len(self._held) > 1:  # the oldest go
+            self._held_rows -= len(self._held.pop(0)[0])
+
+    def release_executed(self, tick: int) -> None:
+        """The robot executed every tick up to ``tick``: draw the telemetry held up to there."""
+        self._executed_through = max(self._executed_through, tick)
+        kept: list[tuple[np.ndarray, np.ndarray]] = []
+        for ticks, rows in self._held:
+            done = ticks <= tick
+            if done.any():
+                self._telemetry.append((ticks[done], rows[done]))
+            if not done.all():
+                kept.append((ticks[~done], rows[~done]))
+        self._held = kept
+        self._held_rows = sum(len(t) for t, _ in kept)
+
+    def drop_held(self) -> None:
+        """Forget the telemetry of ticks not executed (a new motion starts, or the run ended)."""
+        self._held, self._held_rows, self._executed_through = [], 0, -1
 
     def add_joints(self, tick: int, q: np.ndarray) -> None:
         """Joint positions that animate the robot (measured live, commanded on replay)."""
@@ -531,7 +579,7 @@ class MonitorRecorder:
         self.rec.log(entity, rr.Scalars([value]))
 
     def mark_tick(self, tick: int, what: str) -> None:
-        """A vertical line at ``tick`` in every joint panel: where a bound broke or the robot stopped.
+        """A vertical line at ``tick`` in every joint panel: a bound broke or the robot stopped.
 
         Each mark is its own series (two samples at one tick, from below the lower bound to
         above the upper one), so marks at different ticks are never joined. At most
@@ -545,10 +593,17 @@ class MonitorRecorder:
         for j, (lo, hi, lo2, hi2) in enumerate(self._bound_rows):
             for entity, low, high in ((_VELOCITY[j], lo, hi), (_ACCELERATION[j], lo2, hi2)):
                 mark = f"{entity}/mark_{tick}"
-                line = rr.SeriesLines(names=[label], colors=[rgb("violation")], widths=[1.5])
+                line = rr.SeriesLines(
+                    names=[label],
+                    colors=[rgb("violation")],
+                    widths=[1.5],
+                    aggregation_policy="Off",  # averaged, the two samples would be one point
+                )
                 self.rec.log(mark, line, static=True)
                 span = MARK_REACH * np.array([low, high])
-                self.rec.send_columns(mark, indexes=indexes, columns=rr.Scalars.columns(scalars=span))
+                self.rec.send_columns(
+                    mark, indexes=indexes, columns=rr.Scalars.columns(scalars=span)
+                )
 
     def _indexes(self, ticks: list[int]) -> list[rr.TimeColumn]:
         array = np.asarray(ticks, dtype=np.int64)
@@ -602,7 +657,11 @@ class MonitorRecorder:
                 names = SERIES.get(suffix)
                 if names:
                     colors = [rgb(c) for c in SERIES_COLORS[suffix]]
-                    rec.log(entity, rr.SeriesLines(names=names, colors=colors), static=True)
+                    # zoomed out, a pixel column shows its samples' extremes, not their mean:
+                    # a one-tick peak at a bound stays in sight
+                    policy = "MinMax" if suffix in _PEAKS_KEPT else None
+                    lines = rr.SeriesLines(names=names, colors=colors, aggregation_policy=policy)
+                    rec.log(entity, lines, static=True)
                 self._named.add(entity)
             width = values.shape[1]
             columns = rr.Scalars.columns(scalars=values.ravel()).partition([width] * len(ticks))
@@ -653,7 +712,7 @@ class MonitorRecorder:
         self.flush()
         # the run has ended: frame the 3D view on the whole path, and every plot on the run
         path = np.array(self.nominal_path) if self.nominal_path else None
-        self.rec.send_blueprint(blueprint(path, whole_run=True))
+        self.rec.send_blueprint(blueprint(path, whole_run=True, dt=self.dt))
         for name, path, color in (
             ("nominal_path", self.nominal_path, rgb("nominal")),
             ("actual_path", self.actual_path, rgb("signal")),

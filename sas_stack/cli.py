@@ -280,6 +280,9 @@ def _parser() -> argparse.ArgumentParser:
     view.add_argument("--web", action="store_true", help="serve it to a browser (headless)")
     view.add_argument("--web-host", default="127.0.0.1", help="--web: address to bind")
     view.add_argument("--web-port", type=int, help="--web: HTTP port (default: a free one)")
+    view.add_argument(
+        "--grpc-port", type=int, help="--web: port of the relay feeding the page (default: free)"
+    )
 
     check_planner = sub.add_parser(
         "check-planner",
@@ -749,7 +752,9 @@ def _run_stack(args: argparse.Namespace) -> int:
     except NodeError as exc:
         raise UsageError(str(exc)) from None
     if args.keep_serving and (result.run_dir / "recording.rrd").is_file():
-        _serve_recording(result.run_dir / "recording.rrd", args.web_host, args.web_port)
+        _serve_recording(
+            result.run_dir / "recording.rrd", args.web_host, args.web_port, args.grpc_port
+        )
     return result.exit_code
 
 
@@ -778,7 +783,7 @@ def _run_view(args: argparse.Namespace) -> int:
     if not rrd.is_file():
         raise UsageError(f"view {args.run_dir}: no recording.rrd there (a run folder?)")
     if args.web:
-        return _serve_recording(rrd, args.web_host, args.web_port)
+        return _serve_recording(rrd, args.web_host, args.web_port, args.grpc_port)
     return _viewer([str(rrd)])
 
 
@@ -795,17 +800,40 @@ def _viewer(arguments: list[str]) -> int:
         raise UsageError(f"view: cannot start the Rerun viewer {viewer}: {exc.strerror}") from None
 
 
-def _serve_recording(rrd: Path, host: str, port: int | None) -> int:
-    """Serve ``rrd`` to a browser on ``host`` until Ctrl-C (``port``: a free one if None)."""
-    import socket
+def _serve_recording(rrd: Path, host: str, port: int | None, grpc_port: int | None = None) -> int:
+    """Serve ``rrd`` to a browser on ``host`` until Ctrl-C.
 
-    if port is None:
+    ``port`` is the page's, ``grpc_port`` the relay's that feeds it the recording (free ones
+    if None). The URL printed opens the recording; the page alone would open Rerun's welcome
+    screen.
+    """
+    import socket
+    from urllib.parse import quote
+
+    def free() -> int:
         with socket.socket() as sock:
             sock.bind((host, 0))
-            port = sock.getsockname()[1]
-    port = _port(port, "--web-port")
-    print(f"serving {rrd} on http://{host}:{port} (Ctrl-C ends)", flush=True)
-    return _viewer(["--serve-web", "--bind", host, "--web-viewer-port", str(port), str(rrd)])
+            return sock.getsockname()[1]
+
+    port = _port(port, "--web-port") or free()
+    grpc_port = _port(grpc_port, "--grpc-port") or free()
+    if port == grpc_port:
+        raise UsageError(f"--web-port and --grpc-port: must differ, both are {port}")
+    relay = f"rerun+http://{host}:{grpc_port}/proxy"
+    print(f"serving {rrd} (Ctrl-C ends)", flush=True)
+    print(f"web viewer: http://{host}:{port}/?url={quote(relay, safe='')}", flush=True)
+    return _viewer(
+        [
+            "--serve-web",
+            "--bind",
+            host,
+            "--web-viewer-port",
+            str(port),
+            "--port",
+            str(grpc_port),
+            str(rrd),
+        ]
+    )
 
 
 def _floats(text: str, option: str, count: int | None = None) -> list[float]:

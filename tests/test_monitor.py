@@ -198,6 +198,10 @@ def test_the_monitor_shows_what_the_robot_executed_not_what_was_sent(sas_off_run
     stop = json.loads((run_dir / "summary.json").read_text())["controller_stop"]
     ticks = _entity_ticks(run_dir / "recording.rrd", "/joints/j4/acceleration")
     assert ticks and max(ticks) < stop["tick"], (max(ticks), stop["tick"])
+    # nor the SAS's figures of ticks the robot never reached (its telemetry runs ahead too)
+    for entity in ("/sas/beta/angle", "/sas/flags"):
+        ticks = _entity_ticks(run_dir / "recording.rrd", entity)
+        assert ticks and max(ticks) < stop["tick"], (entity, max(ticks), stop["tick"])
     violations = [a for a in received if a["kind"] == "bound_violation"]
     assert violations and all(a["tick"] <= stop["tick"] for a in violations), violations
     assert any(a["tick"] == stop["tick"] for a in violations)
