@@ -11,8 +11,9 @@ accepted) and the run's alarms (``summary.json``), stamped with the run's sim ti
 - ``/diagnostics`` — ``diagnostic_msgs/msg/DiagnosticArray``: one per alarm of the run, and
   one for a verdict NOT HELD (with its reason).
 
-The measured joints are not in a run folder (robot_sim publishes them, the trace keeps the
-commands), so there is no measured ``JointState``.
+- ``/joint_states`` — ``sensor_msgs/msg/JointState``: the joints the emulator measured, q
+  [rad] and q̇ [rad/s] of each STATE robot_sim published while the robot moved
+  (``measured.csv`` of a ``sas-stack run``; ``simulate`` has no emulator, so no such topic).
 """
 
 from __future__ import annotations
@@ -101,6 +102,26 @@ def _pose(t: float, p, quaternion_xyzw) -> dict:
     }
 
 
+def _measured(path: Path) -> list[dict]:
+    """The rows of a run's ``measured.csv`` (none if it has no such file)."""
+    if not path.is_file():
+        return []
+    try:
+        table = read_trace(path)
+        names = [f"{c}{j}" for c in ("q", "qd") for j in range(1, 7)]
+        missing = [c for c in ("t", *names) if c not in table]
+        if missing:
+            raise ExportError(f"export {path}: no column {missing[0]!r}")
+        q = np.stack([table[f"q{j}"] for j in range(1, 7)], axis=1)
+        qd = np.stack([table[f"qd{j}"] for j in range(1, 7)], axis=1)
+    except (OSError, ValueError, IndexError, TypeError) as exc:
+        raise ExportError(f"export {path}: {exc}") from None
+    times = table["t"]
+    return [
+        {"t": float(times[i]), "q": q[i].tolist(), "qd": qd[i].tolist()} for i in range(len(times))
+    ]
+
+
 def export_mcap(run_dir: Path, out: Path) -> dict[str, int]:
     """Write ``run_dir`` as MCAP to ``out``; the messages written per topic."""
     import pinocchio as pin
@@ -127,6 +148,7 @@ def export_mcap(run_dir: Path, out: Path) -> dict[str, int]:
             summary = json.loads((run_dir / "summary.json").read_text())
         except ValueError as exc:
             raise ExportError(f"export {run_dir / 'summary.json'}: {exc}") from None
+    measured = _measured(run_dir / "measured.csv")  # read before anything is written
     model = RobotModel(urdf_path())
     q = np.stack([trace[f"q{j}"] for j in range(1, 7)], axis=1)
     qd = np.stack([trace[f"qd{j}"] for j in range(1, 7)], axis=1)
@@ -166,6 +188,22 @@ def export_mcap(run_dir: Path, out: Path) -> dict[str, int]:
             counts["/joint_commands"] += 1
             counts["/tool_pose"] += 1
             counts["/tool_pose_nominal"] += 1
+        for row in measured:
+            stamp = int(round(row["t"] * 1e9))
+            writer.write_message(
+                "/joint_states",
+                joint_schema,
+                {
+                    "header": _header(row["t"]),
+                    "name": JOINTS,
+                    "position": row["q"],
+                    "velocity": row["qd"],
+                    "effort": [],
+                },
+                log_time=stamp,
+                publish_time=stamp,
+            )
+            counts["/joint_states"] = counts.get("/joint_states", 0) + 1
         dt = float(t[1] - t[0]) if len(t) > 1 else 0.002
         alarms = list(summary.get("alarms") or [])
         verdict = summary.get("verdict") or {}

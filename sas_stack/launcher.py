@@ -935,11 +935,44 @@ def run_stack(
         failure = failure or "interrupted"
     outcome = _Outcome(report, sas_report, failure, codes, cpu, steal, q_start, executed)
     summary = _summarize(opts, scenario, model, stack, outcome, run_dir)
+    _write_measured(stack.capture, run_dir / "measured.csv")
     summary["preflight"] = check.as_dict() if check is not None else None
     _write_summary(opts, summary, run_dir)
     code = _exit_code(summary, failure)
     _print_outcome(summary, say)
     return StackResult(code, summary, run_dir, stack.capture)
+
+
+MEASURED_COLUMNS = [
+    "tick",
+    "t",
+    "status",
+    *(f"{c}{j}" for c in ("q", "qd") for j in range(1, 7)),
+]
+
+
+def _write_measured(cap: Capture, path: Path) -> None:
+    """The joints the emulator measured, one row per STATE it published while the robot moved.
+
+    Columns: tick, t [s], status (docs/wire.md), q1-q6 [rad], qd1-qd6 [rad/s] (the emulator's
+    own, not the commands': those are trace.csv's). No file when no state was captured.
+    """
+    rows = []
+    for tick in sorted(cap.measured_payloads):
+        state = wire.decode_state(cap.measured_payloads[tick])
+        if isinstance(state, wire.Rejection) or state.status not in (
+            wire.RobotStatus.RUNNING,
+            wire.RobotStatus.STOPPED,
+            wire.RobotStatus.FINISHED,
+        ):
+            continue
+        rows.append([tick, state.t, int(state.status), *state.q.tolist(), *state.qd.tolist()])
+    if not rows:
+        return
+    with open(path, "w", encoding="utf-8") as out:
+        out.write(",".join(MEASURED_COLUMNS) + "\n")
+        for row in rows:
+            out.write(",".join(repr(v) for v in row) + "\n")
 
 
 def _preflight(opts: StackOptions, scenario: Scenario, model: RobotModel) -> Preflight | None:

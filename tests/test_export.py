@@ -5,7 +5,7 @@ import json
 import numpy as np
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
-from stack_helpers import cli
+from stack_helpers import cli, free_port
 
 from sas_base.trace import read_trace
 
@@ -52,3 +52,43 @@ def test_a_run_exports_as_ros2_messages_that_read_back(tmp_path):
 def test_export_of_a_folder_without_a_trace_is_one_line(tmp_path):
     done = cli("export", str(tmp_path), "--mcap", str(tmp_path / "x.mcap"))
     assert done.returncode == 2 and "no trace.csv there" in done.stderr
+
+
+def test_a_stack_run_exports_the_measured_joints_too(tmp_path):
+    """`sas-stack run` keeps the emulator's measured joints (measured.csv): /joint_states."""
+    port = free_port()
+    done = cli(
+        "run",
+        "paper-test1",
+        "--no-monitor",
+        "--listen",
+        f"tcp/127.0.0.1:{port}",
+        "--runs-dir",
+        str(tmp_path / "runs"),
+        timeout=180,
+    )
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    run_dir = next((tmp_path / "runs").iterdir())
+    measured = read_trace(run_dir / "measured.csv")
+    out = tmp_path / "run.mcap"
+    done = cli("export", str(run_dir), "--mcap", str(out))
+    assert done.returncode == 0, done.stderr
+    assert "/joint_states" in done.stdout
+    states, commands = [], {}
+    with open(out, "rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        for _schema, channel, _message, decoded in reader.iter_decoded_messages():
+            stamp = decoded.header.stamp.sec * 10**9 + decoded.header.stamp.nanosec
+            if channel.topic == "/joint_states":
+                states.append((stamp, decoded))
+            elif channel.topic == "/joint_commands":
+                commands[stamp] = decoded
+    assert len(states) == len(measured["t"]) > 1000
+    np.testing.assert_allclose(states[-1][1].position, [measured[f"q{j}"][-1] for j in range(1, 7)])
+    # the measured joints follow the commands (PyBullet's position control, a tick behind)
+    near = [
+        np.max(np.abs(np.array(s.position) - np.array(commands[stamp].position)))
+        for stamp, s in states
+        if stamp in commands
+    ]
+    assert near and float(np.median(near)) < 0.05, float(np.median(near))
