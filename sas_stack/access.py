@@ -285,6 +285,27 @@ def new_zid() -> str:
     return f"{secrets.randbelow(15) + 1:x}{secrets.token_hex(16)[1:]}"
 
 
+WATCHER_STEM = 12  # hex digits of the observer's Zenoh id that a watcher's id starts with
+
+
+def watcher_zid(observer_zid: str) -> str:
+    """A fresh Zenoh id for one more read-only watcher with the observer's config.
+
+    The observer's id is the run's (one session at a time may use it as is); a watcher's id
+    begins with its first :data:`WATCHER_STEM` hex digits, so the launcher counts the session
+    as a watcher, not as a ``foreign_session`` (``sas-stack echo``, ``topics``, ``sas``).
+    """
+    tail = secrets.token_hex(16)[: 32 - WATCHER_STEM - 1]
+    return f"{observer_zid[:WATCHER_STEM]}{tail}{secrets.randbelow(15) + 1:x}"
+
+
+def is_watcher(zid: str, observer_zid: str | None) -> bool:
+    """Whether ``zid`` is a watcher's id (:func:`watcher_zid`) of this observer id."""
+    if not observer_zid or len(observer_zid) < WATCHER_STEM or zid == observer_zid:
+        return False
+    return zid.startswith(observer_zid[:WATCHER_STEM])
+
+
 def _node_config(
     role: str, connect: list[str], listen: list[str], auth: dict[str, Any], acl: dict | None
 ) -> dict[str, Any]:

@@ -51,14 +51,24 @@ def observer_config(run_dir: Path | None, runs_dir: Path = Path("runs")) -> Path
 
 
 def open_observer(config_path: Path):
-    """A Zenoh session with the observer's credentials (its id dropped: many may watch)."""
+    """A Zenoh session with the observer's credentials, as one more watcher.
+
+    Its id is a watcher's (:func:`sas_stack.access.watcher_zid`): many may watch at once, and
+    the launcher counts them as watchers, not as foreign sessions.
+    """
     import zenoh
+
+    from sas_stack.access import watcher_zid
 
     try:
         data = json.loads(config_path.read_text())
     except (OSError, ValueError) as exc:
         raise BusError(f"{config_path}: {exc}") from None
-    data.pop("id", None)
+    observer_id = data.get("id")
+    if isinstance(observer_id, str) and observer_id:
+        data["id"] = watcher_zid(observer_id)
+    else:
+        data.pop("id", None)
     try:
         return zenoh.open(zenoh.Config.from_json5(json.dumps(data)))
     except zenoh.ZError as exc:
@@ -139,8 +149,23 @@ def check_key(key: str) -> str:
     return key
 
 
-def echo(session, prefix: str, key: str, out: Callable[[str], None], count: int, stop) -> int:
-    """Print each sample of ``<prefix>/<key>`` until ``count`` lines (0: until ``stop``)."""
+ECHO_NOTICE = 3.0  # [s] of silence after which echo says it is still waiting
+
+
+def echo(
+    session,
+    prefix: str,
+    key: str,
+    out: Callable[[str], None],
+    count: int,
+    stop,
+    notice: Callable[[str], None] | None = None,
+) -> int:
+    """Print each sample of ``<prefix>/<key>`` until ``count`` lines (0: until ``stop``).
+
+    ``notice`` is told once, after :data:`ECHO_NOTICE` s without a sample, that nothing came
+    yet (a key nobody publishes now, e.g. robot/state before a motion starts).
+    """
     import zenoh
 
     printed = [0]
@@ -165,9 +190,12 @@ def echo(session, prefix: str, key: str, out: Callable[[str], None], count: int,
         sub = session.liveliness().declare_subscriber(full, on_sample, history=True)
     else:
         sub = session.declare_subscriber(full, on_sample)
+    started, told = time.monotonic(), notice is None
     try:
         while not stop.wait(0.1):
-            pass
+            if not told and not printed[0] and time.monotonic() - started > ECHO_NOTICE:
+                notice(f"echo: nothing on {full} yet; waiting (Ctrl-C ends)")
+                told = True
     finally:
         sub.undeclare()
     return printed[0]

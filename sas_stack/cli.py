@@ -373,6 +373,7 @@ def _run_bus(args: argparse.Namespace) -> int:
                 lambda line: print(line, flush=True),
                 args.count,
                 stop,
+                notice=lambda line: print(line, file=sys.stderr, flush=True),
             )
             return EXIT_OK
         if args.command == "topics":
@@ -787,13 +788,20 @@ def _run_view(args: argparse.Namespace) -> int:
     return _viewer([str(rrd)])
 
 
-def _viewer(arguments: list[str]) -> int:
-    """Run the Rerun viewer of this environment with ``arguments`` until it ends or Ctrl-C."""
+def _viewer(arguments: list[str], quiet: bool = False) -> int:
+    """Run the Rerun viewer of this environment with ``arguments`` until it ends or Ctrl-C.
+
+    ``quiet``: only its warnings and errors (its INFO lines repeat the URL already printed),
+    unless ``RUST_LOG`` says otherwise.
+    """
     viewer = Path(sys.executable).parent / "rerun"
     if not viewer.is_file():
         viewer = Path(shutil.which("rerun") or "rerun")
+    env = dict(os.environ)
+    if quiet:
+        env.setdefault("RUST_LOG", "warn")
     try:
-        return subprocess.call([str(viewer), *arguments])
+        return subprocess.call([str(viewer), *arguments], env=env)
     except KeyboardInterrupt:
         return EXIT_OK
     except OSError as exc:
@@ -832,7 +840,8 @@ def _serve_recording(rrd: Path, host: str, port: int | None, grpc_port: int | No
             "--port",
             str(grpc_port),
             str(rrd),
-        ]
+        ],
+        quiet=True,
     )
 
 

@@ -42,7 +42,7 @@ from sas_base.messages import CartesianReference
 from sas_base.stats import percentiles_us
 from sas_service.modes import enabled
 from sas_service.time_scaling import PathClock, reference_at
-from sas_stack.access import Access, local_access, router_config
+from sas_stack.access import Access, is_watcher, local_access, router_config
 from sas_stack.bus import SWITCH_KEY
 from sas_stack.config import Scenario, load_scenario, with_sas_mode, with_time_scaling
 from sas_stack.keys import keyed_access
@@ -346,6 +346,7 @@ class Stack:
         self.capture = Capture(self.session, self.keys, bus=opts.capture_bus)
         self.alarm = node.AlarmPublisher(self.session, self.keys.alarm("launcher"), "launcher", log)
         self.foreign: dict[str, int] = {}  # Zenoh ids of sessions that are not the run's
+        self.watchers: set[str] = set()  # ids of read-only watchers (access.watcher_zid)
         self._links_opened: dict[str, int] = {}  # per node: its links to the router so far
         self._stopping = False  # the nodes are being stopped: their links close as they exit
         self._transports = self.session.info.declare_transport_events_listener(
@@ -704,6 +705,10 @@ class Stack:
             self._links_opened[names[0]] = self._links_opened.get(names[0], 0) + 1
             if self._links_opened[names[0]] > 1:
                 log.warning("router: the link of %s opened again (zid %s)", names[0], zid)
+            return
+        if is_watcher(zid, self.access.zids.get("observer")):
+            self.watchers.add(zid)  # sas-stack echo, topics, sas: the observer's, read-only
+            log.info("router: a watcher joined (zid %s)", zid)
             return
         self.foreign[zid] = self.foreign.get(zid, 0) + 1
         self.alarm(
@@ -1245,6 +1250,7 @@ def _summarize(opts, scenario, model, stack, outcome: _Outcome, run_dir: Path) -
                 "access_control": "router and robot_sim",
                 "config_dir": str(stack.access.directory),
                 "foreign_sessions": dict(stack.foreign),
+                "watchers": len(stack.watchers),
             },
         }
     )

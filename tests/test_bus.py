@@ -1,5 +1,9 @@
 """``sas-stack echo``, ``topics`` and ``sas``: the bus of a running run, with its observer."""
 
+import subprocess
+import sys
+import threading
+
 import numpy as np
 from stack_helpers import cli, long_scenario, options, run, stack_session
 
@@ -26,7 +30,7 @@ def test_each_payload_of_the_contract_is_one_line_in_degrees():
 
 def test_echo_topics_and_the_run_time_switch_on_a_running_run(tmp_path):
     opts = options(
-        tmp_path, scenario=long_scenario(tmp_path, legs=4), timing="realtime", monitor=False
+        tmp_path, scenario=long_scenario(tmp_path, legs=6), timing="realtime", monitor=False
     )
     seen = {}
 
@@ -34,6 +38,18 @@ def test_echo_topics_and_the_run_time_switch_on_a_running_run(tmp_path):
         where = ["--run", str(stack.run_dir)]
         seen["topics"] = cli("topics", "--seconds", "1", *where)
         seen["echo"] = cli("echo", "robot/state", "--count", "3", *where)
+        # a key nobody publishes (no monitor in this run): echo says it is waiting
+        silent = subprocess.Popen(
+            [sys.executable, "-m", "sas_stack.cli", "echo", "monitor/alarm", *where],
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        guard = threading.Timer(60.0, silent.kill)  # a broken notice fails, never hangs
+        guard.start()
+        seen["silent"] = silent.stderr.readline()
+        silent.kill()
+        silent.wait()
+        guard.cancel()
         seen["read"] = cli("sas", *where)
         seen["off"] = cli("sas", "off", *where)
         # any other identity is refused the switch by the access control: no answer
@@ -51,10 +67,15 @@ def test_echo_topics_and_the_run_time_switch_on_a_running_run(tmp_path):
     echo = seen["echo"]
     assert echo.returncode == 0 and len(echo.stdout.splitlines()) == 3, echo.stdout + echo.stderr
     assert all(line.startswith("STATE tick ") for line in echo.stdout.splitlines())
+    assert seen["silent"].startswith("echo: nothing on sas/monitor/alarm yet"), seen["silent"]
     assert seen["read"].stdout.strip() == "SAS on"
     assert seen["off"].returncode == 0 and seen["off"].stdout.strip() == "SAS off"
     assert seen["planner"] == []
     assert result.summary["sas_service"]["enabled"] is False  # the switch reached the SAS
+    # the tools watch as watchers of the observer's identity: no foreign_session alarm
+    access = result.summary["access"]
+    assert access["watchers"] >= 5 and access["foreign_sessions"] == {}, access
+    assert not [a for a in result.summary["alarms"] if a["kind"] == "foreign_session"]
 
 
 def test_bus_commands_without_a_run_are_one_line(tmp_path):
