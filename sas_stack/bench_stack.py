@@ -55,12 +55,14 @@ def bench_stack(
     listen: str,
     json_path: Path | None,
     monitor: bool = True,
+    floor: bool = True,
     **link: Any,
 ) -> int:
     """Run the benchmark and print (and optionally write) its figures; returns the exit code.
 
     ``link`` holds :class:`StackOptions`' link fields (``link``, ``lead``,
-    ``deadline_policy``, ``planner_window``).
+    ``deadline_policy``, ``planner_window``). ``floor``: with the sync link, also measure the
+    host's floor right after (:func:`_floor`).
     """
     folder = new_run_dir(Path("runs"))
     scenario = folder / "bench-scenario.toml"
@@ -149,6 +151,58 @@ def bench_stack(
             "  CPU time stolen by the hypervisor [%]: "
             + ", ".join(f"{name} {value:.2f}" for name, value in sorted(steal.items()))
         )
+    if opts.link == "sync" and floor:
+        report.update(_floor(opts, rate, report["seconds"], report["deadline_miss_fraction"]))
     if json_path:
         json_path.write_text(json.dumps(report, indent=2) + "\n")
     return result.exit_code
+
+
+def _floor(opts: StackOptions, rate: float, seconds: float, stack_fraction: float) -> dict:
+    """The host's floor (:mod:`sas_stack.floor`), right after the stack, as the stack ran.
+
+    The same rate and deadline, the same CPUs (robot_sim's and the SAS service's) and the same
+    priorities (robot_sim's SCHED_FIFO; the SAS's, none on a CPU of its own), for as long as
+    the stack ran. Printed beside the stack's misses; the ratio is the stack's own share.
+    """
+    from sas_stack.floor import measure_floor
+    from sas_stack.launcher import _free_port as free_port
+
+    plan = opts.cpu_plan or {}
+    isolated = "sas_service" in plan
+    robot_priority = min(99, opts.rt_priority + 10) if opts.rt_priority > 0 else 0
+    reply_priority = 0 if isolated else opts.rt_priority
+    try:
+        floor = measure_floor(
+            max(1.0, seconds),
+            rate,
+            plan.get("robot_sim"),
+            plan.get("sas_service"),
+            robot_priority,
+            reply_priority,
+            free_port(),
+        )
+    except RuntimeError as exc:
+        print(f"  floor: not measured ({exc})")
+        return {"floor_error": str(exc)}
+    stack_percent = 100.0 * stack_fraction
+    ratio = stack_percent / floor.miss_percent if floor.miss_percent > 0 else None
+    lat = floor.latency_us
+    print(
+        f"  floor (bare Zenoh state → reply, same rate, CPUs, priorities, {floor.ticks} ticks):"
+        f" misses {floor.misses} ({floor.miss_percent:.4f} %); reply latency [us] p50"
+        f" {lat.get('p50', 0):.0f}  p99 {lat.get('p99', 0):.0f}  p99.9 {lat.get('p999', 0):.0f}"
+        f"  max {lat.get('max', 0):.0f}"
+    )
+    print(
+        f"  stack misses {stack_percent:.4f} % against the floor's {floor.miss_percent:.4f} %:"
+        + (f" x{ratio:.2f}" if ratio is not None else " the floor missed none")
+    )
+    return {
+        "floor_ticks": floor.ticks,
+        "floor_misses": floor.misses,
+        "floor_miss_percent": floor.miss_percent,
+        "floor_latency_us": lat,
+        "stack_miss_percent": stack_percent,
+        "stack_to_floor_miss_ratio": ratio,
+    }

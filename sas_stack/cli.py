@@ -269,6 +269,11 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--rate", type=float, default=500.0, help="--stack: tick rate [Hz]")
     bench.add_argument("--listen", default="tcp/127.0.0.1:7447", metavar="ENDPOINT")
     bench.add_argument("--no-monitor", action="store_true", help="--stack: without sas-monitor")
+    bench.add_argument(
+        "--no-floor",
+        action="store_true",
+        help="--stack --link sync: skip the host's floor (a bare Zenoh ping-pong run after)",
+    )
     _link_arguments(bench)
 
     _bus_parsers(sub)
@@ -969,6 +974,7 @@ def _run_bench(args: argparse.Namespace) -> int:
             args.listen,
             args.json,
             monitor=not args.no_monitor,
+            floor=not args.no_floor,
             **_link_options(args),
         )
     _writable(args.json, "--json")
