@@ -75,8 +75,13 @@ class RobotSimNode:
         lockstep_timeout: float,
         policy: DeadlinePolicy | None = None,
         queue: int = DEFAULT_QUEUE,
+        stall: tuple[int, int] | None = None,
     ) -> None:
         self.session, self.keys, self.emulator, self.checker = session, keys, emulator, checker
+        # an injected stall (tests): the commands of ticks [first, first + count) are treated
+        # as late, in either timing, so a missed deadline happens without realtime luck
+        self.stall = stall
+        self.stalled = 0  # commands dropped by the injected stall (counted as misses too)
         self.timing, self.dt, self.lockstep_timeout = timing, dt, lockstep_timeout
         self.policy = policy or DEADLINE_POLICIES[DEFAULT_DEADLINE_POLICY]
         self.queue = queue
@@ -468,8 +473,19 @@ class RobotSimNode:
                 if delay > 0:
                     time.sleep(delay)
 
+    def _stalled(self) -> bool:
+        """This tick's command is to be treated as late (an injected stall)."""
+        if self.stall is None or self.status is not RobotStatus.RUNNING:
+            return False
+        first, count = self.stall
+        return first <= self.tick < first + count
+
     def _handle(self, entry: tuple | None, deadline_ns: int | None = None) -> None:
-        if entry is None:
+        stalled = entry is not None and self._stalled()
+        if entry is None or stalled:
+            if stalled:  # injected: the command is dropped as if it came after its deadline
+                entry = None
+                self.stalled += 1
             if self.status is RobotStatus.READY:  # tick 0 is published again, up to a limit
                 self._ready_repeats += 1
                 waited = (
@@ -484,7 +500,7 @@ class RobotSimNode:
                         )
                     )
                 return
-            if self.timing == "lockstep":
+            if self.timing == "lockstep" and not stalled:
                 self._stop(
                     StopReason(
                         "communication",
@@ -502,6 +518,8 @@ class RobotSimNode:
                 self.missed_ticks.append(self.tick)
             self.last_command = extrapolate(self.last_command, self.policy.extrapolation, self.dt)
             self.checker.record(self.last_command[0])
+            # the next STATE's q_command is what was executed: the extrapolation (docs/wire.md)
+            self.q_command = float_list(self.last_command[0])
             return
         wire_command, latency_ns, payload, received_ns = entry
         self.deadlines.on_tick(True)
@@ -538,6 +556,8 @@ class RobotSimNode:
             "tick": self.tick,
             "stop_reason": self.stop_reason.as_dict() if self.stop_reason else None,
             "deadline_misses": self.deadlines.total,
+            "injected_stall": list(self.stall) if self.stall else None,
+            "stalled_commands": self.stalled,
             "missed_ticks": list(self.missed_ticks),
             "last_command_tick": self.last_command_tick,
             "dt": self.dt,
@@ -595,6 +615,12 @@ def main(argv: list[str] | None = None) -> int:
         default=DEFAULT_QUEUE,
         help=f"commands accepted ahead of the current tick [ticks] (default {DEFAULT_QUEUE})",
     )
+    p.add_argument(
+        "--inject-stall",
+        default=None,
+        metavar="TICK:COUNT",
+        help="fault injection: treat the commands of COUNT ticks from TICK as late",
+    )
     p.add_argument("--gui", action="store_true", help="PyBullet GUI instead of DIRECT")
     p.add_argument("--urdf", type=Path, default=None, help="robot model (default config/)")
     args = p.parse_args(argv)
@@ -610,6 +636,17 @@ def main(argv: list[str] | None = None) -> int:
         raise node.NodeError(f"--queue: must be in [0, 100000] ticks, got {args.queue}")
     if not args.lockstep_timeout > 0:
         raise node.NodeError(f"--lockstep-timeout: must be > 0, got {args.lockstep_timeout}")
+    stall = None
+    if args.inject_stall is not None:
+        try:
+            first, count = (int(x) for x in args.inject_stall.split(":"))
+        except ValueError:
+            raise node.NodeError(
+                f"--inject-stall: expected TICK:COUNT, got {args.inject_stall!r}"
+            ) from None
+        if first < 1 or not 1 <= count <= 10_000:
+            raise node.NodeError(f"--inject-stall: TICK >= 1, COUNT in [1, 10000]: {first}:{count}")
+        stall = (first, count)
     bounds, keys = node.bounds_and_keys(args.bounds, args.prefix)
     config = node.zenoh_config(args)
     urdf = args.urdf or urdf_path()
@@ -640,6 +677,7 @@ def main(argv: list[str] | None = None) -> int:
         args.lockstep_timeout,
         policy,
         args.queue,
+        stall,
     )
     watch = None
     if args.supervised:

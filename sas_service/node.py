@@ -26,13 +26,15 @@ import queue
 import threading
 import time
 
+import numpy as np
 import zenoh
 
 from sas_base import node, wire
 from sas_base.config import ConfigError, read_scenario, scenario_bounds, urdf_path
 from sas_base.kinematics import RobotModel
-from sas_base.messages import CartesianReference
+from sas_base.messages import CartesianReference, JointCommand
 from sas_base.reference_checks import ReferenceFault
+from sas_base.rejoin import rejoin_step
 from sas_base.wire import MessageType, RobotStatus
 from sas_service.config import sas_params
 from sas_service.hybrid import HybridRunner, Planned
@@ -63,6 +65,8 @@ DRAIN_PER_TICK = 4  # references decoded per computed tick (all, when the one ne
 # of SYNC_BURST ticks once the buffer is down to the rest. One step at a time, a tick apart,
 # ran at 551 µs p50 in-process against 245 µs back to back (cold caches after each sleep on
 # this VM): the one-tick pipeline made the sync link end within a second here
+REBASED_REPORTED = 100_000  # re-based ticks listed in the report (the count is exact)
+REJOIN_TOLERANCE = 1e-9  # [rad] a q_command farther than this from the one sent: extrapolated
 SYNC_AHEAD = 25
 SYNC_BURST = 20
 
@@ -115,6 +119,15 @@ class SasServiceNode:
         self.epoch = 0  # the run epoch of the motion under way (from its READY state)
         self._new_epoch = 0
         self._lock = threading.Condition()
+        # sync link, rejoin after a missed deadline (sas_base.rejoin): what the robot executed
+        # at the last two ticks (each STATE's q_command), what this node sent per tick
+        self._executed: list[tuple[int, np.ndarray]] = []  # (tick, q) executed, last two
+        self._sent_q: dict[int, np.ndarray] = {}  # tick → q sent (the last few)
+        self._rejoining = False
+        self.rejoins = 0  # episodes: the robot executed an extrapolation, the SAS rejoined
+        self.rejoin_ticks = 0  # commands re-based on the executed positions
+        self.rejoin_infeasible = 0  # re-based commands that could not keep a rate bound
+        self.rebased_ticks: list[int] = []  # the ticks of those commands (for the launcher)
         # lead: commands go out in bursts (the first `lead`, a catch-up): a dropped one would be
         # a missed tick, so they are never dropped; sync: a late reply is worthless, drop it
         # and one priority below the states: a burst of commands then never fills the
@@ -292,6 +305,8 @@ class SasServiceNode:
             self.robot_running = decoded.status is RobotStatus.RUNNING
             self.robot_ready = decoded.status is RobotStatus.READY
             payload = None
+            if self.link == "sync" and decoded.status is RobotStatus.RUNNING:
+                self._note_executed(decoded.tick, decoded.q_command)
             if self.link == "sync":
                 payload = self.ready.pop(decoded.tick, None)
                 if self.ready and min(self.ready) < decoded.tick:  # states the link lost
@@ -299,8 +314,81 @@ class SasServiceNode:
                         del self.ready[old]
             self._lock.notify_all()
         if payload is not None:
+            payload = self._rebased(decoded.tick, payload)
             self.command_pub.put(payload)  # answered from the pipeline buffer
             self.bundle.add(payload)
+
+    def _note_executed(self, tick: int, q_command: np.ndarray) -> None:
+        """Sync link, under the lock: the STATE of ``tick`` says what ran at ``tick`` - 1.
+
+        A q_command that is not what this node sent for that tick (or nothing was sent in
+        time) is the controller's extrapolation of a missed deadline: the commands from now
+        on are re-based on the executed positions until they rejoin the SAS's own
+        (:meth:`_rebased`).
+        """
+        executed = np.asarray(q_command, dtype=float)
+        if self._executed and self._executed[-1][0] == tick - 1:
+            return  # the same state again
+        self._executed = [*self._executed[-1:], (tick - 1, executed)]
+        sent = self._sent_q.get(tick - 1)
+        if sent is None or float(np.max(np.abs(sent - executed))) > REJOIN_TOLERANCE:
+            if not self._rejoining and tick > 1:
+                self.rejoins += 1
+                log.info("tick %d: the robot executed an extrapolation: rejoining", tick - 1)
+            self._rejoining = tick > 1
+
+    def _rebased(self, tick: int, payload: bytes) -> bytes:
+        """Sync link: the command of ``tick``, re-based on what the robot executed if needed.
+
+        After a missed deadline the robot executed its extrapolation, not the SAS's command:
+        :func:`sas_base.rejoin.rejoin_step` brings the commands back onto the SAS's trajectory
+        with backward differences inside the bounds, against the executed positions.
+        """
+        with self._lock:
+            rejoining = self._rejoining
+            history = list(self._executed)
+        if rejoining and len(history) == 2 and history[-1][0] == tick - 1:
+            decoded = wire.decode_command(payload)
+            if not isinstance(decoded, wire.Rejection):
+                payload = self._rejoin(tick, decoded, history[-1][1], history[-2][1])
+        command = wire.decode_command(payload)
+        if not isinstance(command, wire.Rejection):
+            with self._lock:
+                self._sent_q[tick] = np.asarray(command.command.q, dtype=float)
+                for old in [t for t in self._sent_q if t < tick - 4]:
+                    del self._sent_q[old]
+        return payload
+
+    def _rejoin(self, tick: int, decoded, q_prev: np.ndarray, q_prev2: np.ndarray) -> bytes:
+        """One re-based command (see :meth:`_rebased`)."""
+        target = decoded.command
+        bounds = self.cycle.params.joint_bounds
+        out = rejoin_step(
+            q_prev,
+            q_prev2,
+            target.q,
+            target.qd,
+            target.qdd,
+            (bounds.qd_lower, bounds.qd_upper),
+            (bounds.qdd_lower, bounds.qdd_upper),
+            self.cycle.params.dt,
+        )
+        self.rejoin_ticks += 1
+        if len(self.rebased_ticks) < REBASED_REPORTED:
+            self.rebased_ticks.append(tick)
+        if not out.feasible:
+            self.rejoin_infeasible += 1
+            self.alarm(
+                "rejoin_infeasible",
+                f"tick {tick}: after a missed deadline no command keeps the velocity bounds",
+                tick,
+            )
+        if out.joined:
+            with self._lock:
+                self._rejoining = False
+            log.info("tick %d: rejoined the SAS's trajectory", tick)
+        command = JointCommand(tick, target.t, out.q, out.qd, out.qdd)
+        return wire.encode_command(command, self.epoch, last=decoded.last, alarm=decoded.alarm)
 
     def _on_enabled(self, query: zenoh.Query) -> None:
         node.answer_query(query, self._enabled)
@@ -391,6 +479,12 @@ class SasServiceNode:
             "epoch": self.epoch,
             "alarm_counts": dict(self.alarm_pub.counts),
             "halt": self.halt,
+            "rejoin": {
+                "episodes": self.rejoins,
+                "ticks": self.rejoin_ticks,
+                "infeasible": self.rejoin_infeasible,
+                "rebased_ticks": self.rebased_ticks[:REBASED_REPORTED],
+            },
         }
 
     def _robot_timing(self) -> str | None:
@@ -696,6 +790,7 @@ class SasServiceNode:
                 if not requested:
                     self.ready[tick] = payload
             if requested:
+                payload = self._rebased(tick, payload)
                 self.command_pub.put(payload)  # the robot already asked: answer now
                 self.bundle.add(payload)
             self.telemetry_pub.put(telemetry)

@@ -136,6 +136,7 @@ class StackOptions:
     link: str = "lead"  # the SAS service's link mode (docs/wire.md): lead or sync
     lead: int = wire.DEFAULT_LEAD  # lead link: ticks computed ahead [ticks]
     deadline_policy: str = "franka"  # robot_sim's missed-deadline policy (realtime)
+    inject_stall: str | None = None  # tests: "TICK:COUNT" commands robot_sim treats as late
     planner_window: int | None = None  # the planner's window [ticks] (None: its default)
     planner_command: list[str] | None = None  # with planner "none": started with {config}
     capture_bus: bool = False  # the launcher also captures the 500 Hz streams (check-planner)
@@ -489,6 +490,7 @@ class Stack:
                     opts.deadline_policy,
                     "--queue",  # room for every command the SAS may send ahead
                     str(max(2048, opts.lead + 64)),
+                    *(["--inject-stall", opts.inject_stall] if opts.inject_stall else []),
                     *bounds,
                     *rate,
                     *rt_robot,
@@ -1177,6 +1179,8 @@ def _summarize(opts, scenario, model, stack, outcome: _Outcome, run_dir: Path) -
     last = max(commands, default=-1) if last is None else int(last)
     # in realtime, a tick whose command came late ran on an extrapolated one: not executed
     missed = set(report.get("missed_ticks") or []) if report else set()
+    # commands the SAS re-based on an extrapolation after a miss (sas_base.rejoin)
+    rebased = set(((sas_report or {}).get("rejoin") or {}).get("rebased_ticks") or [])
     expected = 0
     decoded: dict[int, CartesianReference] = {}  # planner references, for path_reference
     try:
@@ -1204,7 +1208,7 @@ def _summarize(opts, scenario, model, stack, outcome: _Outcome, run_dir: Path) -
                 # the hybrid played the path slower: the reference of this tick is the path
                 # at the telemetry's s (what the SAS followed), not the planner's of the tick
                 reference = path_reference(cap.references, tel, scenario.params.dt, decoded)
-            if recorder.record(reference, cmd.command, tel, at_halt) is not None:
+            if recorder.record(reference, cmd.command, tel, at_halt, tick in rebased) is not None:
                 break
     finally:
         recorder.close()

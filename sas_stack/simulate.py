@@ -99,6 +99,7 @@ class RunRecorder:
         self.max_qdd = np.zeros(6)
         self.max_ratio = [[0.0] * 6 for _ in RATIO_NAMES]  # per RATIO_NAMES, per joint
         self.max_dev = self.max_dev_angle = self.max_pos_err = 0.0
+        self.rejoin_pos_err = 0.0  # [m] the largest, over re-based commands (record)
         self.statuses: Counter[str] = Counter()
         self.lp_statuses: Counter[str] = Counter()
         self.cases: Counter[str] = Counter()
@@ -123,8 +124,13 @@ class RunRecorder:
         cmd: JointCommand,
         tel: Telemetry | None,
         halt: StopReason | None = None,
+        rebased: bool = False,
     ) -> StopReason | None:
         """Judge and record one tick; the controller's reason if the command fails its checks.
+
+        ``rebased``: the SAS re-based this command on an extrapolation the controller executed
+        after a missed deadline (sas_base.rejoin); its distance from the path is the miss's,
+        reported apart (``rejoin_max_position_error_m``), not a path fault of the SAS.
 
         ``halt`` is the SAS's reason for a controlled stop (the tick it starts, or later).
         Every executed command is judged; a tick whose reference or telemetry was lost on the
@@ -165,8 +171,11 @@ class RunRecorder:
         self.max_dev_angle = max(self.max_dev_angle, float(np.linalg.norm(tel.phi)))
         position, _ = self.model.forward(cmd.q)
         error = float(np.linalg.norm(position - ref.position_tool_in_base))
-        self.max_pos_err = max(self.max_pos_err, error)
-        if error > PATH_TOLERANCE and self.path_error is None and self.halt is None:
+        if rebased:
+            self.rejoin_pos_err = max(self.rejoin_pos_err, error)
+        else:
+            self.max_pos_err = max(self.max_pos_err, error)
+        if not rebased and error > PATH_TOLERANCE and self.path_error is None and self.halt is None:
             self.path_error = StopReason(
                 "path",
                 ref.tick,
@@ -261,6 +270,7 @@ class RunRecorder:
             },
             "max_deviation_angle_deg": math.degrees(self.max_dev_angle),
             "max_position_error_m": self.max_pos_err,
+            "rejoin_max_position_error_m": self.rejoin_pos_err,
             "sd_alarm_ticks": self.sd_ticks,
             "sas_status_ticks": dict(self.statuses),
             "lp_status_ticks": dict(self.lp_statuses),
