@@ -19,7 +19,6 @@ from stack_helpers import (
     cli,
     free_port,
     latest_state,
-    long_scenario,
     motion_held,
     options,
     outsider_config,
@@ -128,12 +127,14 @@ def _transports_after(config: zenoh.Config, wait: float = 0.5) -> int | str:
 
 
 def test_an_outsider_without_credentials_reaches_nothing(tmp_path):
-    # a motion of several seconds: the probes (a process each) are done while it runs
-    scenario = long_scenario(tmp_path, legs=12)
-    simulated, trace, opts = simulated_and_stack_traces(tmp_path, scenario=scenario)
+    simulated, trace, opts = simulated_and_stack_traces(tmp_path)
     seen = {}
 
     def attack(stack):
+        with motion_held(stack):  # the probes (a process each) run while the motion waits
+            probe(stack)
+
+    def probe(stack):
         router, robot = opts.listen[0], stack.access.robot_endpoint
         targets = {"router": (router, "client"), "router_peer": (router, "peer")}
         targets["robot"] = (robot, "peer")
@@ -154,7 +155,7 @@ def test_an_outsider_without_credentials_reaches_nothing(tmp_path):
 
     result = run(opts, on_running=attack)
     # the probes ran against the running stack, not one that had already ended
-    assert seen.get("robot_after") == "running", seen
+    assert seen.get("robot_after") in ("ready", "running"), seen
     assert isinstance(seen["router"], str)  # a client is refused at the handshake
     assert seen["router_peer"] == 0 and seen["robot"] == 0  # a peer never gets a transport
     assert result.exit_code == 0 and trace.read_text() == simulated.read_text()

@@ -12,7 +12,7 @@ if (!url || !out) {
   console.error("usage: node screenshot.mjs URL OUT.png [SECONDS] [CHROMIUM]");
   process.exit(2);
 }
-const EVERY = 3000; // [ms] between screenshots
+const EVERY = 2000; // [ms] between screenshots
 const errors = [];
 let browser;
 try {
