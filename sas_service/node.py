@@ -66,6 +66,7 @@ DRAIN_PER_TICK = 4  # references decoded per computed tick (all, when the one ne
 # ran at 551 µs p50 in-process against 245 µs back to back (cold caches after each sleep on
 # this VM): the one-tick pipeline made the sync link end within a second here
 REBASED_REPORTED = 100_000  # re-based ticks listed in the report (the count is exact)
+COMMAND_Q_OFFSET = wire.HEADER.size + 12  # [bytes] q of a COMMAND: after flags and epoch
 REJOIN_TOLERANCE = 1e-9  # [rad] a q_command farther than this from the one sent: extrapolated
 SYNC_AHEAD = 25
 SYNC_BURST = 20
@@ -351,11 +352,12 @@ class SasServiceNode:
             decoded = wire.decode_command(payload)
             if not isinstance(decoded, wire.Rejection):
                 payload = self._rejoin(tick, decoded, history[-1][1], history[-2][1])
-        command = wire.decode_command(payload)
-        if not isinstance(command, wire.Rejection):
-            with self._lock:
-                self._sent_q[tick] = np.asarray(command.command.q, dtype=float)
-                for old in [t for t in self._sent_q if t < tick - 4]:
+        # q of the command as sent, read off its bytes (no decode on the reply's path)
+        sent = np.frombuffer(payload, dtype="<f8", count=6, offset=COMMAND_Q_OFFSET)
+        with self._lock:
+            self._sent_q[tick] = sent
+            if len(self._sent_q) > 8:  # the last few are enough (ticks may be skipped)
+                for old in sorted(self._sent_q)[:-4]:
                     del self._sent_q[old]
         return payload
 
