@@ -348,7 +348,8 @@ class SasServiceNode:
         with self._lock:
             rejoining = self._rejoining
             history = list(self._executed)
-        if rejoining and len(history) == 2 and history[-1][0] == tick - 1:
+        consecutive = len(history) == 2 and history[-2][0] == tick - 2
+        if rejoining and consecutive and history[-1][0] == tick - 1:
             decoded = wire.decode_command(payload)
             if not isinstance(decoded, wire.Rejection):
                 payload = self._rejoin(tick, decoded, history[-1][1], history[-2][1])
@@ -661,6 +662,10 @@ class SasServiceNode:
                     self.ready.clear()
                     self.requested = 0
                     self.epoch = state.epoch
+                    # the rejoin starts over: nothing of the last motion's history is this one's
+                    self._executed, self._sent_q, self._rejoining = [], {}, False
+                    self.rejoins = self.rejoin_ticks = self.rejoin_infeasible = 0
+                    self.rebased_ticks = []
                 log.info("new motion from tick 0 at epoch %d", state.epoch)
                 next_tick = 0
             except queue.Empty:
