@@ -122,13 +122,7 @@ class SasServiceNode:
         self._lock = threading.Condition()
         # sync link, rejoin after a missed deadline (sas_base.rejoin): what the robot executed
         # at the last two ticks (each STATE's q_command), what this node sent per tick
-        self._executed: list[tuple[int, np.ndarray]] = []  # (tick, q) executed, last two
-        self._sent_q: dict[int, np.ndarray] = {}  # tick → q sent (the last few)
-        self._rejoining = False
-        self.rejoins = 0  # episodes: the robot executed an extrapolation, the SAS rejoined
-        self.rejoin_ticks = 0  # commands re-based on the executed positions
-        self.rejoin_infeasible = 0  # re-based commands that could not keep a rate bound
-        self.rebased_ticks: list[int] = []  # the ticks of those commands (for the launcher)
+        self._reset_rejoin()
         # lead: commands go out in bursts (the first `lead`, a catch-up): a dropped one would be
         # a missed tick, so they are never dropped; sync: a late reply is worthless, drop it
         # and one priority below the states: a burst of commands then never fills the
@@ -319,6 +313,16 @@ class SasServiceNode:
             self.command_pub.put(payload)  # answered from the pipeline buffer
             self.bundle.add(payload)
 
+    def _reset_rejoin(self) -> None:
+        """A new motion: nothing of the last one's executed history is this one's."""
+        self._executed: list[tuple[int, np.ndarray]] = []  # (tick, q) executed, last two
+        self._sent_q: dict[int, np.ndarray] = {}  # tick → q sent (the last few)
+        self._rejoining = False
+        self.rejoins = 0  # episodes: the robot executed an extrapolation, the SAS rejoined
+        self.rejoin_ticks = 0  # commands re-based on the executed positions
+        self.rejoin_infeasible = 0  # re-based commands that could not keep a rate bound
+        self.rebased_ticks: list[int] = []  # the ticks of those commands (for the launcher)
+
     def _note_executed(self, tick: int, q_command: np.ndarray) -> None:
         """Sync link, under the lock: the STATE of ``tick`` says what ran at ``tick`` - 1.
 
@@ -327,10 +331,10 @@ class SasServiceNode:
         on are re-based on the executed positions until they rejoin the SAS's own
         (:meth:`_rebased`).
         """
-        executed = np.asarray(q_command, dtype=float)
         if self._executed and self._executed[-1][0] == tick - 1:
             return  # the same state again
-        self._executed = [*self._executed[-1:], (tick - 1, executed)]
+        executed = q_command  # a fresh array of the decoded STATE
+        self._executed = [*self._executed[-1:], (tick - 1, executed)]  # replaced, not mutated
         sent = self._sent_q.get(tick - 1)
         if sent is None or float(np.max(np.abs(sent - executed))) > REJOIN_TOLERANCE:
             if not self._rejoining and tick > 1:
@@ -346,21 +350,24 @@ class SasServiceNode:
         with backward differences inside the bounds, against the executed positions.
         """
         with self._lock:
-            rejoining = self._rejoining
-            history = list(self._executed)
-        consecutive = len(history) == 2 and history[-2][0] == tick - 2
-        if rejoining and consecutive and history[-1][0] == tick - 1:
+            history = self._executed if self._rejoining else None
+            if history is None:  # the usual reply: sent as computed
+                self._remember_sent(tick, payload)
+                return payload
+        if len(history) == 2 and [t for t, _ in history] == [tick - 2, tick - 1]:
             decoded = wire.decode_command(payload)
             if not isinstance(decoded, wire.Rejection):
                 payload = self._rejoin(tick, decoded, history[-1][1], history[-2][1])
-        # q of the command as sent, read off its bytes (no decode on the reply's path)
-        sent = np.frombuffer(payload, dtype="<f8", count=6, offset=COMMAND_Q_OFFSET)
         with self._lock:
-            self._sent_q[tick] = sent
-            if len(self._sent_q) > 8:  # the last few are enough (ticks may be skipped)
-                for old in sorted(self._sent_q)[:-4]:
-                    del self._sent_q[old]
+            self._remember_sent(tick, payload)
         return payload
+
+    def _remember_sent(self, tick: int, payload: bytes) -> None:
+        """Under the lock: the q of the command sent for ``tick``, read off its bytes."""
+        self._sent_q[tick] = np.frombuffer(payload, dtype="<f8", count=6, offset=COMMAND_Q_OFFSET)
+        if len(self._sent_q) > 8:  # the last few are enough (ticks may be skipped)
+            for old in sorted(self._sent_q)[:-4]:
+                del self._sent_q[old]
 
     def _rejoin(self, tick: int, decoded, q_prev: np.ndarray, q_prev2: np.ndarray) -> bytes:
         """One re-based command (see :meth:`_rebased`)."""
@@ -486,7 +493,7 @@ class SasServiceNode:
                 "episodes": self.rejoins,
                 "ticks": self.rejoin_ticks,
                 "infeasible": self.rejoin_infeasible,
-                "rebased_ticks": self.rebased_ticks[:REBASED_REPORTED],
+                "rebased_ticks": list(self.rebased_ticks),  # capped where it grows
             },
         }
 
@@ -662,10 +669,7 @@ class SasServiceNode:
                     self.ready.clear()
                     self.requested = 0
                     self.epoch = state.epoch
-                    # the rejoin starts over: nothing of the last motion's history is this one's
-                    self._executed, self._sent_q, self._rejoining = [], {}, False
-                    self.rejoins = self.rejoin_ticks = self.rejoin_infeasible = 0
-                    self.rebased_ticks = []
+                    self._reset_rejoin()
                 log.info("new motion from tick 0 at epoch %d", state.epoch)
                 next_tick = 0
             except queue.Empty:

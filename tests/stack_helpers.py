@@ -128,6 +128,25 @@ def cli(*args, timeout=120, **kwargs):
     )
 
 
+def cli_run(tmp_path, *extra, scenario: str = "paper-test1"):
+    """``sas-stack run`` to the end, on a free port, into ``tmp_path/runs``: (result, run folder).
+
+    Asserts it exited 0 (its output in the message otherwise).
+    """
+    done = cli(
+        "run",
+        scenario,
+        "--listen",
+        f"tcp/127.0.0.1:{free_port()}",
+        "--runs-dir",
+        str(tmp_path / "runs"),
+        *extra,
+        timeout=180,
+    )
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    return done, next((tmp_path / "runs").iterdir())
+
+
 def long_scenario(tmp_path, legs: int = 6) -> str:
     """paper-test1's line travelled ``legs`` times, back and forth (a few seconds per leg)."""
     path = tmp_path / "long.toml"

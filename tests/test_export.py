@@ -5,7 +5,7 @@ import json
 import numpy as np
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
-from stack_helpers import cli, free_port
+from stack_helpers import cli, cli_run
 
 from sas_base.trace import read_trace
 
@@ -56,19 +56,7 @@ def test_export_of_a_folder_without_a_trace_is_one_line(tmp_path):
 
 def test_a_stack_run_exports_the_measured_joints_too(tmp_path):
     """`sas-stack run` keeps the emulator's measured joints (measured.csv): /joint_states."""
-    port = free_port()
-    done = cli(
-        "run",
-        "paper-test1",
-        "--no-monitor",
-        "--listen",
-        f"tcp/127.0.0.1:{port}",
-        "--runs-dir",
-        str(tmp_path / "runs"),
-        timeout=180,
-    )
-    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
-    run_dir = next((tmp_path / "runs").iterdir())
+    _, run_dir = cli_run(tmp_path, "--no-monitor")
     measured = read_trace(run_dir / "measured.csv")
     out = tmp_path / "run.mcap"
     done = cli("export", str(run_dir), "--mcap", str(out))

@@ -18,7 +18,7 @@ import threading
 from pathlib import Path
 
 import pytest
-from stack_helpers import cli, free_port
+from stack_helpers import cli_run, free_port
 from web_view_checks import complete, measure, read_png
 
 BROWSER_DIR = Path(__file__).parent / "browser"
@@ -149,18 +149,7 @@ def test_sas_off_served_after_the_run_shows_the_violation_the_robot_and_the_alar
 
 def test_sas_on_viewed_later_shows_the_robot_and_bounds_and_no_violation(tmp_path):
     """`view RUN_DIR --web` of a finished SAS run: robot, bounds, no violation mark, no ERROR."""
-    port = free_port()
-    result = cli(
-        "run",
-        "paper-test1",
-        "--listen",
-        f"tcp/127.0.0.1:{port}",
-        "--runs-dir",
-        str(tmp_path / "runs"),
-        timeout=180,
-    )
-    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
-    run_dir = next((tmp_path / "runs").iterdir())
+    _, run_dir = cli_run(tmp_path)
     process, lines = _start("view", str(run_dir), "--web")
     try:
         url = _served_url(lines, after="serving ")
