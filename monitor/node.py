@@ -502,7 +502,8 @@ def main(argv: list[str] | None = None) -> int:
     node.die_with_parent(args.parent_pid)
     stop = node.StopFlag()
     node.pin_cpus(node.parse_cpus(args.cpus))
-    session = node.open_session(config)  # first: a bad endpoint fails before any viewer starts
+    # first: a bad endpoint fails before any viewer starts
+    session = node.open_session(config, io_priority=args.io_priority)
     watch = node.supervise(args, session, keys.alive(node.LAUNCHER), lambda _reason: stop.set())
     for option, port in (("--web-port", args.web_port), ("--grpc-port", args.grpc_port)):
         if port is not None and not 1 <= port <= 65535:

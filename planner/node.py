@@ -160,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     node.die_with_parent(args.parent_pid)
     stop = node.StopFlag()
     node.pin_cpus(node.parse_cpus(args.cpus))
-    session = node.open_session(config)
+    session = node.open_session(config, io_priority=args.io_priority)
     watch = node.supervise(args, session, keys.alive(node.LAUNCHER), lambda _reason: stop.set())
     planner = PlannerNode(session, keys, source, window, dt)
     log.info(

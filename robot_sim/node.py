@@ -666,7 +666,7 @@ def main(argv: list[str] | None = None) -> int:
     node.die_with_parent(args.parent_pid)
     stop = node.StopFlag()
     node.pin_cpus(node.parse_cpus(args.cpus))
-    session = node.open_session(config)
+    session = node.open_session(config, io_priority=args.io_priority)
     sim = RobotSimNode(
         session,
         keys,

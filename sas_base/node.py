@@ -79,6 +79,14 @@ def add_zenoh_arguments(p: argparse.ArgumentParser) -> None:
         help="run under SCHED_FIFO with this priority (1-99; needs CAP_SYS_NICE)",
     )
     p.add_argument(
+        "--io-priority",
+        type=int,
+        default=0,
+        metavar="N",
+        help="only Zenoh's threads under SCHED_FIFO with this priority, the node's own threads"
+        " in the normal class (1-99; needs CAP_SYS_NICE)",
+    )
+    p.add_argument(
         "--cpus",
         metavar="LIST",
         help="run on these CPUs only, e.g. 1 or 0,2 (sas-stack run gives the SAS service a CPU"
@@ -390,8 +398,10 @@ def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
         config = zenoh.Config()
         # stay on the endpoints given: no multicast scouting on the network
         config.insert_json5("scouting/multicast/enabled", "false")
-    if not 0 <= args.rt_priority <= 99:
-        raise NodeError(f"--rt-priority: must be in [0, 99], got {args.rt_priority}")
+    for name in ("rt_priority", "io_priority"):
+        if not 0 <= getattr(args, name) <= 99:
+            flag = "--" + name.replace("_", "-")
+            raise NodeError(f"{flag}: must be in [0, 99], got {getattr(args, name)}")
     if args.mode is not None:
         if args.mode not in MODES:
             raise NodeError(f"--mode: got {args.mode!r}, allowed: {list(MODES)}")
@@ -456,17 +466,31 @@ def record_answer(
     }
 
 
-def open_session(config: zenoh.Config) -> zenoh.Session:
+def open_session(config: zenoh.Config, io_priority: int = 0) -> zenoh.Session:
     """Open a Zenoh session; a failure is a :class:`NodeError`.
 
     Zenoh's own log goes to stderr (the node's log file) at the level of ``RUST_LOG``, if set.
     Returns once connected to every endpoint of the config (:func:`wait_connected`).
+
+    With ``io_priority`` (``--io-priority``) Zenoh's threads, created by the open, run under
+    SCHED_FIFO with that priority, and the calling thread goes back to the normal class: on
+    a CPU shared with a busy compute thread, Zenoh then writes a reply out (and reads a
+    state in) at once instead of when the compute thread next sleeps. On the sync link's
+    SAS, without it a reply waited up to the rest of the next cycle in the SAS's own process
+    (1.6 ms; 14 % of the ticks missed their deadline, 1.5 % with it: measured, issue 25).
     """
     zenoh.try_init_log_from_env()
+    raised = io_priority > 0 and realtime_priority(io_priority)
     try:
         session = zenoh.open(config)
     except zenoh.ZError as exc:
         raise NodeError(f"cannot open zenoh session: {zenoh_error(exc)}") from None
+    finally:
+        if raised:  # Linux: the calling thread only; Zenoh's keep what they inherited
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+            log.info(
+                "Zenoh's threads under SCHED_FIFO %d, this thread in the normal class", io_priority
+            )
     wait_connected(session, config)
     return session
 

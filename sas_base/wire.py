@@ -311,15 +311,32 @@ def encode_command(
     command: JointCommand, epoch: int, last: bool = False, alarm: bool = False
 ) -> bytes:
     """Payload of a joint command for the run ``epoch`` (the one of the STATE it answers)."""
-    flags = (FLAG_LAST if last else 0) | (FLAG_SAS_ALARM if alarm else 0)
-    body = _COMMAND.pack(
-        flags,
+    return encode_command_values(
+        command.tick,
+        command.t,
         epoch,
-        *np.asarray(command.q, dtype=float).tolist(),
-        *np.asarray(command.qd, dtype=float).tolist(),
-        *np.asarray(command.qdd, dtype=float).tolist(),
+        np.asarray(command.q, dtype=float).tolist(),
+        np.asarray(command.qd, dtype=float).tolist(),
+        np.asarray(command.qdd, dtype=float).tolist(),
+        last,
+        alarm,
     )
-    return _header(MessageType.COMMAND, command.tick, command.t) + body
+
+
+def encode_command_values(
+    tick: int,
+    t: float,
+    epoch: int,
+    q: Sequence[float],
+    qd: Sequence[float],
+    qdd: Sequence[float],
+    last: bool = False,
+    alarm: bool = False,
+) -> bytes:
+    """:func:`encode_command` from six floats each of q, q̇, q̈ (a reply path on floats)."""
+    flags = (FLAG_LAST if last else 0) | (FLAG_SAS_ALARM if alarm else 0)
+    body = _COMMAND.pack(flags, epoch, *q, *qd, *qdd)
+    return _header(MessageType.COMMAND, tick, t) + body
 
 
 def peek_command(payload: bytes) -> tuple[int, int] | Rejection:

@@ -13,12 +13,15 @@ from the ±10° the paper reports; with the unit direction, c(q) is the deviatio
 from __future__ import annotations
 
 import itertools
+import math
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
 
 from sas_base.kinematics import RobotModel
 from sas_base.rotations import rpy_to_matrix_batch
+from sas_service.bends import bends_kernel
 from sas_service.errors import ParameterError
 
 NEEDS = ("speed", "sweep")  # what sets the look-ahead's |q5| target (ModifierParams.need)
@@ -197,25 +200,33 @@ def horizon_bends(
 ) -> HorizonBends:
     """|q5| at ``m`` poses (positions (m, 3) [m], orientations (m, 3, 3)) for every candidate.
 
-    One vectorised :meth:`RobotModel.wrist_bend` over the m · (1 + 26 levels) wrist poses, on
-    the arm branch nearest ``q_near``. ``levels`` = 0: the nominal |q5| only.
+    One compiled call (:func:`sas_service.bends.bends_kernel`) over the m · (1 + 26 levels)
+    wrist poses, the arithmetic of :meth:`RobotModel.wrist_bend`, on the arm branch nearest
+    ``q_near``. ``levels`` = 0: the nominal |q5| only.
     """
-    if levels == 0:  # nominal only
-        rotations = np.eye(3)[None]
-    else:
-        fractions = np.arange(1, levels + 1, dtype=float) / levels
-        phis = (gain * fractions[:, None, None] * _DIRECTIONS[None, :, :]).reshape(-1, 3)
-        rotations = rpy_to_matrix_batch(np.vstack([np.zeros(3), phis]))  # (1 + 26 L, 3, 3)
-    # wrist centre and flange axis of each candidate in each pose's nominal frame, (C, 3)
-    points_in_t = np.concatenate(
-        (rotations @ model.wrist_center_in_tool, rotations @ model.flange_axis_in_tool), axis=0
+    nominal, worst = bends_kernel(
+        positions_tool_in_base,
+        o_r_tools,
+        q_near,
+        _arm_constants(model),
+        model.wrist_center_in_tool,
+        model.flange_axis_in_tool,
+        _DIRECTIONS,
+        float(gain),
+        int(levels),
     )
-    in_base = points_in_t[None, :, :] @ o_r_tools.transpose(0, 2, 1)  # (m, 2C, 3)
-    c = rotations.shape[0]
-    centres = positions_tool_in_base[:, None, :] + in_base[:, :c]
-    m = centres.shape[0]
-    bend = model.wrist_bend(centres.reshape(-1, 3), in_base[:, c:].reshape(-1, 3), q_near).reshape(
-        m, c
-    )
-    worst = bend[:, 1:].min(axis=0).reshape(levels, 26) if levels else np.zeros((0, 26))
-    return HorizonBends(bend[:, 0].copy(), worst, float(gain))
+    return HorizonBends(nominal, worst.reshape(levels, 26), float(gain))
+
+
+def _arm_constants(model: RobotModel) -> np.ndarray:
+    """(a1, d1, a2, l3, δ) of ``model``'s arm, as :class:`sas_service.ik.BranchIk` takes them."""
+    arm = _ARMS.get(model)
+    if arm is None:
+        g = model.geometry
+        arm = np.array([g.a1, g.d1, g.a2, math.hypot(g.a3, g.d4), math.atan2(g.a3, g.d4)])
+        arm.setflags(write=False)
+        _ARMS[model] = arm
+    return arm
+
+
+_ARMS: weakref.WeakKeyDictionary[RobotModel, np.ndarray] = weakref.WeakKeyDictionary()

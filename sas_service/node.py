@@ -9,7 +9,9 @@ measured state, so commands can be computed before the robot asks. Two link mode
   then has ``lead`` ticks of slack instead of one period.
 - ``sync``: the strict one-reply-per-cycle link of a real controller: for each robot state
   (tick k) the command of tick k, computed up to ``SYNC_AHEAD`` ticks ahead and answered from
-  that buffer in the state's callback (``--no-pipeline``: computed on request).
+  that buffer (``--no-pipeline``: computed on request). The states wait in a FIFO channel
+  that the compute thread itself blocks on between its cycles: the reply never waits for the
+  GIL behind the cycle (in a Zenoh callback it did: 430 µs p50 of a 2 ms tick, measured).
 
 Commands go out express, real-time priority, drop; telemetry is bulk. References arrive in a
 FIFO channel drained by the compute thread (a bounded number per tick), never in Zenoh's
@@ -22,7 +24,9 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import os
 import queue
+import struct
 import threading
 import time
 
@@ -32,7 +36,7 @@ import zenoh
 from sas_base import node, wire
 from sas_base.config import ConfigError, read_scenario, scenario_bounds, urdf_path
 from sas_base.kinematics import RobotModel
-from sas_base.messages import CartesianReference, JointCommand
+from sas_base.messages import CartesianReference
 from sas_base.reference_checks import ReferenceFault
 from sas_base.rejoin import rejoin_step
 from sas_base.wire import MessageType, RobotStatus
@@ -62,14 +66,21 @@ GAP_TICKS = 25  # a reference this many ticks past a missing one has arrived: it
 PLANNER_CONFIRM = 0.5  # [s] to confirm that the planner's token has gone
 DRAIN_PER_TICK = 4  # references decoded per computed tick (all, when the one needed is missing)
 # sync link: commands computed up to this many ticks before the robot asks, refilled in bursts
-# of SYNC_BURST ticks once the buffer is down to the rest. One step at a time, a tick apart,
-# ran at 551 µs p50 in-process against 245 µs back to back (cold caches after each sleep on
-# this VM): the one-tick pipeline made the sync link end within a second here
+# of SYNC_BURST ticks once the buffer is down to the rest. The compute thread answers the
+# states itself, between its cycles: a burst of 20 (10 ms of computing) made a state wait for
+# the end of the cycle under way; one a tick, right after the reply, ends long before the next
+# state comes. (No pipeline at all, each cycle computed on request, ended runs within a second:
+# the cycle itself, 551 µs p50 a tick apart here, was then on the reply's path.)
 REBASED_REPORTED = 100_000  # re-based ticks listed in the report (the count is exact)
 COMMAND_Q_OFFSET = wire.HEADER.size + 12  # [bytes] q of a COMMAND: after flags and epoch
+_COMMAND_Q = struct.Struct("<6d")
 REJOIN_TOLERANCE = 1e-9  # [rad] a q_command farther than this from the one sent: extrapolated
 SYNC_AHEAD = 25
-SYNC_BURST = 20
+HOLD_TICKS = 100  # sync link: ticks past the last command still answered with its pose at rest
+SYNC_BURST = 1
+STATE_CHANNEL = 64  # sync link: robot states waiting for the compute thread (2.5 ticks' worth
+# of a 25-tick pipeline is never reached: it answers one a tick)
+WAKE_PERIOD = 0.02  # [s] sync link: the compute thread's longest block on the state channel
 
 
 class SasServiceNode:
@@ -86,6 +97,9 @@ class SasServiceNode:
         lead: int = DEFAULT_LEAD,
     ) -> None:
         self.session, self.keys, self.cycle = session, keys, cycle
+        jb = cycle.params.joint_bounds  # the rejoin's bounds, as floats (its reply path)
+        self._rate_bounds = (jb.qd_lower.tolist(), jb.qd_upper.tolist())
+        self._acceleration_bounds = (jb.qdd_lower.tolist(), jb.qdd_upper.tolist())
         self.reference_timeout = reference_timeout
         self.pipeline = pipeline
         self.link, self.lead = link, lead
@@ -160,8 +174,16 @@ class SasServiceNode:
             ring = zenoh.handlers.RingChannel
             self.state_sub = session.declare_subscriber(keys.state, ring(STATE_RING))
             self.bundle_sub = session.declare_subscriber(keys.state_bundle, ring(STATE_RING))
-        else:
-            self.state_sub = session.declare_subscriber(keys.state, self._on_state)
+        else:  # the compute thread blocks on the channel; a local wake-up bounds the block
+            self.state_sub = session.declare_subscriber(
+                keys.state, zenoh.handlers.FifoChannel(STATE_CHANNEL)
+            )
+            self._wake_token = os.urandom(16)  # a payload no peer can send
+            self._wake_pub = session.declare_publisher(
+                keys.state, allowed_destination=zenoh.Locality.SESSION_LOCAL
+            )
+            self._closing = threading.Event()
+            threading.Thread(target=self._wake_loop, name="state-wake", daemon=True).start()
         self.subs = [self.reference_sub, self.state_sub]
         if self.bundle_sub is not None:
             self.subs.append(self.bundle_sub)
@@ -244,8 +266,31 @@ class SasServiceNode:
                 self.last_tick = tick
         return count
 
-    def _on_state(self, sample: zenoh.Sample) -> None:
-        self._state(sample.payload.to_bytes())
+    def _wake_loop(self) -> None:
+        """Sync link: a local sample on the state channel every WAKE_PERIOD, never sent out.
+
+        The compute thread blocks on the channel while the pipeline is full; with the robot
+        stopped no state comes, and this wakes it (for a signal, a new motion, the bundles).
+        """
+        while not self._closing.wait(WAKE_PERIOD):
+            try:
+                self._wake_pub.put(self._wake_token)
+            except zenoh.ZError:  # the session is closing
+                return
+
+    def _serve_states(self, block: bool) -> None:
+        """Sync link: answer every robot state waiting in the channel (first waiting for one).
+
+        Called by the compute thread only, between its cycles: ``block`` waits for a state (or
+        the next wake-up, at most WAKE_PERIOD).
+        """
+        sub = self.state_sub
+        sample = sub.recv() if block else sub.try_recv()
+        while sample is not None:
+            payload = sample.payload.to_bytes()
+            if payload != self._wake_token:
+                self._state(payload)
+            sample = sub.try_recv()
 
     def _poll_states(self) -> None:
         """Lead link: the newest of the states waiting in the ring channels.
@@ -304,6 +349,8 @@ class SasServiceNode:
                 self._note_executed(decoded.tick, decoded.q_command)
             if self.link == "sync":
                 payload = self.ready.pop(decoded.tick, None)
+                if payload is None and self._final is not None and decoded.tick > self._final[0]:
+                    payload = self._hold(decoded.tick)
                 if self.ready and min(self.ready) < decoded.tick:  # states the link lost
                     for old in [k for k in self.ready if k < decoded.tick]:
                         del self.ready[old]
@@ -313,10 +360,29 @@ class SasServiceNode:
             self.command_pub.put(payload)  # answered from the pipeline buffer
             self.bundle.add(payload)
 
+    def _hold(self, tick: int) -> bytes | None:
+        """Sync link: the command for a tick past the motion's last one, or None.
+
+        The robot asks for it when it missed the last command (it extrapolated instead, and is
+        still running): the last command's pose at rest, flagged last, which the rejoin then
+        brings the robot back to within the bounds.
+        """
+        last_tick, last_t, q, alarm = self._final
+        if tick > last_tick + HOLD_TICKS:
+            return None  # the robot ran on without it: its own policy stops it
+        self._own_q[tick] = q
+        zeros = [0.0] * 6
+        dt = self.cycle.params.dt
+        t = last_t + (tick - last_tick) * dt
+        return wire.encode_command_values(tick, t, self.epoch, q, zeros, zeros, True, alarm)
+
     def _reset_rejoin(self) -> None:
         """A new motion: nothing of the last one's executed history is this one's."""
-        self._executed: list[tuple[int, np.ndarray]] = []  # (tick, q) executed, last two
-        self._sent_q: dict[int, np.ndarray] = {}  # tick → q sent (the last few)
+        self._executed: list[tuple[int, list[float]]] = []  # (tick, q) executed, last two
+        self._sent_q: dict[int, tuple[float, ...]] = {}  # tick → q sent (the last few)
+        # tick → q as computed (before any re-basing), from the oldest the rejoin may need on
+        self._own_q: dict[int, tuple[float, ...]] = {}
+        self._final: tuple[int, float, tuple[float, ...], bool] | None = None  # the last command
         self._rejoining = False
         self.rejoins = 0  # episodes: the robot executed an extrapolation, the SAS rejoined
         self.rejoin_ticks = 0  # commands re-based on the executed positions
@@ -333,10 +399,12 @@ class SasServiceNode:
         """
         if self._executed and self._executed[-1][0] == tick - 1:
             return  # the same state again
-        executed = q_command  # a fresh array of the decoded STATE
+        executed = q_command.tolist()  # floats: the reply path has no time for small arrays
         self._executed = [*self._executed[-1:], (tick - 1, executed)]  # replaced, not mutated
         sent = self._sent_q.get(tick - 1)
-        if sent is None or float(np.max(np.abs(sent - executed))) > REJOIN_TOLERANCE:
+        if sent is None or any(
+            abs(a - b) > REJOIN_TOLERANCE for a, b in zip(sent, executed, strict=True)
+        ):
             if not self._rejoining and tick > 1:
                 self.rejoins += 1
                 log.info("tick %d: the robot executed an extrapolation: rejoining", tick - 1)
@@ -355,7 +423,7 @@ class SasServiceNode:
                 self._remember_sent(tick, payload)
                 return payload
         if len(history) == 2 and [t for t, _ in history] == [tick - 2, tick - 1]:
-            decoded = wire.decode_command(payload)
+            decoded = wire.decode_command_values(payload)
             if not isinstance(decoded, wire.Rejection):
                 payload = self._rejoin(tick, decoded, history[-1][1], history[-2][1])
         with self._lock:
@@ -364,23 +432,41 @@ class SasServiceNode:
 
     def _remember_sent(self, tick: int, payload: bytes) -> None:
         """Under the lock: the q of the command sent for ``tick``, read off its bytes."""
-        self._sent_q[tick] = np.frombuffer(payload, dtype="<f8", count=6, offset=COMMAND_Q_OFFSET)
+        self._sent_q[tick] = _COMMAND_Q.unpack_from(payload, COMMAND_Q_OFFSET)
         if len(self._sent_q) > 8:  # the last few are enough (ticks may be skipped)
             for old in sorted(self._sent_q)[:-4]:
                 del self._sent_q[old]
+        if len(self._own_q) > 2 * SYNC_AHEAD + 8:  # computed ahead: keep the last two sent on
+            self._own_q = {t: q for t, q in self._own_q.items() if t >= tick - 2}
 
-    def _rejoin(self, tick: int, decoded, q_prev: np.ndarray, q_prev2: np.ndarray) -> bytes:
+    def _own(self, tick: int, decoded: wire.CommandValues, back: int) -> tuple[float, ...]:
+        """The SAS's own q [rad] of ``tick`` - ``back``, as computed (before any re-basing).
+
+        From the backward differences of ``decoded`` (the command of ``tick``) if not kept.
+        """
+        own = self._own_q.get(tick - back)
+        if own is not None:
+            return own
+        dt = self.cycle.params.dt
+        q1 = [q - v * dt for q, v in zip(decoded.q, decoded.qd, strict=True)]
+        if back == 1:
+            return tuple(q1)
+        return tuple(
+            q - (v - a * dt) * dt for q, v, a in zip(q1, decoded.qd, decoded.qdd, strict=True)
+        )
+
+    def _rejoin(
+        self, tick: int, decoded: wire.CommandValues, q_prev: list[float], q_prev2: list[float]
+    ) -> bytes:
         """One re-based command (see :meth:`_rebased`)."""
-        target = decoded.command
-        bounds = self.cycle.params.joint_bounds
         out = rejoin_step(
             q_prev,
             q_prev2,
-            target.q,
-            target.qd,
-            target.qdd,
-            (bounds.qd_lower, bounds.qd_upper),
-            (bounds.qdd_lower, bounds.qdd_upper),
+            decoded.q,
+            self._own(tick, decoded, 1),
+            self._own(tick, decoded, 2),
+            self._rate_bounds,
+            self._acceleration_bounds,
             self.cycle.params.dt,
         )
         self.rejoin_ticks += 1
@@ -397,8 +483,9 @@ class SasServiceNode:
             with self._lock:
                 self._rejoining = False
             log.info("tick %d: rejoined the SAS's trajectory", tick)
-        command = JointCommand(tick, target.t, out.q, out.qd, out.qdd)
-        return wire.encode_command(command, self.epoch, last=decoded.last, alarm=decoded.alarm)
+        return wire.encode_command_values(
+            tick, decoded.t, self.epoch, out.q, out.qd, out.qdd, decoded.last, decoded.alarm
+        )
 
     def _on_enabled(self, query: zenoh.Query) -> None:
         node.answer_query(query, self._enabled)
@@ -582,8 +669,8 @@ class SasServiceNode:
             self._flush()  # there is
         # missing: drain all there is, then poll. With a lead the command is not due for many
         # ticks: the pause is a share of that slack (a 50 µs doubling pause cost 200-360 µs of
-        # CPU per tick in the stack, measured); the sync link polls faster
-        pause = 50e-6
+        # CPU per tick in the stack, measured); the sync link answers the robot meanwhile and
+        # looks again at each of its states
         release_at = time.monotonic() + 2 * dt
         waited_due = False
         started = time.monotonic()
@@ -614,9 +701,8 @@ class SasServiceNode:
             if self.link == "lead":  # the planner streams one a tick: wait for a few
                 self._poll_states()
                 time.sleep(self._lead_pause(runner.released_until))
-            else:
-                time.sleep(pause)
-                pause = min(2 * pause, 1e-3)
+            else:  # answer the robot meanwhile; its next state (or a wake-up) ends the wait
+                self._serve_states(block=True)
         if not ready():
             return None
         ticks = runner.needed(self.last_tick)  # once: the fault's horizon and the references
@@ -630,8 +716,12 @@ class SasServiceNode:
             needed = {t: self.references[t][0] for t in ticks}
             keep = runner.oldest_kept  # a replay may go back there
             if self._lowest < keep:  # only then can one be older: no scan of the window a tick
-                for old in [k for k in self.references if k < keep]:
-                    del self.references[old]
+                if keep - self._lowest <= len(self.references):  # by tick: usually one or two
+                    for old in range(self._lowest, keep):
+                        self.references.pop(old, None)
+                else:
+                    for old in [k for k in self.references if k < keep]:
+                        del self.references[old]
                 self._lowest = keep
         return needed, None
 
@@ -646,6 +736,8 @@ class SasServiceNode:
                 or next_tick % self.burst == 0
             ):  # once a burst: the robot's tick as last seen only holds the lead back
                 self._poll_states()
+            elif self.link == "sync":
+                self._serve_states(block=False)
             try:  # a new motion (robot reset): start over from its pose
                 state = self.states.get_nowait()
                 self.runner = HybridRunner(self.cycle, SasState.initial(state.q_command), 0)
@@ -675,7 +767,7 @@ class SasServiceNode:
             except queue.Empty:
                 pass
             if next_tick is None:
-                stop.wait(0.01)
+                self._idle(stop)
                 continue
             if self.link == "lead":
                 if self.requested + self.lead < next_tick:  # the lead is full: wait for states
@@ -686,8 +778,13 @@ class SasServiceNode:
                 ahead = self.lead
             else:
                 ahead = self._sync_ahead(next_tick)
-            with self._lock:  # compute at most `ahead` ticks before the robot asks
-                if not self._lock.wait_for(
+                with self._lock:  # compute at most `ahead` ticks before the robot asks
+                    wait = self.requested + ahead < next_tick and self.states.empty()
+                if wait:
+                    self._serve_states(block=True)
+                    continue
+            with self._lock:
+                if self.link == "lead" and not self._lock.wait_for(
                     lambda t=next_tick, a=ahead: self.requested + a >= t or not self.states.empty(),
                     0.05,
                 ):
@@ -697,7 +794,7 @@ class SasServiceNode:
                 continue
             runner = self.runner
             if runner.finished:
-                stop.wait(0.01)  # the motion's last command is out: wait for the next motion
+                self._idle(stop)  # the motion's last command is out: wait for the next motion
                 continue
             got = self._references(runner, stop)
             if got is None:
@@ -718,7 +815,16 @@ class SasServiceNode:
                 reason = stop_reason(fault, runner.robot_tick)
             for planned in runner.step(refs, self.last_tick, reason):
                 self._compute(planned)
+                if self.link == "sync":  # a state that came during the cycle: answer it now
+                    self._serve_states(block=False)
             next_tick = runner.released_until
+
+    def _idle(self, stop: node.StopFlag) -> None:
+        """Wait a little for something to do: sync link, answering the robot meanwhile."""
+        if self.link == "sync":
+            self._serve_states(block=True)
+        else:
+            stop.wait(0.01)
 
     def _ahead(self) -> int:
         """How many ticks before the robot asks a command may be computed."""
@@ -796,7 +902,11 @@ class SasServiceNode:
             if last or (self._prefilled and len(self.ready) >= self.burst):
                 self._flush(last)
         else:
+            own = _COMMAND_Q.unpack_from(payload, COMMAND_Q_OFFSET)
             with self._lock:
+                self._own_q[tick] = own
+                if last:
+                    self._final = (tick, out.command.t, own, out.alarm)
                 requested = self.requested >= tick
                 if not requested:
                     self.ready[tick] = payload
@@ -817,9 +927,12 @@ class SasServiceNode:
 
     def close(self) -> None:
         """Undeclare everything."""
+        if self.link == "sync":
+            self._closing.set()
         node.undeclare_all(
             [
                 self.token,
+                *([self._wake_pub] if self.link == "sync" else []),
                 *self.queryables,
                 *self.subs,
                 self.command_pub,
@@ -902,7 +1015,7 @@ def main(argv: list[str] | None = None) -> int:
     node.die_with_parent(args.parent_pid)
     stop = node.StopFlag()
     node.pin_cpus(node.parse_cpus(args.cpus))
-    session = node.open_session(config)
+    session = node.open_session(config, io_priority=args.io_priority)
     watch = node.supervise(args, session, keys.alive(node.LAUNCHER), lambda _reason: stop.set())
     service = SasServiceNode(
         session,

@@ -162,16 +162,15 @@ def _floor(opts: StackOptions, rate: float, seconds: float, stack_fraction: floa
     """The host's floor (:mod:`sas_stack.floor`), right after the stack, as the stack ran.
 
     The same rate and deadline, the same CPUs (robot_sim's and the SAS service's) and the same
-    priorities (robot_sim's SCHED_FIFO; the SAS's, none on a CPU of its own), for as long as
+    priorities (robot_sim's SCHED_FIFO; the SAS's, on its Zenoh threads), for as long as
     the stack ran. Printed beside the stack's misses; the ratio is the stack's own share.
     """
     from sas_stack.floor import measure_floor
     from sas_stack.launcher import _free_port as free_port
 
     plan = opts.cpu_plan or {}
-    isolated = "sas_service" in plan
     robot_priority = min(99, opts.rt_priority + 10) if opts.rt_priority > 0 else 0
-    reply_priority = 0 if isolated else opts.rt_priority
+    reply_priority = opts.rt_priority  # its Zenoh threads' (the SAS's --io-priority if isolated)
     try:
         floor = measure_floor(
             max(1.0, seconds),

@@ -472,7 +472,11 @@ class Stack:
         # catching up on its lead it can compute for a second on end, and Linux throttles a
         # real-time CPU hog for 50 ms of every second (sched_rt_runtime_us)
         isolated = "sas_service" in self.cpus
+        # (its Zenoh threads do get it, the compute thread stays in the normal class: a reply
+        # is then written out at once, not when the SAS's cycle next sleeps)
         rt = ["--rt-priority", str(opts.rt_priority)] if realtime and not isolated else []
+        if realtime and isolated:
+            rt = ["--io-priority", str(opts.rt_priority)]
         rt_robot = ["--rt-priority", str(min(99, opts.rt_priority + 10))] if realtime else []
         if opts.start_sim:
             self.spawn(

@@ -31,15 +31,16 @@ def test_never_leaves_the_bounds_and_rejoins(seed):
     q_prev = q[k0 - 1] + rng.normal(0, 3e-4, 6)
     joined_at = None
     for k in range(k0, 600):
-        out = rejoin_step(q_prev, q_prev2, q[k], qd[k], qdd[k], QD, QDD, DT)
+        out = rejoin_step(q_prev, q_prev2, q[k], q[k - 1], q[k - 2], QD, QDD, DT)
         assert out.feasible
+        q_out = np.asarray(out.q)
         # the controller's own checks: backward differences against what it executed
-        vel = (out.q - q_prev) / DT
-        acc = (out.q - 2 * q_prev + q_prev2) / DT**2
+        vel = (q_out - q_prev) / DT
+        acc = (q_out - 2 * q_prev + q_prev2) / DT**2
         assert np.all(np.abs(vel) <= 10.0) and np.all(np.abs(acc) <= 100.0), (k, vel, acc)
         np.testing.assert_allclose(out.qd, vel, atol=1e-6)
         np.testing.assert_allclose(out.qdd, acc, atol=1e-3)
-        q_prev2, q_prev = q_prev, out.q
+        q_prev2, q_prev = q_prev, q_out
         if out.joined and joined_at is None:
             joined_at = k
     assert joined_at is not None and joined_at - k0 < 100, joined_at
@@ -50,5 +51,6 @@ def test_says_when_the_rate_bound_cannot_be_kept():
     # executed at the velocity bound, target at it too, moving away: no input keeps the rate
     q_prev2, q_prev = np.zeros(6), np.full(6, 10.0 * DT)
     target = np.full(6, 2 * 10.0 * DT) - 0.05
-    out = rejoin_step(q_prev, q_prev2, target, np.full(6, -9.9), np.zeros(6), QD, QDD, DT)
+    back = target + 9.9 * DT  # the target moves at -9.9 rad/s, steadily
+    out = rejoin_step(q_prev, q_prev2, target, back, back + 9.9 * DT, QD, QDD, DT)
     assert not out.feasible
