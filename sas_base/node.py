@@ -658,6 +658,25 @@ def freeze_heap() -> None:
     gc.freeze()
 
 
+def pause_collector() -> None:
+    """Collect now, then keep Python's cyclic garbage collector off (a motion starts).
+
+    A collection holds the GIL for as long as it takes; in the sync link's SAS a state that came
+    meanwhile waited for it (15 ms spikes, once every two seconds or so, measured). Objects
+    without cycles are still freed at once by reference counting; :func:`resume_collector`
+    says how many the collector would have had to find.
+    """
+    gc.collect()
+    gc.disable()
+
+
+def resume_collector() -> int:
+    """Turn the collector back on (the motion is over); the unreachable objects it found."""
+    found = gc.collect()
+    gc.enable()
+    return found
+
+
 def setup_logging(verbose: bool, name: str) -> None:
     """Log lines with time, node name and level to stderr; short GIL switch interval.
 

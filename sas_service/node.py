@@ -65,19 +65,19 @@ FIRST_COMMAND_GRACE = 1.0  # [s] a wait for the first command's references is du
 GAP_TICKS = 25  # a reference this many ticks past a missing one has arrived: it will not come
 PLANNER_CONFIRM = 0.5  # [s] to confirm that the planner's token has gone
 DRAIN_PER_TICK = 4  # references decoded per computed tick (all, when the one needed is missing)
-# sync link: commands computed up to this many ticks before the robot asks, refilled in bursts
-# of SYNC_BURST ticks once the buffer is down to the rest. The compute thread answers the
-# states itself, between its cycles: a burst of 20 (10 ms of computing) made a state wait for
-# the end of the cycle under way; one a tick, right after the reply, ends long before the next
-# state comes. (No pipeline at all, each cycle computed on request, ended runs within a second:
-# the cycle itself, 551 µs p50 a tick apart here, was then on the reply's path.)
+# sync link: commands computed up to SYNC_AHEAD ticks before the robot asks, one for each
+# state, right after its reply. The compute thread answers the states itself, between its
+# cycles: refills in bursts of 20 ticks (10 ms of computing) made a state wait for the end of
+# the cycle under way, and a refill at every other state still made one in ten wait (2 cycles
+# in a row, measured); one a tick ends long before the next state comes. (No pipeline at all,
+# each cycle computed on request, ended runs within a second: the cycle itself, 551 µs p50 a
+# tick apart here, was then on the reply's path.)
 REBASED_REPORTED = 100_000  # re-based ticks listed in the report (the count is exact)
 COMMAND_Q_OFFSET = wire.HEADER.size + 12  # [bytes] q of a COMMAND: after flags and epoch
 _COMMAND_Q = struct.Struct("<6d")
 REJOIN_TOLERANCE = 1e-9  # [rad] a q_command farther than this from the one sent: extrapolated
 SYNC_AHEAD = 25
 HOLD_TICKS = 100  # sync link: ticks past the last command still answered with its pose at rest
-SYNC_BURST = 1
 STATE_CHANNEL = 64  # sync link: robot states waiting for the compute thread (2.5 ticks' worth
 # of a 25-tick pipeline is never reached: it answers one a tick)
 WAKE_PERIOD = 0.02  # [s] sync link: the compute thread's longest block on the state channel
@@ -105,7 +105,6 @@ class SasServiceNode:
         self.link, self.lead = link, lead
         self.burst = max(1, lead // LEAD_BATCH_DIVISOR)  # lead link: ticks per burst
         self.ready: dict[int, bytes] = {}  # computed commands not yet requested
-        self._refilling = False  # sync link: computing a burst into the buffer
         self.requested = -1  # latest tick the robot asked for
         self.references: dict[int, tuple[CartesianReference, bool]] = {}
         self.intake = ReferenceIntake(cycle.params.dt)  # each reference checked as it enters
@@ -130,6 +129,7 @@ class SasServiceNode:
         self.received_references: list[bytes] = []  # the record of this motion's references
         self.sent_telemetry: list[bytes] = []  # and of its telemetry
         self.runner: HybridRunner | None = None  # the motion under way's SAS state and plan
+        self._collecting = True  # the garbage collector is on (off during a motion)
         self.halt: dict | None = None  # why the current motion's controlled stop started
         self.epoch = 0  # the run epoch of the motion under way (from its READY state)
         self._new_epoch = 0
@@ -184,6 +184,8 @@ class SasServiceNode:
             )
             self._closing = threading.Event()
             threading.Thread(target=self._wake_loop, name="state-wake", daemon=True).start()
+            # and within the cycle, between its stages: a reply never waits for a whole cycle
+            cycle.yield_point = self._answer_waiting
         self.subs = [self.reference_sub, self.state_sub]
         if self.bundle_sub is not None:
             self.subs.append(self.bundle_sub)
@@ -277,6 +279,10 @@ class SasServiceNode:
                 self._wake_pub.put(self._wake_token)
             except zenoh.ZError:  # the session is closing
                 return
+
+    def _answer_waiting(self) -> None:
+        """The cycle's yield point (sync link): answer the states that came meanwhile."""
+        self._serve_states(block=False)
 
     def _serve_states(self, block: bool) -> None:
         """Sync link: answer every robot state waiting in the channel (first waiting for one).
@@ -763,6 +769,8 @@ class SasServiceNode:
                     self.epoch = state.epoch
                     self._reset_rejoin()
                 log.info("new motion from tick 0 at epoch %d", state.epoch)
+                node.pause_collector()  # until the motion's last command is out
+                self._collecting = False
                 next_tick = 0
             except queue.Empty:
                 pass
@@ -777,23 +785,29 @@ class SasServiceNode:
                     continue
                 ahead = self.lead
             else:
-                ahead = self._sync_ahead(next_tick)
+                ahead = self._ahead()
                 with self._lock:  # compute at most `ahead` ticks before the robot asks
                     wait = self.requested + ahead < next_tick and self.states.empty()
                 if wait:
                     self._serve_states(block=True)
                     continue
-            with self._lock:
-                if self.link == "lead" and not self._lock.wait_for(
-                    lambda t=next_tick, a=ahead: self.requested + a >= t or not self.states.empty(),
-                    0.05,
-                ):
-                    continue
-                self._refilling = True
+            if self.link == "lead":
+                with self._lock:
+                    if not self._lock.wait_for(
+                        lambda t=next_tick, a=ahead: (
+                            self.requested + a >= t or not self.states.empty()
+                        ),
+                        0.05,
+                    ):
+                        continue
             if not self.states.empty():
                 continue
             runner = self.runner
             if runner.finished:
+                if not self._collecting:
+                    found = node.resume_collector()
+                    self._collecting = True
+                    log.info("motion over: the garbage collector found %d objects", found)
                 self._idle(stop)  # the motion's last command is out: wait for the next motion
                 continue
             got = self._references(runner, stop)
@@ -831,20 +845,6 @@ class SasServiceNode:
         if self.link == "lead":
             return self.lead
         return SYNC_AHEAD if self.pipeline else 0
-
-    def _sync_ahead(self, next_tick: int) -> int:
-        """Sync link: the ticks ahead to compute ``next_tick`` at, now.
-
-        With the buffer full it waits until only ``SYNC_AHEAD - SYNC_BURST`` are left, then
-        computes back to back until it is full again.
-        """
-        full = self._ahead()
-        with self._lock:
-            if self.requested + full < next_tick:
-                self._refilling = False
-        if self._refilling or full == 0:
-            return full
-        return max(1, full - SYNC_BURST)
 
     def _lead_pause(self, next_tick: int) -> float:
         """Lead link: how long to sleep before looking again for states or references [s].

@@ -36,7 +36,7 @@ from __future__ import annotations
 import enum
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -288,9 +288,19 @@ class SasCycle:
         enabled: Whether the SAS modifies the orientation (False: plain IK). It may be changed
             between cycles; when switched off with a deviation applied, the deviation is first
             brought back to zero by the NFS, within the equivalent bounds.
+
+    Attributes:
+        yield_point: Called (no arguments) between the cycle's stages: after the nominal IK,
+            after the look-ahead and after the EBE's LP. A single-threaded node answers its
+            link there (the sync link's SAS service answers the robot's states), so that a
+            reply never waits for a whole cycle; it must not touch the cycle. None: nothing.
+        yielded_ns: The time spent in ``yield_point`` so far [ns], for a caller that times
+            the cycle to leave out.
     """
 
     def __init__(self, model: RobotModel, params: SasParams, enabled: bool = True) -> None:
+        self.yield_point: Callable[[], None] | None = None
+        self.yielded_ns = 0  # [ns] spent in yield_point so far (not the cycle's own time)
         self.model = model
         self.ik = BranchIk(model)  # the model's inverse_on_branch, compiled
         self.params = params
@@ -361,6 +371,7 @@ class SasCycle:
         # the nominal pose only feeds the SD: on the branch, joint ranges not applied
         nominal = self.ik(p, o_r_t, state.q_nominal, branch, check_ranges=False)
         q_nom = nominal.q
+        self._yield()
         q5_dot = 0.0 if state.first else (q_nom[4] - state.q_nominal[4]) / params.dt
         filt = state.filter
         # switched off with a deviation still applied: keep the chain running with Φ̂ = 0,
@@ -381,6 +392,7 @@ class SasCycle:
                 phi_hat = self.modifier(p, o_r_t, q_nom, speed).phi_hat
         if phi_hat is None:
             phi_hat = _ZERO3
+        self._yield()
 
         # modified pose and its IK (step 3), on the branch, within the ranges, continuous
         if _nonzero(phi):
@@ -432,6 +444,7 @@ class SasCycle:
                 weights = room_weights(phi_hat, phi, phi_dot)
             ebe = evaluate_bounds(terms, params.k, params.objective, state.basis, weights)
             lp_ns = time.perf_counter_ns() - start
+            self._yield()
             bounds, ebe_status = ebe.bounds, ebe.status
             lp_status, lp_case, lp_iterations = ebe.lp.status, ebe.lp.case, ebe.lp.iterations
             lp_objective = ebe.lp.objective
@@ -499,6 +512,12 @@ class SasCycle:
         return output, SasState(
             next_filter, q_nom, q, basis, False, state.q_command, branch, phi_hat=held
         )
+
+    def _yield(self) -> None:
+        if self.yield_point is not None:
+            start = time.perf_counter_ns()
+            self.yield_point()
+            self.yielded_ns += time.perf_counter_ns() - start
 
     def halt(
         self, state: SasState, ref: CartesianReference, fault: StopReason
