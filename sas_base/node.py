@@ -473,13 +473,15 @@ def open_session(config: zenoh.Config, io_priority: int = 0) -> zenoh.Session:
     Returns once connected to every endpoint of the config (:func:`wait_connected`).
 
     With ``io_priority`` (``--io-priority``) Zenoh's threads, created by the open, run under
-    SCHED_FIFO with that priority, and the calling thread goes back to the normal class: on
-    a CPU shared with a busy compute thread, Zenoh then writes a reply out (and reads a
-    state in) at once instead of when the compute thread next sleeps. On the sync link's
+    SCHED_FIFO with that priority, and the calling thread goes back to its own class (the
+    normal one, or ``--rt-priority``'s): on a CPU shared with a busy compute thread, Zenoh
+    then writes a reply out (and reads a state in) at once instead of when the compute thread
+    next sleeps. On the sync link's
     SAS, without it a reply waited up to the rest of the next cycle in the SAS's own process
     (1.6 ms; 14 % of the ticks missed their deadline, 1.5 % with it: measured, issue 25).
     """
     zenoh.try_init_log_from_env()
+    own = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
     raised = io_priority > 0 and realtime_priority(io_priority)
     try:
         session = zenoh.open(config)
@@ -487,9 +489,11 @@ def open_session(config: zenoh.Config, io_priority: int = 0) -> zenoh.Session:
         raise NodeError(f"cannot open zenoh session: {zenoh_error(exc)}") from None
     finally:
         if raised:  # Linux: the calling thread only; Zenoh's keep what they inherited
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+            os.sched_setscheduler(0, own[0], os.sched_param(own[1]))
             log.info(
-                "Zenoh's threads under SCHED_FIFO %d, this thread in the normal class", io_priority
+                "Zenoh's threads under SCHED_FIFO %d, this thread back to its own (priority %d)",
+                io_priority,
+                own[1],
             )
     wait_connected(session, config)
     return session

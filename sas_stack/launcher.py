@@ -11,6 +11,7 @@ no progress ends the run with a clear message and exit code 4; SIGINT/SIGTERM st
 from __future__ import annotations
 
 import base64
+import contextlib
 import datetime
 import json
 import logging
@@ -23,7 +24,7 @@ import sys
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -472,11 +473,15 @@ class Stack:
         # catching up on its lead it can compute for a second on end, and Linux throttles a
         # real-time CPU hog for 50 ms of every second (sched_rt_runtime_us)
         isolated = "sas_service" in self.cpus
-        # (its Zenoh threads do get it, the compute thread stays in the normal class: a reply
-        # is then written out at once, not when the SAS's cycle next sleeps)
+        # (its Zenoh threads do get it, so that a reply is written out at once, not when the
+        # SAS's cycle next sleeps; in the sync link, which computes one cycle per robot state
+        # and never a second on end, the compute thread gets the priority below: another
+        # process on its CPU must not delay a reply, 20 misses in a row stop the robot)
         rt = ["--rt-priority", str(opts.rt_priority)] if realtime and not isolated else []
         if realtime and isolated:
             rt = ["--io-priority", str(opts.rt_priority)]
+            if opts.link == "sync":
+                rt += ["--rt-priority", str(max(1, opts.rt_priority - 1))]
         rt_robot = ["--rt-priority", str(min(99, opts.rt_priority + 10))] if realtime else []
         if opts.start_sim:
             self.spawn(
@@ -815,12 +820,29 @@ def pin_launcher(opts: StackOptions) -> None:
         node.realtime_priority(min(99, opts.rt_priority + 5))
 
 
+RUN_DIR_MODE = 0o700  # a run folder: its owner's only (logs, records, the nodes' Zenoh configs)
+RECORD_UMASK = 0o077  # while a run is under way: every file the stack writes is 0600, each
+# folder 0700, whatever the user's umask (the launcher's and, inherited, every node's)
+
+
 def new_run_dir(root: Path) -> Path:
-    """``root/<UTC timestamp>``, unique."""
+    """``root/<UTC timestamp>``, unique, mode :data:`RUN_DIR_MODE` whatever the umask."""
     stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%S.%fZ")
     run_dir = root / stamp
-    run_dir.mkdir(parents=True, exist_ok=False)
+    root.mkdir(parents=True, exist_ok=True)
+    run_dir.mkdir(mode=RUN_DIR_MODE, exist_ok=False)
+    os.chmod(run_dir, RUN_DIR_MODE)  # mkdir's mode passes through the umask
     return run_dir
+
+
+@contextlib.contextmanager
+def record_umask() -> Iterator[None]:
+    """Within: the process's umask is :data:`RECORD_UMASK` (the nodes started inherit it)."""
+    previous = os.umask(RECORD_UMASK)
+    try:
+        yield
+    finally:
+        os.umask(previous)
 
 
 @dataclass
@@ -852,8 +874,18 @@ def run_stack(
     """Run a scenario through the distributed stack (see module docstring).
 
     ``on_running`` is called (in a thread) once the robot has started, with the stack: tests
-    use it to inject faults.
+    use it to inject faults. Every file and folder the run writes is its owner's only
+    (:func:`record_umask`).
     """
+    with record_umask():
+        return _run_stack(opts, stop, on_running)
+
+
+def _run_stack(
+    opts: StackOptions,
+    stop: node.StopFlag | None,
+    on_running: Callable[[Stack], None] | None,
+) -> StackResult:
     scenario = with_sas_mode(load_scenario(opts.scenario, bounds_name=opts.bounds), opts.sas)
     if opts.time_scaling is not None:
         scenario = with_time_scaling(scenario, opts.time_scaling == "on")
