@@ -4,7 +4,9 @@ Kinds: ``bound_violation`` (a commanded value beyond its bound), ``bound_warning
 fraction of it, 90 % by default), ``controller_stop``, ``communication_loss``, ``node_lost``
 (a liveliness token disappeared), ``rejected_payload`` (a node or the monitor rejected a
 payload), ``sas_alarm`` (the SAS raised its flag), ``sas_stop`` (the SAS started a controlled
-stop; its message says why) and ``monitor_behind`` (visualization dropped). Each excursion
+stop; its message says why), ``forged_alarm`` (a node published an alarm it may not raise, or
+in another node's name: ``sas_base.alarm_sources``) and ``monitor_behind`` (visualization
+dropped). Each excursion
 of a joint beyond a threshold gives one alarm, not one per tick.
 """
 
@@ -17,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from sas_base.alarm_sources import FORGED, SAS_STOP_KINDS, forged_reason
 from sas_base.joint_bounds import JointBounds
 from sas_base.wire import MAX_TICK
 
@@ -32,18 +35,6 @@ SEVERITY = {
 # "Alarms"): a session that is none of the run's, a reference not there in time, a command
 # that came too early or too late for the controller
 NODE_ALARM_KINDS = frozenset(("foreign_session", "no_reference", "early_command", "stale_command"))
-# the SAS statuses that start a controlled stop (docs/wire.md)
-SAS_STOP_KINDS = frozenset(
-    (
-        "ik_failed",
-        "branch_lost",
-        "ik_discontinuous",
-        "bound_stop",
-        "range_stop",
-        "reference_invalid",
-        "reference_missing",
-    )
-)
 
 
 @dataclass(frozen=True)
@@ -223,10 +214,20 @@ class AlarmTracker:
         with np.errstate(invalid="ignore"):
             return np.where(values >= 0, values / upper, values / lower)
 
-    def on_node_alarm(self, alarm: dict[str, Any]) -> list[Alarm]:
-        """Alarms a node published on ``<prefix>/alarm/<node>``."""
+    def on_node_alarm(self, alarm: dict[str, Any], source: str | None = None) -> list[Alarm]:
+        """Alarms a node published on ``<prefix>/alarm/<node>``.
+
+        ``source`` is the publisher (the key's node, :mod:`sas_base.alarm_sources`); every
+        alarm is named after it, and one whose kind it may not raise, or that claims another
+        node, is a ``forged_alarm`` of it, never re-published as the kind it claims.
+        """
         kind = alarm.get("kind", "")
-        node = str(alarm.get("node", "?"))[:64]
+        node = str(alarm.get("node", "?"))[:64] if source is None else source
+        if source is not None:
+            forged = forged_reason(alarm, source)
+            if forged is not None:
+                claimed = {k: str(alarm.get(k, ""))[:64] for k in ("kind", "node")}
+                return [self._emit(Alarm(FORGED, -1, forged, source, {"claimed": claimed}))]
         raw_tick = alarm.get("tick", -1)
         valid = isinstance(raw_tick, int) and not isinstance(raw_tick, bool)
         tick = raw_tick if valid and -1 <= raw_tick <= MAX_TICK else -1

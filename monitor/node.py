@@ -30,6 +30,7 @@ from monitor.alarms import Alarm, AlarmTracker
 from monitor.columns import decode_batch
 from monitor.recorder import MonitorRecorder, RobotVisual
 from sas_base import node, wire
+from sas_base.alarm_sources import publisher
 from sas_base.config import urdf_path
 from sas_base.kinematics import RobotModel
 from sas_base.wire import MessageType, RobotStatus
@@ -131,10 +132,18 @@ class MonitorNode:
         ]
         self.subs = [
             *(sub for _, sub in self.streams),
-            session.declare_subscriber(keys.alarm_all, push("alarm")),
+            session.declare_subscriber(keys.alarm_all, self._on_alarm),
             session.liveliness().declare_subscriber(keys.alive_all, self._on_alive, history=True),
         ]
         self.token = session.liveliness().declare_token(keys.alive(NAME))
+
+    def _on_alarm(self, sample: zenoh.Sample) -> None:
+        """A node's alarm, with its publisher: the key it came on (``alarm_sources``)."""
+        if len(self.buffer) == self.buffer.maxlen:
+            self.dropped += 1
+            self.dropped_total += 1
+        source = publisher(sample.key_expr)
+        self.buffer.append(("alarm", (sample.payload.to_bytes(), source), time.perf_counter()))
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         name = str(sample.key_expr).rsplit("/", 1)[-1]
@@ -327,6 +336,9 @@ class MonitorNode:
         if kind == "alive":
             name, alive = payload
             return self.tracker.on_liveliness(name, alive, self.tick)
+        source = None
+        if kind == "alarm":
+            payload, source = payload
         decoder = {
             "state": wire.decode_state,
             "command": wire.decode_command,
@@ -358,7 +370,7 @@ class MonitorNode:
         if kind == "reference":
             self.recorder.add_reference(message.reference)
             return []
-        return self.tracker.on_node_alarm(message)
+        return self.tracker.on_node_alarm(message, source)
 
     def print_held_warnings(self, force: bool = False) -> None:
         """One line for the warnings not printed since the last such line (at most every 30 s)."""

@@ -36,6 +36,7 @@ import zenoh
 from planner.config import default_window_ticks
 from planner.csv_replay import ReplayError, load_references
 from sas_base import node, wire
+from sas_base.alarm_sources import FORGED, forged_reason, publisher
 from sas_base.checks import StopReason
 from sas_base.config import urdf_path
 from sas_base.kinematics import RobotModel
@@ -292,7 +293,19 @@ class Capture:
         alarm = wire.decode_json(sample.payload.to_bytes())
         if isinstance(alarm, wire.Rejection):
             return
+        source = publisher(sample.key_expr)
+        forged = forged_reason(alarm, source)
         kind = str(alarm.get("kind", ""))[:64]
+        if forged is not None:  # counted as what it is: never as the kind it claims
+            alarm = {
+                "node": source,
+                "kind": FORGED,
+                "message": forged,
+                "claimed": {k: str(alarm.get(k, ""))[:64] for k in ("kind", "node")},
+            }
+            kind = FORGED
+        else:
+            alarm = {**alarm, "node": source}
         suppressed = alarm.get("suppressed", 0)  # counted by the node, not sent (rate limit)
         valid = isinstance(suppressed, int) and not isinstance(suppressed, bool)
         self.alarm_counts[kind] += 1 + (suppressed if valid and 0 <= suppressed < 2**40 else 0)
