@@ -480,6 +480,8 @@ def open_session(config: zenoh.Config, io_priority: int = 0) -> zenoh.Session:
     SAS, without it a reply waited up to the rest of the next cycle in the SAS's own process
     (1.6 ms; 14 % of the ticks missed their deadline, 1.5 % with it: measured, issue 25).
     """
+    if os.environ.get("RUST_LOG"):
+        os.environ["RUST_LOG"] = quiet_secrets(os.environ["RUST_LOG"])
     zenoh.try_init_log_from_env()
     own = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
     raised = io_priority > 0 and realtime_priority(io_priority)
@@ -497,6 +499,24 @@ def open_session(config: zenoh.Config, io_priority: int = 0) -> zenoh.Session:
             )
     wait_connected(session, config)
     return session
+
+
+SECRET_LOG_TARGET = "zenoh::api::session"  # logs the whole config, passwords included, at debug
+
+
+def quiet_secrets(rust_log: str) -> str:
+    """``RUST_LOG`` with Zenoh's config dump kept out: its target capped at ``info``.
+
+    At ``debug`` and below Zenoh logs the session's whole configuration, the user/password
+    credentials with it (measured: the only log line of a ``trace`` run that carries one).
+    Any directive of the user's for that target (or below it) is replaced.
+    """
+    kept = [
+        d
+        for d in rust_log.split(",")
+        if d.strip() and not d.strip().split("=")[0].startswith(SECRET_LOG_TARGET)
+    ]
+    return ",".join([*kept, f"{SECRET_LOG_TARGET}=info"])
 
 
 def wait_connected(session: zenoh.Session, config: zenoh.Config, timeout: float = 10.0) -> bool:
