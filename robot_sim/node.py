@@ -286,6 +286,8 @@ class RobotSimNode:
             while epoch in (0, self.epoch):
                 epoch = secrets.randbits(63)
             self.epoch = epoch  # commands of any earlier epoch are rejected from now on
+            # every counter of the report is the motion's own (the launcher reads it after each)
+            self.rejected = self.stale = self.received = self.stalled = 0
         self.emulator.reset(q)
         self.checker.reset(q)
         self.q_command = float_list(q)  # a new list
@@ -301,6 +303,7 @@ class RobotSimNode:
         self.slack_ns.clear()
         self.overruns = 0
         self.early = 0
+        self.alarm_pub.restart_counts()
         self._ready_repeats = 0
         self.last_command_tick = -1
         self.status = RobotStatus.READY

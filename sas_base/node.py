@@ -264,6 +264,13 @@ class AlarmPublisher:
         body = {"node": self._node, "kind": kind, "tick": tick, "message": message, **extra}
         self._pub.put(wire.encode_json(body))
 
+    def restart_counts(self) -> None:
+        """Count from zero again (a new motion); alarms held back are dropped with them."""
+        with self._lock:
+            self.counts.clear()
+            self._suppressed.clear()
+            self._last_sent.clear()
+
     def undeclare(self) -> None:
         """Undeclare the publisher."""
         self._pub.undeclare()

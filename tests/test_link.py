@@ -5,10 +5,12 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import psutil
 import zenoh
 
 from sas_base import wire
+from sas_base.messages import JointCommand
 from tests.stack_helpers import cli, free_port, options, outsider_config, run, start_node
 
 
@@ -143,3 +145,55 @@ def test_a_lead_sas_follows_a_robot_that_sends_only_per_tick_states(tmp_path):
     # never more than its lead (50) and a burst (50 // 20) ahead of the states it was sent
     assert max(k - seen for k, (_, seen) in commands.items()) <= 50 + 2 + 1
     assert "state bundles" not in text  # it followed the per-tick states
+
+
+def test_robot_sims_counters_start_over_with_each_motion():
+    """A reset starts a new motion: the report's counters are that motion's own (issue 26)."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    robot = subprocess.Popen(
+        [sys.executable, "-m", "robot_sim.node", "--listen", endpoint],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    session = zenoh.open(outsider_config(endpoint, mode="peer"))
+
+    def control(op: dict) -> dict:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            for reply in session.get("sas/robot/control", payload=wire.encode_json(op), timeout=2.0):
+                if reply.ok is not None:
+                    return json.loads(reply.ok.payload.to_bytes())
+            time.sleep(0.1)
+        raise AssertionError(f"robot/control never answered {op}")
+
+    def counted(expected: int) -> dict:
+        report = {}
+        deadline = time.monotonic() + 10  # the channel is drained by the idle loop
+        while time.monotonic() < deadline:
+            report = control({"op": "report"})
+            if report["rejected_payloads"] + report["stale_commands"] >= expected:
+                break
+            time.sleep(0.05)
+        return report
+
+    try:
+        q = [0.6, 0.0, -0.07, 1.6, 0.9, -1.6]
+        answer = control({"op": "reset", "q": q})
+        assert answer["ok"], answer
+        for _ in range(3):
+            session.put("sas/sas/command", b"not a command")  # rejected and counted
+        zero = np.zeros(6)
+        stale = JointCommand(0, 0.0, np.array(q), zero, zero)
+        session.put("sas/sas/command", wire.encode_command(stale, epoch=12345))  # another epoch
+        first = counted(4)
+        assert (first["rejected_payloads"], first["stale_commands"]) == (3, 1), first
+        assert first["alarm_counts"] == {"rejected_payload": 3, "stale_command": 1}
+        assert control({"op": "reset", "q": q})["ok"]  # the next motion
+        second = control({"op": "report"})
+        assert (second["rejected_payloads"], second["stale_commands"]) == (0, 0), second
+        assert second["commands_received"] == 0 and second["alarm_counts"] == {}
+    finally:
+        session.close()
+        robot.terminate()
+        robot.wait(10)
