@@ -161,7 +161,8 @@ def test_robot_sims_counters_start_over_with_each_motion():
     def control(op: dict) -> dict:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
-            for reply in session.get("sas/robot/control", payload=wire.encode_json(op), timeout=2.0):
+            request = wire.encode_json(op)
+            for reply in session.get("sas/robot/control", payload=request, timeout=2.0):
                 if reply.ok is not None:
                     return json.loads(reply.ok.payload.to_bytes())
             time.sleep(0.1)
