@@ -34,7 +34,16 @@ SEVERITY = {
 # the alarms of the launcher and the nodes that are listed under their own kind (docs/wire.md,
 # "Alarms"): a session that is none of the run's, a reference not there in time, a command
 # that came too early or too late for the controller
-NODE_ALARM_KINDS = frozenset(("foreign_session", "no_reference", "early_command", "stale_command"))
+NODE_ALARM_KINDS = frozenset(
+    (
+        "foreign_session",
+        "no_reference",
+        "early_command",
+        "stale_command",
+        "reference_beyond_window",
+        "rejoin_infeasible",
+    )
+)
 
 
 @dataclass(frozen=True)

@@ -156,6 +156,13 @@ def main(argv: list[str] | None = None) -> int:
         window = max(1, round(args.window / dt))
     else:
         window = default_window_ticks(dt)
+    if window > wire.MAX_REFERENCES_AHEAD:  # the SAS would drop what lies beyond
+        log.warning(
+            "window of %d ticks: %d at most ahead of the robot (docs/wire.md), sent so",
+            window,
+            wire.MAX_REFERENCES_AHEAD,
+        )
+        window = wire.MAX_REFERENCES_AHEAD
     config = node.zenoh_config(args)
     node.die_with_parent(args.parent_pid)
     stop = node.StopFlag()

@@ -37,6 +37,7 @@ ALARM_SOURCES: dict[str, frozenset[str]] = {
     "monitor_lost": frozenset((LAUNCHER,)),
     "no_reference": frozenset((SAS,)),
     "rejoin_infeasible": frozenset((SAS,)),
+    "reference_beyond_window": frozenset((SAS,)),
     **{kind: frozenset((SAS,)) for kind in SAS_STOP_KINDS},
 }
 FORGED = "forged_alarm"

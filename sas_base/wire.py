@@ -136,12 +136,28 @@ ACCEPTED_VERSIONS = {
 # latest STATE (1 s at 500 Hz). With 200 (0.4 s), 10-minute 500 Hz runs on a 2-core machine
 # ended after 36-120 s when the SAS service ran slower than the robot for a second or two
 DEFAULT_LEAD = 500
+# a reference this many ticks beyond the SAS's cursor (the oldest tick it may still need) is
+# dropped with a `reference_beyond_window` alarm: a planner's window is at most this long
+# (65 s at 500 Hz), so a flood of far-future references cannot grow the SAS's memory
+MAX_REFERENCES_AHEAD = 32_768
 
 MAX_TICK = 2**40  # about 70 years at 500 Hz; a larger tick is a malformed payload
 
 
 def _header(kind: MessageType, tick: int, t: float) -> bytes:
     return HEADER.pack(MAGIC, VERSION, int(kind), tick, t)
+
+
+def peek_tick(payload: bytes, kind: MessageType) -> int | None:
+    """The tick of a ``kind`` payload from its header alone (None: not one of that kind).
+
+    No check of its body: for a reader that drops some payloads by tick before decoding them
+    (the SAS, a reference beyond the window); a payload it keeps is decoded, and checked, then.
+    """
+    if len(payload) != HEADER.size + _BODIES[kind].size:
+        return None
+    magic, _version, mtype, tick, _t = HEADER.unpack_from(payload)
+    return tick if magic == MAGIC and mtype == kind else None
 
 
 def _split(payload: bytes, kind: MessageType) -> tuple[int, float, tuple] | Rejection:

@@ -51,7 +51,7 @@ log = logging.getLogger("sas_service")
 NAME = "sas_service"
 LINKS = ("lead", "sync")
 DEFAULT_LEAD = wire.DEFAULT_LEAD  # lead link: ticks computed ahead of the robot's latest state
-REFERENCE_CHANNEL = 1 << 18  # references buffered before Zenoh applies back-pressure
+REFERENCE_CHANNEL = 1 << 15  # references buffered before Zenoh applies back-pressure
 STATE_RING = 16  # lead link: robot state bundles kept between two polls (the newest ones)
 PREFILL_MAX = 5.0  # [s] lead link: the first commands are held back at most this long (the
 # robot waits 10 s for its first command): a start on a short queue, with the CPU busy with
@@ -65,6 +65,7 @@ FIRST_COMMAND_GRACE = 1.0  # [s] a wait for the first command's references is du
 GAP_TICKS = 25  # a reference this many ticks past a missing one has arrived: it will not come
 PLANNER_CONFIRM = 0.5  # [s] to confirm that the planner's token has gone
 DRAIN_PER_TICK = 4  # references decoded per computed tick (all, when the one needed is missing)
+FAR_DROPS_PER_DRAIN = 2000  # references beyond the window dropped per drain at most (~2 ms)
 # sync link: commands computed up to SYNC_AHEAD ticks before the robot asks, one for each
 # state, right after its reply. The compute thread answers the states itself, between its
 # cycles: refills in bursts of 20 ticks (10 ms of computing) made a state wait for the end of
@@ -115,6 +116,7 @@ class SasServiceNode:
         self.cycles = 0
         self.late_references = 0
         self.duplicate_references = 0
+        self.far_references = 0  # beyond wire.MAX_REFERENCES_AHEAD of the cursor: dropped
         # the window rule, measured: reference tick → how often the SAS waited for it while
         # the robot was running with no command left beyond its current tick (docs/wire.md)
         self.due_waits: dict[int, int] = {}
@@ -244,13 +246,30 @@ class SasServiceNode:
 
     def _drain_references(self, limit: int) -> int:
         """Decode up to ``limit`` references waiting in the channel; how many there were."""
-        count = 0
+        count = dropped = 0
         while count < limit:
             sample = self.reference_sub.try_recv()
             if sample is None:
                 break
-            count += 1
             payload = sample.payload.to_bytes()
+            # beyond the window the contract allows: dropped by its header, not decoded (a
+            # flood of them then drains at about a microsecond each, and holds no memory)
+            cursor = self.runner.oldest_kept if self.runner is not None else 0
+            ahead = wire.peek_tick(payload, MessageType.REFERENCE)
+            if ahead is not None and ahead > cursor + wire.MAX_REFERENCES_AHEAD:
+                self.far_references += 1
+                self.alarm(
+                    "reference_beyond_window",
+                    f"reference of tick {ahead}: {ahead - cursor} ticks beyond the SAS's tick"
+                    f" {cursor}, more than the {wire.MAX_REFERENCES_AHEAD} a planner's window"
+                    " may be: dropped",
+                    cursor,
+                )
+                dropped += 1
+                if dropped >= FAR_DROPS_PER_DRAIN:  # a bounded time per call, flood or not
+                    break
+                continue
+            count += 1
             decoded = wire.decode_reference(payload)
             if isinstance(decoded, wire.Rejection):
                 self._reject(decoded.reason)
@@ -267,7 +286,7 @@ class SasServiceNode:
             self.received_references.append(payload)
             if decoded.last:
                 self.last_tick = tick
-        return count
+        return count + dropped
 
     def _wake_loop(self) -> None:
         """Sync link: a local sample on the state channel every WAKE_PERIOD, never sent out.
@@ -587,6 +606,7 @@ class SasServiceNode:
             "rejected_payloads": self.rejected,
             "late_references": self.late_references,
             "duplicate_references": self.duplicate_references,
+            "far_references": self.far_references,
             "reference_faults": len(self.intake.faults),
             "due_waits": sum(self.due_waits.values()),
             "due_wait_ticks": sorted(self.due_waits)[:DUE_WAITS_REPORTED],
