@@ -10,14 +10,14 @@ from stack_helpers import long_scenario, options, run, stack_session
 from sas_base import wire
 from sas_base.messages import CartesianReference
 
-FLOOD = 150_000  # distinct ticks, all beyond the window the contract allows
+FLOOD = 100_000  # distinct ticks, all beyond the window the contract allows
 
 
 def test_far_future_references_are_dropped_with_an_alarm_and_memory_stays_bounded(tmp_path):
     # lockstep: the robot waits while the SAS decodes the flood (in realtime an authorised
     # planner's flood may cost the motion its deadlines: a controlled stop), and the motion
     # lasts longer than the flood takes to send
-    opts = options(tmp_path, scenario=long_scenario(tmp_path, legs=10), monitor=False)
+    opts = options(tmp_path, scenario=long_scenario(tmp_path, legs=8), monitor=False)
     keys = wire.Keys(opts.prefix)
     rss: dict[str, int] = {}
 

@@ -67,8 +67,8 @@ def _served_url(lines: queue.Queue, after: str, timeout: float = 180.0) -> str:
 def _stop(process: subprocess.Popen) -> int:
     """Ctrl-C to the process group, as a user ends the serving; its exit code."""
     os.killpg(process.pid, signal.SIGINT)
-    try:
-        return process.wait(timeout=30)
+    try:  # the viewer closes its browser connections first: slow on a loaded machine
+        return process.wait(timeout=90)
     except subprocess.TimeoutExpired:
         os.killpg(process.pid, signal.SIGKILL)
         raise
