@@ -12,8 +12,10 @@ import json
 import logging
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import NoReturn
@@ -989,6 +991,10 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code."""
     from sas_base.errors import SasBaseError
 
+    # Ctrl-C ends every command, even one started in the background by a shell, which starts
+    # it with SIGINT ignored (inherited by the Rerun viewer too: `view --web` then never ended)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         args = _parser().parse_args(argv)
         logging.basicConfig(
