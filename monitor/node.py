@@ -114,15 +114,6 @@ class MonitorNode:
         self._last_summary = time.monotonic()
         self.alarm_pub = session.declare_publisher(f"{keys.prefix}/monitor/alarm")
 
-        def push(kind):
-            def callback(sample: zenoh.Sample) -> None:
-                if len(self.buffer) == self.buffer.maxlen:
-                    self.dropped += 1
-                    self.dropped_total += 1
-                self.buffer.append((kind, sample.payload.to_bytes(), time.perf_counter()))
-
-            return callback
-
         self.bundle_rejections: list[str] = []
         ring = zenoh.handlers.RingChannel
         self.streams = [

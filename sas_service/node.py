@@ -247,6 +247,8 @@ class SasServiceNode:
     def _drain_references(self, limit: int) -> int:
         """Decode up to ``limit`` references waiting in the channel; how many there were."""
         count = dropped = 0
+        cursor = self.runner.oldest_kept if self.runner is not None else 0
+        beyond = cursor + wire.MAX_REFERENCES_AHEAD  # the last tick the window may reach
         while count < limit:
             sample = self.reference_sub.try_recv()
             if sample is None:
@@ -254,9 +256,8 @@ class SasServiceNode:
             payload = sample.payload.to_bytes()
             # beyond the window the contract allows: dropped by its header, not decoded (a
             # flood of them then drains at about a microsecond each, and holds no memory)
-            cursor = self.runner.oldest_kept if self.runner is not None else 0
             ahead = wire.peek_tick(payload, MessageType.REFERENCE)
-            if ahead is not None and ahead > cursor + wire.MAX_REFERENCES_AHEAD:
+            if ahead is not None and ahead > beyond:
                 self.far_references += 1
                 self.alarm(
                     "reference_beyond_window",
