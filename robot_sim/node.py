@@ -268,7 +268,21 @@ class RobotSimNode:
             return {"ok": True, **self.report()}
         if op == "record":
             return self._record(request)
-        return {"ok": False, "error": f"unknown op {str(op)[:40]!r} (reset, start, report, record)"}
+        if op == "halt":
+            reason = request.get("reason", "halt requested")
+            if not isinstance(reason, str):
+                return {"ok": False, "error": "halt: 'reason' must be a string"}
+            moving = self.started.is_set() and self.status in (
+                RobotStatus.READY,
+                RobotStatus.RUNNING,
+            )
+            if moving:
+                self.request_halt(reason[:200])  # brakes at the next tick, keeps answering
+            return {"ok": True, "halting": moving, "status": self.status.name.lower()}
+        return {
+            "ok": False,
+            "error": f"unknown op {str(op)[:40]!r} (reset, start, halt, report, record)",
+        }
 
     def _record(self, request: dict) -> dict:
         """This motion's record: accepted ``commands`` (default) or published ``states``."""
@@ -294,6 +308,7 @@ class RobotSimNode:
         self.last_command = (q.copy(), np.zeros(6), np.zeros(6))
         self.tick = 0
         self.stop_reason = None
+        self.halt_request = None  # a halt asked of the last motion does not stop the next
         self.deadlines = DeadlineCounter(self.policy, self.dt)
         self.missed_ticks = []
         self.executed = []

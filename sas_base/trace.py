@@ -6,6 +6,7 @@ Layer: base (the format the application writes and the monitor replays).
 from __future__ import annotations
 
 import csv
+import math
 from pathlib import Path
 from typing import TextIO
 
@@ -35,35 +36,64 @@ COLUMNS = (
 )
 
 
+_REFERENCE_CELLS = 7  # px, py, pz, ref_qw..ref_qz
+_TELEMETRY_CELLS = len(COLUMNS) - 2 - 18 - _REFERENCE_CELLS  # from alpha to rate
+
+
 def _f(x: float) -> str:
     return repr(float(x))  # shortest exact round-trip representation
 
 
 class TraceWriter:
-    """Writes trace rows to ``path`` (commanded columns are exact float round-trips)."""
+    """Writes trace rows to ``path`` (commanded columns are exact float round-trips).
+
+    A write that fails (a full disk) does not stop the caller judging the run: the writer
+    keeps the error in :attr:`error`, writes nothing more and counts the rows it could not
+    write (:attr:`rows_lost`); the caller reports it.
+    """
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
+        self.error: OSError | None = None
+        self.rows = 0  # written (as far as the file system said)
+        self.rows_lost = 0
         self._stream: TextIO = open(self.path, "w", newline="")  # noqa: SIM115
         self._writer = csv.writer(self._stream)
-        self._writer.writerow(COLUMNS)
+        self._put(COLUMNS)
 
-    def write(self, ref: CartesianReference, cmd: JointCommand, tel: Telemetry) -> None:
-        """Append the row of one tick."""
-        quat = pin.Quaternion(ref.oRtool)
-        row = [str(ref.tick), _f(ref.t)]
-        for values in (
-            cmd.q,
-            cmd.qd,
-            cmd.qdd,
-            ref.position_tool_in_base,
-            (quat.w, quat.x, quat.y, quat.z),
-            tel.phi,
-            tel.phi_dot,
-            tel.phi_ddot,
-            tel.phi_hat,
-            tel.bounds,
-        ):
+    def _put(self, row) -> None:
+        if self.error is not None:
+            self.rows_lost += 1
+            return
+        try:
+            self._writer.writerow(row)
+            self.rows += 1
+        except OSError as exc:
+            self.error = exc
+            self.rows_lost += 1
+
+    def write(
+        self, ref: CartesianReference | None, cmd: JointCommand, tel: Telemetry | None
+    ) -> None:
+        """Append the row of one executed command.
+
+        A reference or telemetry the run lost (a node killed before its record was fetched)
+        leaves its cells empty: the command's own columns (tick, q, qd, qdd) are always
+        there, and ``t`` is the reference's, else the command's.
+        """
+        row = [str(cmd.tick), _f(ref.t if ref is not None else cmd.t)]
+        for values in (cmd.q, cmd.qd, cmd.qdd):
+            row.extend(_f(v) for v in values)
+        if ref is not None:
+            quat = pin.Quaternion(ref.oRtool)
+            row.extend(_f(v) for v in ref.position_tool_in_base)
+            row.extend(_f(v) for v in (quat.w, quat.x, quat.y, quat.z))
+        else:
+            row += [""] * _REFERENCE_CELLS
+        if tel is None:
+            self._put(row + [""] * _TELEMETRY_CELLS)
+            return
+        for values in (tel.phi, tel.phi_dot, tel.phi_ddot, tel.phi_hat, tel.bounds):
             row.extend(_f(v) for v in values)
         row += [
             _f(tel.q5_nominal),
@@ -75,15 +105,21 @@ class TraceWriter:
             _f(tel.s),
             _f(tel.rate),
         ]
-        self._writer.writerow(row)
+        self._put(row)
 
     def close(self) -> None:
-        """Flush and close the file."""
-        self._stream.close()
+        """Flush and close the file (a failure is kept in :attr:`error`)."""
+        try:
+            self._stream.close()
+        except OSError as exc:
+            self.error = self.error or exc
 
 
 def read_trace(path: Path) -> dict[str, np.ndarray]:
-    """Read a trace CSV back: numeric columns as float arrays, the others as str arrays."""
+    """Read a trace CSV back: numeric columns as float arrays, the others as str arrays.
+
+    An empty cell (a reference or telemetry the run lost) reads as NaN in a numeric column.
+    """
     with open(path, newline="") as stream:
         rows = list(csv.reader(stream))
     header, body = rows[0], rows[1:]
@@ -91,7 +127,7 @@ def read_trace(path: Path) -> dict[str, np.ndarray]:
     for i, name in enumerate(header):
         values = [r[i] for r in body]
         try:
-            columns[name] = np.array([float(v) for v in values])
+            columns[name] = np.array([float(v) if v else math.nan for v in values])
         except ValueError:
             columns[name] = np.array(values)
     return columns

@@ -165,32 +165,50 @@ def _bound(role: str, zids: Mapping[str, Sequence[str]] | None) -> list[str] | N
     return list(zids.get(role, ()))
 
 
-def robot_acl(prefix: str, tls: bool) -> dict[str, Any]:
-    """robot_sim's own access control, for its private listener.
+def robot_acl(
+    prefix: str, tls: bool, router_zid: str, sas_zid: str | None = None
+) -> dict[str, Any]:
+    """robot_sim's own access control: **default deny**, two subjects granted.
 
-    Only the SAS service's identity can reach that listener with user and password (the
-    dictionary holds it alone); with certificates any CA-signed one could, so every other role
-    is denied everything there. The SAS itself is denied the launcher's controls and
-    robot_sim's own keys. The router link (robot_sim dials it) stays allowed: the router
-    already enforced :func:`router_acl` on whatever it forwards.
+    - The SAS service's identity (its certificate's common name, or its user, and its Zenoh
+      id): the control loop and nothing else. It may put ``sas/command`` and subscribe to
+      ``robot/state`` (and ``robot/state_bundle``); robot_sim sends it those states and
+      declares its command subscriber to it. The SAS's other traffic (its info query, its
+      token) takes the router.
+    - The router (the launcher's session, by its Zenoh id, and with TLS its certificate's
+      common name ``launcher``): everything, since the router already enforced
+      :func:`router_acl` on whatever it forwards. The launcher's controls come this way.
+
+    Any other session that reaches the listener, even with a certificate the CA signed
+    (robot_sim's own, the launcher's with another Zenoh id, a newly issued one), matches no
+    subject and gets nothing.
     """
     robot = owned_keys(prefix)["robot_sim"]
-    own = [*robot["put"], *robot["liveliness_token"], *robot["serve"]]
+    states = [p for p in robot["put"] if "/robot/state" in p]
+    command = [f"{prefix}/sas/command"]
     rules = [
-        # the SAS may ask robot/info (read-only: the robot's timing), nothing else of the robot's
-        _rule("sas_not_control", ["put", "liveliness_token"], own, "ingress", False),
-        _rule("sas_no_control_query", ["query"], [f"{prefix}/robot/control"], "ingress", False),
-        _rule("others_nothing", ALL_MESSAGES, ["**"], "ingress", False),
+        _rule("sas_commands", ["put"], command, "ingress", True),
+        _rule("sas_reads_states", ["declare_subscriber"], states, "ingress", True),
+        _rule("states_to_sas", ["put"], states, "egress", True),
+        _rule("commands_from_sas", ["declare_subscriber"], command, "egress", True),
+        _rule("router_in", ALL_MESSAGES, [f"{prefix}/**"], "ingress", True),
+        _rule("router_out", ALL_MESSAGES, [f"{prefix}/**"], "egress", True),
     ]
-    others = [role for role in ROLES if role not in ("sas_service", "robot_sim")]
+    router: dict[str, Any] = {"id": "router", "zids": [router_zid]}
+    if tls:
+        router["cert_common_names"] = [LAUNCHER]
+    sas = _subject("sas_service", tls, [sas_zid] if sas_zid else None)
     return {
         "enabled": True,
-        "default_permission": "allow",
+        "default_permission": "deny",
         "rules": rules,
-        "subjects": [_subject(role, tls) for role in ("sas_service", *others)],
+        "subjects": [sas, router],
         "policies": [
-            {"rules": ["sas_not_control", "sas_no_control_query"], "subjects": ["sas_service"]},
-            {"rules": ["others_nothing"], "subjects": others},
+            {
+                "rules": ["sas_commands", "sas_reads_states", "states_to_sas", "commands_from_sas"],
+                "subjects": ["sas_service"],
+            },
+            {"rules": ["router_in", "router_out"], "subjects": ["router"]},
         ],
     }
 
@@ -265,9 +283,12 @@ ROUTER_QUEUES = {  # batches per priority queue of the router's links (Zenoh all
 
 def write_private(path: Path, text: str) -> None:
     """Write ``text`` to ``path``, readable by this user only (mode 0600)."""
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+    except OSError as exc:  # a full disk fails at the write or close: name the file
+        raise OSError(exc.errno, exc.strerror, str(path)) from None
 
 
 LEASE_MS = 2000  # a frozen peer's links (and liveliness tokens) expire after this [ms]
@@ -307,10 +328,15 @@ def is_watcher(zid: str, observer_zid: str | None) -> bool:
 
 
 def _node_config(
-    role: str, connect: list[str], listen: list[str], auth: dict[str, Any], acl: dict | None
+    role: str,
+    connect: list[str],
+    listen: list[str],
+    auth: dict[str, Any],
+    acl: dict | None,
+    zid: str,
 ) -> dict[str, Any]:
     config: dict[str, Any] = {
-        "id": new_zid(),
+        "id": zid,
         "mode": "peer" if role in ("robot_sim", "sas_service") else "client",
         "connect": {"endpoints": connect},
         "listen": {"endpoints": listen},
@@ -329,25 +355,38 @@ def write_node_configs(
     robot_endpoint: str | None,
     auth_of: dict[str, dict[str, Any]],
     tls: bool,
+    zids: Mapping[str, str],
+    where: Mapping[str, Path] | None = None,
 ) -> tuple[dict[str, Path], dict[str, str]]:
-    """One Zenoh config file per role in ``directory``; returns their paths and Zenoh ids."""
-    paths, zids = {}, {}
-    for role in ROLES:
+    """One Zenoh config file per role of ``auth_of``; returns their paths and Zenoh ids.
+
+    Args:
+        directory: Where the files go.
+        prefix: The run's key prefix (for robot_sim's access control).
+        router_endpoints: Where the nodes reach the router.
+        robot_endpoint: robot_sim's private listener (None: none).
+        auth_of: Per role, its ``transport`` section (credentials or certificates).
+        tls: Certificates (common names) rather than users identify the subjects.
+        zids: Per identity (the roles and ``launcher``, the router), its Zenoh id.
+        where: Per role, another folder than ``directory`` for its file (host bundles).
+    """
+    paths, out_zids = {}, {}
+    for role in [r for r in ROLES if r in auth_of]:
         connect = list(router_endpoints)
         listen: list[str] = []
         acl = None
         if role == "robot_sim" and robot_endpoint is not None:
             listen = [robot_endpoint]
-            acl = robot_acl(prefix, tls)
+            acl = robot_acl(prefix, tls, zids[LAUNCHER], zids["sas_service"])
         if role == "sas_service" and robot_endpoint is not None:
             connect.append(robot_endpoint)
-        paths[role] = directory / f"{role}.json5"
-        config = _node_config(role, connect, listen, auth_of[role], acl)
+        paths[role] = (where or {}).get(role, directory) / f"{role}.json5"
+        config = _node_config(role, connect, listen, auth_of[role], acl, zids[role])
         if role == "sas_service" and robot_endpoint is None:
             config["mode"] = "client"  # no private link: the router must route the control loop
-        zids[role] = config["id"]
+        out_zids[role] = config["id"]
         write_private(paths[role], json.dumps(config, indent=2) + "\n")
-    return paths, zids
+    return paths, out_zids
 
 
 def local_access(
@@ -379,11 +418,13 @@ def local_access(
         if role == "robot_sim":
             usrpwd["dictionary_file"] = str(robot_dict)
         auth_of[role] = {"auth": {"usrpwd": usrpwd}}
+    ids = {identity: new_zid() for identity in (LAUNCHER, *ROLES)}
     paths, zids = write_node_configs(
-        directory, prefix, router_endpoints, robot_endpoint, auth_of, tls=False
+        directory, prefix, router_endpoints, robot_endpoint, auth_of, tls=False, zids=ids
     )
     zids |= extra_names(extra_zids or {})
     router = {
+        "id": ids[LAUNCHER],
         "transport/auth/usrpwd": {"dictionary_file": str(router_dict)},
         "access_control": router_acl(prefix, False, role_zids(zids, {})),
     }

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import errno
 import json
 import logging
 import os
@@ -158,9 +159,16 @@ def _parser() -> argparse.ArgumentParser:
     _link_arguments(run)
 
     keys = sub.add_parser(
-        "keys", help="make a CA, a certificate per node and their Zenoh configs (mutual TLS)"
+        "keys",
+        help="make a CA (DIR/ca/) and one key bundle per host (DIR/robot/, DIR/pc/), mutual TLS",
     )
-    keys.add_argument("dir", type=Path, help="folder to write (must hold no keys yet)")
+    keys.add_argument("dir", type=Path, help="folder to write (its bundles are never overwritten)")
+    keys.add_argument(
+        "--bundle",
+        action="append",
+        choices=["robot", "pc"],
+        help="write only this host's bundle, signed by DIR/ca/ (repeatable; default both)",
+    )
     keys.add_argument(
         "--host",
         action="append",
@@ -706,11 +714,23 @@ def _run_keys(args: argparse.Namespace) -> int:
     from sas_stack.keys import generate_keys
 
     router = args.router or ["tls/127.0.0.1:7447"]
-    written = generate_keys(args.dir, args.host, args.days, router, args.robot, args.prefix)
+    bundles = args.bundle or ["robot", "pc"]
+    written = generate_keys(
+        args.dir, args.host, args.days, router, args.robot, args.prefix, bundles
+    )
     print(f"wrote {len(written)} files to {args.dir} (private keys mode 0600):")
     for path in written:
-        print(f"  {path.name}")
-    print(f"run with: sas-stack run SCENARIO --keys {args.dir}")
+        print(f"  {path.relative_to(args.dir)}")
+    print(
+        f"the CA's private key is in {args.dir / 'ca'}: keep it there, copy no host bundle with it"
+    )
+    if "robot" in bundles:
+        print(
+            f"robot host: copy {args.dir / 'robot'} only; sas-robot-sim -c "
+            f"{(args.dir / 'robot' / 'robot_sim.json5').resolve()} --supervised"
+        )
+    if "pc" in bundles:
+        print(f"run with: sas-stack run SCENARIO --keys {args.dir}")
     return EXIT_OK
 
 
@@ -759,6 +779,12 @@ def _run_stack(args: argparse.Namespace) -> int:
         result = run_stack(options, stop)
     except NodeError as exc:
         raise UsageError(str(exc)) from None
+    if result.unwritten:  # a full disk: one line naming what is missing
+        print(
+            f"error: not written in {result.run_dir}: {'; '.join(result.unwritten)}"
+            " (the robot had stopped: records are written after the motion)",
+            file=sys.stderr,
+        )
     if args.keep_serving and (result.run_dir / "recording.rrd").is_file():
         _serve_recording(
             result.run_dir / "recording.rrd", args.web_host, args.web_port, args.grpc_port
@@ -1023,7 +1049,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except OSError as exc:
-        print(f"error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        where = f"{exc.filename}: " if exc.filename else ""
+        if exc.errno in (errno.ENOSPC, errno.EDQUOT):  # not bad input: the machine's state
+            print(f"error: {where}{exc.strerror} (the disk is full)", file=sys.stderr)
+            return EXIT_STACK_FAILURE
+        print(f"error: {where}{exc.strerror or exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
 
 

@@ -413,7 +413,9 @@ class Stack:
         directory = self.run_dir / "zenoh"
         extra = opts.extra_zids
         if opts.keys_dir is not None:
-            return keyed_access(opts.keys_dir, directory, opts.prefix, endpoints, robot, extra)
+            return keyed_access(
+                opts.keys_dir, directory, opts.prefix, endpoints, robot, extra, opts.start_sim
+            )
         return local_access(directory, opts.prefix, endpoints, robot, extra)
 
     def _router_config(self) -> zenoh.Config:
@@ -448,6 +450,9 @@ class Stack:
             stdin=subprocess.DEVNULL,
             env=env,
             preexec_fn=lambda: _child_scheduling(niceness),
+            # a Ctrl-C in the terminal reaches the launcher only: it brakes the robot and
+            # takes the records before it stops the nodes (they still die with it: --parent-pid)
+            process_group=0,
         )
 
     def _node_args(self) -> tuple[list[str], list[str]]:
@@ -866,6 +871,7 @@ class StackResult:
     summary: dict[str, Any]
     run_dir: Path
     capture: Capture | None = None  # what the launcher saw on the bus (None: refused)
+    unwritten: list[str] = field(default_factory=list)  # records not written (disk full), why
 
 
 def _check_endpoints(opts: StackOptions) -> None:
@@ -904,7 +910,9 @@ def _run_stack(
         scenario = with_time_scaling(scenario, opts.time_scaling == "on")
     model = RobotModel(urdf_path())
     _check_endpoints(opts)
-    check = _preflight(opts, scenario, model)  # before any process starts or anything moves
+    known = _known_references(opts, scenario)
+    # the pre-flight, before any process starts or anything moves
+    check = run_preflight(model, scenario, known) if known is not None else None
     run_dir = new_run_dir(opts.runs_dir)
     say = (lambda *a: None) if opts.quiet else (lambda *a: print(*a, flush=True))
     if check is not None and not check.ok:
@@ -922,13 +930,11 @@ def _run_stack(
         say(f"waiting for your planner; give it the Zenoh config {planner_config}")
     failure: str | None = None
     interrupted = False
-    report: dict[str, Any] = {}
-    sas_report: dict[str, Any] = {}
+    records = _Records()
     started = time.monotonic()
     cpu: dict[str, float] = {}
     steal: dict[str, float] = {}
     q_start = None
-    executed: dict[int, bytes] | None = None
     try:
         if opts.monitor:
             stack.start_monitor()
@@ -962,41 +968,38 @@ def _run_stack(
         cpu1 = stack.cpu_seconds()
         cpu = {k: 100.0 * (cpu1[k] - cpu0.get(k, 0.0)) / elapsed for k in cpu1}
         steal = steal_percent(host0, host_cpu_times())
-        report = (
-            query(stack.session, stack.keys.robot_control, wire.encode_json({"op": "report"})) or {}
-        )
-        sas_report = query(stack.session, f"{stack.keys.prefix}/sas/report", b"") or {}
-        executed = _executed(stack)
-        _merge_records(stack)
+        records = _collect_records(stack, RECORD_TIMEOUT)
     except StackFailure as exc:
         failure = str(exc)
-        report = (
-            query(
-                stack.session,
-                stack.keys.robot_control,
-                wire.encode_json({"op": "report"}),
-                timeout=2.0,
-            )
-            or {}
-        )
-        if report:  # robot_sim still answers: its record says what the robot executed
-            executed = _executed(stack)
+        records = _collect_records(stack, FAILED_RECORD_TIMEOUT)
     except KeyboardInterrupt:
         interrupted = True
+        records = _halted_records(stack, "operator interrupt (Ctrl-C or SIGTERM)")
     finally:
         codes = stack.stop()
         stack.close()
     if interrupted or stop.is_set():
         say("interrupted: every process stopped")
         failure = failure or "interrupted"
+    report, sas_report, executed = records.report, records.sas_report, records.executed
+    records.fill_references(stack.capture, known)
     outcome = _Outcome(report, sas_report, failure, codes, cpu, steal, q_start, executed)
-    summary = _summarize(opts, scenario, model, stack, outcome, run_dir)
-    _write_measured(stack.capture, run_dir / "measured.csv")
+    unwritten: list[str] = []
+    summary = _summarize(opts, scenario, model, stack, outcome, run_dir, unwritten)
+    try:
+        _write_measured(stack.capture, run_dir / "measured.csv")
+    except OSError as exc:
+        (run_dir / "measured.csv").unlink(missing_ok=True)
+        unwritten.append(f"measured.csv: {exc.strerror or exc}")
     summary["preflight"] = check.as_dict() if check is not None else None
-    _write_summary(opts, summary, run_dir)
+    summary["records"] = records.sources  # where each record of the trace came from
+    summary["unwritten"] = list(unwritten)
+    unwritten += _write_summary(opts, summary, run_dir)
     code = _exit_code(summary, failure)
     _print_outcome(summary, say)
-    return StackResult(code, summary, run_dir, stack.capture)
+    if unwritten:
+        code = node.EXIT_STACK_FAILURE  # the run's record is not whole: never a plain verdict
+    return StackResult(code, summary, run_dir, stack.capture, unwritten)
 
 
 MEASURED_COLUMNS = [
@@ -1031,18 +1034,16 @@ def _write_measured(cap: Capture, path: Path) -> None:
             out.write(",".join(repr(v) for v in row) + "\n")
 
 
-def _preflight(opts: StackOptions, scenario: Scenario, model: RobotModel) -> Preflight | None:
-    """The pre-flight of the path the planner will send, when it is known in advance."""
+def _known_references(opts: StackOptions, scenario: Scenario) -> list[CartesianReference] | None:
+    """The references the run's own planner will send, when known in advance (else None)."""
     if opts.planner == "line":
-        references = references_of(scenario)
-    elif opts.planner.startswith("csv:"):
+        return references_of(scenario)
+    if opts.planner.startswith("csv:"):
         try:
-            references = load_references(Path(opts.planner[4:]), scenario.params.dt)
+            return load_references(Path(opts.planner[4:]), scenario.params.dt)
         except ReplayError as exc:
             raise node.NodeError(f"--planner {opts.planner}: {exc}") from None
-    else:
-        return None  # an external planner's path is not known before it is sent
-    return run_preflight(model, scenario, references)
+    return None  # an external planner's path is not known before it is sent
 
 
 def _refused(opts, scenario, model, check: Preflight, run_dir: Path, say) -> StackResult:
@@ -1053,25 +1054,40 @@ def _refused(opts, scenario, model, check: Preflight, run_dir: Path, say) -> Sta
     summary = recorder.summary(False, check.reason.message)
     summary.update({"timing": opts.timing, "planner": opts.planner, "run_dir": str(run_dir)})
     summary.update({"controller_stop": None, "failure": None, "alarms": [], "exit_codes": {}})
-    _write_summary(opts, summary, run_dir)
+    unwritten = _write_summary(opts, summary, run_dir)
     print(summary["verdict"]["message"], file=sys.stderr, flush=True)
     for line in check.lines():
         say(f"  {line}")
-    return StackResult(node.EXIT_VIOLATION, summary, run_dir)
+    code = node.EXIT_STACK_FAILURE if unwritten else node.EXIT_VIOLATION
+    return StackResult(code, summary, run_dir, unwritten=unwritten)
 
 
-def _write_summary(opts: StackOptions, summary: dict[str, Any], run_dir: Path) -> None:
+def _write_summary(opts: StackOptions, summary: dict[str, Any], run_dir: Path) -> list[str]:
+    """Write the summary (the run folder's and ``--summary``); the files it could not write."""
     text = json.dumps(summary, indent=2, default=str) + "\n"
-    if opts.summary:
-        opts.summary.write_text(text)
-    (run_dir / "summary.json").write_text(text)
+    failed = []
+    for path in [run_dir / "summary.json", *([opts.summary] if opts.summary else [])]:
+        try:
+            path.write_text(text)
+        except OSError as exc:
+            path.unlink(missing_ok=True)
+            failed.append(f"{path if path.parent != run_dir else path.name}: {exc.strerror or exc}")
+    return failed
 
 
-def _fetch(stack: Stack, key: str, request: dict[str, Any]) -> list[bytes] | None:
+RECORD_TIMEOUT = 5.0  # [s] per query of a node's record, after a run that ended normally
+FAILED_RECORD_TIMEOUT = 2.0  # [s] per query when a node may be dead or frozen
+HALT_WAIT = 2.0  # [s] an interrupted run waits for robot_sim's controlled stop, at most
+
+
+def _fetch(
+    stack: Stack, key: str, request: dict[str, Any], timeout: float = RECORD_TIMEOUT
+) -> list[bytes] | None:
     """A node's whole record (``request`` names it), chunk by chunk; None if not answered."""
     out: list[bytes] = []
     while True:
-        answer = query(stack.session, key, wire.encode_json({**request, "from": len(out)}))
+        payload = wire.encode_json({**request, "from": len(out)})
+        answer = query(stack.session, key, payload, timeout=timeout)
         if not answer or not answer.get("ok"):
             return None  # an older or remote node: fall back to what the bus carried
         blob = answer.get("payloads", answer.get("commands"))
@@ -1095,22 +1111,122 @@ def _by_tick(payloads: list[bytes] | None) -> dict[int, bytes] | None:
     return out
 
 
-def _executed(stack: Stack) -> dict[int, bytes] | None:
+def _executed(stack: Stack, timeout: float = RECORD_TIMEOUT) -> dict[int, bytes] | None:
     """robot_sim's own record of the commands it accepted (tick → payload), or None."""
-    return _by_tick(_fetch(stack, stack.keys.robot_control, {"op": "record"}))
+    return _by_tick(_fetch(stack, stack.keys.robot_control, {"op": "record"}, timeout))
 
 
-def _merge_records(stack: Stack) -> None:
-    """The nodes' own records of states, references and telemetry into the capture."""
-    cap, keys = stack.capture, stack.keys
-    states = _by_tick(_fetch(stack, keys.robot_control, {"op": "record", "what": "states"}))
-    if states is not None:
-        cap.measured_payloads.update(states)
+@dataclass
+class _Records:
+    """What the nodes still answered at the end of a run, whatever ended it.
+
+    Attributes:
+        report: robot_sim's report ({} if it did not answer).
+        sas_report: The SAS service's report ({} if it did not answer).
+        executed: robot_sim's record of the commands it accepted (None if not answered).
+        sources: Per record (commands, states, references, telemetry), where it came from.
+    """
+
+    report: dict[str, Any] = field(default_factory=dict)
+    sas_report: dict[str, Any] = field(default_factory=dict)
+    executed: dict[int, bytes] | None = None
+    sources: dict[str, str] = field(default_factory=dict)
+
+    def fill_references(self, cap: Capture, known: list[CartesianReference] | None) -> None:
+        """References the SAS's record lacks, from the path the run's planner sent.
+
+        The line and CSV planners' references are known before the run (the pre-flight
+        checks them): a SAS killed before its record was fetched loses none of them.
+        """
+        if known is None or self.sources.get("references") == "sas_service":
+            return
+        added = 0
+        for ref in known:
+            if ref.tick not in cap.references:
+                last = ref.tick == known[-1].tick
+                cap.references[ref.tick] = wire.encode_reference(ref, last=last)
+                added += 1
+        if added:
+            self.sources["references"] = "planner path (known in advance)"
+
+
+def _collect_records(stack: Stack, timeout: float) -> _Records:
+    """robot_sim's report and record, the SAS's report and records: what still answers."""
+    keys, out = stack.keys, _Records()
+    control = wire.encode_json({"op": "report"})
+    out.report = _ask_while_alive(stack, "robot_sim", keys.robot_control, timeout, control)
+    if out.report:  # robot_sim answers: its record says what the robot executed
+        out.executed = _executed(stack, timeout)
+        out.sources["commands"] = "robot_sim" if out.executed is not None else "missing"
+    else:
+        out.sources["commands"] = "bus" if stack.capture.commands else "missing"
+    cap = stack.capture
+    if out.report:
+        request = {"op": "record", "what": "states"}
+        states = _by_tick(_fetch(stack, keys.robot_control, request, timeout))
+        if states is not None:
+            cap.measured_payloads.update(states)
+    out.sas_report = _ask_while_alive(stack, "sas_service", f"{keys.prefix}/sas/report", timeout)
     for what, table in (("references", cap.references), ("telemetry", cap.telemetry)):
-        got = _by_tick(_fetch(stack, keys.sas_record, {"what": what}))
+        got = (
+            _by_tick(_fetch(stack, keys.sas_record, {"what": what}, timeout))
+            if out.sas_report
+            else None
+        )
         if got is not None:
             for tick, payload in got.items():
                 table.setdefault(tick, payload)
+            out.sources[what] = "sas_service"
+        else:
+            out.sources[what] = "bus" if len(table) > 1 else "missing"
+    return out
+
+
+RECORD_ATTEMPTS = 3  # a node that is alive but did not answer (frozen a moment) is asked again
+
+
+def _ask_while_alive(
+    stack: Stack, name: str, key: str, timeout: float, payload: bytes = b""
+) -> dict[str, Any]:
+    """A node's JSON answer; asked again while its process lives.
+
+    For ``RECORD_ATTEMPTS`` times ``timeout`` [s] in all: a frozen node's links expire, and
+    it comes back (and answers) when the freeze ends.
+    """
+    deadline = time.monotonic() + timeout * RECORD_ATTEMPTS
+    while True:
+        t0 = time.monotonic()
+        answer = query(stack.session, key, payload, timeout=max(0.1, min(timeout, deadline - t0)))
+        if answer:
+            return answer
+        process = stack.processes.get(name)
+        if process is None or process.poll() is not None or time.monotonic() >= deadline:
+            return {}  # dead, not ours (--no-sim) or frozen for good
+        time.sleep(0.2)  # not reachable right now (its link expired): it may come back
+
+
+def _halted_records(stack: Stack, reason: str) -> _Records:
+    """An interrupted run: robot_sim brakes to a controlled stop, then the records are taken.
+
+    The nodes run in process groups of their own, so a Ctrl-C in the terminal reaches the
+    launcher only; robot_sim keeps answering after its stop until the launcher ends it.
+    A second Ctrl-C skips this (the nodes are stopped at once, robot_sim braking on SIGTERM).
+    """
+    try:
+        request = wire.encode_json({"op": "halt", "reason": reason})
+        if query(stack.session, stack.keys.robot_control, request, timeout=1.0):
+            deadline = time.monotonic() + HALT_WAIT
+            while time.monotonic() < deadline:
+                state = stack.capture.state
+                if state is not None and state.status in (
+                    wire.RobotStatus.STOPPED,
+                    wire.RobotStatus.FINISHED,
+                ):
+                    break
+                time.sleep(0.01)
+        return _collect_records(stack, FAILED_RECORD_TIMEOUT)
+    except KeyboardInterrupt:
+        return _Records()
 
 
 def _wait_first_reference(stack: Stack, stop: node.StopFlag):
@@ -1207,8 +1323,13 @@ def path_reference(
     return reference_at(decoded, clock, tel.tick, dt)
 
 
-def _summarize(opts, scenario, model, stack, outcome: _Outcome, run_dir: Path) -> dict[str, Any]:
+def _summarize(
+    opts, scenario, model, stack, outcome: _Outcome, run_dir: Path, unwritten: list[str]
+) -> dict[str, Any]:
     """Judge what the robot executed with the controller's checks; the summary content.
+
+    A file that cannot be written (a full disk) is added to ``unwritten``, with why; the
+    judgement goes on without it.
 
     The commands are robot_sim's own record of what it accepted (``outcome.executed``), not
     the first payload seen on the bus; without that record, the bus's, up to the last one
@@ -1220,7 +1341,13 @@ def _summarize(opts, scenario, model, stack, outcome: _Outcome, run_dir: Path) -
     commands = executed if executed is not None else cap.commands
     rejected = 0
     q0 = q_start if q_start is not None else scenario.initial_q
-    recorder = RunRecorder(scenario, model, opts.sas, q0, run_dir / "trace.csv")
+    trace_path = run_dir / "trace.csv"
+    try:
+        recorder = RunRecorder(scenario, model, opts.sas, q0, trace_path)
+    except OSError as exc:  # a full disk: the run is judged all the same, without its trace
+        unwritten.append(f"{trace_path.name}: {exc.strerror or exc}")
+        recorder = RunRecorder(scenario, model, opts.sas, q0)
+    writer = recorder.writer
     halt_info = (sas_report or {}).get("halt")
     halt = StopReason.from_dict(halt_info) if isinstance(halt_info, dict) else None
     # the robot executed the commands up to its last accepted one, not those after a stop
@@ -1261,6 +1388,12 @@ def _summarize(opts, scenario, model, stack, outcome: _Outcome, run_dir: Path) -
                 break
     finally:
         recorder.close()
+    if writer is not None and writer.error is not None:
+        trace_path.unlink(missing_ok=True)  # no truncated trace is left to pass for a whole one
+        unwritten.append(
+            f"{trace_path.name} (its {writer.rows + writer.rows_lost - 1} rows):"
+            f" {writer.error.strerror or writer.error}"
+        )
     controller_stop = report.get("stop_reason") if report else None
     if not report:  # robot_sim is gone (its report unanswered): its own stop alarm says why
         stops = [
@@ -1307,8 +1440,12 @@ def _summarize(opts, scenario, model, stack, outcome: _Outcome, run_dir: Path) -
             },
         }
     )
-    if opts.trace:
-        opts.trace.write_bytes((run_dir / "trace.csv").read_bytes())
+    if opts.trace and writer is not None and writer.error is None:
+        try:
+            opts.trace.write_bytes(trace_path.read_bytes())
+        except OSError as exc:
+            opts.trace.unlink(missing_ok=True)
+            unwritten.append(f"{opts.trace}: {exc.strerror or exc}")
     return summary
 
 

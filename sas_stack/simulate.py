@@ -117,6 +117,8 @@ class RunRecorder:
         self.min_rate = 1.0
         self.time_lost = 0.0  # [s]: the last recorded tick's t - s
         self.replays: int | None = None  # the hybrid's replays (in-process runs only)
+        self.missing_references = 0  # executed ticks whose reference the run lost
+        self.missing_telemetry = 0  # executed ticks whose telemetry the run lost
 
     def record(
         self,
@@ -134,7 +136,8 @@ class RunRecorder:
 
         ``halt`` is the SAS's reason for a controlled stop (the tick it starts, or later).
         Every executed command is judged; a tick whose reference or telemetry was lost on the
-        way (the stack's launcher) is counted as ``missing`` and has no trace row.
+        way (the stack's launcher, a node killed before its record was fetched) is counted
+        as ``missing``; its trace row has the command and empty cells for what was lost.
         """
         reason, ratios = self.checker.assess(cmd.tick, cmd.q, cmd.qd, cmd.qdd)
         if reason is not None:
@@ -147,8 +150,12 @@ class RunRecorder:
         self.ticks += 1
         if ref is None or tel is None:
             self.statuses["missing"] += 1
+            self.missing_references += ref is None
+            self.missing_telemetry += tel is None
             np.maximum(self.max_qd, np.abs(cmd.qd), out=self.max_qd)
             np.maximum(self.max_qdd, np.abs(cmd.qdd), out=self.max_qdd)
+            if self.writer:  # the executed command is in the trace all the same
+                self.writer.write(ref, cmd, tel)
             return None
         if self.writer:
             self.writer.write(ref, cmd, tel)
@@ -273,6 +280,10 @@ class RunRecorder:
             "rejoin_max_position_error_m": self.rejoin_pos_err,
             "sd_alarm_ticks": self.sd_ticks,
             "sas_status_ticks": dict(self.statuses),
+            "record_missing": {
+                "references": self.missing_references,
+                "telemetry": self.missing_telemetry,
+            },
             "lp_status_ticks": dict(self.lp_statuses),
             "lp_case_ticks": dict(self.cases),
             "sas_compute_us": percentiles_us(self.compute_ns),

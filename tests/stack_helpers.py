@@ -6,6 +6,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -236,6 +237,34 @@ def motion_held(stack):
         yield
     finally:
         stack.processes["sas_service"].send_signal(signal.SIGCONT)
+
+
+@contextlib.contextmanager
+def motion_paused(stack, slice_s: float = 0.4, breath_s: float = 0.02):
+    """Hold the motion for as long as the block takes, however long (lockstep).
+
+    The SAS service is frozen in slices shorter than a Zenoh lease, with a short breath
+    between them, so no link expires: the motion advances a few ticks per breath at most.
+    """
+    done = threading.Event()
+    sas = stack.processes["sas_service"]
+
+    def toggle():
+        while not done.is_set():
+            sas.send_signal(signal.SIGSTOP)
+            done.wait(slice_s)
+            sas.send_signal(signal.SIGCONT)
+            if not done.is_set():
+                time.sleep(breath_s)
+
+    thread = threading.Thread(target=toggle, daemon=True, name="motion-paused")
+    thread.start()
+    try:
+        yield
+    finally:
+        done.set()
+        thread.join()
+        sas.send_signal(signal.SIGCONT)
 
 
 def line_scenario(start, end, speed: float, bounds: str, description: str) -> str:

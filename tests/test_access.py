@@ -13,13 +13,13 @@ import threading
 import time
 
 import numpy as np
-import pytest
 import zenoh
 from stack_helpers import (
     cli,
     free_port,
     latest_state,
     motion_held,
+    motion_paused,
     options,
     outsider_config,
     run,
@@ -79,21 +79,47 @@ def test_run_credentials_are_private_and_every_config_is_valid_zenoh(tmp_path):
     assert all(new_zid()[0] != "0" for _ in range(200))  # Zenoh refuses a leading zero
 
 
-def test_keys_makes_a_ca_and_one_certificate_per_node_and_refuses_to_overwrite(tmp_path):
-    written = generate_keys(tmp_path / "k", ["robot-host"], 30, ["tls/127.0.0.1:7447"], None)
-    names = {p.name for p in written}
-    assert {"ca.pem", "launcher.pem", "sas_service.key", "planner.json5"} <= names
+ROBOT = "tls/127.0.0.1:7448"
+
+
+def test_keys_keeps_the_ca_apart_and_writes_one_bundle_per_host(tmp_path):
+    keys = tmp_path / "k"
+    written = generate_keys(keys, ["robot-host"], 30, ["tls/127.0.0.1:7447"], None)
+    names = {str(p.relative_to(keys)) for p in written}
+    assert {"ca/ca.key", "pc/launcher.pem", "pc/sas_service.key", "pc/planner.json5"} <= names
+    assert {"robot/robot_sim.key", "robot/robot_sim.json5", "robot/ca.pem"} <= names
+    # the CA's private key is in ca/ only; each bundle holds only its own host's node keys
+    assert sorted(p.name for p in keys.rglob("ca.key")) == ["ca.key"]
+    assert {p.name for p in (keys / "robot").glob("*.key")} == {"robot_sim.key"}
+    assert "robot_sim.key" not in {p.name for p in (keys / "pc").glob("*.key")}
     from cryptography import x509
 
-    cert = x509.load_pem_x509_certificate((tmp_path / "k" / "planner.pem").read_bytes())
+    cert = x509.load_pem_x509_certificate((keys / "pc" / "planner.pem").read_bytes())
     assert cert.subject.rfc4514_string() == "CN=planner"
     san = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
     assert "robot-host" in san.get_values_for_type(x509.DNSName)
-    assert stat.S_IMODE((tmp_path / "k" / "planner.key").stat().st_mode) == 0o600
-    again = cli("keys", str(tmp_path / "k"))
+    for folder in (keys, keys / "ca", keys / "pc", keys / "robot"):
+        assert stat.S_IMODE(folder.stat().st_mode) == 0o700
+    assert stat.S_IMODE((keys / "pc" / "planner.key").stat().st_mode) == 0o600
+    again = cli("keys", str(keys))
     assert again.returncode == 2 and "already holds keys" in again.stderr
     bad = cli("keys", str(tmp_path / "other"), "--router", "tcp/127.0.0.1:7447")
     assert bad.returncode == 2 and "tls/HOST:PORT" in bad.stderr and "Traceback" not in bad.stderr
+    # one host's bundle at a time, signed by the CA already there
+    split = tmp_path / "split"
+    assert cli("keys", str(split), "--bundle", "robot", "--robot", ROBOT).returncode == 0
+    assert not (split / "pc").exists()
+    assert cli("keys", str(split), "--bundle", "pc").returncode == 0
+    assert (split / "pc" / "ca.pem").read_text() == (split / "robot" / "ca.pem").read_text()
+    robot = json.loads((split / "robot" / "robot_sim.json5").read_text())
+    sas = json.loads((split / "pc" / "sas_service.json5").read_text())
+    subjects = {s["id"]: s for s in robot["access_control"]["subjects"]}
+    assert subjects["sas_service"]["zids"] == [sas["id"]]  # the same ids across bundles
+    assert robot["access_control"]["default_permission"] == "deny"
+    # a bundle holding the CA's key is refused by --keys
+    (split / "pc" / "ca.key").write_text((split / "ca" / "ca.key").read_text())
+    done = cli("run", "paper-test1", "--keys", str(split), "--runs-dir", str(tmp_path / "r"))
+    assert done.returncode == 2 and "CA's private key" in done.stderr, done.stderr
 
 
 _PROBE = """
@@ -104,6 +130,22 @@ except zenoh.ZError as exc:
     print("refused:", str(exc).splitlines()[0], flush=True)
     sys.exit(0)
 time.sleep(float(sys.argv[2]))
+print(len(list(session.info.transports())), flush=True)
+session.close()
+"""
+
+
+_ARMED_PROBE = """
+import sys, time, zenoh
+config = zenoh.Config.from_json5(sys.argv[1])
+print("armed", flush=True)
+sys.stdin.readline()
+try:
+    session = zenoh.open(config)
+except zenoh.ZError as exc:
+    print("refused:", str(exc).splitlines()[0], flush=True)
+    sys.exit(0)
+time.sleep(0.4)
 print(len(list(session.info.transports())), flush=True)
 session.close()
 """
@@ -276,41 +318,101 @@ def test_commands_of_another_epoch_are_rejected_counted_and_never_executed(tmp_p
     assert s["controller"]["epoch"] != 0
 
 
-@pytest.mark.parametrize("role", ["planner", "monitor"])
-def test_mutual_tls_run_holds_and_other_identities_cannot_reach_robot_sim(tmp_path, role):
+def _tls_peer(bundle, identity: str, endpoint: str, zid: str | None = None) -> dict:
+    """A peer's Zenoh config dialling ``endpoint`` with ``identity``'s certificate."""
+    from sas_stack.keys import tls_settings
+
+    config = {
+        "mode": "peer",
+        "connect": {"endpoints": [endpoint]},
+        "listen": {"endpoints": []},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+        "transport": tls_settings(bundle, identity),
+    }
+    if zid is not None:
+        config["id"] = zid
+    return config
+
+
+def test_robot_sims_listener_denies_every_certificate_but_the_sas_and_a_second_ca_everywhere(
+    tmp_path,
+):
+    """The launcher's certificate, robot_sim's own and one freshly signed with the CA's key
+    reach robot_sim's private listener (TLS lets a CA-signed certificate in) and get nothing:
+    no command executed, no control, record or report answered. A second CA's certificate
+    is refused at the handshake by the router and by robot_sim."""
+    from sas_stack.keys import issue_certificate
+
     keys_dir = tmp_path / "keys"
     assert cli("keys", str(keys_dir)).returncode == 0
+    fresh = tmp_path / "fresh"
+    issue_certificate(keys_dir / "ca", "intruder", [], 1, fresh)
+    (fresh / "ca.pem").write_text((keys_dir / "ca" / "ca.pem").read_text())
+    stray = tmp_path / "stray"
+    generate_keys(stray, [], 1, ["tls/127.0.0.1:7447"], None)
     opts = options(tmp_path, keys_dir=keys_dir, monitor=False)
     opts.listen[0] = opts.listen[0].replace("tcp/", "tls/")
     keys = wire.Keys(opts.prefix)
-    reached = {}
+    reached: dict[str, object] = {}
+    certificates = [
+        ("launcher", keys_dir / "pc", "launcher"),
+        ("robot_sim", keys_dir / "robot", "robot_sim"),
+        ("fresh", fresh, "intruder"),
+    ]
 
     def attack(stack):
-        # the motion waits (lockstep, the SAS frozen) while the intruder connects and sends
-        with motion_held(stack):
-            # a CA-signed certificate of another role, dialling robot_sim's private listener
-            config = json.loads(stack.access.node_configs[role].read_text())
-            config.pop("id")
-            config["mode"] = "peer"
-            config["connect"] = {"endpoints": [stack.access.robot_endpoint]}
-            session = zenoh.open(zenoh.Config.from_json5(json.dumps(config)))
-            deadline = time.monotonic() + 5.0
-            while not list(session.info.transports()) and time.monotonic() < deadline:
-                time.sleep(0.05)
-            reached["transports"] = len(list(session.info.transports()))
-            command = JointCommand(10**6, 0.0, [0] * 6, [0] * 6, [0] * 6)
-            for _ in range(50):
-                session.put(keys.command, wire.encode_command(command, 1))
-            time.sleep(0.2)
-            session.close()
+        endpoint = stack.access.robot_endpoint
+        probes = {}
+        for name, at in [("stray@router", opts.listen[0]), ("stray@robot", endpoint)]:
+            config = _tls_peer(stray / "pc", "sas_service", at)
+            probes[name] = subprocess.Popen(
+                [sys.executable, "-c", _ARMED_PROBE, json.dumps(config)],
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                text=True,
+            )
+        # the motion waits (lockstep, the SAS frozen in slices) while the intruders try
+        with motion_paused(stack):
+            for name, bundle, identity in certificates:
+                config = _tls_peer(bundle, identity, endpoint)
+                session = zenoh.open(zenoh.Config.from_json5(json.dumps(config)))
+                deadline = time.monotonic() + 10.0
+                while not list(session.info.transports()) and time.monotonic() < deadline:
+                    time.sleep(0.05)
+                transports = len(list(session.info.transports()))
+                command = JointCommand(10**6, 0.0, [0] * 6, [0] * 6, [0] * 6)
+                for _ in range(50):
+                    session.put(keys.command, wire.encode_command(command, 1))
+                answers = []
+                for key, request in [
+                    (keys.robot_control, {"op": "record"}),
+                    (keys.robot_control, {"op": "reset", "q": [0.0] * 6}),
+                    (keys.robot_info, None),
+                ]:
+                    payload = wire.encode_json(request) if request else b""
+                    answers += list(session.get(key, payload=payload, timeout=0.5))
+                time.sleep(0.1)
+                session.close()
+                reached[name] = (transports, len(answers))
+            for probe in probes.values():  # a second CA's certificate, at both listeners
+                assert probe.stdout.readline().strip() == "armed"
+                probe.stdin.write("go\n")
+                probe.stdin.flush()
+            for name, probe in probes.items():
+                out = probe.stdout.readline().strip()
+                probe.wait(30)
+                reached[name] = out if out.startswith("refused") else int(out)
 
     result = run(opts, on_running=attack)
     s = result.summary
     assert result.exit_code == 0, s["verdict"]
     assert s["access"]["authentication"] == "mutual TLS"
-    assert reached["transports"] == 1  # TLS lets a CA-signed certificate in...
+    for name, *_ in certificates:
+        assert reached[name] == (1, 0), (name, reached)  # TLS lets it in; the ACL gives nothing
+    for name in ("stray@router", "stray@robot"):
+        assert reached[name] == 0 or str(reached[name]).startswith("refused"), reached
     c = s["controller"]
-    assert c["stale_commands"] == 0 and c["rejected_payloads"] == 0  # ...its ACL drops it all
+    assert c["stale_commands"] == 0 and c["rejected_payloads"] == 0
     assert c["commands_received"] == s["cycles"] == 1314
 
 
