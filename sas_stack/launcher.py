@@ -971,7 +971,8 @@ def _run_stack(
         records = _collect_records(stack, RECORD_TIMEOUT)
     except StackFailure as exc:
         failure = str(exc)
-        records = _collect_records(stack, FAILED_RECORD_TIMEOUT)
+        # a robot still moving (a lockstep robot waits for the dead node) brakes first
+        records = _halted_records(stack, f"the launcher stops the run: {failure}"[:200])
     except KeyboardInterrupt:
         interrupted = True
         records = _halted_records(stack, "operator interrupt (Ctrl-C or SIGTERM)")
@@ -1206,7 +1207,7 @@ def _ask_while_alive(
 
 
 def _halted_records(stack: Stack, reason: str) -> _Records:
-    """An interrupted run: robot_sim brakes to a controlled stop, then the records are taken.
+    """A failed or interrupted run: robot_sim brakes (if it still moves), then the records.
 
     The nodes run in process groups of their own, so a Ctrl-C in the terminal reaches the
     launcher only; robot_sim keeps answering after its stop until the launcher ends it.

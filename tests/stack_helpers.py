@@ -180,6 +180,7 @@ def start_launcher(tmp_path, *extra, scenario: str = "paper-test1"):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        process_group=0,  # a job of its own, as a shell starts it: Ctrl-C is killpg(SIGINT)
     )
     for line in launcher.stdout:
         if line.startswith("stack alive"):

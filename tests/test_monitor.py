@@ -355,6 +355,14 @@ def test_monitor_survives_malformed_payloads_and_reports_a_lost_node(tmp_path):
 
     result = run(opts, on_running=inject_then_kill)
     assert "planner exited with code -9" in (result.summary["failure"] or "")
+    # the records of a run ended by a dead planner: every executed command, with its telemetry
+    rows = (result.run_dir / "trace.csv").read_text().splitlines()[1:]
+    assert (
+        len(rows)
+        == result.summary["cycles"]
+        == result.summary["controller"]["last_command_tick"] + 1
+    )
+    assert result.summary["records"]["telemetry"] == "sas_service"
     assert lost_at["rejected"] == 3
     assert lost_at["delay"] < 1.0
     assert result.summary["exit_codes"]["monitor"] == 0  # it survived and shut down cleanly

@@ -119,6 +119,9 @@ def test_watchdog_stops_within_25_ms_when_the_sas_service_is_killed(tmp_path):
     assert "no command for 20 ms" in stop["message"]
     last = s["controller"]["last_command_tick"]
     assert (stop["tick"] - last) * s["controller"]["dt"] <= 0.025
+    # every command it executed is in the trace (the SAS's telemetry died with it)
+    rows = (result.run_dir / "trace.csv").read_text().splitlines()[1:]
+    assert len(rows) == s["cycles"] == last + 1 and s["records"]["telemetry"] == "missing"
 
 
 def test_bad_payloads_are_rejected_and_counted_while_the_run_goes_on(tmp_path):
