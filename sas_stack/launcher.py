@@ -44,6 +44,8 @@ from sas_base.messages import CartesianReference
 from sas_base.stats import percentiles_us
 from sas_service.modes import enabled
 from sas_service.time_scaling import PathClock, reference_at
+from sas_stack import sessions
+from sas_stack.access import ZID_BOUND_ROLES as ZID_BOUND
 from sas_stack.access import Access, is_watcher, local_access, router_config
 from sas_stack.bus import SWITCH_KEY
 from sas_stack.config import Scenario, load_scenario, with_sas_mode, with_time_scaling
@@ -367,6 +369,10 @@ class Stack:
         self._transports = self.session.info.declare_transport_events_listener(
             self._on_transport, history=True
         )
+        # whose process is behind each link of a node's own id (a verbatim stolen config)
+        self.impostor: str | None = None  # a control-path identity in another process
+        self._local = sessions.local_addresses()
+        self._links = self.session.info.declare_link_events_listener(self._on_link, history=True)
         # the nodes it starts are supervised: they stop when this token goes away
         self.token = self.session.liveliness().declare_token(self.keys.alive(node.LAUNCHER))
         # the run-time SAS switch for operators (sas-stack sas on|off, the observer identity):
@@ -577,6 +583,8 @@ class Stack:
         (``monitor_lost``) and the run goes on. A planner may exit (code 0) once the motion
         runs.
         """
+        if self.impostor is not None:  # a stolen identity of the control path: stop the run
+            raise StackFailure(f"foreign session: {self.impostor}")
         for name, process in self.processes.items():
             code = process.poll()
             if code is None:
@@ -747,12 +755,51 @@ class Stack:
             zid=zid,
         )
 
+    def _local_roles(self) -> set[str]:
+        """The roles whose node this launcher starts."""
+        opts = self.opts
+        roles = {"sas_service"} | ({"robot_sim"} if opts.start_sim else set())
+        roles |= {"planner"} if opts.planner != "none" else set()
+        return roles | ({"monitor"} if opts.monitor else set())
+
+    def _on_link(self, event: zenoh.LinkEvent) -> None:
+        """A link of one of the run's node ids: checked (off Zenoh's thread) for its process."""
+        if event.kind != zenoh.SampleKind.PUT or self._stopping:
+            return
+        zid = str(event.link.zid)
+        roles = [n for n, known in self.access.zids.items() if known == zid and n in ZID_BOUND]
+        if roles:
+            peer = str(event.link.dst)
+            threading.Thread(
+                target=self._judge_link, args=(roles[0], zid, peer), daemon=True
+            ).start()
+
+    def _judge_link(self, role: str, zid: str, peer: str) -> None:
+        local = self._local_roles()
+        expected = local | {"robot_sim", "planner"}  # started here or by you, elsewhere
+        started = {name: p.pid for name, p in self.processes.items() if name in local}
+        if role in local and role not in started:  # before the launcher started its node
+            judged = sessions.LinkJudgement(
+                sessions.Verdict.IMPOSTOR,
+                None,
+                f"a session with {role}'s config joined before the launcher started {role}",
+            )
+        else:
+            judged = sessions.judge_link(role, peer, started, expected, self._local)
+        if judged.verdict is not sessions.Verdict.IMPOSTOR:
+            log.debug("router: link of %s from %s: %s", role, peer, judged.message)
+            return
+        self.foreign[zid] = self.foreign.get(zid, 0) + 1
+        self.alarm("foreign_session", f"{judged.message} (zid {zid})", zid=zid, role=role)
+        if role in ("robot_sim", "sas_service", "planner"):  # it has that identity's rights
+            self.impostor = judged.message
+
     def close(self) -> None:
         """Close the router."""
         self._switch_closed.set()
         self._switch_thread.join(timeout=1.0)
         self._switch.undeclare()
-        node.undeclare_all([self.token, self._transports, self.alarm])
+        node.undeclare_all([self.token, self._transports, self._links, self.alarm])
         self.capture.close()
         self.session.close()
 

@@ -6,11 +6,13 @@ run; the verdicts come from robot_sim's own record and report.
 
 import dataclasses
 import json
+import os
 import stat
 import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import zenoh
@@ -18,6 +20,7 @@ from stack_helpers import (
     cli,
     free_port,
     latest_state,
+    long_scenario,
     motion_held,
     motion_paused,
     options,
@@ -429,3 +432,72 @@ def test_run_config_gives_the_router_its_zenoh_config_and_bad_ones_are_one_line_
     opts.listen[0] = f"tcp/127.0.0.1:{port}"  # where the nodes dial: the config's listener
     result = run(opts)
     assert result.exit_code == 0 and result.summary["access"]["foreign_sessions"] == {}
+
+
+def test_a_stolen_config_used_as_is_is_a_foreign_session_by_its_process(tmp_path):
+    """A verbatim copy of a node's config (its own Zenoh id) gets in only when that node is
+    not connected; the launcher then finds the process behind the link is not the node's."""
+    opts = options(tmp_path, scenario=long_scenario(tmp_path, legs=2))
+    seen = {}
+
+    def steal(stack):
+        with motion_paused(stack):
+            stack.processes["monitor"].kill()  # passive: the run goes on without it
+            stack.processes["monitor"].wait(10)
+            config = zenoh.Config.from_file(str(stack.access.node_configs["monitor"]))
+            deadline = time.monotonic() + 10.0
+            session = None
+            while session is None and time.monotonic() < deadline:
+                try:  # Zenoh refuses the id until the dead monitor's link has expired
+                    session = zenoh.open(config)
+                except zenoh.ZError:
+                    time.sleep(0.3)
+            assert session is not None, "the monitor's id never came free"
+            deadline = time.monotonic() + 10.0
+            while not stack.foreign and time.monotonic() < deadline:
+                time.sleep(0.05)
+            seen["foreign"] = dict(stack.foreign)
+            seen["pid"] = os.getpid()
+            session.close()
+
+    result = run(opts, on_running=steal)
+    s = result.summary
+    assert result.exit_code == 0, s["verdict"]  # the monitor's identity: an alarm, not a stop
+    foreign = s["access"]["foreign_sessions"]
+    assert list(foreign) == [
+        json.loads(Path(s["access"]["config_dir"], "monitor.json5").read_text())["id"]
+    ]
+    assert seen["foreign"] == foreign
+    alarms = [a for a in s["alarms"] if a["kind"] == "foreign_session"]
+    assert len(alarms) == 1 and f"from process {seen['pid']}" in alarms[0]["message"]
+    assert "not the monitor this launcher started" in alarms[0]["message"]
+
+
+def test_a_control_path_identity_in_another_process_is_an_impostor():
+    from sas_stack.sessions import Verdict, judge_link
+
+    local = {"127.0.0.1"}
+    started = {"planner": 100, "sas_service": 101}
+    expected = {"planner", "sas_service", "robot_sim"}
+
+    def owner(pid):
+        return lambda host, port: pid
+
+    mine = os.getpid()
+    judged = judge_link(
+        "planner", "tcp/127.0.0.1:5000", {"planner": mine}, expected, local, owner(mine)
+    )
+    assert judged.verdict is Verdict.OWN
+    judged = judge_link("planner", "tcp/127.0.0.1:5000", started, expected, local, owner(mine))
+    assert judged.verdict is Verdict.IMPOSTOR and f"process {mine}" in judged.message
+    judged = judge_link("monitor", "tcp/127.0.0.1:5000", started, expected, local, owner(mine))
+    assert judged.verdict is Verdict.IMPOSTOR and "this run has no monitor" in judged.message
+    # another host, or a node started by hand: nothing to check it against
+    assert (
+        judge_link("planner", "tls/192.0.2.7:5000", started, expected, local).verdict
+        is Verdict.UNCHECKED
+    )
+    assert (
+        judge_link("robot_sim", "tcp/127.0.0.1:5000", started, expected, local).verdict
+        is Verdict.UNCHECKED
+    )
