@@ -259,6 +259,7 @@ def router_config(access: Access, listen: list[str], base: Path | None = None):
         # reader does not drop its express samples (Zenoh's default: 2 batches per priority)
         "transport/link/tx/queue/size": ROUTER_QUEUES,
         "transport/link/tx/lease": LEASE_MS,
+        "transport/link/rx/max_message_size": MAX_MESSAGE_BYTES,
         **access.router,
     }
     for key, value in settings.items():
@@ -292,6 +293,9 @@ def write_private(path: Path, text: str) -> None:
 
 
 LEASE_MS = 2000  # a frozen peer's links (and liveliness tokens) expire after this [ms]
+# [bytes] the largest message any link of a run reassembles (Zenoh's default: 1 GiB); the
+# largest the stack sends is a bundle (at most 1 MiB, wire.BUNDLE_MAX_SIZE) or a record chunk
+MAX_MESSAGE_BYTES = 4 * 2**20
 
 
 def _merged(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
@@ -341,7 +345,10 @@ def _node_config(
         "connect": {"endpoints": connect},
         "listen": {"endpoints": listen},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-        "transport": _merged(auth, {"link": {"tx": {"lease": LEASE_MS}}}),
+        "transport": _merged(
+            auth,
+            {"link": {"tx": {"lease": LEASE_MS}, "rx": {"max_message_size": MAX_MESSAGE_BYTES}}},
+        ),
     }
     if acl is not None:
         config["access_control"] = acl

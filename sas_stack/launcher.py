@@ -36,7 +36,7 @@ import zenoh
 from planner.config import default_window_ticks
 from planner.csv_replay import ReplayError, load_references
 from sas_base import node, wire
-from sas_base.alarm_sources import FORGED, forged_reason, publisher
+from sas_base.alarm_sources import ALARM_SOURCES, FORGED, forged_reason, publisher
 from sas_base.checks import StopReason
 from sas_base.config import urdf_path
 from sas_base.kinematics import RobotModel
@@ -91,6 +91,19 @@ CAPTURE_CHANNEL = 1 << 20  # samples per stream buffered between two drains
 DRAIN_PERIOD = 0.02  # [s]
 MAX_MEASURED = 10_000_000  # measured states kept for the tracking error (far beyond any run)
 ALARMS_KEPT_PER_KIND = 100  # the summary keeps the first ones of each kind, and counts all
+ALARMS_KEPT = 5_000  # alarms the summary keeps in all (each at most ALARM_BYTES_KEPT)
+MAX_ALARM_KINDS = 256  # distinct kinds counted; any further unknown one counts as OTHER_KINDS
+OTHER_KINDS = "(other kinds)"
+ALWAYS_NAMED = (FORGED, "rejected_payload", "monitor_lost")  # with ALARM_SOURCES' kinds
+ALARM_BYTES_KEPT = 4096  # [bytes of JSON] an alarm larger than this is kept in short
+
+
+def _bounded_alarm(alarm: dict[str, Any]) -> dict[str, Any]:
+    """``alarm`` as the summary keeps it: whole if small, else its node, kind, tick, message."""
+    if len(json.dumps(alarm, default=str)) <= ALARM_BYTES_KEPT:
+        return alarm
+    short = {k: alarm.get(k) for k in ("node", "kind", "tick") if k in alarm}
+    return {**short, "message": str(alarm.get("message", ""))[:500], "truncated": True}
 
 
 @dataclass(frozen=True)
@@ -310,9 +323,17 @@ class Capture:
             alarm = {**alarm, "node": source}
         suppressed = alarm.get("suppressed", 0)  # counted by the node, not sent (rate limit)
         valid = isinstance(suppressed, int) and not isinstance(suppressed, bool)
+        known = kind in ALARM_SOURCES or kind in ALWAYS_NAMED
+        if (
+            not known
+            and kind not in self.alarm_counts
+            and len(self.alarm_counts) >= MAX_ALARM_KINDS
+        ):
+            kind = OTHER_KINDS  # a flood of made-up kinds cannot grow the counts either
         self.alarm_counts[kind] += 1 + (suppressed if valid and 0 <= suppressed < 2**40 else 0)
-        if self.alarm_counts[kind] <= ALARMS_KEPT_PER_KIND:  # a flood cannot grow the summary
-            self.alarms.append(alarm)
+        kept = self.alarm_counts[kind] <= ALARMS_KEPT_PER_KIND and len(self.alarms) < ALARMS_KEPT
+        if kept:  # a flood cannot grow the summary
+            self.alarms.append(_bounded_alarm(alarm))
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         name = str(sample.key_expr).rsplit("/", 1)[-1]

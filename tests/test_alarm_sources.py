@@ -49,3 +49,43 @@ def test_a_controller_stop_from_the_planners_key_is_a_forged_alarm_of_the_planne
     shown = capfd.readouterr().out  # the monitor's terminal: its table and alarm lines
     assert "ALARM forged_alarm: planner published a controller_stop alarm" in shown, shown
     assert "ALARM controller_stop" not in shown and "communication_loss" not in shown
+
+
+def test_a_flood_of_made_up_alarm_kinds_and_huge_alarms_cannot_grow_the_launchers_record():
+    import json
+
+    import zenoh
+
+    from sas_stack.launcher import (
+        ALARMS_KEPT,
+        MAX_ALARM_KINDS,
+        OTHER_KINDS,
+        Capture,
+    )
+
+    config = zenoh.Config()
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("listen/endpoints", "[]")
+    session = zenoh.open(config)  # a session of its own: its puts reach its own subscribers
+    keys = wire.Keys("flood")
+    capture = Capture(session, keys)
+    try:
+        key = keys.alarm("planner")
+        for i in range(2 * MAX_ALARM_KINDS):
+            session.put(key, wire.encode_json({"kind": f"made_up_{i}", "node": "planner"}))
+        huge = {"kind": "rejected_payload", "node": "planner", "message": "x" * 60_000}
+        session.put(key, wire.encode_json(huge))
+        deadline = time.monotonic() + 10.0
+        while sum(capture.alarm_counts.values()) < 2 * MAX_ALARM_KINDS + 1:
+            assert time.monotonic() < deadline, dict(capture.alarm_counts)
+            time.sleep(0.05)
+        counts = capture.alarm_counts
+        # every one counted, in bounded room (the contract's own kinds always by name)
+        assert len(counts) == MAX_ALARM_KINDS + 2
+        assert counts[OTHER_KINDS] == MAX_ALARM_KINDS and counts["rejected_payload"] == 1
+        assert len(capture.alarms) <= ALARMS_KEPT
+        kept = [a for a in capture.alarms if a["kind"] == "rejected_payload"]
+        assert kept[0]["truncated"] and len(json.dumps(kept[0])) < 1000
+    finally:
+        capture.close()
+        session.close()

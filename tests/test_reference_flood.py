@@ -5,10 +5,19 @@ import time
 
 import numpy as np
 import psutil
+import zenoh
 from stack_helpers import long_scenario, options, run, stack_session
 
 from sas_base import wire
 from sas_base.messages import CartesianReference
+from sas_stack.launcher import query
+
+BLOCK = zenoh.CongestionControl.BLOCK
+
+
+def stack_report(stack) -> dict:
+    return query(stack.session, f"{stack.keys.prefix}/sas/report", b"") or {}
+
 
 FLOOD = 100_000  # distinct ticks, all beyond the window the contract allows
 
@@ -44,6 +53,9 @@ def test_far_future_references_are_dropped_with_an_alarm_and_memory_stays_bounde
         for k in range(far, far + FLOOD):  # well-formed, each a tick of its own
             ref = CartesianReference(k, k * 0.002, zero + 0.5, zero, zero, rotation, zero, zero)
             session.put(keys.reference, wire.encode_reference(ref))
+        rss["rejected"] = stack_report(stack)["rejected_payloads"]
+        for _ in range(4):  # and messages far larger than any of the contract's (64 MiB)
+            session.put(keys.reference, bytes(64 * 2**20), congestion_control=BLOCK)
         time.sleep(2.0)  # the SAS decodes them meanwhile
         session.close()
         done.set()
@@ -54,8 +66,11 @@ def test_far_future_references_are_dropped_with_an_alarm_and_memory_stays_bounde
     s = result.summary
     assert s["completed"] and "peak" in rss, s["verdict"]
     grown = (rss["peak"] - rss["before"]) / 2**20
-    # measured: 85-99 MiB (its FIFO channel and Zenoh's buffers), 370-670 MiB when they were decoded
+    # measured: 85-99 MiB (its FIFO channel and Zenoh's buffers), 370-670 MiB when they were
+    # decoded; each 64 MiB message is dropped where it enters (the links' 4 MiB limit)
     assert grown < 200, f"the SAS service grew by {grown:.0f} MiB"
     assert s["alarm_counts"].get("reference_beyond_window", 0) >= 1, s["alarm_counts"]
     assert s["sas_service"]["far_references"] >= 1000
     assert result.exit_code == 0, s["verdict"]  # the motion itself is untouched
+    # the 64 MiB messages never reached the SAS: the links reassemble 4 MiB at most
+    assert s["sas_service"]["rejected_payloads"] == rss["rejected"]
