@@ -1144,8 +1144,8 @@ def _write_summary(opts: StackOptions, summary: dict[str, Any], run_dir: Path) -
     return failed
 
 
-RECORD_TIMEOUT = 5.0  # [s] per query of a node's record, after a run that ended normally
-FAILED_RECORD_TIMEOUT = 2.0  # [s] per query when a node may be dead or frozen
+RECORD_TIMEOUT = 5.0  # [s] per node's report and record query, after a run that ended
+FAILED_RECORD_TIMEOUT = 3.0  # [s] per node's report when it may be dead or frozen
 HALT_WAIT = 2.0  # [s] an interrupted run waits for robot_sim's controlled stop, at most
 
 
@@ -1251,26 +1251,22 @@ def _collect_records(stack: Stack, timeout: float) -> _Records:
     return out
 
 
-RECORD_ATTEMPTS = 3  # a node that is alive but did not answer (frozen a moment) is asked again
-
-
 def _ask_while_alive(
-    stack: Stack, name: str, key: str, timeout: float, payload: bytes = b""
+    stack: Stack, name: str, key: str, budget: float, payload: bytes = b""
 ) -> dict[str, Any]:
-    """A node's JSON answer; asked again while its process lives.
+    """A node's JSON answer within ``budget`` [s]; asked again while its process lives.
 
-    For ``RECORD_ATTEMPTS`` times ``timeout`` [s] in all: a frozen node's links expire, and
-    it comes back (and answers) when the freeze ends.
+    A frozen node's links expire (nothing serves its key, the query ends at once); when the
+    freeze ends it comes back and answers, so it is asked again until the budget is spent.
     """
-    deadline = time.monotonic() + timeout * RECORD_ATTEMPTS
+    deadline = time.monotonic() + budget
     while True:
-        t0 = time.monotonic()
-        answer = query(stack.session, key, payload, timeout=max(0.1, min(timeout, deadline - t0)))
+        answer = query(stack.session, key, payload, timeout=max(0.1, deadline - time.monotonic()))
         if answer:
             return answer
         process = stack.processes.get(name)
         if process is None or process.poll() is not None or time.monotonic() >= deadline:
-            return {}  # dead, not ours (--no-sim) or frozen for good
+            return {}  # dead, not ours (--no-sim), or frozen for the whole budget
         time.sleep(0.2)  # not reachable right now (its link expired): it may come back
 
 

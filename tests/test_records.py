@@ -23,7 +23,9 @@ from stack_helpers import (
     wait_for_motion,
 )
 
+from sas_base import wire
 from sas_base.trace import read_trace
+from sas_stack.bus import open_observer
 
 
 def executed_rows(result) -> dict[str, np.ndarray]:
@@ -90,6 +92,20 @@ def test_ctrl_c_brakes_the_robot_and_keeps_the_record(tmp_path):
         tmp_path, "--mode", "realtime", scenario=long_scenario(tmp_path, legs=6)
     )
     run_dir = wait_for_motion(tmp_path)
+    watcher = open_observer(run_dir / "zenoh" / "observer.json5")
+    states = watcher.declare_subscriber("sas/robot/state_bundle")
+    deadline = time.monotonic() + 60.0
+    tick = 0
+    while tick < 200:  # well under way (its bundles carry the robot's states)
+        assert time.monotonic() < deadline and launcher.poll() is None
+        sample = states.try_recv()
+        if sample is None:
+            time.sleep(0.01)
+            continue
+        parts = wire.split_bundle(sample.payload.to_bytes(), wire.STATE_BUNDLE_KINDS)[0]
+        for payload in parts.get(wire.MessageType.STATE, []):
+            tick = max(tick, wire.HEADER.unpack_from(payload)[3])
+    watcher.close()
     os.killpg(os.getpgid(launcher.pid), signal.SIGINT)
     out, err = launcher.communicate(timeout=60)
     assert launcher.returncode == 4 and "interrupted" in out, err

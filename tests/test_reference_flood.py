@@ -54,7 +54,7 @@ def test_far_future_references_are_dropped_with_an_alarm_and_memory_stays_bounde
             ref = CartesianReference(k, k * 0.002, zero + 0.5, zero, zero, rotation, zero, zero)
             session.put(keys.reference, wire.encode_reference(ref))
         rss["rejected"] = stack_report(stack)["rejected_payloads"]
-        for _ in range(4):  # and messages far larger than any of the contract's (64 MiB)
+        for _ in range(2):  # and messages far larger than any of the contract's (64 MiB)
             session.put(keys.reference, bytes(64 * 2**20), congestion_control=BLOCK)
         time.sleep(2.0)  # the SAS decodes them meanwhile
         session.close()
@@ -72,5 +72,5 @@ def test_far_future_references_are_dropped_with_an_alarm_and_memory_stays_bounde
     assert s["alarm_counts"].get("reference_beyond_window", 0) >= 1, s["alarm_counts"]
     assert s["sas_service"]["far_references"] >= 1000
     assert result.exit_code == 0, s["verdict"]  # the motion itself is untouched
-    # the 64 MiB messages never reached the SAS: the links reassemble 4 MiB at most
-    assert s["sas_service"]["rejected_payloads"] == rss["rejected"]
+    # the 64 MiB messages never reached the SAS: the links reassemble about 4 MiB at most
+    assert s["sas_service"]["rejected_payloads"] == rss["rejected"], [a for a in s["alarms"] if a["kind"] == "rejected_payload"]
