@@ -73,4 +73,6 @@ def test_far_future_references_are_dropped_with_an_alarm_and_memory_stays_bounde
     assert s["sas_service"]["far_references"] >= 1000
     assert result.exit_code == 0, s["verdict"]  # the motion itself is untouched
     # the 64 MiB messages never reached the SAS: the links reassemble about 4 MiB at most
-    assert s["sas_service"]["rejected_payloads"] == rss["rejected"], [a for a in s["alarms"] if a["kind"] == "rejected_payload"]
+    assert s["sas_service"]["rejected_payloads"] == rss["rejected"], [
+        a for a in s["alarms"] if a["kind"] == "rejected_payload"
+    ]
