@@ -246,6 +246,8 @@ def test_recording_holds_every_tick(tmp_path):
     for entity in ("/robot/link_4_0", "/robot/tool_0", "/world/tool/actual"):
         assert rows[entity] >= cycles  # the robot state of every tick (and a few after)
     assert rows["/world/singular_point"] >= 1 and rows["/world/nominal_path"] == 1
+    # a run that held marks no violation anywhere (what the SAS-on web view used to screenshot)
+    assert not [e for e in rows if e.endswith("/violation")], sorted(rows)
 
 
 def test_replay_gives_the_same_entities(sas_off_run, tmp_path):

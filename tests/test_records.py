@@ -12,6 +12,7 @@ import time
 import uuid
 
 import numpy as np
+import psutil
 import pytest
 from stack_helpers import (
     cli,
@@ -26,6 +27,7 @@ from stack_helpers import (
 from sas_base import wire
 from sas_base.trace import read_trace
 from sas_stack.bus import open_observer
+from sas_stack.launcher import HEAP_REUSE
 
 
 def executed_rows(result) -> dict[str, np.ndarray]:
@@ -91,6 +93,11 @@ def test_ctrl_c_brakes_the_robot_and_keeps_the_record(tmp_path):
     launcher, children = start_launcher(
         tmp_path, "--mode", "realtime", scenario=long_scenario(tmp_path, legs=6)
     )
+    assert len(children) == 4  # simulator, SAS service, planner, monitor
+    for child in children:  # each node reuses its heap and runs its math on one thread
+        env = child.environ()
+        assert env["MALLOC_MMAP_THRESHOLD_"] == HEAP_REUSE["MALLOC_MMAP_THRESHOLD_"]
+        assert env["OPENBLAS_NUM_THREADS"] == "1"
     run_dir = wait_for_motion(tmp_path)
     watcher = open_observer(run_dir / "zenoh" / "observer.json5")
     states = watcher.declare_subscriber("sas/robot/state_bundle")
@@ -116,6 +123,12 @@ def test_ctrl_c_brakes_the_robot_and_keeps_the_record(tmp_path):
     trace = read_trace(run_dir / "trace.csv")
     assert len(trace["tick"]) == s["cycles"] == s["controller"]["last_command_tick"] + 1 > 100
     assert s["record_missing"] == {"references": 0, "telemetry": 0}
+    # every process stopped, each by the launcher's SIGTERM within its grace, saying so
+    gone, alive = psutil.wait_procs(children, timeout=0)
+    assert not alive
+    assert set(s["exit_codes"].values()) == {0}
+    for name in ("robot_sim", "sas_service", "planner", "monitor"):
+        assert f"{name} stopped" in (run_dir / f"{name}.log").read_text()
 
 
 @pytest.fixture

@@ -9,7 +9,7 @@ import time
 import numpy as np
 import psutil
 import pytest
-from stack_helpers import cli, free_port, options, run, stack_session, start_launcher
+from stack_helpers import cli, free_port, options, run, stack_session
 
 from planner.csv_replay import write_references
 from planner.planner import CartesianPlanner
@@ -153,31 +153,6 @@ def test_bad_payloads_are_rejected_and_counted_while_the_run_goes_on(tmp_path):
     assert s["sas_service"]["rejected_payloads"] == 4
     kinds = [a["kind"] for a in s["alarms"]]
     assert kinds.count("rejected_payload") == 7
-
-
-def test_sigint_to_the_launcher_stops_every_process_cleanly(tmp_path):
-    launcher, children = start_launcher(tmp_path, "--mode", "realtime")
-    assert len(children) == 4  # simulator, SAS service, planner, monitor
-    for child in children:  # each node reuses its heap and runs its math on one thread
-        env = child.environ()
-        assert env["MALLOC_MMAP_THRESHOLD_"] == HEAP_REUSE["MALLOC_MMAP_THRESHOLD_"]
-        assert env["OPENBLAS_NUM_THREADS"] == "1"
-    time.sleep(0.3)
-    launcher.send_signal(signal.SIGINT)
-    out, err = launcher.communicate(timeout=20)
-    assert launcher.returncode == 4 and "interrupted" in out
-    gone, alive = psutil.wait_procs(children, timeout=0)
-    assert not alive
-    run_dir = next((tmp_path / "runs").iterdir())
-    summary = json.loads((run_dir / "summary.json").read_text())
-    assert set(summary["exit_codes"].values()) == {0}  # stopped by SIGTERM within the grace
-    for name, last_line in (
-        ("robot_sim", "robot_sim stopped"),
-        ("sas_service", "sas_service stopped"),
-        ("planner", "planner stopped"),
-        ("monitor", "monitor stopped"),
-    ):
-        assert last_line in (run_dir / f"{name}.log").read_text()
 
 
 def test_a_users_malloc_settings_win_over_the_stacks():

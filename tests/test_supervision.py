@@ -102,7 +102,7 @@ def test_the_monitor_dying_is_an_alarm_the_run_goes_on_and_its_recording_reads(t
     def kill_monitor(stack):
         # killed 2 s into the motion, whatever the speed of the lockstep robot: the recording
         # must then hold the data up to 1.5 s before (paper-test1's line alone lasts about 1 s
-        # in lockstep or less, so the motion is the line travelled twelve times)
+        # in lockstep or less, so the motion is the line travelled eight times)
         give_up = time.monotonic() + 60
         while time.monotonic() < give_up:
             tick = stack.capture.state.tick if stack.capture.state else 0
@@ -113,9 +113,9 @@ def test_the_monitor_dying_is_an_alarm_the_run_goes_on_and_its_recording_reads(t
             time.sleep(0.005)
         stack.processes["monitor"].send_signal(signal.SIGKILL)
 
-    # twelve legs: the lockstep robot runs a leg in about 0.5 s here, so the motion outlasts
+    # eight legs: the lockstep robot runs a leg in about 0.5 s here, so the motion outlasts
     # the 2 s before the kill with room (four legs were done in under 2 s)
-    result = run(options(tmp_path, scenario=long_scenario(tmp_path, legs=12)), kill_monitor)
+    result = run(options(tmp_path, scenario=long_scenario(tmp_path, legs=8)), kill_monitor)
     assert result.exit_code == 0, result.summary["failure"]
     s = result.summary
     killed_at, tick_at_kill = seen[-1]

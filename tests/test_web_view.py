@@ -18,7 +18,7 @@ import threading
 from pathlib import Path
 
 import pytest
-from stack_helpers import cli_run, free_port
+from stack_helpers import free_port
 from web_view_checks import complete, measure, read_png
 
 BROWSER_DIR = Path(__file__).parent / "browser"
@@ -145,15 +145,3 @@ def test_sas_off_served_after_the_run_shows_the_violation_the_robot_and_the_alar
     finally:
         code = _stop(process)
     assert code == 3, code  # the run's own verdict (3: a violation), after Ctrl-C ended serving
-
-
-def test_sas_on_viewed_later_shows_the_robot_and_bounds_and_no_violation(tmp_path):
-    """`view RUN_DIR --web` of a finished SAS run: robot, bounds, no violation mark, no ERROR."""
-    _, run_dir = cli_run(tmp_path)
-    process, lines = _start("view", str(run_dir), "--web")
-    try:
-        url = _served_url(lines, after="serving ")
-        _shoot_until_complete(url, tmp_path / "on.png", violation=False)
-    finally:
-        code = _stop(process)
-    assert code == 0, code
