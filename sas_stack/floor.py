@@ -129,7 +129,10 @@ def _robot(args: argparse.Namespace) -> int:
                 misses += 1
                 break
             if answered[0] == tick:
-                latencies.append(received_ns[0] - sent)
+                if received_ns[0] > end:  # woken after its tick (the wait's own slack): late
+                    misses += 1
+                else:
+                    latencies.append(received_ns[0] - sent)
                 break
             arrived.clear()  # a late reply of an earlier tick
         delay = (end - time.perf_counter_ns()) / 1e9
