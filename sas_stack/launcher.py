@@ -796,6 +796,10 @@ class Stack:
             ).start()
 
     def _judge_link(self, role: str, zid: str, peer: str) -> None:
+        # off the control path: this thread must not inherit the router's real-time class
+        # (a scan of the host's sockets takes tens of milliseconds)
+        if hasattr(os, "sched_setscheduler"):
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
         local = self._local_roles()
         expected = local | {"robot_sim", "planner"}  # started here or by you, elsewhere
         started = {name: p.pid for name, p in self.processes.items() if name in local}

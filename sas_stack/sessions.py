@@ -51,6 +51,29 @@ def socket_owner(host: str, port: int) -> int | None:
     return None
 
 
+def owns_socket(pid: int, host: str, port: int) -> bool:
+    """Whether process ``pid`` (or a child of it) has a TCP socket bound to ``host:port``.
+
+    Looks at that process tree only: cheap, unlike :func:`socket_owner`, which scans every
+    process of the host (tens of milliseconds) and is asked only when this says no.
+    """
+    try:
+        root = psutil.Process(pid)
+        tree = [root, *root.children(recursive=True)]
+    except psutil.Error:
+        return False
+    for process in tree:
+        try:
+            connections = process.net_connections(kind="tcp")
+        except psutil.Error:
+            continue
+        for connection in connections:
+            local = connection.laddr
+            if local and local.port == port and _same_host(local.ip, host):
+                return True
+    return False
+
+
 def _same_host(a: str, b: str) -> bool:
     try:
         return ipaddress.ip_address(a) == ipaddress.ip_address(b)
@@ -98,6 +121,7 @@ def judge_link(
     expected: set[str],
     local: set[str],
     owner_of=socket_owner,
+    owned_by=owns_socket,
 ) -> LinkJudgement:
     """Whose is a link of ``role``'s own Zenoh id whose remote end is ``peer``.
 
@@ -107,7 +131,8 @@ def judge_link(
         started: Per role, the pid of the node process the launcher started.
         expected: The roles this run has a node for, started here or elsewhere.
         local: This host's addresses (:func:`local_addresses`).
-        owner_of: ``(host, port) -> pid | None``.
+        owner_of: ``(host, port) -> pid | None``, the host-wide lookup.
+        owned_by: ``(pid, host, port) -> bool``, the node's own process tree first.
     """
     if role not in expected:
         return LinkJudgement(
@@ -120,6 +145,8 @@ def judge_link(
     address = parse_locator(peer)
     if address is None or address[0] not in local:
         return LinkJudgement(Verdict.UNCHECKED, None, f"{role}'s link comes from {peer}")
+    if owned_by(started[role], *address):
+        return LinkJudgement(Verdict.OWN, started[role], f"{role}'s own process")
     owner = owner_of(*address)
     if owner is None:
         return LinkJudgement(Verdict.UNCHECKED, None, f"no local socket owns {peer}")

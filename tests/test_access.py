@@ -483,9 +483,12 @@ def test_a_control_path_identity_in_another_process_is_an_impostor():
     def owner(pid):
         return lambda host, port: pid
 
+    def owned(pid, host, port):  # as psutil would say of the node's own tree
+        return pid == mine
+
     mine = os.getpid()
     judged = judge_link(
-        "planner", "tcp/127.0.0.1:5000", {"planner": mine}, expected, local, owner(mine)
+        "planner", "tcp/127.0.0.1:5000", {"planner": mine}, expected, local, owner(mine), owned
     )
     assert judged.verdict is Verdict.OWN
     judged = judge_link("planner", "tcp/127.0.0.1:5000", started, expected, local, owner(mine))
