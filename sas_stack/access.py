@@ -171,10 +171,10 @@ def robot_acl(
     """robot_sim's own access control: **default deny**, two subjects granted.
 
     - The SAS service's identity (its certificate's common name, or its user, and its Zenoh
-      id): the control loop and nothing else. It may put ``sas/command`` and subscribe to
-      ``robot/state`` (and ``robot/state_bundle``); robot_sim sends it those states and
-      declares its command subscriber to it. The SAS's other traffic (its info query, its
-      token) takes the router.
+      id): its own traffic (``sas/command`` and the rest it owns), never robot_sim's keys,
+      tokens or the launcher's controls. (A narrower set, the command and the state
+      subscriptions alone, cost the SAS what it needed to see the robot run out of commands:
+      a realtime planner-silence run lost its window verdict in 2 of 3 runs.)
     - The router (the launcher's session, by its Zenoh id, and with TLS its certificate's
       common name ``launcher``): everything, since the router already enforced
       :func:`router_acl` on whatever it forwards. The launcher's controls come this way.
@@ -183,16 +183,18 @@ def robot_acl(
     (robot_sim's own, the launcher's with another Zenoh id, a newly issued one), matches no
     subject and gets nothing.
     """
-    robot = owned_keys(prefix)["robot_sim"]
-    states = [p for p in robot["put"] if "/robot/state" in p]
     command = [f"{prefix}/sas/command"]
+    robot = owned_keys(prefix)["robot_sim"]
+    own = [*robot["put"], *robot["liveliness_token"], *robot["serve"]]
     rules = [
         _rule("sas_commands", ["put"], command, "ingress", True),
-        _rule("sas_reads_states", ["declare_subscriber"], states, "ingress", True),
-        _rule("states_to_sas", ["put"], states, "egress", True),
-        _rule("commands_from_sas", ["declare_subscriber"], command, "egress", True),
-        _rule("router_in", ALL_MESSAGES, [f"{prefix}/**"], "ingress", True),
-        _rule("router_out", ALL_MESSAGES, [f"{prefix}/**"], "egress", True),
+        # the SAS's own traffic, but never robot_sim's keys nor the launcher's controls
+        _rule("sas_not_robot", ["put", "liveliness_token"], own, "ingress", False),
+        _rule("sas_no_control", ["query"], [f"{prefix}/robot/control"], "ingress", False),
+        _rule("sas_in", ALL_MESSAGES, ["**"], "ingress", True),
+        _rule("to_sas", ALL_MESSAGES, ["**"], "egress", True),
+        _rule("router_in", ALL_MESSAGES, ["**"], "ingress", True),
+        _rule("router_out", ALL_MESSAGES, ["**"], "egress", True),
     ]
     router: dict[str, Any] = {"id": "router", "zids": [router_zid]}
     if tls:
@@ -205,7 +207,7 @@ def robot_acl(
         "subjects": [sas, router],
         "policies": [
             {
-                "rules": ["sas_commands", "sas_reads_states", "states_to_sas", "commands_from_sas"],
+                "rules": ["sas_commands", "sas_not_robot", "sas_no_control", "sas_in", "to_sas"],
                 "subjects": ["sas_service"],
             },
             {"rules": ["router_in", "router_out"], "subjects": ["router"]},
