@@ -92,7 +92,7 @@ def _write_public(path: Path, text: str) -> None:
 def make_ca(directory: Path, days: int, common_name: str = "sas-stack CA") -> list[Path]:
     """Write a self-signed CA (``ca.pem``, ``ca.key`` mode 0600) into ``directory`` (0700)."""
     from cryptography import x509
-    from cryptography.hazmat.primitives import hashes
+    from cryptography.hazmat.primitives import hashes, serialization
     from cryptography.hazmat.primitives.asymmetric import ec
 
     directory.mkdir(mode=0o700, parents=True, exist_ok=True)
@@ -115,8 +115,6 @@ def make_ca(directory: Path, days: int, common_name: str = "sas-stack CA") -> li
         )
         .sign(key, hashes.SHA256())
     )
-    from cryptography.hazmat.primitives import serialization
-
     _write_public(directory / "ca.pem", cert.public_bytes(serialization.Encoding.PEM).decode())
     write_private(directory / "ca.key", _key_text(key))
     return [directory / "ca.pem", directory / "ca.key"]

@@ -798,19 +798,11 @@ class Stack:
     def _judge_link(self, role: str, zid: str, peer: str) -> None:
         # off the control path: this thread must not inherit the router's real-time class
         # (a scan of the host's sockets takes tens of milliseconds)
-        if hasattr(os, "sched_setscheduler"):
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        _child_scheduling(0)  # the normal class, as a node gets
         local = self._local_roles()
         expected = local | {"robot_sim", "planner"}  # started here or by you, elsewhere
         started = {name: p.pid for name, p in self.processes.items() if name in local}
-        if role in local and role not in started:  # before the launcher started its node
-            judged = sessions.LinkJudgement(
-                sessions.Verdict.IMPOSTOR,
-                None,
-                f"a session with {role}'s config joined before the launcher started {role}",
-            )
-        else:
-            judged = sessions.judge_link(role, peer, started, expected, self._local)
+        judged = sessions.judge_link(role, peer, started, expected, self._local, to_start=local)
         if judged.verdict is not sessions.Verdict.IMPOSTOR:
             log.debug("router: link of %s from %s: %s", role, peer, judged.message)
             return
@@ -883,7 +875,7 @@ PASSIVE_NICENESS = 10  # realtime: the monitor yields its CPU to every other nod
 
 
 def _child_scheduling(niceness: int) -> None:
-    """In a node's process before it starts: the normal class, then ``niceness`` added.
+    """The normal class, then ``niceness`` added: a node's process, or a launcher thread.
 
     A node asks for its own real-time class (``--rt-priority``); it must not inherit the
     launcher's. The passive monitor runs niced, so that it never delays the control path.
@@ -1228,17 +1220,16 @@ def _collect_records(stack: Stack, timeout: float) -> _Records:
     keys, out = stack.keys, _Records()
     control = wire.encode_json({"op": "report"})
     out.report = _ask_while_alive(stack, "robot_sim", keys.robot_control, timeout, control)
+    cap = stack.capture
     if out.report:  # robot_sim answers: its record says what the robot executed
         out.executed = _executed(stack, timeout)
         out.sources["commands"] = "robot_sim" if out.executed is not None else "missing"
-    else:
-        out.sources["commands"] = "bus" if stack.capture.commands else "missing"
-    cap = stack.capture
-    if out.report:
         request = {"op": "record", "what": "states"}
         states = _by_tick(_fetch(stack, keys.robot_control, request, timeout))
         if states is not None:
             cap.measured_payloads.update(states)
+    else:
+        out.sources["commands"] = "bus" if cap.commands else "missing"
     out.sas_report = _ask_while_alive(stack, "sas_service", f"{keys.prefix}/sas/report", timeout)
     for what, table in (("references", cap.references), ("telemetry", cap.telemetry)):
         got = (

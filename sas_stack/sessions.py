@@ -122,6 +122,7 @@ def judge_link(
     local: set[str],
     owner_of=socket_owner,
     owned_by=owns_socket,
+    to_start: set[str] = frozenset(),
 ) -> LinkJudgement:
     """Whose is a link of ``role``'s own Zenoh id whose remote end is ``peer``.
 
@@ -133,6 +134,8 @@ def judge_link(
         local: This host's addresses (:func:`local_addresses`).
         owner_of: ``(host, port) -> pid | None``, the host-wide lookup.
         owned_by: ``(pid, host, port) -> bool``, the node's own process tree first.
+        to_start: The roles the launcher starts itself: a link of one not started yet is
+            another process's.
     """
     if role not in expected:
         return LinkJudgement(
@@ -141,6 +144,12 @@ def judge_link(
             f"a session with {role}'s config joined, and this run has no {role}",
         )
     if role not in started:
+        if role in to_start:
+            return LinkJudgement(
+                Verdict.IMPOSTOR,
+                None,
+                f"a session with {role}'s config joined before the launcher started {role}",
+            )
         return LinkJudgement(Verdict.UNCHECKED, None, f"{role} is started outside the launcher")
     address = parse_locator(peer)
     if address is None or address[0] not in local:
