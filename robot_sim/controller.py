@@ -14,9 +14,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 from sas_base.checks import CommandChecker, StopReason
+from sas_base.rejoin import extrapolate  # noqa: F401 - the controller's, kept in the base
 
 __all__ = [
     "DEADLINE_POLICIES",
@@ -118,16 +117,6 @@ def deadline_policy(name: str) -> DeadlinePolicy:
     if name not in DEADLINE_POLICIES:
         raise ValueError(f"deadline policy: got {name!r}, allowed: {sorted(DEADLINE_POLICIES)}")
     return DEADLINE_POLICIES[name]
-
-
-def extrapolate(
-    command: tuple[np.ndarray | list[float], ...], kind: str, dt: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The command one tick (``dt`` [s]) after ``command`` = (q, q̇, q̈), under ``kind``."""
-    q, qd, qdd = (np.asarray(x, dtype=float) for x in command)
-    if kind == "acceleration":
-        return q + qd * dt + 0.5 * qdd * dt * dt, qd + qdd * dt, qdd
-    return q + qd * dt, qd, np.zeros_like(qdd)
 
 
 class DeadlineCounter:

@@ -58,6 +58,7 @@ COMMAND_CHANNEL = 1 << 14  # commands held before the loop drains them (a lead i
 COMMANDS_PER_DRAIN = 32  # commands taken from the channel at a time while waiting
 COMMAND_POLL_MIN = 20e-6  # [s] first pause while waiting for a command, doubled up to
 COMMAND_POLL_MAX = 200e-6  # [s] (the sync link's latency grows by at most this)
+FRESH_WAIT = 0.5  # [s] lockstep: how long a replacement of a stale queued command may take
 MAX_LATENESS_KEPT = 10_000_000  # per-tick lateness samples kept for the report
 
 
@@ -111,6 +112,14 @@ class RobotSimNode:
         self._lock = threading.Condition()
         self._commands: dict[int, tuple[int, bytes, int]] = {}  # latency, payload, received
         self._published_ns = 0
+        # off the plan: this tick ran an extrapolation; the next STATE shows it, and commands
+        # planned before that STATE are made without knowing it (checked before they run)
+        self._deviated = False
+        self._reveal_ns = 0  # [ns] when that STATE went out (perf_counter_ns)
+        self._reveal_tick = -1  # ... and its tick (-1: none yet)
+        self._ran_stale = -1  # the tick that ran a command planned before a departure, if last
+        self._fresh_wait_tick, self._fresh_wait_until = -1, 0.0  # lockstep: see _await_fresh
+        self.stale_dropped = 0  # such commands that failed the checks: dropped as late
         self._link_end_ns = 0  # when the loop last stopped waiting for a command
         self._info: dict | None = None  # the fixed part of robot/info's answer
         # realtime: a state never waits for a congested link (dropped instead); lockstep has
@@ -162,7 +171,8 @@ class RobotSimNode:
                 self.received += 1
                 # latency: from the latest state published (the one that released this command)
                 latency = received_ns - self._published_ns
-                self._commands.setdefault(tick, (latency, payload, received_ns))
+                # the latest one received for a tick replaces a queued one (a client's rejoin)
+                self._commands[tick] = (latency, payload, received_ns)
                 self._lock.notify_all()
         if early:
             self.alarm(
@@ -301,7 +311,9 @@ class RobotSimNode:
                 epoch = secrets.randbits(63)
             self.epoch = epoch  # commands of any earlier epoch are rejected from now on
             # every counter of the report is the motion's own (the launcher reads it after each)
-            self.rejected = self.stale = self.received = self.stalled = 0
+            self.rejected = self.stale = self.received = self.stalled = self.stale_dropped = 0
+            self._deviated, self._reveal_ns, self._reveal_tick = False, 0, -1
+            self._ran_stale = -1
         self.emulator.reset(q)
         self.checker.reset(q)
         self.q_command = float_list(q)  # a new list
@@ -336,6 +348,8 @@ class RobotSimNode:
         for a command if that ended later (the sync link waits up to a whole period for the
         reply, and the servo step follows it: that delay is the link's, not the emulator's).
         """
+        if self._deviated:  # commands already here are dated before this STATE (see below)
+            self._drain_commands()
         q, qd = self.emulator.measured_lists()  # on floats: no arrays, no message object
         payload = wire.encode_state_values(
             self.tick, self.tick * self.dt, self.status, self.epoch, q, qd, self.q_command
@@ -343,7 +357,10 @@ class RobotSimNode:
         self._published_ns = time.perf_counter_ns()
         self.state_pub.put(payload)
         self.state_bundle.add(payload)
-        if self.status is not RobotStatus.RUNNING:  # a change of status is seen at once
+        deviated, self._deviated = self._deviated, False
+        if deviated:
+            self._reveal_ns, self._reveal_tick = self._published_ns, self.tick
+        if deviated or self.status is not RobotStatus.RUNNING:  # seen at once
             self.state_bundle.flush()
         if self.status is not RobotStatus.IDLE and len(self.published) <= self.tick:
             self.published.append(payload)  # the first state of each tick
@@ -389,8 +406,9 @@ class RobotSimNode:
             # next ticks once this tick's command is in, not all inside this tick
             drained = self._drain_commands(COMMANDS_PER_DRAIN)
             with self._lock:
-                if tick in self._commands:
-                    break
+                entry = self._commands.get(tick)
+            if entry is not None and (deadline_ns is not None or not self._await_fresh(entry)):
+                break
             if drained == COMMANDS_PER_DRAIN and (
                 deadline_ns is None or time.perf_counter_ns() < deadline_ns
             ):
@@ -528,23 +546,29 @@ class RobotSimNode:
                     )
                 )
                 return
-            stop_message = self.deadlines.on_tick(False)
-            if stop_message is not None:
-                self._stop(StopReason("communication", self.tick, stop_message))
-                return
-            if len(self.missed_ticks) < MAX_MISSED_REPORTED:
-                self.missed_ticks.append(self.tick)
-            self.last_command = extrapolate(self.last_command, self.policy.extrapolation, self.dt)
-            self.checker.record(self.last_command[0])
-            # the next STATE's q_command is what was executed: the extrapolation (docs/wire.md)
-            self.q_command = float_list(self.last_command[0])
+            self._extrapolate()
             return
         wire_command, latency_ns, payload, received_ns = entry
+        c = wire_command  # plain floats: six joints are too few for NumPy's per-call cost
+        stale = self.status is RobotStatus.RUNNING and self._planned_before(c, received_ns)
+        if stale:
+            # planned before the client could know what the robot executed (docs/wire.md,
+            # "Queued commands after a miss"): executed only if it passes the checks against
+            # what was executed, else dropped as a late one
+            if self.checker.peek(self.tick, c.q, c.qd, c.qdd) is not None:
+                self.stale_dropped += 1
+                self.alarm(
+                    "stale_plan_dropped",
+                    f"tick {self.tick}: a command queued before the robot extrapolated fails"
+                    " the checks against what it executed: dropped as late",
+                )
+                self._extrapolate()
+                return
+        self._ran_stale = self.tick if stale else -1
         self.deadlines.on_tick(True)
         self.latencies_ns.append(latency_ns)
         if deadline_ns is not None and len(self.slack_ns) < MAX_LATENESS_KEPT:
             self.slack_ns.append(deadline_ns - received_ns)  # how early it was there
-        c = wire_command  # plain floats: six joints are too few for NumPy's per-call cost
         if self.status is RobotStatus.READY:
             gap = max(abs(a - b) for a, b in zip(c.q, self.q_command, strict=True))
             if not gap <= FIRST_COMMAND_TOLERANCE:
@@ -567,6 +591,58 @@ class RobotSimNode:
             self.status = RobotStatus.FINISHED
             log.info("trajectory finished at tick %d", self.tick)
 
+    def _await_fresh(self, entry: tuple[int, bytes, int]) -> bool:
+        """Lockstep: whether to wait on for a replacement of this tick's queued command.
+
+        After a departure from the plan, a command planned before it is replaced by a
+        client that rejoins (docs/wire.md): with no deadline, the robot gives it up to
+        :data:`FRESH_WAIT` to come, from the first time it looks, then runs the queued one
+        under the rule for such commands.
+        """
+        if self._reveal_tick < 0 or self.status is not RobotStatus.RUNNING:
+            return False
+        _, payload, received_ns = entry
+        decoded = wire.decode_command_values(payload)
+        if isinstance(decoded, wire.Rejection) or not self._planned_before(decoded, received_ns):
+            return False
+        now = time.monotonic()
+        if self._fresh_wait_tick != self.tick:
+            self._fresh_wait_tick, self._fresh_wait_until = self.tick, now + FRESH_WAIT
+        return now < self._fresh_wait_until
+
+    def _planned_before(self, command: wire.CommandValues, received_ns: int) -> bool:
+        """Whether ``command`` was planned before the robot's last departure from the plan.
+
+        A departure: an extrapolated tick (shown by the next STATE); and, for the command
+        right after a tick that ran such a stale command, that tick. Told by the tick of the
+        newest STATE its client knew (COMMAND flag ``seen``), else by when it was received.
+        """
+        if self._reveal_tick < 0:
+            return False
+        if command.seen is None:
+            return received_ns < self._reveal_ns
+
+        def before(tick: int) -> bool:
+            behind = (tick - command.seen) & 0xFFFF  # ticks, modulo 2^16
+            return 0 < behind < 0x8000
+
+        ran_stale = self._ran_stale == self.tick - 1
+        return before(self._reveal_tick) or (ran_stale and before(self.tick - 1))
+
+    def _extrapolate(self) -> None:
+        """This tick runs without a command: the deadline policy's extrapolation, or a stop."""
+        stop_message = self.deadlines.on_tick(False)
+        if stop_message is not None:
+            self._stop(StopReason("communication", self.tick, stop_message))
+            return
+        if len(self.missed_ticks) < MAX_MISSED_REPORTED:
+            self.missed_ticks.append(self.tick)
+        self.last_command = extrapolate(self.last_command, self.policy.extrapolation, self.dt)
+        self.checker.record(self.last_command[0])
+        # the next STATE's q_command is what was executed: the extrapolation (docs/wire.md)
+        self.q_command = float_list(self.last_command[0])
+        self._deviated = True
+
     def report(self) -> dict:
         """Run statistics for the launcher's summary."""
         return {
@@ -576,6 +652,7 @@ class RobotSimNode:
             "deadline_misses": self.deadlines.total,
             "injected_stall": list(self.stall) if self.stall else None,
             "stalled_commands": self.stalled,
+            "stale_plans_dropped": self.stale_dropped,
             "missed_ticks": list(self.missed_ticks),
             "last_command_tick": self.last_command_tick,
             "dt": self.dt,

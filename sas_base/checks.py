@@ -126,6 +126,11 @@ class CommandLimits:
         object.__setattr__(self, "_lower", tuple(lo for row in rows for lo, _ in row))
         object.__setattr__(self, "_upper", tuple(hi for row in rows for _, hi in row))
 
+    @property
+    def flat(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """The 30 bounds (lower, upper): six joints for each of :data:`QUANTITIES`, in order."""
+        return self._lower, self._upper
+
     @classmethod
     def of(cls, lower: np.ndarray, upper: np.ndarray, bounds: _Bounds, dt: float) -> CommandLimits:
         """From joint ranges and a bound set (a ``JointBounds``)."""

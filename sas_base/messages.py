@@ -135,7 +135,26 @@ class CartesianReference:
         )
         for name, value in fields:
             object.__setattr__(ref, name, value)
+        object.__setattr__(ref, "_values", array)
         return ref
+
+    def values(self) -> np.ndarray:
+        """The 24 values p, v, a, R row-major, ω, α in one read-only array (cached)."""
+        array = self.__dict__.get("_values")
+        if array is None:
+            array = np.concatenate(
+                (
+                    self.position_tool_in_base,
+                    self.velocity_tool_in_base,
+                    self.acceleration_tool_in_base,
+                    self.oRtool.ravel(),
+                    self.angular_velocity,
+                    self.angular_acceleration,
+                )
+            )
+            array.flags.writeable = False
+            object.__setattr__(self, "_values", array)
+        return array
 
 
 @dataclass(frozen=True)
@@ -174,6 +193,15 @@ class JointCommand:
             raise ValueError(f"command: expected 18 values, got shape {array.shape}")
         if not math.isfinite(array.sum()) and not np.isfinite(array).all():
             raise ValueError(f"command: non-finite value in {array.tolist()}")
+        return cls.from_checked_values(tick, t, array)
+
+    @classmethod
+    def from_checked_values(cls, tick: int, t: float, array: np.ndarray) -> JointCommand:
+        """From an (18,) float array already known finite; no copy.
+
+        E.g. a command that passed the controller's checks, which NaN and inf fail. The array
+        becomes read-only, the fields views of it.
+        """
         array.flags.writeable = False
         command = object.__new__(cls)
         for name, value in (

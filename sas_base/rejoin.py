@@ -26,8 +26,10 @@ says so (``feasible`` False) and the client starts a controlled stop.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+
+import numpy as np
 
 JOINED = 1e-10  # [rad] and [rad/s·dt]: an error this small is the trajectory itself
 BRAKING_SHARE = 0.5  # of the acceleration room used along the braking curve (the rest: slack)
@@ -121,3 +123,88 @@ def rejoin_step(
         qdd_out.append(rdd + u)
         joined = joined and abs(e) < JOINED and abs(de) * dt < JOINED
     return RejoinResult(q_out, qd_out, qdd_out, joined, feasible)
+
+
+def extrapolate(
+    command: tuple[np.ndarray | Sequence[float], ...], kind: str, dt: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The controller's command one tick (``dt`` [s]) after ``command`` = (q, q̇, q̈).
+
+    ``kind`` is the deadline policy's extrapolation: ``"acceleration"`` (constant q̈) or
+    ``"velocity"`` (constant q̇, q̈ = 0). A client that predicts what the controller will
+    execute after a miss runs the same arithmetic.
+    """
+    q, qd, qdd = (np.asarray(x, dtype=float) for x in command)
+    if kind == "acceleration":
+        return q + qd * dt + 0.5 * qdd * dt * dt, qd + qdd * dt, qdd
+    return q + qd * dt, qd, np.zeros_like(qdd)
+
+
+Command = tuple[Sequence[float], Sequence[float], Sequence[float]]  # q, q̇, q̈
+
+
+@dataclass(frozen=True)
+class QueuedRejoin:
+    """The replacements :func:`plan_queued_rejoin` plans for commands already queued.
+
+    Attributes:
+        commands: (tick, q, q̇, q̈) to send, from the first target tick on, in tick order.
+        joined: The last of them is the client's own command again.
+        feasible: Every one keeps every bound (False: the client should stop).
+        tail: The positions (q_k, q_{k-1}) [rad] the robot will have executed after the last
+            of them, to go on from while not joined.
+    """
+
+    commands: list[tuple[int, list[float], list[float], list[float]]]
+    joined: bool
+    feasible: bool
+    tail: tuple[list[float], list[float]]
+
+
+def plan_queued_rejoin(
+    tick: int,
+    history: tuple[Sequence[float], Sequence[float]],
+    executed: Command,
+    queued: Mapping[int, Command],
+    own: Callable[[int], Sequence[float] | None],
+    passes: Callable[[int, Command, Sequence[float], Sequence[float]], bool],
+    extrapolation: str,
+    first: int,
+    last: int,
+    qd_bounds: tuple[Sequence[float], Sequence[float]],
+    qdd_bounds: tuple[Sequence[float], Sequence[float]],
+    dt: float,
+) -> QueuedRejoin:
+    """Lead link: replace the queued commands after the robot left the plan (docs/wire.md).
+
+    The robot is at ``tick`` (its STATE said it executed, at ``tick`` - 1 and ``tick`` - 2, the
+    positions ``history``, the last one by the command ``executed``). Until the replacements
+    can be there (tick ``first``), it runs what it holds: each ``queued`` command if it
+    ``passes`` the checks against what was executed (the controller's rule for commands
+    planned before it showed the miss), else its extrapolation. From ``first`` on, each
+    replacement comes back to the client's ``own`` trajectory (:func:`rejoin_step`), up to
+    where it has rejoined or to ``last``.
+    """
+    q1, q2 = list(history[0]), list(history[1])
+    command: Command = executed
+    for k in range(tick, first):  # what the robot will do before the replacements arrive
+        held = queued.get(k)
+        if held is not None and passes(k, held, q1, q2):
+            command = held
+        else:
+            command = extrapolate(command, extrapolation, dt)
+        q1, q2 = [float(v) for v in command[0]], q1
+    commands: list[tuple[int, list[float], list[float], list[float]]] = []
+    feasible, joined = True, False
+    for k in range(first, last + 1):
+        target, target1, target2 = own(k), own(k - 1), own(k - 2)
+        if target is None or target1 is None or target2 is None:
+            break
+        step = rejoin_step(q1, q2, target, target1, target2, qd_bounds, qdd_bounds, dt)
+        commands.append((k, step.q, step.qd, step.qdd))
+        feasible = feasible and step.feasible
+        q1, q2 = step.q, q1
+        if step.joined:
+            joined = True
+            break
+    return QueuedRejoin(commands, joined, feasible, (q1, q2))

@@ -112,6 +112,8 @@ _TELEMETRY = struct.Struct("<IIIIIQ29d")
 TELEMETRY_VALUES = 29  # the floats of a telemetry sample
 FLAG_LAST = 1  # reference/command: last tick of the trajectory
 FLAG_SAS_ALARM = 2  # command: the SAS raised its alarm flag this tick
+FLAG_SEEN = 4  # command: bits 16-31 carry the tick (mod 2^16) of the newest STATE it knew
+SEEN_SHIFT = 16
 
 _BODIES = {
     MessageType.REFERENCE: _REFERENCE,
@@ -348,9 +350,16 @@ def encode_command_values(
     qdd: Sequence[float],
     last: bool = False,
     alarm: bool = False,
+    seen: int | None = None,
 ) -> bytes:
-    """:func:`encode_command` from six floats each of q, q̇, q̈ (a reply path on floats)."""
+    """:func:`encode_command` from six floats each of q, q̇, q̈ (a reply path on floats).
+
+    ``seen``: the tick of the newest STATE the client knew when it planned the command
+    (docs/wire.md, "Queued commands after a miss"); None: not said.
+    """
     flags = (FLAG_LAST if last else 0) | (FLAG_SAS_ALARM if alarm else 0)
+    if seen is not None:
+        flags |= FLAG_SEEN | ((seen & 0xFFFF) << SEEN_SHIFT)
     body = _COMMAND.pack(flags, epoch, *q, *qd, *qdd)
     return _header(MessageType.COMMAND, tick, t) + body
 
@@ -389,6 +398,7 @@ class CommandValues(NamedTuple):
         last: The path's last command.
         alarm: The SAS's singularity flag.
         epoch: The run epoch it echoes.
+        seen: The tick (mod 2^16) of the newest STATE the client knew, or None if not said.
     """
 
     tick: int
@@ -399,6 +409,7 @@ class CommandValues(NamedTuple):
     last: bool
     alarm: bool
     epoch: int
+    seen: int | None = None
 
 
 def decode_command_values(payload: bytes) -> CommandValues | Rejection:
@@ -419,6 +430,7 @@ def decode_command_values(payload: bytes) -> CommandValues | Rejection:
         bool(flags & FLAG_LAST),
         bool(flags & FLAG_SAS_ALARM),
         epoch,
+        (flags >> SEEN_SHIFT) & 0xFFFF if flags & FLAG_SEEN else None,
     )
 
 

@@ -15,7 +15,7 @@ import math
 import numpy as np
 from numba import types
 
-from sas_service.linalg import F1, F2, F8, I8, kernel
+from sas_service.linalg import F1, F2, F8, I8, kernel, rpy_matrix
 
 F3 = types.Array(types.float64, 3, "A", readonly=True)  # (m, 3, 3) rotations, any layout
 _TWO_PI = 2.0 * math.pi
@@ -50,21 +50,13 @@ def bends_kernel(
     for i in range(3):
         wc_c[0, i] = wc_in_tool[i]
         fa_c[0, i] = fa_in_tool[i]
-    rot = np.empty((3, 3))
     for level in range(levels):
         scale = gain * (level + 1) / levels
         for d in range(n):
             c = 1 + level * n + d
-            ca, sa = math.cos(scale * directions[d, 0]), math.sin(scale * directions[d, 0])
-            cb, sb = math.cos(scale * directions[d, 1]), math.sin(scale * directions[d, 1])
-            cg, sg = math.cos(scale * directions[d, 2]), math.sin(scale * directions[d, 2])
-            rot[0, 0], rot[0, 1], rot[0, 2] = cb * cg, -cb * sg, sb
-            rot[1, 0] = ca * sg + sa * sb * cg
-            rot[1, 1] = ca * cg - sa * sb * sg
-            rot[1, 2] = -sa * cb
-            rot[2, 0] = sa * sg - ca * sb * cg
-            rot[2, 1] = sa * cg + ca * sb * sg
-            rot[2, 2] = ca * cb
+            rot = rpy_matrix(
+                scale * directions[d, 0], scale * directions[d, 1], scale * directions[d, 2]
+            )
             for i in range(3):
                 wc_c[c, i] = (
                     rot[i, 0] * wc_in_tool[0]
@@ -78,6 +70,7 @@ def bends_kernel(
                 )
     nominal = np.empty(m)
     worst = np.full((levels, n), np.inf)
+    closest = np.full((levels, n), -np.inf)  # the largest cos(bend) over the poses
     cd, sd = math.cos(delta), math.sin(delta)
     flip_rho = False
     flip_elbow = False
@@ -125,11 +118,14 @@ def bends_kernel(
             cos_t = cos_q2 * cos_q3 + sin_q2 * sin_q3  # θ = q2 - q3, the forearm pitch
             sin_t = sin_q2 * cos_q3 - cos_q2 * sin_q3
             dot = (c1 * fa[0] + s1 * fa[1]) * cos_t - sin_t * fa[2]
-            bend = math.acos(min(max(dot, -1.0), 1.0))
             if c == 0:
-                nominal[k] = bend
-            else:
+                nominal[k] = math.acos(min(max(dot, -1.0), 1.0))
+            else:  # the smallest bend is the largest cosine: one acos per candidate, below
                 level, d = (c - 1) // n, (c - 1) % n
-                if bend < worst[level, d]:
-                    worst[level, d] = bend
+                if dot > closest[level, d]:
+                    closest[level, d] = dot
+    for level in range(levels):
+        for d in range(n):
+            if closest[level, d] > -np.inf:  # else no pose: inf, as before
+                worst[level, d] = math.acos(min(max(closest[level, d], -1.0), 1.0))
     return nominal, worst

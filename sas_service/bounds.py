@@ -356,7 +356,7 @@ def build_lp(
     """
     if not k > 0:
         raise ParameterError(f"bounds_evaluator.k: must be > 0, got {k}")
-    template = _objective_rows(objective, float(k)).copy()
+    template = objective_rows(objective, float(k)).copy()
     n_obj = template.shape[0] - 24  # the template ends with 24 zero rows for the bounds
     if weights is not None:
         template[:n_obj, 0] = np.tile(np.asarray(weights, dtype=float), n_obj // 3)
@@ -386,7 +386,7 @@ _ZEROS = {6: np.zeros(6), 12: np.zeros(12)}
 _TEMPLATES: dict[tuple[Objective, float], np.ndarray] = {}
 
 
-def _objective_rows(objective: Objective, k: float) -> np.ndarray:
+def objective_rows(objective: Objective, k: float) -> np.ndarray:
     """Rows (28) followed by 24 zero rows for the bounds: the constant part of G (cached)."""
     key = (objective, k)
     if key not in _TEMPLATES:
@@ -463,7 +463,7 @@ def evaluate_bounds(
     (0, 1], scale the room the objective asks of α, β, γ (:func:`room_weights`); None: all 1,
     the paper's equal room.
     """
-    template = _objective_rows(objective, float(k))
+    template = objective_rows(objective, float(k))
     start = NO_BASIS if basis is None else basis
     status, x, out_basis, case, iterations, relax = _evaluate(
         terms.A,
@@ -477,14 +477,31 @@ def evaluate_bounds(
         start,
         MAX_ITERATIONS,
     )
+    return ebe_result(basis, status, x, out_basis, case, iterations, relax)
+
+
+def ebe_result(
+    basis: np.ndarray | None,
+    status: int,
+    x: np.ndarray,
+    out_basis: np.ndarray,
+    case: int,
+    iterations: int,
+    relax: bool,
+    box: np.ndarray | None = None,
+) -> EbeResult:
+    """The :class:`EbeResult` of the compiled LP's outputs, warm-started from ``basis``.
+
+    ``box`` (4, 3): the bounds Φ̇⁻, Φ̇⁺, Φ̈⁻, Φ̈⁺ already taken from ``x`` (by the cycle's kernel).
+    """
     if case == CASE_OPTIMAL and basis is not None:
         out_basis = basis  # unchanged: keep the previous read-only array
     # the EBE's objective is c = e₀: cᵀx = λ = x[0]
     result = lp_result(status, x, out_basis, case, iterations, float(x[0]))
     if result.status is not LpStatus.OPTIMAL:
         return EbeResult(EbeStatus.FAILED, EquivalentBounds.zero(), result)
-    status = EbeStatus.RELAXED if relax else EbeStatus.OK
-    return EbeResult(status, EquivalentBounds.from_solution(x), result)
+    bounds = EquivalentBounds(*box) if box is not None else EquivalentBounds.from_solution(x)
+    return EbeResult(EbeStatus.RELAXED if relax else EbeStatus.OK, bounds, result)
 
 
 @kernel(F2, F1, F1, F1, F1, F2, I8, F1, I1, I8)

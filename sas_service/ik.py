@@ -12,10 +12,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import types
+from numba import njit, types
 
 from sas_base.kinematics import Branch, IkResult, IkStatus, RobotModel
-from sas_service.linalg import F1, F2, I8, kernel
+from sas_service.linalg import F1, F2, I8, kernel, matmul, rpy_matrix
 
 _STATUSES = (IkStatus.OK, IkStatus.UNREACHABLE, IkStatus.JOINT_LIMIT)
 _TWO_PI = 2.0 * math.pi
@@ -106,6 +106,43 @@ def _inverse_on_branch(
     return 0, q, 0
 
 
+_ik = njit(cache=True, nogil=True)(_inverse_on_branch.py_func)
+
+
+@kernel(F1, F2, F1, F1, I8, I8, I8, F1, F2, F1, F1, F1)
+def _inverse_deviated(
+    position,
+    o_r_tool,
+    phi,
+    q_near,
+    shoulder,
+    elbow,
+    wrist,
+    arm,
+    six_r_tool,
+    wc_in_tool,
+    lower,
+    upper,
+):  # pragma: no cover - compiled
+    """(status code, q, joint, ⁰R_T̃) for the pose (p, ⁰_TR · R(Φ)), joint ranges checked."""
+    rotation = matmul(o_r_tool, rpy_matrix(phi[0], phi[1], phi[2]))
+    code, q, joint = _ik(
+        position,
+        rotation,
+        q_near,
+        shoulder,
+        elbow,
+        wrist,
+        arm,
+        six_r_tool,
+        wc_in_tool,
+        lower,
+        upper,
+        True,
+    )
+    return code, q, joint, rotation
+
+
 class BranchIk:
     """:meth:`RobotModel.inverse_on_branch` of ``model``, compiled; same arguments and result.
 
@@ -149,3 +186,32 @@ class BranchIk:
             check_ranges,
         )
         return IkResult(_STATUSES[code], q, joint)
+
+    def deviated(
+        self,
+        position_tool_in_base: np.ndarray,
+        oRtool: np.ndarray,  # noqa: N803 - pinocchio's notation
+        phi: np.ndarray,
+        q_near: np.ndarray,
+        branch: Branch,
+    ) -> tuple[IkResult, np.ndarray]:
+        """The solution for the deviated pose (p, ⁰_TR · R(Φ)), ranges checked, and ⁰R_T̃.
+
+        ``phi`` is Φ [rad] (3,), eq. (11); one compiled call for the rotation and the IK.
+        """
+        arm, six_r_tool, wc_in_tool, lower, upper = self._constants
+        code, q, joint, rotation = _inverse_deviated(
+            position_tool_in_base,
+            oRtool,
+            phi,
+            q_near,
+            branch.shoulder,
+            branch.elbow,
+            branch.wrist,
+            arm,
+            six_r_tool,
+            wc_in_tool,
+            lower,
+            upper,
+        )
+        return IkResult(_STATUSES[code], q, joint), rotation

@@ -187,6 +187,22 @@ def rate_matrix_dot(phi: np.ndarray, phi_dot: np.ndarray) -> np.ndarray:  # prag
     return out
 
 
+@njit(cache=True, nogil=True)
+def rpy_matrix(phi0: float, phi1: float, phi2: float) -> np.ndarray:  # pragma: no cover
+    """Rx(α) Ry(β) Rz(γ) (:func:`sas_base.rotations.rpy_to_matrix`)."""
+    ca, cb, cg = math.cos(phi0), math.cos(phi1), math.cos(phi2)
+    sa, sb, sg = math.sin(phi0), math.sin(phi1), math.sin(phi2)
+    out = np.empty((3, 3))
+    out[0, 0], out[0, 1], out[0, 2] = cb * cg, -cb * sg, sb
+    out[1, 0] = ca * sg + sa * sb * cg
+    out[1, 1] = ca * cg - sa * sb * sg
+    out[1, 2] = -sa * cb
+    out[2, 0] = sa * sg - ca * sb * cg
+    out[2, 1] = sa * cg + ca * sb * sg
+    out[2, 2] = ca * cb
+    return out
+
+
 _invert_entry = kernel(F2)(invert.py_func)
 
 

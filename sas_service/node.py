@@ -43,6 +43,7 @@ from sas_base.wire import MessageType, RobotStatus
 from sas_service.config import sas_params
 from sas_service.hybrid import HybridRunner, Planned
 from sas_service.intake import ReferenceIntake, stop_reason
+from sas_service.lead_rejoin import FIRST_REPLACED, LeadRejoin
 from sas_service.modes import SAS_MODES, enabled, mode_params
 from sas_service.sas import SasCycle, SasState
 from sas_service.telemetry import telemetry_payload
@@ -137,6 +138,11 @@ class SasServiceNode:
         self.epoch = 0  # the run epoch of the motion under way (from its READY state)
         self._new_epoch = 0
         self._lock = threading.Condition()
+        self._lead_wake = threading.Event()  # lead link: a state bundle came
+        self.lead_rejoin = LeadRejoin(
+            cycle.limits, self._rate_bounds, self._acceleration_bounds, cycle.params.dt
+        )
+        self._command_meta: dict[int, tuple[float, bool, bool]] = {}  # lead: tick → t, last, alarm
         # sync link, rejoin after a missed deadline (sas_base.rejoin): what the robot executed
         # at the last two ticks (each STATE's q_command), what this node sent per tick
         self._reset_rejoin()
@@ -177,6 +183,11 @@ class SasServiceNode:
             ring = zenoh.handlers.RingChannel
             self.state_sub = session.declare_subscriber(keys.state, ring(STATE_RING))
             self.bundle_sub = session.declare_subscriber(keys.state_bundle, ring(STATE_RING))
+            # a bundle wakes the compute thread: robot_sim sends one at once when it leaves
+            # the plan (a miss), and the replacements must be there within FIRST_REPLACED ticks
+            self._bundle_wake = session.declare_subscriber(
+                keys.state_bundle, lambda _sample: self._lead_wake.set()
+            )
         else:  # the compute thread blocks on the channel; a local wake-up bounds the block
             self.state_sub = session.declare_subscriber(
                 keys.state, zenoh.handlers.FifoChannel(STATE_CHANNEL)
@@ -191,7 +202,7 @@ class SasServiceNode:
             cycle.yield_point = self._answer_waiting
         self.subs = [self.reference_sub, self.state_sub]
         if self.bundle_sub is not None:
-            self.subs.append(self.bundle_sub)
+            self.subs += [self.bundle_sub, self._bundle_wake]
         self.queryables = [
             session.declare_queryable(keys.sas_enabled, self._on_enabled),
             session.declare_queryable(f"{keys.prefix}/sas/report", self._on_report),
@@ -343,6 +354,8 @@ class SasServiceNode:
                 node.undeclare_all([self.state_sub])
                 self.state_sub = None
                 log.info("following the robot's tick on its state bundles")
+        if self.link == "lead" and self.robot_running:
+            self._follow_executed(bundled + single)
         for states in (bundled, single):
             for older in states[:-1]:
                 checked = wire.peek_state(older)
@@ -417,6 +430,8 @@ class SasServiceNode:
 
     def _reset_rejoin(self) -> None:
         """A new motion: nothing of the last one's executed history is this one's."""
+        self.lead_rejoin.reset()
+        self._command_meta = {}
         self._executed: list[tuple[int, list[float]]] = []  # (tick, q) executed, last two
         self._sent_q: dict[int, tuple[float, ...]] = {}  # tick → q sent (the last few)
         # tick → q as computed (before any re-basing), from the oldest the rejoin may need on
@@ -617,10 +632,12 @@ class SasServiceNode:
             "alarm_counts": dict(self.alarm_pub.counts),
             "halt": self.halt,
             "rejoin": {
-                "episodes": self.rejoins,
-                "ticks": self.rejoin_ticks,
-                "infeasible": self.rejoin_infeasible,
-                "rebased_ticks": list(self.rebased_ticks),  # capped where it grows
+                "episodes": self.rejoins + self.lead_rejoin.counts.episodes,
+                "ticks": self.rejoin_ticks + self.lead_rejoin.counts.ticks,
+                "infeasible": self.rejoin_infeasible + self.lead_rejoin.counts.infeasible,
+                # capped where they grow
+                "rebased_ticks": list(self.rebased_ticks) + list(self.lead_rejoin.rebased),
+                "rounds": self.lead_rejoin.counts.rounds,  # lead link: replacement plans sent
             },
         }
 
@@ -632,6 +649,12 @@ class SasServiceNode:
                     info = wire.decode_json(reply.ok.payload.to_bytes())
                     if not isinstance(info, wire.Rejection):
                         timing = info.get("timing")
+                        policy = info.get("deadline_policy")
+                        if isinstance(policy, dict) and policy.get("extrapolation") in (
+                            "acceleration",
+                            "velocity",
+                        ):
+                            self.lead_rejoin.extrapolation = policy["extrapolation"]
                         return timing if timing in ("lockstep", "realtime") else None
         except zenoh.ZError as exc:
             log.warning("could not ask %s for the robot's timing: %s", self.keys.robot_info, exc)
@@ -741,7 +764,7 @@ class SasServiceNode:
                 continue
             if self.link == "lead":  # the planner streams one a tick: wait for a few
                 self._poll_states()
-                time.sleep(self._lead_pause(runner.released_until))
+                self._lead_sleep(self._lead_pause(runner.released_until))
             else:  # answer the robot meanwhile; its next state (or a wake-up) ends the wait
                 self._serve_states(block=True)
         if not ready():
@@ -775,6 +798,7 @@ class SasServiceNode:
                 next_tick is None
                 or self.requested + self.lead < next_tick
                 or next_tick % self.burst == 0
+                or self._lead_wake.is_set()
             ):  # once a burst: the robot's tick as last seen only holds the lead back
                 self._poll_states()
             elif self.link == "sync":
@@ -816,7 +840,7 @@ class SasServiceNode:
                 if self.requested + self.lead < next_tick:  # the lead is full: wait for states
                     if self._prefilled:
                         self._flush()
-                    stop.wait(self._lead_pause(next_tick))
+                    self._lead_sleep(self._lead_pause(next_tick))
                     continue
                 ahead = self.lead
             else:
@@ -839,7 +863,7 @@ class SasServiceNode:
                 continue
             runner = self.runner
             if runner.finished:
-                if not self._collecting:
+                if not self._collecting and self._last_answered():
                     found = node.resume_collector()
                     self._collecting = True
                     log.info("motion over: the garbage collector found %d objects", found)
@@ -868,12 +892,91 @@ class SasServiceNode:
                     self._serve_states(block=False)
             next_tick = runner.released_until
 
+    def _last_answered(self) -> bool:
+        """Whether the motion's commands are all out: a collection may hold the GIL now.
+
+        In the sync link the robot still asks for the last ``SYNC_AHEAD`` commands after the
+        last cycle; a collection then (a full one takes 10-20 ms) made it miss its last 9
+        ticks in a 10-minute run, measured.
+        """
+        if self.link != "sync":
+            return True
+        with self._lock:
+            return self._final is None or self.requested >= self._final[0]
+
+    def _lead_sleep(self, seconds: float) -> None:
+        """Lead link: sleep, but not past a state bundle's arrival (a miss is shown by one)."""
+        self._lead_wake.wait(seconds)
+        self._lead_wake.clear()
+
+    def _follow_executed(self, states: list[bytes]) -> None:
+        """Lead link: follow what the robot executed; after it left the plan, re-send.
+
+        Each STATE's q_command is what ran at the tick before; after a departure (a miss), the
+        queued commands from :data:`FIRST_REPLACED` ticks on up to where they rejoin the SAS's
+        own trajectory are sent again, re-based (:class:`LeadRejoin`) and stamped with the
+        STATE seen, replacing the queued ones.
+        """
+        rejoin = self.lead_rejoin
+        robot_tick = -1
+        for payload in states:
+            decoded = wire.decode_state(payload)
+            if isinstance(decoded, wire.Rejection):
+                continue  # counted where the newest is decoded, or peeked
+            if decoded.status is RobotStatus.RUNNING and decoded.epoch == self.epoch:
+                rejoin.note_state(decoded.tick, decoded.q_command.tolist())
+                robot_tick = decoded.tick
+        if rejoin.departed_at is None or robot_tick < 0:
+            return
+        delay = FIRST_REPLACED if self.robot_realtime else 0  # lockstep: the robot waits
+        plan = rejoin.plan(robot_tick, delay)
+        if plan is None:
+            return
+        log.info(
+            "tick %d: the robot left the plan: %d queued commands re-based (%s)",
+            robot_tick - 1,
+            len(plan.commands),
+            "rejoined" if plan.joined else "going on",
+        )
+        if not plan.feasible:
+            self.alarm(
+                "rejoin_infeasible",
+                f"tick {robot_tick}: after a missed deadline no command keeps the velocity bounds",
+                robot_tick,
+            )
+        # the re-based ones replace theirs; the later ones are the SAS's own trajectory again,
+        # which the robot runs as they are (they pass its checks once rejoined). A lockstep
+        # robot waits for a replacement of each one planned before the miss: all are sent
+        replaced = [(tick, *rejoin.sent[tick]) for tick, *_ in plan.commands]
+        if not self.robot_realtime:
+            done = {tick for tick, *_ in replaced}
+            replaced += [
+                (tick, *rejoin.sent[tick])
+                for tick in sorted(rejoin.sent)
+                if tick >= robot_tick + delay and tick not in done
+            ]
+        for tick, q, qd, qdd in replaced:
+            meta = self._command_meta.get(tick)
+            if meta is None:
+                continue
+            payload = wire.encode_command_values(
+                tick, meta[0], self.epoch, q, qd, qdd, meta[1], meta[2], seen=robot_tick
+            )
+            with self._lock:
+                held = tick in self.ready
+                if held:
+                    self.ready[tick] = payload
+            if not held:
+                self.command_pub.put(payload)
+                self.bundle.add(payload)
+
     def _idle(self, stop: node.StopFlag) -> None:
         """Wait a little for something to do: sync link, answering the robot meanwhile."""
         if self.link == "sync":
             self._serve_states(block=True)
-        else:
-            stop.wait(0.01)
+        else:  # the robot may still run the queue: follow it (a miss is re-based)
+            self._lead_sleep(0.01)
+            self._poll_states()
 
     def _ahead(self) -> int:
         """How many ticks before the robot asks a command may be computed."""
@@ -919,7 +1022,20 @@ class SasServiceNode:
     def _compute(self, planned: Planned) -> None:
         """Send (lead link: queue) one released command of the plan and its telemetry."""
         out, tick, last = planned.output, planned.robot_tick, planned.at.last
-        payload = wire.encode_command(out.command, self.epoch, last=last, alarm=out.alarm)
+        if self.link == "lead":  # stamped with the newest state seen; re-based if rejoining
+            c = out.command
+            q, qd, qdd = self.lead_rejoin.computed(
+                tick, (c.q.tolist(), c.qd.tolist(), c.qdd.tolist())
+            )
+            self._command_meta[tick] = (c.t, last, out.alarm)
+            if len(self._command_meta) > 2 * self.lead + 64:
+                for old in [k for k in self._command_meta if k < self.requested - 8]:
+                    del self._command_meta[old]
+            payload = wire.encode_command_values(
+                tick, c.t, self.epoch, q, qd, qdd, last, out.alarm, seen=max(self.requested, 0)
+            )
+        else:
+            payload = wire.encode_command(out.command, self.epoch, last=last, alarm=out.alarm)
         dt = self.cycle.params.dt
         clock = planned.clock
         telemetry = telemetry_payload(

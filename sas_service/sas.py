@@ -51,21 +51,20 @@ from sas_service.bounds import (
     EquivalentBounds,
     JointBounds,
     Objective,
-    bound_terms,
-    evaluate_bounds,
+    ebe_result,
     first_unstoppable,
-    joint_velocity_terms,
-    range_velocity_limits,
+    objective_rows,
     room_weights,
 )
+from sas_service.chain import ebe_kernel, pack_constants, velocity_kernel
 from sas_service.detector import DetectorParams, singularity_alarm
 from sas_service.errors import ParameterError
-from sas_service.filters import FilterState, filter_step
+from sas_service.filters import FilterState
 from sas_service.ik import BranchIk
-from sas_service.linalg import compile_kernels, inverse_or_raise
-from sas_service.lp import LpStatus, WarmStartCase
+from sas_service.linalg import compile_kernels
+from sas_service.look_ahead import LookAhead
+from sas_service.lp import MAX_ITERATIONS, NO_BASIS, LpStatus, WarmStartCase
 from sas_service.modifier import ModifierParams, OrientationModifier, horizon_bends
-from sas_service.synthesizer import joint_acceleration
 from sas_service.time_scaling import TimeScalingParams
 
 BUDGET_SHARE = 0.95  # the hybrid's look-ahead asks for at most 95 % of the deviation budget
@@ -216,7 +215,8 @@ class SasOutput:
         lp_status: LP solver status (None when the SAS is off).
         lp_case: Warm-start case (None when the SAS is off).
         lp_iterations: Simplex pivots.
-        lp_ns: LP build and solve time [ns] (a duration, for telemetry only).
+        lp_ns: Time of the compiled EBE call [ns]: the terms, the LP, the NFS step, q̈ and the
+            checks (a duration, for telemetry only; the LP is most of it).
         lp_objective: Optimal λ of the LP (NaN when not solved).
         terms: The terms of (17)-(22) the LP was built from (None when the SAS is off).
         oRtool: Orientation of the modified tool frame T̃, (3, 3).
@@ -250,6 +250,8 @@ class SasOutput:
 
 
 _ZERO3 = np.zeros(3)
+_UNIT_WEIGHTS = np.ones(3)
+_UNIT_WEIGHTS.setflags(write=False)
 _WARMED: list[bool] = []  # non-empty once a cycle has warmed the kernels up in this process
 
 
@@ -317,6 +319,17 @@ class SasCycle:
         # the same as plain floats, for the per-joint checks of the cycle
         self._ranges = (model.lower.tolist(), model.upper.tolist())
         self._steps = self._max_step.tolist()
+        self._chain_consts = pack_constants(model.lower, model.upper, self._ebe_bounds, self.limits)
+        self._template = objective_rows(params.objective, float(params.k))
+        hybrid = params.time_scaling
+        self._look_ahead = LookAhead(
+            model,
+            params.detector,
+            params.modifier,
+            self._qdd_min,
+            params.dt,
+            BUDGET_SHARE * hybrid.max_deviation if hybrid.enabled else None,
+        )
         if not _WARMED:
             self.warm_up()
 
@@ -343,7 +356,10 @@ class SasCycle:
                     ref = CartesianReference.from_checked_values(
                         tick, tick * self.params.dt, values
                     )
-                    _, state = self.step(state, ref)
+                    later = CartesianReference.from_checked_values(
+                        tick + 1, (tick + 1) * self.params.dt, values
+                    )
+                    _, state = self.step(state, ref, (later,))
         finally:
             self.enabled = enabled
         _WARMED.append(True)
@@ -358,7 +374,8 @@ class SasCycle:
         """Run one cycle for the reference of tick ``ref.tick``.
 
         ``preview``, later references of the same path, lets the SD and the OM act on the
-        whole horizon (:meth:`_look_ahead`): the deviation starts earlier and is chosen to
+        whole horizon (:meth:`look_ahead_reference`, compiled in
+        :mod:`sas_service.look_ahead`): the deviation starts earlier and is chosen to
         keep |q5| up until the tool is past the singular point, not only now. ``s_tick`` is
         where ``ref`` is on the path's own time line [ticks] when the hybrid plays it slower
         (default: ``ref.tick``); the preview's ticks count on that line.
@@ -384,7 +401,9 @@ class SasCycle:
             s_now = float(ref.tick) if s_tick is None else s_tick
             later = [r for r in preview if r.tick > s_now]
             if later:
-                phi_hat = self._look_ahead(ref, later, q_nom, branch, sd, s_now)
+                horizon = np.array([ref.values(), *[r.values() for r in later]])
+                ticks = np.array([s_now, *[r.tick for r in later]], dtype=float)
+                phi_hat = self._look_ahead(horizon, ticks, q_nom, s_now, bool(sd), branch)
                 if params.modifier.continuous:
                     phi_hat = _held(phi_hat, state.phi_hat)
             elif sd:
@@ -396,8 +415,7 @@ class SasCycle:
 
         # modified pose and its IK (step 3), on the branch, within the ranges, continuous
         if _nonzero(phi):
-            o_r_mod = o_r_t @ rpy_to_matrix(phi)
-            modified = self.ik(p, o_r_mod, state.q_command, branch)
+            modified, o_r_mod = self.ik.deviated(p, o_r_t, phi, state.q_command, branch)
         else:
             o_r_mod = o_r_t
             modified = self._nominal_as_command(nominal, p, o_r_t, state.q_command, branch)
@@ -408,10 +426,12 @@ class SasCycle:
         fault = self._range_fault(q, state.q_command, branch, ref.tick)
         if fault is not None:
             return self._brake(state, ref, phi_hat, fault, q_nom, bool(sd), branch)
-        j_inv = inverse_or_raise(model.jacobian(q))
-        a_matrix, qd_nominal, qd = joint_velocity_terms(
-            j_inv, o_r_t, ref.velocity_tool_in_base, ref.angular_velocity, phi, phi_dot
+        ref_values = ref.values()
+        ok, j_inv, a_matrix, qd_nominal, qd = velocity_kernel(
+            model.jacobian(q), o_r_t, ref_values, phi, phi_dot
         )
+        if not ok:
+            raise np.linalg.LinAlgError("singular 6x6 matrix")
         j_dot_qd = model.jacobian_dot_qd(q, qd)
 
         status = SasStatus.OK
@@ -421,30 +441,38 @@ class SasCycle:
         bounds = EquivalentBounds.zero()
         terms = None
         lp_objective = float("nan")
+        weights = _UNIT_WEIGHTS
+        if active and params.objective is Objective.DIRECTED:
+            weights = room_weights(phi_hat, phi, phi_dot)
+        start = time.perf_counter_ns()
+        rows, lp, box, (f_position, f_velocity, phi_ddot), values, passes = ebe_kernel(
+            j_inv,
+            j_dot_qd,
+            o_r_t,
+            ref_values,
+            phi,
+            phi_dot,
+            phi_hat,
+            a_matrix,
+            qd_nominal,
+            q,
+            qd,
+            state.q_command,
+            state.q_before,
+            self._chain_consts,
+            self._template,
+            self._template.shape[0] - 24,
+            weights,
+            NO_BASIS if state.basis is None else state.basis,
+            MAX_ITERATIONS,
+            active,
+        )
         if active:
-            ebe_bounds = self._ebe_bounds
-            terms = bound_terms(
-                j_inv,
-                j_dot_qd,
-                o_r_t,
-                ref.acceleration_tool_in_base,
-                ref.angular_velocity,
-                ref.angular_acceleration,
-                phi,
-                phi_dot,
-                a_matrix,
-                qd_nominal,
-                qd,
-                ebe_bounds,
-                range_velocity_limits(q, model.lower, model.upper, ebe_bounds, params.dt),
-            )
-            start = time.perf_counter_ns()
-            weights = None
-            if params.objective is Objective.DIRECTED:
-                weights = room_weights(phi_hat, phi, phi_dot)
-            ebe = evaluate_bounds(terms, params.k, params.objective, state.basis, weights)
             lp_ns = time.perf_counter_ns() - start
             self._yield()
+            bias, qd_lower, qd_upper, qdd_lower, qdd_upper = rows
+            terms = BoundTerms(a_matrix, qd_lower, qd_upper, qdd_lower, qdd_upper, qd, bias)
+            ebe = ebe_result(state.basis, *lp, box)
             bounds, ebe_status = ebe.bounds, ebe.status
             lp_status, lp_case, lp_iterations = ebe.lp.status, ebe.lp.case, ebe.lp.iterations
             lp_objective = ebe.lp.objective
@@ -453,25 +481,12 @@ class SasCycle:
                 status = SasStatus.LP_RELAXED
             elif ebe.status is EbeStatus.FAILED:
                 status = SasStatus.LP_FAILED
-            next_filter = filter_step(filt, phi_hat, bounds, params.dt)
+            next_filter = FilterState(f_position, f_velocity, phi_ddot)
         else:
             next_filter = FilterState.at_rest()  # inactive: Φ, Φ̇ and Φ̈ are all zero
-        phi_ddot = next_filter.acceleration
-
-        # OS and joint accelerations (step 6)
-        qdd = joint_acceleration(
-            j_inv,
-            j_dot_qd,
-            o_r_t,
-            ref.acceleration_tool_in_base,
-            ref.angular_velocity,
-            ref.angular_acceleration,
-            phi,
-            phi_dot,
-            phi_ddot,
-        )
-        if active:  # the controller's own checks, before the command leaves
-            before = state.q_before
+            phi_ddot = next_filter.acceleration
+        if active and not passes:  # the controller's own checks, before the command leaves
+            before, qdd = state.q_before, values[12:18]
             reason = check_command(self.limits, ref.tick, q, qd, qdd, state.q_command, before)
             if reason is not None:
                 fault = StopReason(
@@ -488,7 +503,10 @@ class SasCycle:
                     ),
                 )
                 return self._brake(state, ref, phi_hat, fault, q_nom, bool(sd), branch)
-        command = JointCommand.from_values(ref.tick, ref.t, np.concatenate([q, qd, qdd]))
+        if active and passes:  # the checks passed: 18 finite values
+            command = JointCommand.from_checked_values(ref.tick, ref.t, values)
+        else:
+            command = JointCommand.from_values(ref.tick, ref.t, values)
         output = SasOutput(
             status=status,
             command=command,
@@ -530,7 +548,7 @@ class SasCycle:
         """
         return self._brake(state, ref, None, state.halt or fault)
 
-    def _look_ahead(
+    def look_ahead_reference(
         self,
         ref: CartesianReference,
         later: Sequence[CartesianReference],
@@ -612,7 +630,7 @@ class SasCycle:
         for level in range(mod.levels):
             worst = bends.worst[level]
             picked = direction = -1
-            for direction in np.argsort(-worst)[:3].tolist():
+            for direction in np.argsort(-worst, kind="stable")[:3].tolist():
                 if worst[direction] <= base:
                     break
                 if keeps_side(direction):

@@ -11,7 +11,7 @@ from sas_base.stats import percentiles_us
 from sas_service.bounds import build_lp
 from sas_service.errors import SasError
 from sas_service.highs_reference import solve_with_highs
-from sas_service.lp import LinearProgram
+from sas_service.lp import LinearProgram, solve
 from sas_service.sas import SasOutput
 from sas_stack.config import Scenario, with_sas_mode
 from sas_stack.simulate import simulate
@@ -22,8 +22,10 @@ def bench(
 ) -> dict[str, Any]:
     """Run ``scenario`` with the SAS ``repeat`` times; timing of every cycle.
 
-    With ``compare_highs`` (and highspy installed) the LPs of the last run are also built and
-    solved with HiGHS, timed in the same process, for a same-machine ratio.
+    With ``compare_highs`` the LPs of the last run are also built and solved again, with our
+    simplex (warm-started as in the cycle) and with HiGHS (if installed), timed in the same
+    process, for a same-machine ratio. ``lp_us`` is the cycle's whole compiled EBE call (the
+    terms, the LP, the NFS step, q̈ and the checks: :mod:`sas_service.chain`).
     """
     cycle_ns: list[int] = []
     lp_ns: list[int] = []
@@ -62,6 +64,12 @@ def bench(
         "verdict": verdict,
     }
     if programs:
+        ours_ns, basis = [], None
+        for lp in programs:  # warm-started from the previous basis, as the cycle does
+            start = time.perf_counter_ns()
+            basis = solve(lp, basis).basis
+            ours_ns.append(time.perf_counter_ns() - start)
+        report["ours_lp_us"] = percentiles_us(ours_ns)
         try:
             highs_ns = []
             for lp in programs:
@@ -80,7 +88,8 @@ def format_report(report: dict[str, Any]) -> str:
     for key, label in (
         ("sas_cycle_us", "SAS cycle (--sas on)"),
         ("paper_sas_cycle_us", "SAS cycle (--sas paper)"),
-        ("lp_us", "LP (ours)"),
+        ("lp_us", "EBE call in the cycle"),
+        ("ours_lp_us", "LP (ours)"),
         ("highspy_lp_us", "LP highspy"),
     ):
         r = report.get(key)

@@ -3,7 +3,10 @@
 robot_sim drops the commands of COUNT ticks from TICK as late (``--inject-stall``) and runs
 its deadline policy (franka: constant-acceleration extrapolation, a stop after 20 in a row).
 The SAS service re-bases its next commands on what the robot executed (each STATE's
-q_command) and rejoins its own trajectory: no bound broken, the run completes.
+q_command) and rejoins its own trajectory: no bound broken, the run completes. In the sync
+link it re-bases each reply; in the lead link the commands after the stall are already
+queued: it replaces them (docs/wire.md, "Queued commands after a miss"), and the robot runs
+a queued one planned before the miss only if it passes the checks.
 """
 
 from pathlib import Path
@@ -31,16 +34,18 @@ def table1_row(tmp_path: Path) -> str:
 
 @pytest.mark.parametrize("count", [1, 5, 10, 19])
 @pytest.mark.parametrize("line", ["paper-test1", "table1"])
-def test_a_stall_at_the_closest_point_is_survived_in_the_sync_link(tmp_path, line, count):
+@pytest.mark.parametrize("link", ["sync", "lead"])
+def test_a_stall_at_the_closest_point_is_survived(tmp_path, link, line, count):
     scenario = "paper-test1" if line == "paper-test1" else table1_row(tmp_path)
     opts = options(
-        tmp_path, scenario=scenario, link="sync", inject_stall=f"{CLOSEST}:{count}", monitor=False
+        tmp_path, scenario=scenario, link=link, inject_stall=f"{CLOSEST}:{count}", monitor=False
     )
     result = run(opts)
     s = result.summary
     assert s["verdict"]["held"], s["verdict"]
     assert s["controller"]["stalled_commands"] == count
     assert s["deadline_misses"] == count
+    assert s["controller"]["stale_plans_dropped"] == 0
     rejoin = s["sas_service"]["rejoin"]
     assert rejoin["episodes"] == 1 and rejoin["ticks"] > 0 and rejoin["infeasible"] == 0, rejoin
     # independently of the controller: backward differences of the executed commands, over
