@@ -24,6 +24,7 @@ from sas_base.checks import StopReason, position_stop
 from sas_base.config import ConfigError
 from sas_base.kinematics import Branch, IkStatus, RobotModel
 from sas_base.messages import CartesianReference
+from sas_service.ik import BranchIk
 
 SEED, AUTO = "seed", "auto"
 
@@ -133,11 +134,17 @@ class Preflight:
 def check_path(
     model: RobotModel, references: Sequence[CartesianReference], q_start: np.ndarray
 ) -> PathCheck:
-    """Solve the nominal path on the branch of ``q_start`` [rad]; the first problem, if any."""
+    """Solve the nominal path on the branch of ``q_start`` [rad]; the first problem, if any.
+
+    With the SAS service's compiled IK (:class:`sas_service.ik.BranchIk`, the same results as
+    ``RobotModel.inverse_on_branch``, checked by ``tests/test_ik.py``): a tick of every path
+    is solved once more here.
+    """
     branch = model.branch_of(q_start)
     q = np.asarray(q_start, dtype=float)
+    solve = BranchIk(model)
     for ref in references:
-        result = model.inverse_on_branch(ref.position_tool_in_base, ref.oRtool, q, branch)
+        result = solve(ref.position_tool_in_base, ref.oRtool, q, branch)
         if result.status is IkStatus.UNREACHABLE:
             p = ", ".join(f"{v:.4f}" for v in ref.position_tool_in_base)
             message = f"the pose at tick {ref.tick} (p = [{p}] m) is out of reach"

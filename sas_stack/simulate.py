@@ -174,10 +174,11 @@ class RunRecorder:
             row[:] = [max(a, b) for a, b in zip(row, values, strict=True)]
         np.maximum(self.max_qd, np.abs(cmd.qd), out=self.max_qd)
         np.maximum(self.max_qdd, np.abs(cmd.qdd), out=self.max_qdd)
-        self.max_dev = max(self.max_dev, float(np.abs(tel.phi).max()))
-        self.max_dev_angle = max(self.max_dev_angle, float(np.linalg.norm(tel.phi)))
+        phi = tel.phi.tolist()  # three floats: math, not NumPy's per-call cost
+        self.max_dev = max(self.max_dev, abs(phi[0]), abs(phi[1]), abs(phi[2]))
+        self.max_dev_angle = max(self.max_dev_angle, math.hypot(*phi))
         position, _ = self.model.forward(cmd.q)
-        error = float(np.linalg.norm(position - ref.position_tool_in_base))
+        error = math.dist(position.tolist(), ref.position_tool_in_base.tolist())
         if rebased:
             self.rejoin_pos_err = max(self.rejoin_pos_err, error)
         else:
