@@ -25,8 +25,8 @@ FLOOD = 100_000  # distinct ticks, all beyond the window the contract allows
 def test_far_future_references_are_dropped_with_an_alarm_and_memory_stays_bounded(tmp_path):
     # lockstep: the robot waits while the SAS decodes the flood (in realtime an authorised
     # planner's flood may cost the motion its deadlines: a controlled stop), and the motion
-    # lasts longer than the flood takes to send
-    opts = options(tmp_path, scenario=long_scenario(tmp_path, legs=8), monitor=False)
+    # lasts longer than the flood takes to send (8 legs were too few once the cycle got faster)
+    opts = options(tmp_path, scenario=long_scenario(tmp_path, legs=14), monitor=False)
     keys = wire.Keys(opts.prefix)
     rss: dict[str, int] = {}
 

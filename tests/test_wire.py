@@ -203,3 +203,21 @@ def test_a_bundle_is_cut_into_its_payloads_and_a_bad_tail_is_named():
     assert wire.split_bundle(b"") == ({}, [])
     too_big = wire.split_bundle(bytes(wire.BUNDLE_MAX_SIZE + 1))
     assert too_big[0] == {} and "at most" in too_big[1][0]
+
+
+def test_a_command_says_which_state_its_client_knew_or_nothing():
+    """COMMAND flag ``seen`` (docs/wire.md): the tick mod 2^16 of the newest STATE known."""
+    q = [0.1] * 6
+    zeros = [0.0] * 6
+    plain = wire.decode_command_values(wire.encode_command_values(5, 0.01, 7, q, zeros, zeros))
+    assert plain.seen is None
+    for seen in (0, 930, 65535, 65536 + 12):
+        payload = wire.encode_command_values(5, 0.01, 7, q, zeros, zeros, True, True, seen=seen)
+        decoded = wire.decode_command_values(payload)
+        assert (decoded.seen, decoded.last, decoded.alarm, decoded.epoch) == (
+            seen & 0xFFFF,
+            True,
+            True,
+            7,
+        )
+        assert not isinstance(wire.decode_command(payload), wire.Rejection)
