@@ -314,6 +314,7 @@ class RobotSimNode:
             self.rejected = self.stale = self.received = self.stalled = self.stale_dropped = 0
             self._deviated, self._reveal_ns, self._reveal_tick = False, 0, -1
             self._ran_stale = -1
+            self._fresh_wait_tick, self._fresh_wait_until = -1, 0.0
         self.emulator.reset(q)
         self.checker.reset(q)
         self.q_command = float_list(q)  # a new list
@@ -619,15 +620,13 @@ class RobotSimNode:
         """
         if self._reveal_tick < 0:
             return False
-        if command.seen is None:
+        seen = command.seen
+        if seen is None:
             return received_ns < self._reveal_ns
-
-        def before(tick: int) -> bool:
-            behind = (tick - command.seen) & 0xFFFF  # ticks, modulo 2^16
-            return 0 < behind < 0x8000
-
         ran_stale = self._ran_stale == self.tick - 1
-        return before(self._reveal_tick) or (ran_stale and before(self.tick - 1))
+        return _seen_before(seen, self._reveal_tick) or (
+            ran_stale and _seen_before(seen, self.tick - 1)
+        )
 
     def _extrapolate(self) -> None:
         """This tick runs without a command: the deadline policy's extrapolation, or a stop."""
@@ -683,6 +682,12 @@ class RobotSimNode:
                 self.alarm_pub,
             ]
         )
+
+
+def _seen_before(seen: int, tick: int) -> bool:
+    """Whether a COMMAND's ``seen`` (a STATE tick modulo 2^16) is older than ``tick``."""
+    behind = (tick - seen) & 0xFFFF
+    return 0 < behind < 0x8000
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -66,8 +66,8 @@ from sas_service.lp import (
 )
 
 N_VARIABLES = 13  # λ, Φ̇⁺ (3), -Φ̇⁻ (3), Φ̈⁺ (3), -Φ̈⁻ (3)
-_UNIT_WEIGHTS = np.ones(3)
-_UNIT_WEIGHTS.setflags(write=False)
+UNIT_WEIGHTS = np.ones(3)  # the plain half-widths: equal room for α, β, γ
+UNIT_WEIGHTS.setflags(write=False)
 
 
 class Objective(enum.Enum):
@@ -102,7 +102,7 @@ def room_weights(
     u2 = abs(phi_hat[2] - phi[2]) + horizon * abs(phi_dot[2])
     top = max(u0, u1, u2)
     if not top > 1e-12:
-        return _UNIT_WEIGHTS
+        return UNIT_WEIGHTS
     return np.array([max(u0 / top, floor), max(u1 / top, floor), max(u2 / top, floor)])
 
 
@@ -473,7 +473,7 @@ def evaluate_bounds(
         terms.qdd_upper,
         template,
         template.shape[0] - 24,
-        _UNIT_WEIGHTS if weights is None else weights,
+        UNIT_WEIGHTS if weights is None else weights,
         start,
         MAX_ITERATIONS,
     )

@@ -39,5 +39,10 @@ class DetectorParams:
 
 def singularity_alarm(q5: float, q5_dot: float, params: DetectorParams) -> bool:
     """Eq. (5): whether the wrist singularity is near, given q5 [rad] and q̇5 [rad/s]."""
+    return eq5(q5, q5_dot, params.a1, params.a2, params.b)
+
+
+def eq5(q5: float, q5_dot: float, a1: float, a2: float, b: float) -> bool:
+    """Eq. (5) on plain floats (also compiled, in :mod:`sas_service.look_ahead`)."""
     near = abs(q5)
-    return (near <= params.a1 and abs(q5_dot) >= params.b) or near <= params.a2
+    return (near <= a1 and abs(q5_dot) >= b) or near <= a2

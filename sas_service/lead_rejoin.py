@@ -112,10 +112,8 @@ class LeadRejoin:
                 self.departed_at = tick
         self.executed = [*self.executed[-1:], (tick - 1, q)]
         self.executed_command = (tick - 1, command)
-        for old in [k for k in self.sent if k < tick - KEPT_BEHIND]:
-            del self.sent[old]
-        for old in [k for k in self.own if k < tick - KEPT_BEHIND]:
-            del self.own[old]
+        _drop_before(self.sent, tick - KEPT_BEHIND)
+        _drop_before(self.own, tick - KEPT_BEHIND)
 
     def _guess(self, tick: int, q: list[float]) -> Command:
         """The command the robot executed at ``tick`` instead of the one sent: q, q̇, q̈.
@@ -185,3 +183,16 @@ class LeadRejoin:
     def _passes(self, tick: int, command, q1: Sequence[float], q2: Sequence[float]) -> bool:
         q, qd, qdd = command
         return check_command(self.limits, tick, q, qd, qdd, q1, q2) is None
+
+
+def _drop_before(by_tick: dict, tick: int) -> None:
+    """Remove the entries older than ``tick`` from a dict filled in tick order (oldest first).
+
+    Replacements only overwrite existing keys, so the insertion order stays the tick order and
+    only the front is looked at (this runs for every STATE the lead link follows).
+    """
+    while by_tick:
+        oldest = next(iter(by_tick))
+        if oldest >= tick:
+            return
+        del by_tick[oldest]

@@ -18,12 +18,13 @@ from numba import njit, types
 
 from sas_base.kinematics import Branch, RobotModel
 from sas_service.bends import bends_kernel
-from sas_service.detector import DetectorParams
+from sas_service.detector import DetectorParams, eq5
 from sas_service.ik import _ik
 from sas_service.linalg import F1, F2, F8, I1, kernel, matmul, rpy_matrix
 from sas_service.modifier import ModifierParams, search_directions
 
 _bends = njit(cache=True, nogil=True)(bends_kernel.py_func)
+_alarm = njit(cache=True, nogil=True)(eq5)
 
 # indices into the packed constants (LookAhead._consts)
 _ARM, _SIX_R_TOOL, _WC, _FA, _LOWER, _UPPER = 0, 5, 14, 17, 20, 26
@@ -32,13 +33,6 @@ N_CONSTS = 42
 # indices into the packed flags
 _LEVELS, _CONTINUOUS, _SWEEP, _HYBRID = range(4)
 _HALF_PI = 0.5 * math.pi
-
-
-@njit(cache=True, nogil=True)
-def _alarm(q5, q5_dot, a1, a2, b):  # pragma: no cover - compiled
-    """Eq. (5), as :func:`sas_service.detector.singularity_alarm`."""
-    near = abs(q5)
-    return (near <= a1 and abs(q5_dot) >= b) or near <= a2
 
 
 @njit(cache=True, nogil=True)

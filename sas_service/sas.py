@@ -46,6 +46,7 @@ from sas_base.kinematics import Branch, IkResult, IkStatus, RobotModel
 from sas_base.messages import CartesianReference, JointCommand
 from sas_base.rotations import rpy_to_matrix
 from sas_service.bounds import (
+    UNIT_WEIGHTS,
     BoundTerms,
     EbeStatus,
     EquivalentBounds,
@@ -250,8 +251,6 @@ class SasOutput:
 
 
 _ZERO3 = np.zeros(3)
-_UNIT_WEIGHTS = np.ones(3)
-_UNIT_WEIGHTS.setflags(write=False)
 _WARMED: list[bool] = []  # non-empty once a cycle has warmed the kernels up in this process
 
 
@@ -441,7 +440,7 @@ class SasCycle:
         bounds = EquivalentBounds.zero()
         terms = None
         lp_objective = float("nan")
-        weights = _UNIT_WEIGHTS
+        weights = UNIT_WEIGHTS
         if active and params.objective is Objective.DIRECTED:
             weights = room_weights(phi_hat, phi, phi_dot)
         start = time.perf_counter_ns()
