@@ -15,6 +15,7 @@ joints, is the verdict.
 
 from __future__ import annotations
 
+import math
 import operator
 from dataclasses import dataclass
 from typing import Protocol
@@ -205,17 +206,47 @@ def assess(
     qdd: np.ndarray,
     q_prev: np.ndarray,
     q_prev2: np.ndarray,
-) -> tuple[StopReason | None, list[list[float]]]:
-    """:func:`check_command`, and |value| / bound on the value's side for the four rates.
+) -> tuple[StopReason | None, list[float]]:
+    """:func:`check_command`, and the four rates it measured.
 
-    The ratios are four lists of six (q̇, q̈, and their backward differences): 1 is the bound.
+    The rates are 24 floats: q̇, q̈ and their backward differences, six joints each (the order
+    of :data:`QUANTITIES` without the position), for :class:`RateExtremes`.
     """
     values = _measure(limits.dt, q, qd, qdd, q_prev, q_prev2)
-    ratios = [
-        [v / hi if v >= 0.0 else v / lo for v, (lo, hi) in zip(row, bounds, strict=True)]
-        for row, bounds in zip(values[1:], limits._rows[1:], strict=True)
-    ]
-    return _first_failure(limits, tick, values), ratios
+    return _first_failure(limits, tick, values), [*values[1], *values[2], *values[3], *values[4]]
+
+
+class RateExtremes:
+    """The extremes of the rates :func:`assess` measures, over a run; their bound ratios.
+
+    Each bound has its sign (lower < 0 < upper), so the largest |value| / bound on the value's
+    side over the run is max(largest / upper, smallest / lower): two running extremes a value,
+    updated in C (``map``), instead of 24 ratios a tick.
+    """
+
+    def __init__(self) -> None:
+        self.highest = [-math.inf] * 24
+        self.lowest = [math.inf] * 24
+
+    def update(self, rates: list[float]) -> None:
+        """Take one tick's 24 rates (:func:`assess`)."""
+        self.highest = list(map(max, self.highest, rates))
+        self.lowest = list(map(min, self.lowest, rates))
+
+    def ratios(self, limits: CommandLimits) -> list[list[float]]:
+        """Four lists of six (q̇, q̈ and their backward differences): max |value| / bound.
+
+        On the value's side: 1 is the bound; 0 with no tick.
+        """
+        out = []
+        for row, bounds in enumerate(limits._rows[1:]):
+            out.append(
+                [
+                    max(0.0, self.highest[6 * row + j] / hi, self.lowest[6 * row + j] / lo)
+                    for j, (lo, hi) in enumerate(bounds)
+                ]
+            )
+        return out
 
 
 class CommandChecker:
@@ -249,7 +280,7 @@ class CommandChecker:
 
     def assess(
         self, tick: int, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray
-    ) -> tuple[StopReason | None, list[list[float]]]:
+    ) -> tuple[StopReason | None, list[float]]:
         """:func:`assess` against the history, without recording anything."""
         previous, before = self.previous
         return assess(self.limits, tick, q, qd, qdd, previous, before)

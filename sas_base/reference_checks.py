@@ -94,6 +94,11 @@ class ReferenceFault:
     message: str
 
 
+def pair_tolerances() -> np.ndarray:
+    """:data:`TOLERANCES` as an array (4, 2): rows v, a, ω, α (:data:`FIELDS`); abs., relative."""
+    return np.column_stack((_ABSOLUTE, _RELATIVE))
+
+
 def check_time(tick: int, t: float, dt: float) -> ReferenceFault | None:
     """Whether a reference's header t is its tick's time k·dt (``dt`` [s])."""
     expected = tick * dt

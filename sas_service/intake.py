@@ -15,11 +15,84 @@ stream, the planner gone, nothing within the reference timeout) is recorded here
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
+from numba import njit
+
 from sas_base.checks import StopReason
 from sas_base.messages import CartesianReference
-from sas_base.reference_checks import ReferenceFault, check_pair, check_time
+from sas_base.reference_checks import ReferenceFault, check_pair, check_time, pair_tolerances
+from sas_service.linalg import F1, F2, F8, kernel
 
 KEEP = 64  # references kept for the pair checks (the newest by tick)
+# the compiled test passes a pair only this far inside every tolerance (in the field's unit):
+# nearer the edge, or near a half turn per tick, the exact check_pair decides (and words it)
+CLEAR_MARGIN = 1e-9
+NEAR_HALF_TURN = 3.0  # [rad] a rotation per tick beyond this goes to check_pair at once
+
+
+@njit(cache=True, nogil=True)
+def _log3(r):  # pragma: no cover - compiled
+    """The rotation vector of a rotation matrix ``r`` (3, 3) with an angle below π - 0.14."""
+    w = np.empty(3)
+    w[0], w[1], w[2] = r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]
+    cos = min(1.0, max(-1.0, 0.5 * (r[0, 0] + r[1, 1] + r[2, 2] - 1.0)))
+    theta = math.acos(cos)
+    if theta < 1e-4:  # θ / (2 sin θ) = ½ (1 + θ²/6 + ...)
+        scale = 0.5 * (1.0 + theta * theta / 6.0)
+    else:
+        scale = 0.5 * theta / math.sin(theta)
+    for i in range(3):
+        w[i] *= scale
+    return w, theta
+
+
+@kernel(F1, F1, F8, F2)
+def pair_clear(before, after, dt, tolerances):  # pragma: no cover - compiled
+    """Whether ``after`` (24 values, ``CartesianReference.values``) clearly agrees with ``before``.
+
+    The four tests of :func:`sas_base.reference_checks.check_pair` (rows v, a, ω, α of
+    ``tolerances`` (4, 2): absolute, relative), each passed by more than
+    :data:`CLEAR_MARGIN`; False sends the pair to ``check_pair``, which has the last word.
+    """
+    r_before = np.empty((3, 3))
+    r_after = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            r_before[i, j] = before[9 + 3 * i + j]
+            r_after[i, j] = after[9 + 3 * i + j]
+    relative = np.zeros((3, 3))  # R_beforeᵀ R_after
+    for i in range(3):
+        for j in range(3):
+            for k in range(3):
+                relative[i, j] += r_before[k, i] * r_after[k, j]
+    log, theta = _log3(relative)
+    if not theta < NEAR_HALF_TURN:  # also NaN
+        return False
+    rates = np.empty((4, 3))
+    for i in range(3):
+        rates[0, i] = (after[i] - before[i]) / dt
+        rates[1, i] = (after[3 + i] - before[3 + i]) / dt
+        spin = 0.0
+        for k in range(3):
+            spin += r_before[i, k] * log[k]
+        rates[2, i] = spin / dt
+        rates[3, i] = (after[18 + i] - before[18 + i]) / dt
+    ends = (3, 6, 18, 21)  # where v, a, ω, α start in the values
+    for row in range(4):
+        start = ends[row]
+        largest = 0.0
+        for i in range(3):
+            largest = max(largest, abs(before[start + i]), abs(after[start + i]))
+        slack = tolerances[row, 0] + tolerances[row, 1] * largest
+        for i in range(3):
+            low = min(before[start + i], after[start + i])
+            high = max(before[start + i], after[start + i])
+            excess = max(low - rates[row, i], rates[row, i] - high)
+            if not excess < slack - CLEAR_MARGIN:  # also NaN
+                return False
+    return True
 
 
 class ReferenceIntake:
@@ -31,6 +104,7 @@ class ReferenceIntake:
 
     def __init__(self, dt: float) -> None:
         self.dt = dt
+        self._tolerances = pair_tolerances()
         self.faults: dict[int, ReferenceFault] = {}
         self._recent: dict[int, CartesianReference] = {}
         self._first_fault: int | None = None
@@ -46,15 +120,21 @@ class ReferenceIntake:
         tick = ref.tick
         fault = check_time(tick, ref.t, self.dt)
         if fault is None and (before := self._recent.get(tick - 1)) is not None:
-            fault = check_pair(before, ref, self.dt)
+            fault = self._pair(before, ref)
         if fault is None and (after := self._recent.get(tick + 1)) is not None:
-            fault = check_pair(ref, after, self.dt)
+            fault = self._pair(ref, after)
         self._recent[tick] = ref
         if len(self._recent) > KEEP:
             del self._recent[min(self._recent)]
         if fault is not None:
             self._keep(fault)
         return fault
+
+    def _pair(self, before: CartesianReference, after: CartesianReference) -> ReferenceFault | None:
+        """:func:`check_pair`, by its compiled clear-pass test first (a reference a tick)."""
+        if pair_clear(before.values(), after.values(), self.dt, self._tolerances):
+            return None
+        return check_pair(before, after, self.dt)
 
     def reject(self, tick: int, reason: str) -> ReferenceFault:
         """A payload of ``tick`` whose body did not decode (``reason``, the decoder's)."""

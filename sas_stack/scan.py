@@ -188,7 +188,7 @@ def verify_commands(
         and np.all(acceleration >= b.qdd_lower - _ROUND)
     )
     errors = np.array(
-        [np.linalg.norm(model.forward(qk)[0] - pk) for qk, pk in zip(q, p, strict=True)]
+        [math.dist(model.tool_position(qk), pk) for qk, pk in zip(q, p.tolist(), strict=True)]
     )
     on_path = bool(np.all(errors <= PATH_TOLERANCE))
     return in_range and within and on_path, float(v_ratio.max()), float(a_ratio.max())

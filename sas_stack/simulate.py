@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from planner.planner import CartesianPlanner
-from sas_base.checks import CommandChecker, StopReason
+from sas_base.checks import CommandChecker, RateExtremes, StopReason
 from sas_base.kinematics import RobotModel
 from sas_base.messages import CartesianReference, JointCommand
 from sas_base.stats import percentiles_us
@@ -97,7 +97,7 @@ class RunRecorder:
         self.writer = TraceWriter(trace_path) if trace_path else None
         self.max_qd = np.zeros(6)
         self.max_qdd = np.zeros(6)
-        self.max_ratio = [[0.0] * 6 for _ in RATIO_NAMES]  # per RATIO_NAMES, per joint
+        self.rates = RateExtremes()  # of q̇, q̈ and their backward differences (RATIO_NAMES)
         self.max_dev = self.max_dev_angle = self.max_pos_err = 0.0
         self.rejoin_pos_err = 0.0  # [m] the largest, over re-based commands (record)
         self.statuses: Counter[str] = Counter()
@@ -139,7 +139,7 @@ class RunRecorder:
         way (the stack's launcher, a node killed before its record was fetched) is counted
         as ``missing``; its trace row has the command and empty cells for what was lost.
         """
-        reason, ratios = self.checker.assess(cmd.tick, cmd.q, cmd.qd, cmd.qdd)
+        reason, rates = self.checker.assess(cmd.tick, cmd.q, cmd.qd, cmd.qdd)
         if reason is not None:
             self.violation_ticks += 1
             if self.violation is None:
@@ -170,15 +170,14 @@ class RunRecorder:
                 ref.tick,
                 f"SAS controlled stop at tick {ref.tick}: {tel.sas_status}",
             )
-        for row, values in zip(self.max_ratio, ratios, strict=True):
-            row[:] = [max(a, b) for a, b in zip(row, values, strict=True)]
+        self.rates.update(rates)
         np.maximum(self.max_qd, np.abs(cmd.qd), out=self.max_qd)
         np.maximum(self.max_qdd, np.abs(cmd.qdd), out=self.max_qdd)
         phi = tel.phi.tolist()  # three floats: math, not NumPy's per-call cost
         self.max_dev = max(self.max_dev, abs(phi[0]), abs(phi[1]), abs(phi[2]))
         self.max_dev_angle = max(self.max_dev_angle, math.hypot(*phi))
-        position, _ = self.model.forward(cmd.q)
-        error = math.dist(position.tolist(), ref.position_tool_in_base.tolist())
+        position = self.model.tool_position(cmd.q)
+        error = math.dist(position, ref.position_tool_in_base.tolist())
         if rebased:
             self.rejoin_pos_err = max(self.rejoin_pos_err, error)
         else:
@@ -263,7 +262,10 @@ class RunRecorder:
             "max_abs_qd": self.max_qd.tolist(),
             "max_abs_qdd": self.max_qdd.tolist(),
             "max_bound_ratio": {
-                name: list(row) for name, row in zip(RATIO_NAMES, self.max_ratio, strict=True)
+                name: row
+                for name, row in zip(
+                    RATIO_NAMES, self.rates.ratios(self.checker.limits), strict=True
+                )
             },
             "max_deviation_deg": math.degrees(self.max_dev),
             "time_scaling": {

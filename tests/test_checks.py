@@ -4,7 +4,7 @@ import numpy as np
 
 import robot_sim.controller
 from sas_base import checks
-from sas_base.checks import CommandChecker, CommandLimits, assess, check_command
+from sas_base.checks import CommandChecker, CommandLimits, RateExtremes, assess, check_command
 from sas_base.joint_bounds import JointBounds
 
 DT = 0.002
@@ -64,13 +64,35 @@ def test_ratios_to_bounds_on_each_side(model):
     qd = np.array([10.0, -5.0, 0.0, 2.0, -1.0, 0.0])
     q_prev = np.zeros(6)
     q = q_prev + qd * DT  # from rest: backward velocity qd, backward acceleration qd / dt
-    reason, ratios = assess(lim, 1, q, qd, -qd * 10, q_prev, q_prev)
+    reason, rates = assess(lim, 1, q, qd, -qd * 10, q_prev, q_prev)
+    np.testing.assert_allclose(rates[:6], qd)
+    np.testing.assert_allclose(rates[18:], qd / DT)
+    extremes = RateExtremes()
+    assert extremes.ratios(lim) == [[0.0] * 6] * 4  # no tick yet
+    extremes.update(rates)
+    ratios = extremes.ratios(lim)
     np.testing.assert_allclose(ratios[0], [1.0, 1.0, 0.0, 0.2, 0.2, 0.0])
     np.testing.assert_allclose(ratios[1], [2.0, 0.5, 0.0, 0.4, 0.1, 0.0])
     np.testing.assert_allclose(ratios[2], ratios[0])
     np.testing.assert_allclose(ratios[3], np.abs(qd) / DT / np.where(qd >= 0, 100.0, 50.0))
     assert reason == check_command(lim, 1, q, qd, -qd * 10, q_prev, q_prev)
     assert reason.quantity == "acceleration" and reason.joint == 1
+
+
+def test_rate_extremes_give_the_largest_ratio_of_each_side_over_seeded_ticks(model):
+    rng = np.random.default_rng(11)
+    b = JointBounds(-np.full(6, 5.0), np.full(6, 10.0), -np.full(6, 50.0), np.full(6, 100.0))
+    lim = CommandLimits.of(model.lower, model.upper, b, DT)
+    extremes, every = RateExtremes(), []
+    for _ in range(50):
+        rates = rng.normal(scale=20.0, size=24).tolist()
+        extremes.update(rates)
+        every.append(rates)
+    values = np.array(every).reshape(50, 4, 6)
+    upper = np.array([10.0, 100.0, 10.0, 100.0])[None, :, None]
+    lower = np.array([5.0, 50.0, 5.0, 50.0])[None, :, None]
+    expected = np.where(values >= 0, values / upper, -values / lower).max(axis=0)
+    np.testing.assert_allclose(extremes.ratios(lim), expected)
 
 
 def test_lists_and_arrays_get_the_same_verdicts(model):

@@ -161,3 +161,10 @@ def test_configurations_are_every_start_solution(model):
         p, rot = model.forward(c)
         np.testing.assert_allclose(p, position, atol=1e-9)
         np.testing.assert_allclose(rot, rotation, atol=1e-9)
+
+
+def test_tool_position_is_forward_s_position_on_seeded_draws(model):
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        q = rng.uniform(model.lower, model.upper)
+        np.testing.assert_allclose(model.tool_position(q), model.forward(q)[0], atol=1e-12)
