@@ -121,15 +121,23 @@ class EquivalentBounds:
 
     @classmethod
     def zero(cls) -> EquivalentBounds:
-        """No room at all (the deviation's derivatives must stay zero)."""
-        z = np.zeros(3)
-        return cls(z, z, z, z)
+        """No room at all (the deviation's derivatives must stay zero); one shared, read-only."""
+        return _NO_ROOM
 
     @classmethod
     def from_solution(cls, x: np.ndarray) -> EquivalentBounds:
         """Bounds from the LP variables ``x`` (13,) of :func:`build_lp`."""
         x = np.maximum(x, 0.0)  # remove round-off below zero
         return cls(-x[4:7], x[1:4], -x[10:13], x[7:10])
+
+
+def _no_room() -> EquivalentBounds:
+    z = np.zeros(3)
+    z.flags.writeable = False
+    return EquivalentBounds(z, z, z, z)
+
+
+_NO_ROOM = _no_room()
 
 
 @dataclass(frozen=True)

@@ -398,11 +398,15 @@ class SasCycle:
         if self.enabled and nominal.ok:
             sd = singularity_alarm(q_nom[4], q5_dot, params.detector)
             s_now = float(ref.tick) if s_tick is None else s_tick
-            later = [r for r in preview if r.tick > s_now]
-            if later:
-                horizon = np.array([ref.values(), *[r.values() for r in later]])
-                ticks = np.array([s_now, *[r.tick for r in later]], dtype=float)
-                phi_hat = self._look_ahead(horizon, ticks, q_nom, s_now, bool(sd), branch)
+            rows, ticks = [ref.values()], [s_now]
+            for r in preview:
+                if r.tick > s_now:
+                    rows.append(r.values())
+                    ticks.append(r.tick)
+            if len(ticks) > 1:
+                horizon = np.concatenate(rows).reshape(len(ticks), 24)
+                ticks_array = np.array(ticks, dtype=float)
+                phi_hat = self._look_ahead(horizon, ticks_array, q_nom, s_now, bool(sd), branch)
                 if params.modifier.continuous:
                     phi_hat = _held(phi_hat, state.phi_hat)
             elif sd:
@@ -418,7 +422,11 @@ class SasCycle:
         else:
             o_r_mod = o_r_t
             modified = self._nominal_as_command(nominal, p, o_r_t, state.q_command, branch)
-        fault = self._ik_fault(modified, nominal, state.q_command, branch, ref.tick)
+        fault = (
+            None  # the nominal solution, already found in range and continuous
+            if modified is nominal
+            else self._ik_fault(modified, nominal, state.q_command, branch, ref.tick)
+        )
         if fault is not None:
             return self._brake(state, ref, phi_hat, fault, q_nom, bool(sd), branch)
         q = modified.q
