@@ -126,7 +126,7 @@ def look_ahead_kernel(
     for level in range(levels):
         order = np.argsort(-worst[level], kind="mergesort")
         picked = direction = -1
-        for rank in range(3):
+        for rank in range(n):  # every direction that improves, best first (ties: stable)
             direction = order[rank]
             if worst[level, direction] <= base:
                 break

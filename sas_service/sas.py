@@ -571,9 +571,10 @@ class SasCycle:
         The SD runs on every pose of the horizon (|q5| from the vectorised wrist bend, q̇5 as
         the difference to the current nominal q5). If it alarms anywhere, the gain is the
         paper's largest c(q) over the alarmed poses; the candidates are the 26 directions of
-        eq. (6) at ``levels`` fractions of it. For each fraction, smallest first, the direction
-        whose *worst* |q5| over the horizon is largest is kept if it improves on the nominal
-        worst and keeps the tool on the same side of the singular point (joint 4 within π/2 of
+        eq. (6) at ``levels`` fractions of it. For each fraction, smallest first, the directions
+        are tried in the order of their *worst* |q5| over the horizon, largest first (ties in
+        a stable order); the first that improves on the nominal worst and keeps the tool on
+        the same side of the singular point is kept (joint 4 within π/2 of
         its nominal value where the nominal passes closest, so joint 4 does not swing the
         other way round, towards its range); the first fraction whose worst |q5| reaches the
         need is Φ̂, else the largest one kept. The need is ``q5_margin`` · w / sqrt(q̈_max),
@@ -637,7 +638,7 @@ class SasCycle:
         for level in range(mod.levels):
             worst = bends.worst[level]
             picked = direction = -1
-            for direction in np.argsort(-worst, kind="stable")[:3].tolist():
+            for direction in np.argsort(-worst, kind="stable").tolist():
                 if worst[direction] <= base:
                     break
                 if keeps_side(direction):
