@@ -75,10 +75,8 @@ def test_a_half_turn_in_one_tick_goes_to_check_pair():
     before, after = _pair(rng)
     flipped = dataclasses.replace(after, oRtool=pin.exp3(np.array([0.0, 0.0, 3.1])) @ after.oRtool)
     assert not pair_clear(before.values(), flipped.values(), DT, pair_tolerances())
-    fault = ReferenceIntake(DT).add(before) or None
-    assert fault is None
     intake = ReferenceIntake(DT)
-    intake.add(before)
+    assert intake.add(before) is None
     fault = intake.add(flipped)
     assert fault is not None and fault.field == "omega" and fault == check_pair(before, flipped, DT)
 
