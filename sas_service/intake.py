@@ -23,7 +23,7 @@ from numba import njit
 from sas_base.checks import StopReason
 from sas_base.messages import CartesianReference
 from sas_base.reference_checks import ReferenceFault, check_pair, check_time, pair_tolerances
-from sas_service.linalg import F1, F2, F8, kernel
+from sas_service.linalg import F1, F2, F8, kernel, matmul, matvec
 
 KEEP = 64  # references kept for the pair checks (the newest by tick)
 # the compiled test passes a pair only this far inside every tolerance (in the field's unit):
@@ -56,28 +56,17 @@ def pair_clear(before, after, dt, tolerances):  # pragma: no cover - compiled
     ``tolerances`` (4, 2): absolute, relative), each passed by more than
     :data:`CLEAR_MARGIN`; False sends the pair to ``check_pair``, which has the last word.
     """
-    r_before = np.empty((3, 3))
-    r_after = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            r_before[i, j] = before[9 + 3 * i + j]
-            r_after[i, j] = after[9 + 3 * i + j]
-    relative = np.zeros((3, 3))  # R_beforeᵀ R_after
-    for i in range(3):
-        for j in range(3):
-            for k in range(3):
-                relative[i, j] += r_before[k, i] * r_after[k, j]
-    log, theta = _log3(relative)
+    r_before = np.ascontiguousarray(before[9:18]).reshape(3, 3)
+    r_after = np.ascontiguousarray(after[9:18]).reshape(3, 3)
+    log, theta = _log3(matmul(r_before.T, r_after))  # of R_beforeᵀ R_after
     if not theta < NEAR_HALF_TURN:  # also NaN
         return False
+    spin = matvec(r_before, log)  # in the base frame
     rates = np.empty((4, 3))
     for i in range(3):
         rates[0, i] = (after[i] - before[i]) / dt
         rates[1, i] = (after[3 + i] - before[3 + i]) / dt
-        spin = 0.0
-        for k in range(3):
-            spin += r_before[i, k] * log[k]
-        rates[2, i] = spin / dt
+        rates[2, i] = spin[i] / dt
         rates[3, i] = (after[18 + i] - before[18 + i]) / dt
     ends = (3, 6, 18, 21)  # where v, a, ω, α start in the values
     for row in range(4):
