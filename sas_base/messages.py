@@ -204,12 +204,10 @@ class JointCommand:
         """
         array.flags.writeable = False
         command = object.__new__(cls)
-        for name, value in (
-            ("tick", tick),
-            ("t", t),
-            ("q", array[0:6]),
-            ("qd", array[6:12]),
-            ("qdd", array[12:18]),
-        ):
-            object.__setattr__(command, name, value)
+        fields = command.__dict__  # the frozen instance's own storage: set once, here
+        fields["tick"] = tick
+        fields["t"] = t
+        fields["q"] = array[0:6]
+        fields["qd"] = array[6:12]
+        fields["qdd"] = array[12:18]
         return command

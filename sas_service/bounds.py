@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -106,8 +106,7 @@ def room_weights(
     return np.array([max(u0 / top, floor), max(u1 / top, floor), max(u2 / top, floor)])
 
 
-@dataclass(frozen=True)
-class EquivalentBounds:
+class EquivalentBounds(NamedTuple):
     """Bounds (3)-(4) on the deviation Φ.
 
     Φ̇ in [velocity_lower, velocity_upper] [rad/s], Φ̈ in [acceleration_lower,
@@ -140,8 +139,7 @@ def _no_room() -> EquivalentBounds:
 _NO_ROOM = _no_room()
 
 
-@dataclass(frozen=True)
-class BoundTerms:
+class BoundTerms(NamedTuple):
     """The known terms of (17) and (22) at one cycle.
 
     Attributes:
@@ -442,8 +440,7 @@ class EbeStatus(enum.Enum):
     FAILED = "failed"  # the LP solver failed: zero box returned, alarm
 
 
-@dataclass(frozen=True)
-class EbeResult:
+class EbeResult(NamedTuple):
     """Output of :func:`evaluate_bounds`.
 
     Attributes:

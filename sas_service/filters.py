@@ -34,7 +34,7 @@ inside at the fastest rate the acceleration bounds allow.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -46,8 +46,7 @@ _EPS = 1e-12
 LANDED = 1e-12  # [rad]: closer than this to the reference, at rest, counts as on it
 
 
-@dataclass(frozen=True)
-class FilterState:
+class FilterState(NamedTuple):
     """State of the three filters.
 
     Attributes:

@@ -139,7 +139,7 @@ class HybridRunner:
         snapshot = _Snapshot(self.state, clock, self.cap, self.cap_until)
         start, yielded = time.perf_counter_ns(), self.cycle.yielded_ns
         at = self.playback.tick(refs, self.robot_tick, last)
-        out, state = self.cycle.step(self.state, at.reference, at.preview, at.s)
+        out, state = self.cycle.step(self.state, at.reference, at.preview, at.s, at.horizon)
         # the cycle's own time: not the replies its yield point served meanwhile
         elapsed = time.perf_counter_ns() - start - (self.cycle.yielded_ns - yielded)
         if self.delay and out.halt is not None and self.state.halt is None and self._rewind(clock):

@@ -26,7 +26,7 @@ from sas_service.modifier import ModifierParams, search_directions
 _bends = njit(cache=True, nogil=True)(bends_kernel.py_func)
 _alarm = njit(cache=True, nogil=True)(eq5)
 
-# indices into the packed constants (LookAhead._consts)
+# indices into the packed constants (LookAhead.consts)
 _ARM, _SIX_R_TOOL, _WC, _FA, _LOWER, _UPPER = 0, 5, 14, 17, 20, 26
 _DET_A1, _DET_A2, _DET_B, _C1, _C2, _C3, _MARGIN, _QDD_MIN, _DT, _MAX_DEV = range(32, 42)
 N_CONSTS = 42
@@ -202,11 +202,20 @@ class LookAhead:
         ).astype(float)
         assert consts.shape == (N_CONSTS,)
         consts.setflags(write=False)
-        self._consts = consts
+        self.consts = consts  # read-only, the indices above
         flags = [modifier.levels, modifier.continuous, modifier.need == "sweep"]
-        self._flags = np.array([*flags, max_deviation is not None], dtype=np.intp)
-        self._directions = search_directions()
+        self.flags = np.array([*flags, max_deviation is not None], dtype=np.intp)
+        self.directions = search_directions()
         self._branches: dict[Branch, np.ndarray] = {}
+
+    def packed(self, branch: Branch) -> np.ndarray:
+        """``branch`` as the kernel takes it: (shoulder, elbow, wrist), intp (cached)."""
+        packed = self._branches.get(branch)
+        if packed is None:
+            packed = np.array([branch.shoulder, branch.elbow, branch.wrist], dtype=np.intp)
+            packed.setflags(write=False)
+            self._branches[branch] = packed
+        return packed
 
     def __call__(
         self,
@@ -218,11 +227,15 @@ class LookAhead:
         branch: Branch,
     ) -> np.ndarray | None:
         """Φ̂ [rad] (3,) for the horizon (see :func:`look_ahead_kernel`), or None if quiet."""
-        packed = self._branches.get(branch)
-        if packed is None:
-            packed = np.array([branch.shoulder, branch.elbow, branch.wrist], dtype=np.intp)
-            self._branches[branch] = packed
         found, phi_hat = look_ahead_kernel(
-            horizon, ticks, q_nom, s_now, sd, packed, self._consts, self._directions, self._flags
+            horizon,
+            ticks,
+            q_nom,
+            s_now,
+            sd,
+            self.packed(branch),
+            self.consts,
+            self.directions,
+            self.flags,
         )
         return phi_hat if found else None

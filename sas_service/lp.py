@@ -30,6 +30,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -79,8 +80,7 @@ class LinearProgram:
             raise ValueError(f"LinearProgram: c {self.c.shape}, G {self.G.shape}, h {self.h.shape}")
 
 
-@dataclass(frozen=True)
-class LpResult:
+class LpResult(NamedTuple):
     """Result of :func:`solve`.
 
     Attributes:
@@ -117,6 +117,7 @@ _CASES = (
 _OPTIMAL, _INFEASIBLE, _UNBOUNDED, _ITERATION_LIMIT, _SINGULAR = range(5)
 _CASE_OPTIMAL, _CASE_PRIMAL, _CASE_DUAL, _CASE_TWO_PHASE = range(4)
 CASE_OPTIMAL = _CASE_OPTIMAL  # the kernel's code for WarmStartCase.OPTIMAL
+LP_OPTIMAL = _OPTIMAL  # the kernel's code for LpStatus.OPTIMAL
 MAX_ITERATIONS = 500
 NO_BASIS = np.zeros(0, dtype=np.intp)
 NO_BASIS.flags.writeable = False  # the EBE's "no basis yet" (a previous one is read-only)

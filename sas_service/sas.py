@@ -38,6 +38,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -48,6 +49,7 @@ from sas_base.rotations import rpy_to_matrix
 from sas_service.bounds import (
     UNIT_WEIGHTS,
     BoundTerms,
+    EbeResult,
     EbeStatus,
     EquivalentBounds,
     JointBounds,
@@ -61,16 +63,33 @@ from sas_service.chain import ebe_kernel, pack_constants, velocity_kernel
 from sas_service.detector import DetectorParams, singularity_alarm
 from sas_service.errors import ParameterError
 from sas_service.filters import FilterState
+from sas_service.front import (
+    FAULT,
+    FOUND,
+    N_FRONT,
+    NOMINAL_CODE,
+    PHI_HAT,
+    Q_NOM,
+    R_MOD,
+    SD,
+    Q,
+    front_kernel,
+)
 from sas_service.ik import BranchIk
 from sas_service.linalg import compile_kernels
 from sas_service.look_ahead import LookAhead
-from sas_service.lp import MAX_ITERATIONS, NO_BASIS, LpStatus, WarmStartCase
+from sas_service.lp import (
+    CASE_OPTIMAL,
+    LP_OPTIMAL,
+    MAX_ITERATIONS,
+    NO_BASIS,
+    LpStatus,
+    WarmStartCase,
+)
 from sas_service.modifier import ModifierParams, OrientationModifier, horizon_bends
 from sas_service.time_scaling import TimeScalingParams
 
 BUDGET_SHARE = 0.95  # the hybrid's look-ahead asks for at most 95 % of the deviation budget
-HOLD_BAND = 0.05  # a continuous look-ahead holds its Φ̂ while the new one is up to 5 % smaller
-HOLD_COSINE = 0.999  # ... and in the same direction (cosine of the angle between them)
 CONTINUITY_FACTOR = 10.0  # a step beyond 10x the velocity bound over one tick is a jump
 BRAKING_FRACTION = 0.98  # the controlled stop brakes at 98 % of the acceleration bounds
 
@@ -157,8 +176,7 @@ class SasParams:
         )
 
 
-@dataclass(frozen=True)
-class SasState:
+class SasState(NamedTuple):
     """What the SAS carries from one cycle to the next.
 
     Attributes:
@@ -172,7 +190,8 @@ class SasState:
             first cycle).
         halt: Why a controlled stop started, once it has (None while running).
         phi_hat: The look-ahead's last Φ̂ [rad], (3,) (None: none yet), which a continuous
-            look-ahead holds while its new one is the same but up to :data:`HOLD_BAND` smaller.
+            look-ahead holds while its new one is the same but up to
+            :data:`sas_service.front.HOLD_BAND` smaller.
     """
 
     filter: FilterState
@@ -199,8 +218,7 @@ class SasState:
         )
 
 
-@dataclass(frozen=True)
-class SasOutput:
+class SasOutput(NamedTuple):
     """Everything one cycle produces: the command and its telemetry.
 
     Attributes:
@@ -212,16 +230,12 @@ class SasOutput:
         phi: Applied deviation Φ [rad], (3,).
         phi_dot: Φ̇ [rad/s], (3,).
         phi_ddot: Φ̈ [rad/s²], (3,).
-        bounds: Equivalent bounds used by the NFS.
-        lp_status: LP solver status (None when the SAS is off).
-        lp_case: Warm-start case (None when the SAS is off).
-        lp_iterations: Simplex pivots.
+        oRtool: Orientation of the modified tool frame T̃, (3, 3).
         lp_ns: Time of the compiled EBE call [ns]: the terms, the LP, the NFS step, q̈ and the
             checks (a duration, for telemetry only; the LP is most of it).
-        lp_objective: Optimal λ of the LP (NaN when not solved).
-        terms: The terms of (17)-(22) the LP was built from (None when the SAS is off).
-        oRtool: Orientation of the modified tool frame T̃, (3, 3).
-        ebe_status: EBE outcome (None when the LP did not run).
+        ebe: The EBE's outputs (None when the LP did not run), read through ``bounds``,
+            ``ebe_status``, ``lp_status``, ``lp_case``, ``lp_iterations``, ``lp_objective``
+            and ``terms``.
         halt: Why the controlled stop started, on that tick and every later one (else None).
     """
 
@@ -233,15 +247,9 @@ class SasOutput:
     phi: np.ndarray
     phi_dot: np.ndarray
     phi_ddot: np.ndarray
-    bounds: EquivalentBounds
-    lp_status: LpStatus | None
-    lp_case: WarmStartCase | None
-    lp_iterations: int
-    lp_ns: int
-    lp_objective: float
-    terms: BoundTerms | None
     oRtool: np.ndarray
-    ebe_status: EbeStatus | None = None
+    lp_ns: int = 0
+    ebe: EbeOutcome | None = None
     halt: StopReason | None = None
 
     @property
@@ -249,30 +257,89 @@ class SasOutput:
         """The SAS alarm flag the rest of the stack sees."""
         return self.status is not SasStatus.OK
 
+    @property
+    def bounds(self) -> EquivalentBounds:
+        """Equivalent bounds used by the NFS (zero when the LP did not run or failed)."""
+        return EquivalentBounds.zero() if self.ebe is None else self.ebe.result.bounds
+
+    @property
+    def ebe_status(self) -> EbeStatus | None:
+        """EBE outcome (None when the LP did not run)."""
+        return None if self.ebe is None else self.ebe.result.status
+
+    @property
+    def lp_status(self) -> LpStatus | None:
+        """LP solver status (None when the LP did not run)."""
+        return None if self.ebe is None else self.ebe.result.lp.status
+
+    @property
+    def lp_case(self) -> WarmStartCase | None:
+        """Warm-start case (None when the LP did not run)."""
+        return None if self.ebe is None else self.ebe.result.lp.case
+
+    @property
+    def lp_iterations(self) -> int:
+        """Simplex pivots (0 when the LP did not run)."""
+        return 0 if self.ebe is None else self.ebe.result.lp.iterations
+
+    @property
+    def lp_objective(self) -> float:
+        """Optimal λ of the LP (NaN when not solved)."""
+        return math.nan if self.ebe is None else self.ebe.result.lp.objective
+
+    @property
+    def terms(self) -> BoundTerms | None:
+        """The terms of (17)-(22) the LP was built from (None when the LP did not run)."""
+        return None if self.ebe is None else self.ebe.terms
+
+
+class EbeOutcome:
+    """The EBE's compiled outputs of one cycle, made result objects when first read.
+
+    The cycle needs only the command, the next state and two status flags from the EBE; the
+    rest (:class:`EbeResult`, :class:`BoundTerms`) is telemetry, built here on first access,
+    after the command has left, not inside the cycle.
+
+    Args:
+        basis: The basis the LP was warm-started from (None: none).
+        lp: The compiled LP's (status, x, basis, case, iterations, relaxed).
+        box: The bounds Φ̇⁻, Φ̇⁺, Φ̈⁻, Φ̈⁺ (4, 3).
+        rows: (bias, q̇⁻, q̇⁺, q̈⁻, q̈⁺) of (17)-(22).
+        a_matrix: ``A`` (6, 3).
+        qd: q̇ of the modified trajectory [rad/s] (6,).
+    """
+
+    __slots__ = ("_a_matrix", "_basis", "_box", "_lp", "_qd", "_result", "_rows")
+
+    def __init__(
+        self,
+        basis: np.ndarray | None,
+        lp: tuple,
+        box: np.ndarray,
+        rows: tuple,
+        a_matrix: np.ndarray,
+        qd: np.ndarray,
+    ) -> None:
+        self._basis, self._lp, self._box, self._rows = basis, lp, box, rows
+        self._a_matrix, self._qd = a_matrix, qd
+        self._result: EbeResult | None = None
+
+    @property
+    def result(self) -> EbeResult:
+        """The EBE's result (built once)."""
+        if self._result is None:
+            self._result = ebe_result(self._basis, *self._lp, self._box)
+        return self._result
+
+    @property
+    def terms(self) -> BoundTerms:
+        """The terms of (17)-(22)."""
+        bias, qd_lower, qd_upper, qdd_lower, qdd_upper = self._rows
+        return BoundTerms(self._a_matrix, qd_lower, qd_upper, qdd_lower, qdd_upper, self._qd, bias)
+
 
 _ZERO3 = np.zeros(3)
 _WARMED: list[bool] = []  # non-empty once a cycle has warmed the kernels up in this process
-
-
-def _held(new: np.ndarray | None, last: np.ndarray | None) -> np.ndarray | None:
-    """The look-ahead's Φ̂: ``last`` while ``new`` is in its direction and a bit smaller.
-
-    A bit: at most :data:`HOLD_BAND`; otherwise ``new``.
-
-    The look-ahead re-chooses Φ̂ every tick; as the horizon slides its magnitude moves by
-    fractions of a percent, and the NFS, landing exactly on every new target, switched between
-    its acceleration bounds (joint 4's acceleration chattered by ±80 rad/s² on paper-test1).
-    Holding a slightly larger Φ̂ still meets the need; a larger new one, another direction or
-    none is taken at once.
-    """
-    if new is None or last is None:
-        return new
-    n_new = math.sqrt(float(new @ new))
-    n_last = math.sqrt(float(last @ last))
-    if n_new == 0.0 or n_last == 0.0:
-        return new
-    same = float(new @ last) / (n_new * n_last) > HOLD_COSINE
-    return last if same and n_last * (1.0 - HOLD_BAND) <= n_new <= n_last else new
 
 
 def _nonzero(vector: np.ndarray) -> bool:
@@ -291,10 +358,11 @@ class SasCycle:
             brought back to zero by the NFS, within the equivalent bounds.
 
     Attributes:
-        yield_point: Called (no arguments) between the cycle's stages: after the nominal IK,
-            after the look-ahead and after the EBE's LP. A single-threaded node answers its
-            link there (the sync link's SAS service answers the robot's states), so that a
-            reply never waits for a whole cycle; it must not touch the cycle. None: nothing.
+        yield_point: Called (no arguments) between the cycle's stages: after steps 1-3 (the
+            front kernel: the IKs and the look-ahead) and after the EBE's LP. A
+            single-threaded node answers its link there (the sync link's SAS service answers
+            the robot's states), so that a reply never waits for a whole cycle; it must not
+            touch the cycle. None: nothing.
         yielded_ns: The time spent in ``yield_point`` so far [ns], for a caller that times
             the cycle to leave out.
     """
@@ -318,6 +386,13 @@ class SasCycle:
         # the same as plain floats, for the per-joint checks of the cycle
         self._ranges = (model.lower.tolist(), model.upper.tolist())
         self._steps = self._max_step.tolist()
+        front = np.concatenate((self._max_step, *self._braking)).astype(float)
+        assert front.shape == (N_FRONT,)
+        front.setflags(write=False)
+        self._front_consts = front  # continuity steps, braking up and down (front_kernel)
+        self._branch: Branch | None = None  # the last branch packed, and its array
+        self._branch_packed = np.zeros(3, dtype=np.intp)
+        self._one_tick = np.zeros(1)  # the ticks of a one-row horizon (unused by the kernel)
         self._chain_consts = pack_constants(model.lower, model.upper, self._ebe_bounds, self.limits)
         self._template = objective_rows(params.objective, float(params.k))
         hybrid = params.time_scaling
@@ -369,6 +444,7 @@ class SasCycle:
         ref: CartesianReference,
         preview: Sequence[CartesianReference] = (),
         s_tick: float | None = None,
+        horizon: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> tuple[SasOutput, SasState]:
         """Run one cycle for the reference of tick ``ref.tick``.
 
@@ -377,63 +453,67 @@ class SasCycle:
         :mod:`sas_service.look_ahead`): the deviation starts earlier and is chosen to
         keep |q5| up until the tool is past the singular point, not only now. ``s_tick`` is
         where ``ref`` is on the path's own time line [ticks] when the hybrid plays it slower
-        (default: ``ref.tick``); the preview's ticks count on that line.
+        (default: ``ref.tick``); the preview's ticks count on that line. ``horizon``, instead
+        of ``preview``: the same already packed, (rows (m, 24): ``ref``'s values then the later
+        references', their path ticks (m,), all after ``s_tick``) as
+        :meth:`sas_service.time_scaling.Playback.tick` keeps them.
         """
         model, params = self.model, self.params
         if state.halt is not None:
             return self._brake(state, ref, None, state.halt)
         branch = state.branch or model.branch_of(state.q_command)
-        p, o_r_t = ref.position_tool_in_base, ref.oRtool
-        # the nominal pose only feeds the SD: on the branch, joint ranges not applied
-        nominal = self.ik(p, o_r_t, state.q_nominal, branch, check_ranges=False)
-        q_nom = nominal.q
-        self._yield()
-        q5_dot = 0.0 if state.first else (q_nom[4] - state.q_nominal[4]) / params.dt
+        ref_values = ref.values()
+        s_now = float(ref.tick) if s_tick is None else s_tick
+        later = [r for r in preview if r.tick > s_now] if self.enabled and preview else None
+        if horizon is not None and self.enabled:
+            horizon, ticks_array = horizon
+        elif later:
+            horizon = np.concatenate([ref_values, *[r.values() for r in later]])
+            horizon = horizon.reshape(len(later) + 1, 24)
+            ticks_array = np.array([s_now, *[r.tick for r in later]], dtype=float)
+        else:
+            horizon, ticks_array = ref_values.reshape(1, 24), self._one_tick
         filt = state.filter
-        # switched off with a deviation still applied: keep the chain running with Φ̂ = 0,
-        # so the NFS brings Φ back to 0 within the bounds instead of jumping
-        active = self.enabled or _nonzero(filt.position) or _nonzero(filt.velocity)
         phi, phi_dot = filt.position, filt.velocity
-        sd = phi_hat = None
-        if self.enabled and nominal.ok:
-            sd = singularity_alarm(q_nom[4], q5_dot, params.detector)
-            s_now = float(ref.tick) if s_tick is None else s_tick
-            rows, ticks = [ref.values()], [s_now]
-            for r in preview:
-                if r.tick > s_now:
-                    rows.append(r.values())
-                    ticks.append(r.tick)
-            if len(ticks) > 1:
-                horizon = np.concatenate(rows).reshape(len(ticks), 24)
-                ticks_array = np.array(ticks, dtype=float)
-                phi_hat = self._look_ahead(horizon, ticks_array, q_nom, s_now, bool(sd), branch)
-                if params.modifier.continuous:
-                    phi_hat = _held(phi_hat, state.phi_hat)
-            elif sd:
-                speed = math.hypot(*ref.velocity_tool_in_base.tolist())
-                phi_hat = self.modifier(p, o_r_t, q_nom, speed).phi_hat
+        look = self._look_ahead
+        code, front = front_kernel(
+            horizon,
+            ticks_array,
+            s_now,
+            state.q_nominal,
+            state.q_command,
+            phi,
+            _ZERO3 if state.phi_hat is None else state.phi_hat,
+            state.first,
+            self.enabled,
+            self._packed_branch(branch),
+            look.consts,
+            self._front_consts,
+            look.directions,
+            look.flags,
+        )
+        self._yield()
+        q_nom = front[Q_NOM]
+        sd = bool(code & SD) if self.enabled and not code & NOMINAL_CODE else None
+        phi_hat = None
+        if code & FOUND:
+            phi_hat = front[PHI_HAT]
+        elif sd and horizon.shape[0] == 1:  # no later reference: the paper's OM on this pose
+            speed = math.hypot(*ref.velocity_tool_in_base.tolist())
+            phi_hat = self.modifier(ref.position_tool_in_base, ref.oRtool, q_nom, speed).phi_hat
         if phi_hat is None:
             phi_hat = _ZERO3
-        self._yield()
-
-        # modified pose and its IK (step 3), on the branch, within the ranges, continuous
-        if _nonzero(phi):
-            modified, o_r_mod = self.ik.deviated(p, o_r_t, phi, state.q_command, branch)
+        # switched off with a deviation still applied: keep the chain running with Φ̂ = 0,
+        # so the NFS brings Φ back to 0 within the bounds instead of jumping
+        active = self.enabled or _nonzero(phi) or _nonzero(phi_dot)
+        o_r_t = ref.oRtool
+        if code & FAULT:
+            fault, q, o_r_mod = self._modified_fault(state, ref, branch)
+            if fault is not None:
+                return self._brake(state, ref, phi_hat, fault, q_nom, bool(sd), branch)
         else:
-            o_r_mod = o_r_t
-            modified = self._nominal_as_command(nominal, p, o_r_t, state.q_command, branch)
-        fault = (
-            None  # the nominal solution, already found in range and continuous
-            if modified is nominal
-            else self._ik_fault(modified, nominal, state.q_command, branch, ref.tick)
-        )
-        if fault is not None:
-            return self._brake(state, ref, phi_hat, fault, q_nom, bool(sd), branch)
-        q = modified.q
-        fault = self._range_fault(q, state.q_command, branch, ref.tick)
-        if fault is not None:
-            return self._brake(state, ref, phi_hat, fault, q_nom, bool(sd), branch)
-        ref_values = ref.values()
+            q = front[Q]
+            o_r_mod = front[R_MOD].reshape(3, 3) if _nonzero(phi) else o_r_t
         ok, j_inv, a_matrix, qd_nominal, qd = velocity_kernel(
             model.jacobian(q), o_r_t, ref_values, phi, phi_dot
         )
@@ -442,12 +522,9 @@ class SasCycle:
         j_dot_qd = model.jacobian_dot_qd(q, qd)
 
         status = SasStatus.OK
-        lp_status = lp_case = ebe_status = None
-        lp_iterations = lp_ns = 0
+        lp_ns = 0
         basis = state.basis
-        bounds = EquivalentBounds.zero()
-        terms = None
-        lp_objective = float("nan")
+        ebe = None
         weights = UNIT_WEIGHTS
         if active and params.objective is Objective.DIRECTED:
             weights = room_weights(phi_hat, phi, phi_dot)
@@ -477,17 +554,16 @@ class SasCycle:
         if active:
             lp_ns = time.perf_counter_ns() - start
             self._yield()
-            bias, qd_lower, qd_upper, qdd_lower, qdd_upper = rows
-            terms = BoundTerms(a_matrix, qd_lower, qd_upper, qdd_lower, qdd_upper, qd, bias)
-            ebe = ebe_result(state.basis, *lp, box)
-            bounds, ebe_status = ebe.bounds, ebe.status
-            lp_status, lp_case, lp_iterations = ebe.lp.status, ebe.lp.case, ebe.lp.iterations
-            lp_objective = ebe.lp.objective
-            basis = ebe.lp.basis if ebe.lp.basis is not None else state.basis
-            if ebe.status is EbeStatus.RELAXED:
-                status = SasStatus.LP_RELAXED
-            elif ebe.status is EbeStatus.FAILED:
-                status = SasStatus.LP_FAILED
+            ebe = EbeOutcome(state.basis, lp, box, rows, a_matrix, qd)
+            lp_code, relaxed, case = lp[0], lp[5], lp[3]
+            if lp_code != LP_OPTIMAL:
+                status = SasStatus.LP_FAILED  # the basis stays the previous one
+            else:
+                if relaxed:
+                    status = SasStatus.LP_RELAXED
+                if case != CASE_OPTIMAL or basis is None:  # a new optimal basis
+                    basis = lp[2]
+                    basis.flags.writeable = False
             next_filter = FilterState(f_position, f_velocity, phi_ddot)
         else:
             next_filter = FilterState.at_rest()  # inactive: Φ, Φ̇ and Φ̈ are all zero
@@ -523,15 +599,9 @@ class SasCycle:
             phi=phi,
             phi_dot=phi_dot,
             phi_ddot=phi_ddot,
-            bounds=bounds,
-            lp_status=lp_status,
-            lp_case=lp_case,
-            lp_iterations=lp_iterations,
-            lp_ns=lp_ns,
-            lp_objective=lp_objective,
-            terms=terms,
             oRtool=o_r_mod,
-            ebe_status=ebe_status,
+            lp_ns=lp_ns,
+            ebe=ebe,
         )
         held = phi_hat if phi_hat is not _ZERO3 else None
         return output, SasState(
@@ -685,6 +755,36 @@ class SasCycle:
             return mod.q5_margin * float(rates.max()) / math.sqrt(self._qdd_min)
         return mod.q5_margin * max(speeds) / math.sqrt(self._qdd_min)
 
+    def _packed_branch(self, branch: Branch) -> np.ndarray:
+        """``branch`` packed for the kernels (the last one kept: it changes once a run)."""
+        if branch is not self._branch:
+            self._branch, self._branch_packed = branch, self._look_ahead.packed(branch)
+        return self._branch_packed
+
+    def _modified_fault(
+        self, state: SasState, ref: CartesianReference, branch: Branch
+    ) -> tuple[StopReason | None, np.ndarray, np.ndarray]:
+        """Step 3 in Python when the front kernel found a fault: (the fault, q̃, ⁰R_T̃).
+
+        The same compiled IK and the same tests, with the reasons named; the fault is None only
+        if this path finds none (then the cycle goes on with its q̃).
+        """
+        p, o_r_t, phi = ref.position_tool_in_base, ref.oRtool, state.filter.position
+        nominal = self.ik(p, o_r_t, state.q_nominal, branch, check_ranges=False)
+        if _nonzero(phi):
+            modified, o_r_mod = self.ik.deviated(p, o_r_t, phi, state.q_command, branch)
+        else:
+            o_r_mod = o_r_t
+            modified = self._nominal_as_command(nominal, p, o_r_t, state.q_command, branch)
+        fault = (
+            None
+            if modified is nominal
+            else self._ik_fault(modified, nominal, state.q_command, branch, ref.tick)
+        )
+        if fault is None:
+            fault = self._range_fault(modified.q, state.q_command, branch, ref.tick)
+        return fault, modified.q, o_r_mod
+
     def _nominal_as_command(
         self, nominal: IkResult, p: np.ndarray, o_r_t: np.ndarray, q_near: np.ndarray, branch
     ) -> IkResult:
@@ -812,13 +912,6 @@ class SasCycle:
             phi=filt.position,
             phi_dot=np.zeros(3),
             phi_ddot=np.zeros(3),
-            bounds=EquivalentBounds.zero(),
-            lp_status=None,
-            lp_case=None,
-            lp_iterations=0,
-            lp_ns=0,
-            lp_objective=float("nan"),
-            terms=None,
             oRtool=ref.oRtool @ rpy_to_matrix(filt.position),
             halt=fault,
         )

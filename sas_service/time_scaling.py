@@ -26,12 +26,14 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
 
 from sas_base.messages import CartesianReference
 from sas_service.errors import ParameterError
+from sas_service.linalg import F1, F2, F8, I1, I8, kernel
 from sas_service.modifier import ModifierParams
 
 RATE_SNAP = 1e-4  # ṡ this close to 1 is the nominal time law again
@@ -267,21 +269,50 @@ def reference_at(
     return CartesianReference.from_checked_values(tick, tick * dt, values)
 
 
-@dataclass(frozen=True)
-class PlaybackTick:
+class PlaybackTick(NamedTuple):
     """What the SAS runs at one robot tick.
 
     Attributes:
         reference: The reference of the robot tick (:func:`reference_at`).
-        preview: Later nominal references of the look-ahead, counted from floor(s).
+        preview: Later nominal references of the look-ahead, counted from floor(s) (empty
+            when ``horizon`` holds them).
         s: Reference time [ticks].
         last: Whether this is the path's end (the last command).
+        horizon: The look-ahead's horizon already packed, as ``SasCycle.step`` takes it:
+            (rows (m, 24): the reference's values, then the preview's; path ticks (m,)), or
+            None (then ``preview`` has the references).
     """
 
     reference: CartesianReference
     preview: list[CartesianReference]
     s: float
     last: bool
+    horizon: tuple[np.ndarray, np.ndarray] | None = None
+
+
+RING_ROWS = 1024  # the preview's values kept by tick (rows of 24): above the longest preview
+
+
+@kernel(F2, I1, F1, I8, I1, F8)
+def pack_horizon(ring, ring_ticks, first, base, offsets, s):  # pragma: no cover - compiled
+    """(missing tick or -1, rows (m, 24), path ticks (m,)) of the horizon from the ring.
+
+    Row 0 is ``first`` at path tick ``s``, then the ring's rows of ticks ``base + offsets``;
+    the first of those not in the ring (``ring_ticks`` differs) is returned as missing.
+    """
+    n, size = offsets.shape[0], ring.shape[0]
+    rows = np.empty((n + 1, 24))
+    ticks = np.empty(n + 1)
+    rows[0, :] = first
+    ticks[0] = s
+    for k in range(n):
+        t = base + offsets[k]
+        slot = t % size
+        if ring_ticks[slot] != t:
+            return t, rows, ticks
+        rows[k + 1, :] = ring[slot]
+        ticks[k + 1] = t
+    return -1, rows, ticks
 
 
 class Playback:
@@ -300,6 +331,12 @@ class Playback:
     ) -> None:
         self.params, self.modifier, self.dt = params, modifier, dt
         self.clock = PathClock(float(first))
+        self._offsets = np.array(modifier.preview, dtype=np.intp)  # [ticks] after floor(s)
+        self._top = int(self._offsets[-1]) if self._offsets.shape[0] else 0
+        # the preview's reference values by tick, row t % RING_ROWS (tick -1: empty): each
+        # reference is copied in once, when it first enters the preview, not every tick
+        self._ring = np.zeros((RING_ROWS, 24))
+        self._ring_ticks = np.full(RING_ROWS, -1, dtype=np.intp)
 
     @property
     def base(self) -> int:
@@ -324,8 +361,45 @@ class Playback:
         """
         clock = self.clock
         reference = reference_at(refs, clock, robot_tick, self.dt)
+        end = last is not None and clock.s >= last
+        offsets = self._offsets
+        if offsets.shape[0] and (last is None or self.base + int(offsets[-1]) <= last):
+            horizon = self._horizon(refs, reference, self.base)
+            if horizon is not None:
+                return PlaybackTick(reference, [], clock.s, end, horizon)
         preview = [refs[t] for t in self.modifier.preview_ticks(self.base, last) if t in refs]
-        return PlaybackTick(reference, preview, clock.s, last is not None and clock.s >= last)
+        return PlaybackTick(reference, preview, clock.s, end)
+
+    def _horizon(
+        self, refs: Mapping[int, CartesianReference], reference: CartesianReference, base: int
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """The packed horizon of ``reference`` and the preview from ``base`` (None: one missing).
+
+        The references of a motion never change once buffered (the SAS service takes one per
+        tick), so a row copied into the ring stays that tick's. Usually only the preview's
+        farthest tick is new.
+        """
+        ring, ring_ticks = self._ring, self._ring_ticks
+        top = base + self._top
+        if ring_ticks[top % RING_ROWS] != top and not self._fill(refs, top):
+            return None
+        while True:
+            missing, rows, ticks = pack_horizon(
+                ring, ring_ticks, reference.values(), base, self._offsets, self.clock.s
+            )
+            if missing < 0:
+                return rows, ticks
+            if not self._fill(refs, missing):
+                return None
+
+    def _fill(self, refs: Mapping[int, CartesianReference], tick: int) -> bool:
+        """Copy the reference of ``tick`` into the ring; False if it is not buffered."""
+        ref = refs.get(tick)
+        if ref is None:
+            return False
+        self._ring[tick % RING_ROWS] = ref.values()
+        self._ring_ticks[tick % RING_ROWS] = tick
+        return True
 
     def advance(
         self,

@@ -101,9 +101,7 @@ def test_the_fused_kernels_give_the_separate_steps_results(model, objective):
         ):
             np.testing.assert_array_equal(mine, theirs)
         fused = ebe_result(basis, *lp, box)
-        for mine, theirs in zip(
-            fused.bounds.__dict__.values(), ebe.bounds.__dict__.values(), strict=True
-        ):
+        for mine, theirs in zip(fused.bounds, ebe.bounds, strict=True):
             np.testing.assert_array_equal(mine, theirs)
         assert (fused.status, fused.lp.status, fused.lp.case, fused.lp.iterations) == (
             ebe.status, ebe.lp.status, ebe.lp.case, ebe.lp.iterations

@@ -88,16 +88,16 @@ def test_the_look_ahead_holds_its_target_through_small_decreases():
     direction or none replaces it (the NFS no longer chases every tick's rounding)."""
     import numpy as np
 
-    from sas_service.sas import _held
+    from sas_service.front import _held  # compiled; "no last Φ̂" is passed as zeros
 
     last = np.array([0.0, 0.05, 0.0])
-    assert _held(0.97 * last, last) is last
+    assert np.array_equal(_held(0.97 * last, last), last)
     larger = 1.01 * last
     assert np.array_equal(_held(larger, last), larger)
     assert np.allclose(_held(0.9 * last, last), 0.9 * last)
     other = np.array([0.05, 0.0, 0.0])
-    assert _held(other, last) is other and _held(None, last) is None
-    assert _held(last, None) is last
+    assert np.array_equal(_held(other, last), other)
+    assert np.array_equal(_held(last, np.zeros(3)), last)
 
 
 def test_the_default_sas_is_smoother_than_without_the_hold():
