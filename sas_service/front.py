@@ -23,25 +23,20 @@ import numpy as np
 from numba import njit, types
 
 from sas_service.bounds import first_unstoppable
-from sas_service.ik import _inverse_deviated, _inverse_on_branch
-from sas_service.linalg import F1, F2, F8, I1, kernel
+from sas_service.linalg import F1, F2, F8, I1, kernel, matmul, rpy_matrix
 from sas_service.look_ahead import (
-    _ARM,
     _CONTINUOUS,
     _DET_A1,
     _DET_A2,
     _DET_B,
     _DT,
-    _FA,
     _LOWER,
-    _SIX_R_TOOL,
     _UPPER,
-    _WC,
+    _alarm,
+    _solve,
     look_ahead_kernel,
 )
 
-_ik = njit(cache=True, nogil=True)(_inverse_on_branch.py_func)
-_deviated = njit(cache=True, nogil=True)(_inverse_deviated.py_func)
 _look_ahead = njit(cache=True, nogil=True)(look_ahead_kernel.py_func)
 _unstoppable = njit(cache=True, nogil=True)(first_unstoppable.py_func)
 
@@ -128,32 +123,14 @@ def front_kernel(
     out = np.zeros(N_OUT)
     position = np.ascontiguousarray(horizon[0, 0:3])
     rotation = np.ascontiguousarray(horizon[0, 9:18]).reshape(3, 3)
-    arm, lower, upper = consts[_ARM:_SIX_R_TOOL], consts[_LOWER:_UPPER], consts[_UPPER:32]
-    six_r_tool = np.ascontiguousarray(consts[_SIX_R_TOOL:_WC]).reshape(3, 3)
-    wc_in_tool = consts[_WC:_FA]
-    shoulder, elbow, wrist = branch[0], branch[1], branch[2]
+    lower, upper = consts[_LOWER:_UPPER], consts[_UPPER:32]
     dt = consts[_DT]
-    nominal_code, q_nom, _ = _ik(
-        position,
-        rotation,
-        q_nominal_prev,
-        shoulder,
-        elbow,
-        wrist,
-        arm,
-        six_r_tool,
-        wc_in_tool,
-        lower,
-        upper,
-        False,
-    )
+    nominal_code, q_nom = _solve(position, rotation, q_nominal_prev, branch, consts, False)
     code = nominal_code
     out[Q_NOM] = q_nom
     if enabled and nominal_code == 0:
         q5_dot = 0.0 if first else (q_nom[4] - q_nominal_prev[4]) / dt
-        sd = (abs(q_nom[4]) <= consts[_DET_A1] and abs(q5_dot) >= consts[_DET_B]) or abs(
-            q_nom[4]
-        ) <= consts[_DET_A2]
+        sd = _alarm(q_nom[4], q5_dot, consts[_DET_A1], consts[_DET_A2], consts[_DET_B])
         if sd:
             code |= SD
         if horizon.shape[0] > 1:
@@ -169,21 +146,9 @@ def front_kernel(
     deviated = phi[0] != 0.0 or phi[1] != 0.0 or phi[2] != 0.0
     r_mod = rotation
     is_nominal = False
-    if deviated:
-        modified_code, q, _, r_mod = _deviated(
-            position,
-            rotation,
-            phi,
-            q_command,
-            shoulder,
-            elbow,
-            wrist,
-            arm,
-            six_r_tool,
-            wc_in_tool,
-            lower,
-            upper,
-        )
+    if deviated:  # the pose (p, ⁰_TR · R(Φ)), eq. (11)
+        r_mod = matmul(rotation, rpy_matrix(phi[0], phi[1], phi[2]))
+        modified_code, q = _solve(position, r_mod, q_command, branch, consts, True)
     else:
         is_nominal = nominal_code == 0 and not _jumps(q_nom, q_command, steps)
         for j in range(6):
@@ -192,20 +157,7 @@ def front_kernel(
         q = q_nom
         modified_code = 0
         if not is_nominal:
-            modified_code, q, _ = _ik(
-                position,
-                rotation,
-                q_command,
-                shoulder,
-                elbow,
-                wrist,
-                arm,
-                six_r_tool,
-                wc_in_tool,
-                lower,
-                upper,
-                True,
-            )
+            modified_code, q = _solve(position, rotation, q_command, branch, consts, True)
     if not is_nominal and (modified_code != 0 or nominal_code == 1 or _jumps(q, q_command, steps)):
         code |= FAULT
     else:

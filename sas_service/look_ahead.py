@@ -42,8 +42,8 @@ def _candidate(gain, level, levels, direction):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def _solve(position, rotation, q_near, branch, consts):  # pragma: no cover - compiled
-    """(status code, q) of the branch IK for a pose, joint ranges not applied."""
+def _solve(position, rotation, q_near, branch, consts, check_ranges):  # pragma: no cover
+    """(status code, q) of the branch IK for a pose (compiled), joint ranges checked or not."""
     code, q, _ = _ik(
         position,
         rotation,
@@ -56,7 +56,7 @@ def _solve(position, rotation, q_near, branch, consts):  # pragma: no cover - co
         consts[_WC:_FA],
         consts[_LOWER:_UPPER],
         consts[_UPPER:32],
-        False,
+        check_ranges,
     )
     return code, q
 
@@ -107,7 +107,9 @@ def look_ahead_kernel(
     critical = int(np.argmin(nominal))
     q_critical = q_nom
     if critical > 0:
-        code, q_critical = _solve(positions[critical], rotations[critical], q_nom, branch, consts)
+        code, q_critical = _solve(
+            positions[critical], rotations[critical], q_nom, branch, consts, False
+        )
         if code != 0:
             return False, none
     base = nominal.min()
@@ -133,7 +135,7 @@ def look_ahead_kernel(
             if same_side[direction] < 0:
                 phi = _candidate(gain, levels - 1, levels, directions[direction])  # the largest
                 turned = matmul(rotations[critical], rpy_matrix(phi[0], phi[1], phi[2]))
-                code, side = _solve(positions[critical], turned, q_critical, branch, consts)
+                code, side = _solve(positions[critical], turned, q_critical, branch, consts, False)
                 kept = code == 0 and abs(side[3] - q_critical[3]) < _HALF_PI
                 if kept and continuous:
                     end = q_nom[3] + 2.0 * (side[3] - q_nom[3])
