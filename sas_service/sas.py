@@ -59,7 +59,16 @@ from sas_service.bounds import (
     objective_rows,
     room_weights,
 )
-from sas_service.chain import ebe_kernel, pack_constants, velocity_kernel
+from sas_service.chain import (
+    COMMAND,
+    FILTER,
+    QD,
+    ebe_kernel,
+    ebe_parts,
+    pack_constants,
+    velocity_kernel,
+    velocity_parts,
+)
 from sas_service.detector import DetectorParams, singularity_alarm
 from sas_service.errors import ParameterError
 from sas_service.filters import FilterState
@@ -302,40 +311,30 @@ class EbeOutcome:
 
     Args:
         basis: The basis the LP was warm-started from (None: none).
-        lp: The compiled LP's (status, x, basis, case, iterations, relaxed).
-        box: The bounds Φ̇⁻, Φ̇⁺, Φ̈⁻, Φ̈⁺ (4, 3).
-        rows: (bias, q̇⁻, q̇⁺, q̈⁻, q̈⁺) of (17)-(22).
-        a_matrix: ``A`` (6, 3).
-        qd: q̇ of the modified trajectory [rad/s] (6,).
+        raw: :func:`sas_service.chain.ebe_kernel`'s result.
+        chain: :func:`sas_service.chain.velocity_kernel`'s packed array (A and q̇).
     """
 
-    __slots__ = ("_a_matrix", "_basis", "_box", "_lp", "_qd", "_result", "_rows")
+    __slots__ = ("_basis", "_chain", "_raw", "_result")
 
-    def __init__(
-        self,
-        basis: np.ndarray | None,
-        lp: tuple,
-        box: np.ndarray,
-        rows: tuple,
-        a_matrix: np.ndarray,
-        qd: np.ndarray,
-    ) -> None:
-        self._basis, self._lp, self._box, self._rows = basis, lp, box, rows
-        self._a_matrix, self._qd = a_matrix, qd
+    def __init__(self, basis: np.ndarray | None, raw: tuple, chain: np.ndarray) -> None:
+        self._basis, self._raw, self._chain = basis, raw, chain
         self._result: EbeResult | None = None
 
     @property
     def result(self) -> EbeResult:
         """The EBE's result (built once)."""
         if self._result is None:
-            self._result = ebe_result(self._basis, *self._lp, self._box)
+            _, lp, box, _, _, _ = ebe_parts(self._raw)
+            self._result = ebe_result(self._basis, *lp, box)
         return self._result
 
     @property
     def terms(self) -> BoundTerms:
         """The terms of (17)-(22)."""
-        bias, qd_lower, qd_upper, qdd_lower, qdd_upper = self._rows
-        return BoundTerms(self._a_matrix, qd_lower, qd_upper, qdd_lower, qdd_upper, self._qd, bias)
+        (bias, qd_lower, qd_upper, qdd_lower, qdd_upper), *_ = ebe_parts(self._raw)
+        _, a_matrix, _, qd = velocity_parts(self._chain)
+        return BoundTerms(a_matrix, qd_lower, qd_upper, qdd_lower, qdd_upper, qd, bias)
 
 
 _ZERO3 = np.zeros(3)
@@ -514,11 +513,10 @@ class SasCycle:
         else:
             q = front[Q]
             o_r_mod = front[R_MOD].reshape(3, 3) if _nonzero(phi) else o_r_t
-        ok, j_inv, a_matrix, qd_nominal, qd = velocity_kernel(
-            model.jacobian(q), o_r_t, ref_values, phi, phi_dot
-        )
+        ok, chain = velocity_kernel(model.jacobian(q), o_r_t, ref_values, phi, phi_dot)
         if not ok:
             raise np.linalg.LinAlgError("singular 6x6 matrix")
+        qd = chain[QD]
         j_dot_qd = model.jacobian_dot_qd(q, qd)
 
         status = SasStatus.OK
@@ -529,18 +527,15 @@ class SasCycle:
         if active and params.objective is Objective.DIRECTED:
             weights = room_weights(phi_hat, phi, phi_dot)
         start = time.perf_counter_ns()
-        rows, lp, box, (f_position, f_velocity, phi_ddot), values, passes = ebe_kernel(
-            j_inv,
+        result = ebe_kernel(
+            chain,
             j_dot_qd,
             o_r_t,
             ref_values,
             phi,
             phi_dot,
             phi_hat,
-            a_matrix,
-            qd_nominal,
             q,
-            qd,
             state.q_command,
             state.q_before,
             self._chain_consts,
@@ -551,20 +546,23 @@ class SasCycle:
             MAX_ITERATIONS,
             active,
         )
+        lp_code, case, _, relaxed, passes, new_basis, packed = result
+        values = packed[COMMAND]
         if active:
             lp_ns = time.perf_counter_ns() - start
             self._yield()
-            ebe = EbeOutcome(state.basis, lp, box, rows, a_matrix, qd)
-            lp_code, relaxed, case = lp[0], lp[5], lp[3]
+            ebe = EbeOutcome(state.basis, result, chain)
             if lp_code != LP_OPTIMAL:
                 status = SasStatus.LP_FAILED  # the basis stays the previous one
             else:
                 if relaxed:
                     status = SasStatus.LP_RELAXED
                 if case != CASE_OPTIMAL or basis is None:  # a new optimal basis
-                    basis = lp[2]
+                    basis = new_basis
                     basis.flags.writeable = False
-            next_filter = FilterState(f_position, f_velocity, phi_ddot)
+            nfs = packed[FILTER]
+            phi_ddot = nfs[6:9]
+            next_filter = FilterState(nfs[0:3], nfs[3:6], phi_ddot)
         else:
             next_filter = FilterState.at_rest()  # inactive: Φ, Φ̇ and Φ̈ are all zero
             phi_ddot = next_filter.acceleration

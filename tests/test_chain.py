@@ -18,7 +18,13 @@ from sas_service.bounds import (
     range_velocity_limits,
     room_weights,
 )
-from sas_service.chain import ebe_kernel, pack_constants, velocity_kernel
+from sas_service.chain import (
+    ebe_kernel,
+    ebe_parts,
+    pack_constants,
+    velocity_kernel,
+    velocity_parts,
+)
 from sas_service.filters import FilterState, filter_step
 from sas_service.linalg import inverse_or_raise
 from sas_service.lp import MAX_ITERATIONS, NO_BASIS
@@ -69,8 +75,9 @@ def test_the_fused_kernels_give_the_separate_steps_results(model, objective):
         j_inv = inverse_or_raise(jacobian)
         v, w, a, alpha = values[3:6], values[18:21], values[6:9], values[21:24]
         a_matrix, qd_nominal, qd = joint_velocity_terms(j_inv, o_r_t, v, w, phi, phi_dot)
-        ok, j_inv_k, a_k, qd_nom_k, qd_k = velocity_kernel(jacobian, o_r_t, values, phi, phi_dot)
+        ok, chain = velocity_kernel(jacobian, o_r_t, values, phi, phi_dot)
         assert ok
+        j_inv_k, a_k, qd_nom_k, qd_k = velocity_parts(chain)
         for mine, theirs in ((j_inv_k, j_inv), (a_k, a_matrix), (qd_nom_k, qd_nominal), (qd_k, qd)):
             np.testing.assert_array_equal(mine, theirs)
         j_dot_qd = model.jacobian_dot_qd(q, qd)
@@ -88,12 +95,12 @@ def test_the_fused_kernels_give_the_separate_steps_results(model, objective):
         q_prev = q - qd * DT + rng.normal(0.0, 1e-4, 6)
         q_before = q_prev - qd * DT + rng.normal(0.0, 1e-5, 6)
         reason = check_command(limits, 0, q, qd, qdd, q_prev, q_before)
-        rows, lp, box, (position, velocity, phi_ddot), command, passes = ebe_kernel(
-            j_inv, j_dot_qd, o_r_t, values, phi, phi_dot, phi_hat, a_matrix, qd_nominal, q, qd,
+        rows, lp, box, (position, velocity, phi_ddot), command, passes = ebe_parts(ebe_kernel(
+            chain, j_dot_qd, o_r_t, values, phi, phi_dot, phi_hat, q,
             q_prev, q_before, consts, template, template.shape[0] - 24,
             np.ones(3) if weights is None else weights,
             NO_BASIS if basis is None else basis, MAX_ITERATIONS, True,
-        )  # fmt: skip
+        ))  # fmt: skip
         for mine, theirs in zip(
             rows,
             (terms.qdd_bias, terms.qd_lower, terms.qd_upper, terms.qdd_lower, terms.qdd_upper),
@@ -130,14 +137,13 @@ def test_the_inactive_chain_is_the_plain_joint_acceleration(model):
     zero = np.zeros(3)
     for _ in range(50):
         q, o_r_t, values, _, _, _ = _draw(rng, model)
-        ok, j_inv, a_matrix, qd_nominal, qd = velocity_kernel(
-            model.jacobian(q), o_r_t, values, zero, zero
-        )
+        ok, chain = velocity_kernel(model.jacobian(q), o_r_t, values, zero, zero)
+        j_inv, _, _, qd = velocity_parts(chain)
         j_dot_qd = model.jacobian_dot_qd(q, qd)
-        _, lp, _, filt, command, _ = ebe_kernel(
-            j_inv, j_dot_qd, o_r_t, values, zero, zero, zero, a_matrix, qd_nominal, q, qd, q, q,
+        _, lp, _, filt, command, _ = ebe_parts(ebe_kernel(
+            chain, j_dot_qd, o_r_t, values, zero, zero, zero, q, q, q,
             consts, template, 12, np.ones(3), NO_BASIS, MAX_ITERATIONS, False,
-        )  # fmt: skip
+        ))  # fmt: skip
         assert lp[0] == -1 and not np.any(filt[2])
         expected = joint_acceleration(
             j_inv, j_dot_qd, o_r_t, values[6:9], values[18:21], values[21:24], zero, zero, zero
