@@ -466,6 +466,11 @@ class Stack:
         """
         log_file = open(self.run_dir / f"{name}.log", "w")  # noqa: SIM115 - closed in stop()
         self._logs.append(log_file)
+        if command[:2] == [sys.executable, "-m"]:
+            # -P: not the working directory first on the module path, so the node runs the
+            # code the launcher runs (a folder here holding another copy of the project, such
+            # as a worktree of another version, was imported instead)
+            command = [sys.executable, "-P", *command[1:]]
         env = node_environment(os.environ, self.opts.extra_env)
         stdout = None if to_terminal else log_file
         stderr = log_file if to_terminal else subprocess.STDOUT

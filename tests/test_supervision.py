@@ -36,7 +36,7 @@ def test_a_frozen_launcher_brakes_the_robot_and_every_node_exits(tmp_path):
             if not running:
                 break
             time.sleep(0.1)
-        assert not running, [p.cmdline()[2] for p in running]
+        assert not running, [" ".join(p.cmdline()[1:4]) for p in running]
     finally:
         launcher.send_signal(signal.SIGCONT)
         launcher.kill()
