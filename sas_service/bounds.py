@@ -56,6 +56,7 @@ from sas_service.linalg import (
 )
 from sas_service.lp import (
     CASE_OPTIMAL,
+    LP_OPTIMAL,
     MAX_ITERATIONS,
     NO_BASIS,
     LinearProgram,
@@ -485,6 +486,20 @@ def evaluate_bounds(
     return ebe_result(basis, status, x, out_basis, case, iterations, relax)
 
 
+def next_basis(
+    basis: np.ndarray | None, status: int, out_basis: np.ndarray, case: int
+) -> np.ndarray | None:
+    """The basis the next solve starts from, after a compiled LP's (status, basis, case).
+
+    The previous ``basis`` unless the solve found an optimum from another one (or from none);
+    a new basis is made read-only.
+    """
+    if status != LP_OPTIMAL or (case == CASE_OPTIMAL and basis is not None):
+        return basis  # unchanged: keep the previous read-only array
+    out_basis.flags.writeable = False
+    return out_basis
+
+
 def ebe_result(
     basis: np.ndarray | None,
     status: int,
@@ -499,10 +514,10 @@ def ebe_result(
 
     ``box`` (4, 3): the bounds Φ̇⁻, Φ̇⁺, Φ̈⁻, Φ̈⁺ already taken from ``x`` (by the cycle's kernel).
     """
-    if case == CASE_OPTIMAL and basis is not None:
-        out_basis = basis  # unchanged: keep the previous read-only array
     # the EBE's objective is c = e₀: cᵀx = λ = x[0]
-    result = lp_result(status, x, out_basis, case, iterations, float(x[0]))
+    result = lp_result(
+        status, x, next_basis(basis, status, out_basis, case), case, iterations, float(x[0])
+    )
     if result.status is not LpStatus.OPTIMAL:
         return EbeResult(EbeStatus.FAILED, EquivalentBounds.zero(), result)
     bounds = EquivalentBounds(*box) if box is not None else EquivalentBounds.from_solution(x)

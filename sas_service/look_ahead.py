@@ -208,15 +208,18 @@ class LookAhead:
         flags = [modifier.levels, modifier.continuous, modifier.need == "sweep"]
         self.flags = np.array([*flags, max_deviation is not None], dtype=np.intp)
         self.directions = search_directions()
-        self._branches: dict[Branch, np.ndarray] = {}
+        self._last: tuple[Branch | None, np.ndarray] = (None, np.zeros(3, dtype=np.intp))
 
     def packed(self, branch: Branch) -> np.ndarray:
-        """``branch`` as the kernel takes it: (shoulder, elbow, wrist), intp (cached)."""
-        packed = self._branches.get(branch)
-        if packed is None:
+        """``branch`` as the kernel takes it: (shoulder, elbow, wrist), intp, read-only.
+
+        The last one is kept (a motion keeps its branch): the same object is not packed again.
+        """
+        last, packed = self._last
+        if branch is not last:
             packed = np.array([branch.shoulder, branch.elbow, branch.wrist], dtype=np.intp)
             packed.setflags(write=False)
-            self._branches[branch] = packed
+            self._last = (branch, packed)
         return packed
 
     def __call__(

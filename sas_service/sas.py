@@ -56,6 +56,7 @@ from sas_service.bounds import (
     Objective,
     ebe_result,
     first_unstoppable,
+    next_basis,
     objective_rows,
     room_weights,
 )
@@ -88,7 +89,6 @@ from sas_service.ik import BranchIk
 from sas_service.linalg import compile_kernels
 from sas_service.look_ahead import LookAhead
 from sas_service.lp import (
-    CASE_OPTIMAL,
     LP_OPTIMAL,
     MAX_ITERATIONS,
     NO_BASIS,
@@ -389,8 +389,6 @@ class SasCycle:
         assert front.shape == (N_FRONT,)
         front.setflags(write=False)
         self._front_consts = front  # continuity steps, braking up and down (front_kernel)
-        self._branch: Branch | None = None  # the last branch packed, and its array
-        self._branch_packed = np.zeros(3, dtype=np.intp)
         self._one_tick = np.zeros(1)  # the ticks of a one-row horizon (unused by the kernel)
         self._chain_consts = pack_constants(model.lower, model.upper, self._ebe_bounds, self.limits)
         self._template = objective_rows(params.objective, float(params.k))
@@ -463,20 +461,20 @@ class SasCycle:
         branch = state.branch or model.branch_of(state.q_command)
         ref_values = ref.values()
         s_now = float(ref.tick) if s_tick is None else s_tick
-        later = [r for r in preview if r.tick > s_now] if self.enabled and preview else None
-        if horizon is not None and self.enabled:
-            horizon, ticks_array = horizon
-        elif later:
-            horizon = np.concatenate([ref_values, *[r.values() for r in later]])
-            horizon = horizon.reshape(len(later) + 1, 24)
-            ticks_array = np.array([s_now, *[r.tick for r in later]], dtype=float)
-        else:
-            horizon, ticks_array = ref_values.reshape(1, 24), self._one_tick
+        rows, ticks_array = ref_values.reshape(1, 24), self._one_tick  # the reference alone
+        if self.enabled and horizon is not None:
+            rows, ticks_array = horizon
+        elif self.enabled and preview:
+            later = [r for r in preview if r.tick > s_now]
+            if later:
+                rows = np.concatenate([ref_values, *[r.values() for r in later]])
+                rows = rows.reshape(len(later) + 1, 24)
+                ticks_array = np.array([s_now, *[r.tick for r in later]], dtype=float)
         filt = state.filter
         phi, phi_dot = filt.position, filt.velocity
         look = self._look_ahead
         code, front = front_kernel(
-            horizon,
+            rows,
             ticks_array,
             s_now,
             state.q_nominal,
@@ -485,7 +483,7 @@ class SasCycle:
             _ZERO3 if state.phi_hat is None else state.phi_hat,
             state.first,
             self.enabled,
-            self._packed_branch(branch),
+            look.packed(branch),
             look.consts,
             self._front_consts,
             look.directions,
@@ -497,7 +495,7 @@ class SasCycle:
         phi_hat = None
         if code & FOUND:
             phi_hat = front[PHI_HAT]
-        elif sd and horizon.shape[0] == 1:  # no later reference: the paper's OM on this pose
+        elif sd and rows.shape[0] == 1:  # no later reference: the paper's OM on this pose
             speed = math.hypot(*ref.velocity_tool_in_base.tolist())
             phi_hat = self.modifier(ref.position_tool_in_base, ref.oRtool, q_nom, speed).phi_hat
         if phi_hat is None:
@@ -554,12 +552,9 @@ class SasCycle:
             ebe = EbeOutcome(state.basis, result, chain)
             if lp_code != LP_OPTIMAL:
                 status = SasStatus.LP_FAILED  # the basis stays the previous one
-            else:
-                if relaxed:
-                    status = SasStatus.LP_RELAXED
-                if case != CASE_OPTIMAL or basis is None:  # a new optimal basis
-                    basis = new_basis
-                    basis.flags.writeable = False
+            elif relaxed:
+                status = SasStatus.LP_RELAXED
+            basis = next_basis(state.basis, lp_code, new_basis, case)
             nfs = packed[FILTER]
             phi_ddot = nfs[6:9]
             next_filter = FilterState(nfs[0:3], nfs[3:6], phi_ddot)
@@ -752,12 +747,6 @@ class SasCycle:
             rates = np.abs(np.diff(nominal)) / (np.diff(ticks) * self.params.dt)
             return mod.q5_margin * float(rates.max()) / math.sqrt(self._qdd_min)
         return mod.q5_margin * max(speeds) / math.sqrt(self._qdd_min)
-
-    def _packed_branch(self, branch: Branch) -> np.ndarray:
-        """``branch`` packed for the kernels (the last one kept: it changes once a run)."""
-        if branch is not self._branch:
-            self._branch, self._branch_packed = branch, self._look_ahead.packed(branch)
-        return self._branch_packed
 
     def _modified_fault(
         self, state: SasState, ref: CartesianReference, branch: Branch

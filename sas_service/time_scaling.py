@@ -332,7 +332,7 @@ class Playback:
         self.params, self.modifier, self.dt = params, modifier, dt
         self.clock = PathClock(float(first))
         self._offsets = np.array(modifier.preview, dtype=np.intp)  # [ticks] after floor(s)
-        self._top = int(self._offsets[-1]) if self._offsets.shape[0] else 0
+        self._top = int(self._offsets[-1]) if self._offsets.shape[0] else 0  # 0: no preview
         # the preview's reference values by tick, row t % RING_ROWS (tick -1: empty): each
         # reference is copied in once, when it first enters the preview, not every tick
         self._ring = np.zeros((RING_ROWS, 24))
@@ -362,12 +362,12 @@ class Playback:
         clock = self.clock
         reference = reference_at(refs, clock, robot_tick, self.dt)
         end = last is not None and clock.s >= last
-        offsets = self._offsets
-        if offsets.shape[0] and (last is None or self.base + int(offsets[-1]) <= last):
-            horizon = self._horizon(refs, reference, self.base)
+        base = self.base
+        if self._top and (last is None or base + self._top <= last):  # none capped at the end
+            horizon = self._horizon(refs, reference, base)
             if horizon is not None:
                 return PlaybackTick(reference, [], clock.s, end, horizon)
-        preview = [refs[t] for t in self.modifier.preview_ticks(self.base, last) if t in refs]
+        preview = [refs[t] for t in self.modifier.preview_ticks(base, last) if t in refs]
         return PlaybackTick(reference, preview, clock.s, end)
 
     def _horizon(
