@@ -405,6 +405,9 @@ def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
         config = zenoh.Config()
         # stay on the endpoints given: no multicast scouting on the network
         config.insert_json5("scouting/multicast/enabled", "false")
+        # no shared-memory transport: its pool, made on the first large message, stalls the
+        # 2 ms loop for 16 ms (docs/performance.md); the link it stands for is a network
+        config.insert_json5("transport/shared_memory/enabled", "false")
     for name in ("rt_priority", "io_priority"):
         if not 0 <= getattr(args, name) <= 99:
             flag = "--" + name.replace("_", "-")

@@ -262,6 +262,7 @@ def router_config(access: Access, listen: list[str], base: Path | None = None):
         "transport/link/tx/queue/size": ROUTER_QUEUES,
         "transport/link/tx/lease": LEASE_MS,
         "transport/link/rx/max_message_size": MAX_MESSAGE_BYTES,
+        "transport/shared_memory/enabled": SHARED_MEMORY,
         **access.router,
     }
     for key, value in settings.items():
@@ -298,6 +299,10 @@ LEASE_MS = 2000  # a frozen peer's links (and liveliness tokens) expire after th
 # [bytes] the largest message any link of a run reassembles (Zenoh's default: 1 GiB); the
 # largest the stack sends is a bundle (at most 1 MiB, wire.BUNDLE_MAX_SIZE) or a record chunk
 MAX_MESSAGE_BYTES = 4 * 2**20
+# Zenoh's shared-memory transport off: its lazily made pool (16 MiB, mlocked on the first
+# message above 3 kB) stalled both ends of the control loop for 16 ms at the start of motion
+# (docs/performance.md), and the link it stands for is a network, not a memory segment
+SHARED_MEMORY = False
 
 
 def _merged(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
@@ -349,7 +354,10 @@ def _node_config(
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
         "transport": _merged(
             auth,
-            {"link": {"tx": {"lease": LEASE_MS}, "rx": {"max_message_size": MAX_MESSAGE_BYTES}}},
+            {
+                "link": {"tx": {"lease": LEASE_MS}, "rx": {"max_message_size": MAX_MESSAGE_BYTES}},
+                "shared_memory": {"enabled": SHARED_MEMORY},
+            },
         ),
     }
     if acl is not None:
