@@ -26,6 +26,7 @@ SAS_STOP_KINDS = frozenset(
         "range_stop",
         "reference_invalid",
         "reference_missing",
+        "singular",
     )
 )
 # kind -> the only publishers that raise it; a kind not listed may come from any node

@@ -504,6 +504,7 @@ SAS_STATUS_CODES = (
     "range_stop",
     "reference_invalid",
     "reference_missing",
+    "singular",
 )
 LP_STATUS_CODES = (
     "off",

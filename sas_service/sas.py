@@ -103,10 +103,23 @@ CONTINUITY_FACTOR = 10.0  # a step beyond 10x the velocity bound over one tick i
 BRAKING_FRACTION = 0.98  # the controlled stop brakes at 98 % of the acceleration bounds
 
 
+def singular_stop(tick: int, q: np.ndarray) -> StopReason:
+    """The controlled stop of a pose whose tool Jacobian is singular (no velocity IK)."""
+    return StopReason(
+        kind=SasStatus.SINGULAR.value,
+        tick=tick,
+        value=float(q[4]),
+        message=(
+            f"SAS controlled stop at tick {tick}: the tool Jacobian is singular at"
+            f" q5 = {float(q[4]):+.6f} rad (no joint velocity follows the path there)"
+        ),
+    )
+
+
 class SasStatus(enum.Enum):
     """Outcome of one cycle. Anything but OK raises the SAS alarm flag.
 
-    The last nine start or continue a controlled stop (:attr:`stops`).
+    The last ten start or continue a controlled stop (:attr:`stops`).
     """
 
     OK = "ok"
@@ -119,6 +132,7 @@ class SasStatus(enum.Enum):
     RANGE_STOP = "range_stop"  # past this tick a joint could no longer stop in its range
     REFERENCE_INVALID = "reference_invalid"  # a reference failed its checks: controlled stop
     REFERENCE_MISSING = "reference_missing"  # a reference will not come: controlled stop
+    SINGULAR = "singular"  # the tool Jacobian of the pose is singular: controlled stop
     STOPPING = "stopping"  # braking after one of the above
     STOPPED = "stopped"  # at rest after a controlled stop, holding
 
@@ -137,6 +151,7 @@ _STOP_STATUSES = frozenset(
         SasStatus.RANGE_STOP,
         SasStatus.REFERENCE_INVALID,
         SasStatus.REFERENCE_MISSING,
+        SasStatus.SINGULAR,
         SasStatus.STOPPING,
         SasStatus.STOPPED,
     )
@@ -512,8 +527,9 @@ class SasCycle:
             q = front[Q]
             o_r_mod = front[R_MOD].reshape(3, 3) if _nonzero(phi) else o_r_t
         ok, chain = velocity_kernel(model.jacobian(q), o_r_t, ref_values, phi, phi_dot)
-        if not ok:
-            raise np.linalg.LinAlgError("singular 6x6 matrix")
+        if not ok:  # no joint velocity gives the tool's: stop before any command uses it
+            fault = singular_stop(ref.tick, q)
+            return self._brake(state, ref, phi_hat, fault, q_nom, bool(sd), branch)
         qd = chain[QD]
         j_dot_qd = model.jacobian_dot_qd(q, qd)
 

@@ -220,3 +220,27 @@ def test_switching_off_mid_run_brings_the_deviation_back_smoothly(model):
     phis = np.array(phis)
     assert np.all(phis[-50:] == 0)  # back to the nominal orientation, exactly
     assert out.lp_status is None  # and to plain inverse kinematics
+
+
+def test_singular_jacobian_is_a_controlled_stop_not_an_exception(model):
+    """A pose whose tool Jacobian is singular (q5 = 0, the SAS off) stops; it never raises."""
+    q_singular = np.radians([36.0, 0.0, -4.0, 93.0, 0.0, -95.0])
+    position, o_r_tool = model.forward(q_singular)
+    cycle = SasCycle(model, SasParams(), enabled=False)
+    state = SasState.initial(q_singular)
+    ref = CartesianReference(
+        tick=0,
+        t=0.0,
+        position_tool_in_base=position,
+        velocity_tool_in_base=[0.1, 0, 0],
+        acceleration_tool_in_base=[0, 0, 0],
+        oRtool=o_r_tool,
+        angular_velocity=[0, 0, 0],
+        angular_acceleration=[0, 0, 0],
+    )
+    out, new_state = cycle.step(state, ref)
+    assert out.status is SasStatus.SINGULAR and out.status.stops and out.alarm
+    assert out.halt.kind == "singular" and "Jacobian is singular" in out.halt.message
+    np.testing.assert_array_equal(out.command.qd, np.zeros(6))  # at rest: it holds
+    out, _ = cycle.step(new_state, ref)
+    assert out.status is SasStatus.STOPPED
