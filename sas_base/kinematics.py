@@ -24,6 +24,9 @@ from sas_base.rotations import rot_x, rot_y, rot_z
 
 JOINT_NAMES = tuple(f"joint_{i}" for i in range(1, 7))
 TWO_PI = 2.0 * math.pi
+_ALIGNED = pin.LOCAL_WORLD_ALIGNED  # tool-frame Jacobians and accelerations in base axes
+_NO_ACCELERATION = np.zeros(6)  # q̈ = 0 for J̇q̇ (read-only)
+_NO_ACCELERATION.setflags(write=False)
 
 
 class IkStatus(enum.Enum):
@@ -222,12 +225,11 @@ class RobotModel:
         return placement.translation.tolist()
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
-        """Geometric Jacobian (6, 6) of the tool frame, [v; ω] in base axes."""
-        return np.array(
-            pin.computeFrameJacobian(
-                self.model, self.data, q, self.tool_frame_id, pin.LOCAL_WORLD_ALIGNED
-            )
-        )
+        """Geometric Jacobian (6, 6) of the tool frame, [v; ω] in base axes.
+
+        Pinocchio returns a new array each call (not a view of its data): no copy here.
+        """
+        return pin.computeFrameJacobian(self.model, self.data, q, self.tool_frame_id, _ALIGNED)
 
     def jacobian_dot_qd(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """``J̇ q̇`` (6,) of the tool frame at (``q`` [rad], ``qd`` [rad/s]), [a; α] in base axes.
@@ -235,10 +237,8 @@ class RobotModel:
         It is the classical acceleration of the tool frame when q̈ = 0.
         """
         model, data = self.model, self.data
-        pin.forwardKinematics(model, data, q, qd, np.zeros(6))
-        bias = pin.getFrameClassicalAcceleration(
-            model, data, self.tool_frame_id, pin.LOCAL_WORLD_ALIGNED
-        )
+        pin.forwardKinematics(model, data, q, qd, _NO_ACCELERATION)
+        bias = pin.getFrameClassicalAcceleration(model, data, self.tool_frame_id, _ALIGNED)
         return np.array(bias.vector)
 
     # ------------------------------------------------------------------ inverse

@@ -30,6 +30,18 @@ def test_jacobian_matches_finite_differences(model, rng):
         np.testing.assert_allclose(jac, fd, atol=1e-6)
 
 
+def test_jacobian_and_bias_are_not_views_of_the_model_data(model, rng):
+    """The cycle keeps J and J̇q̇ across later pinocchio calls: they must not change under it."""
+    q, qd = random_q(model, rng, 2), rng.uniform(-3, 3, 6)
+    jac, bias = model.jacobian(q[0]), model.jacobian_dot_qd(q[0], qd)
+    kept_jac, kept_bias = jac.copy(), bias.copy()
+    model.jacobian(q[1])
+    model.jacobian_dot_qd(q[1], -qd)
+    model.forward(q[1])
+    np.testing.assert_array_equal(jac, kept_jac)
+    np.testing.assert_array_equal(bias, kept_bias)
+
+
 def test_jacobian_dot_qd_matches_finite_differences(model, rng):
     h = 1e-6
     for q in random_q(model, rng, 300):
