@@ -13,12 +13,25 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import types
+from numba import njit, types
 
-from sas_service.linalg import F1, F2, F8, I8, kernel, rpy_matrix
+from sas_service.linalg import F1, F2, F8, I8, kernel, rpy_from_sines
 
 F3 = types.Array(types.float64, 3, "A", readonly=True)  # (m, 3, 3) rotations, any layout
 _TWO_PI = 2.0 * math.pi
+
+
+@njit(cache=True, nogil=True)
+def _point(positions, rotations, k, cx, cy, cz):  # pragma: no cover - compiled
+    """Pose ``k``'s position plus its rotation times (cx, cy, cz): a tool-frame point in base."""
+    return (
+        positions[k, 0]
+        + (rotations[k, 0, 0] * cx + rotations[k, 0, 1] * cy + rotations[k, 0, 2] * cz),
+        positions[k, 1]
+        + (rotations[k, 1, 0] * cx + rotations[k, 1, 1] * cy + rotations[k, 1, 2] * cz),
+        positions[k, 2]
+        + (rotations[k, 2, 0] * cx + rotations[k, 2, 1] * cy + rotations[k, 2, 2] * cz),
+    )
 
 
 @kernel(F2, F3, F1, F1, F1, F1, F2, F8, I8)
@@ -44,70 +57,90 @@ def bends_kernel(
     m = positions.shape[0]
     n = directions.shape[0]
     count = 1 + levels * n
-    # wrist centre and flange axis of every candidate in the tool frame, (count, 3) each
-    wc_c = np.empty((count, 3))
-    fa_c = np.empty((count, 3))
-    for i in range(3):
-        wc_c[0, i] = wc_in_tool[i]
-        fa_c[0, i] = fa_in_tool[i]
+    # wrist centre and flange axis of every candidate in the tool frame, one array per axis
+    # (the candidates' loop below then runs on contiguous arrays, without branches)
+    wcx, wcy, wcz = np.empty(count), np.empty(count), np.empty(count)
+    fax, fay, faz = np.empty(count), np.empty(count), np.empty(count)
+    wcx[0], wcy[0], wcz[0] = wc_in_tool[0], wc_in_tool[1], wc_in_tool[2]
+    fax[0], fay[0], faz[0] = fa_in_tool[0], fa_in_tool[1], fa_in_tool[2]
+    # the directions' components take few magnitudes (0, 1/√3, 1/√2, 1 for eq. (6)): one sine
+    # and cosine per magnitude and level, the sign applied after (sin is odd, cos even)
+    slot = np.empty((n, 3), dtype=np.intp)
+    magnitudes = np.empty(3 * n)
+    unique = 0
+    for d in range(n):
+        for i in range(3):
+            value = abs(directions[d, i])
+            found = -1
+            for j in range(unique):
+                if magnitudes[j] == value:
+                    found = j
+                    break
+            if found < 0:
+                magnitudes[unique] = value
+                found = unique
+                unique += 1
+            slot[d, i] = found
+    sines, cosines = np.empty(unique), np.empty(unique)
     for level in range(levels):
         scale = gain * (level + 1) / levels
+        for j in range(unique):
+            sines[j] = math.sin(scale * magnitudes[j])
+            cosines[j] = math.cos(scale * magnitudes[j])
         for d in range(n):
             c = 1 + level * n + d
-            rot = rpy_matrix(
-                scale * directions[d, 0], scale * directions[d, 1], scale * directions[d, 2]
-            )
-            for i in range(3):
-                wc_c[c, i] = (
-                    rot[i, 0] * wc_in_tool[0]
-                    + rot[i, 1] * wc_in_tool[1]
-                    + rot[i, 2] * wc_in_tool[2]
-                )
-                fa_c[c, i] = (
-                    rot[i, 0] * fa_in_tool[0]
-                    + rot[i, 1] * fa_in_tool[1]
-                    + rot[i, 2] * fa_in_tool[2]
-                )
+            ca, cb, cg = cosines[slot[d, 0]], cosines[slot[d, 1]], cosines[slot[d, 2]]
+            sa, sb, sg = sines[slot[d, 0]], sines[slot[d, 1]], sines[slot[d, 2]]
+            if directions[d, 0] < 0.0:
+                sa = -sa
+            if directions[d, 1] < 0.0:
+                sb = -sb
+            if directions[d, 2] < 0.0:
+                sg = -sg
+            rot = rpy_from_sines(ca, cb, cg, sa, sb, sg)
+            wx, wy, wz = wc_in_tool[0], wc_in_tool[1], wc_in_tool[2]
+            ux, uy, uz = fa_in_tool[0], fa_in_tool[1], fa_in_tool[2]
+            wcx[c] = rot[0, 0] * wx + rot[0, 1] * wy + rot[0, 2] * wz
+            wcy[c] = rot[1, 0] * wx + rot[1, 1] * wy + rot[1, 2] * wz
+            wcz[c] = rot[2, 0] * wx + rot[2, 1] * wy + rot[2, 2] * wz
+            fax[c] = rot[0, 0] * ux + rot[0, 1] * uy + rot[0, 2] * uz
+            fay[c] = rot[1, 0] * ux + rot[1, 1] * uy + rot[1, 2] * uz
+            faz[c] = rot[2, 0] * ux + rot[2, 1] * uy + rot[2, 2] * uz
     nominal = np.empty(m)
     worst = np.full((levels, n), np.inf)
     closest = np.full((levels, n), -np.inf)  # the largest cos(bend) over the poses
     cd, sd = math.cos(delta), math.sin(delta)
-    flip_rho = False
-    flip_elbow = False
-    wc = np.empty(3)
-    fa = np.empty(3)
+    # the branches nearest q_near, from the first pose's nominal wrist centre (as wrist_bend)
+    x0, y0, z0 = _point(positions, rotations, 0, wcx[0], wcy[0], wcz[0])
+    turn = (math.atan2(y0, x0) - q_near[0] + math.pi) % _TWO_PI - math.pi
+    rho_sign = -1.0 if abs(turn) > math.pi / 2 else 1.0  # -1: shoulder turned back
+    rho0 = rho_sign * math.hypot(x0, y0)
+    u0, w0 = rho0 - a1, z0 - d1
+    sin_b0 = min(max((u0 * u0 + w0 * w0 - a2 * a2 - l3 * l3) / (2.0 * a2 * l3), -1.0), 1.0)
+    beta0 = math.asin(sin_b0)  # elbow branch: β = asin(s) or π - asin(s), nearer q_near's
+    far = (q_near[2] + delta - (math.pi - beta0) + math.pi) % _TWO_PI - math.pi
+    near = (q_near[2] + delta - beta0 + math.pi) % _TWO_PI - math.pi
+    cos_sign = -1.0 if abs(far) < abs(near) else 1.0
+    dots = np.empty(count)
     for k in range(m):
-        for c in range(count):
-            for i in range(3):
-                wc[i] = positions[k, i] + (
-                    rotations[k, i, 0] * wc_c[c, 0]
-                    + rotations[k, i, 1] * wc_c[c, 1]
-                    + rotations[k, i, 2] * wc_c[c, 2]
-                )
-                fa[i] = (
-                    rotations[k, i, 0] * fa_c[c, 0]
-                    + rotations[k, i, 1] * fa_c[c, 1]
-                    + rotations[k, i, 2] * fa_c[c, 2]
-                )
-            x, y, z = wc[0], wc[1], wc[2]
-            rho = math.hypot(x, y)
-            if k == 0 and c == 0:
-                turn = (math.atan2(y, x) - q_near[0] + math.pi) % _TWO_PI - math.pi
-                flip_rho = abs(turn) > math.pi / 2  # shoulder turned back
-            if flip_rho:
-                rho = -rho
-            c1, s1 = x / rho, y / rho
+        # this pose's position and rotation as scalars: loop-invariant in the candidates' loop
+        px, py, pz = positions[k, 0], positions[k, 1], positions[k, 2]
+        r00, r01, r02 = rotations[k, 0, 0], rotations[k, 0, 1], rotations[k, 0, 2]
+        r10, r11, r12 = rotations[k, 1, 0], rotations[k, 1, 1], rotations[k, 1, 2]
+        r20, r21, r22 = rotations[k, 2, 0], rotations[k, 2, 1], rotations[k, 2, 2]
+        for c in range(count):  # the cosine of each candidate's bend at this pose
+            cx, cy, cz = wcx[c], wcy[c], wcz[c]
+            ax, ay, az = fax[c], fay[c], faz[c]
+            x = px + (r00 * cx + r01 * cy + r02 * cz)
+            y = py + (r10 * cx + r11 * cy + r12 * cz)
+            z = pz + (r20 * cx + r21 * cy + r22 * cz)
+            fx = r00 * ax + r01 * ay + r02 * az
+            fy = r10 * ax + r11 * ay + r12 * az
+            fz = r20 * ax + r21 * ay + r22 * az
+            rho = rho_sign * math.hypot(x, y)
             u, w = rho - a1, z - d1
-            sin_b = (u * u + w * w - a2 * a2 - l3 * l3) / (2.0 * a2 * l3)
-            sin_b = min(max(sin_b, -1.0), 1.0)
-            cos_b = math.sqrt(1.0 - sin_b * sin_b)
-            if k == 0 and c == 0:  # elbow branch: β = asin(s) or π - asin(s), nearer q_near's
-                beta0 = math.asin(sin_b)
-                far = (q_near[2] + delta - (math.pi - beta0) + math.pi) % _TWO_PI - math.pi
-                near = (q_near[2] + delta - beta0 + math.pi) % _TWO_PI - math.pi
-                flip_elbow = abs(far) < abs(near)
-            if flip_elbow:
-                cos_b = -cos_b
+            sin_b = min(max((u * u + w * w - a2 * a2 - l3 * l3) / (2.0 * a2 * l3), -1.0), 1.0)
+            cos_b = cos_sign * math.sqrt(1.0 - sin_b * sin_b)
             p_ = a2 + l3 * sin_b
             q_ = l3 * cos_b
             norm = p_ * p_ + q_ * q_
@@ -117,11 +150,12 @@ def bends_kernel(
             sin_q3 = sin_b * cd - cos_b * sd
             cos_t = cos_q2 * cos_q3 + sin_q2 * sin_q3  # θ = q2 - q3, the forearm pitch
             sin_t = sin_q2 * cos_q3 - cos_q2 * sin_q3
-            dot = (c1 * fa[0] + s1 * fa[1]) * cos_t - sin_t * fa[2]
-            if c == 0:
-                nominal[k] = math.acos(min(max(dot, -1.0), 1.0))
-            else:  # the smallest bend is the largest cosine: one acos per candidate, below
-                level, d = (c - 1) // n, (c - 1) % n
+            dots[c] = (x / rho * fx + y / rho * fy) * cos_t - sin_t * fz
+        nominal[k] = math.acos(min(max(dots[0], -1.0), 1.0))
+        # the smallest bend is the largest cosine: one acos per candidate, below
+        for level in range(levels):
+            for d in range(n):
+                dot = dots[1 + level * n + d]
                 if dot > closest[level, d]:
                     closest[level, d] = dot
     for level in range(levels):

@@ -192,6 +192,12 @@ def rpy_matrix(phi0: float, phi1: float, phi2: float) -> np.ndarray:  # pragma: 
     """Rx(α) Ry(β) Rz(γ) (:func:`sas_base.rotations.rpy_to_matrix`)."""
     ca, cb, cg = math.cos(phi0), math.cos(phi1), math.cos(phi2)
     sa, sb, sg = math.sin(phi0), math.sin(phi1), math.sin(phi2)
+    return rpy_from_sines(ca, cb, cg, sa, sb, sg)
+
+
+@njit(cache=True, nogil=True)
+def rpy_from_sines(ca, cb, cg, sa, sb, sg):  # pragma: no cover - compiled
+    """Rx(α) Ry(β) Rz(γ) from the cosines and sines of α, β, γ."""
     out = np.empty((3, 3))
     out[0, 0], out[0, 1], out[0, 2] = cb * cg, -cb * sg, sb
     out[1, 0] = ca * sg + sa * sb * cg
