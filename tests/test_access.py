@@ -4,6 +4,7 @@ The attacks come from real second Zenoh sessions on loopback, against the real p
 run; the verdicts come from robot_sim's own record and report.
 """
 
+import argparse
 import dataclasses
 import json
 import os
@@ -32,7 +33,8 @@ from stack_helpers import (
 
 from sas_base import wire
 from sas_base.messages import JointCommand
-from sas_stack.access import ROLES, local_access, new_zid, owned_keys, router_acl
+from sas_base.node import zenoh_config
+from sas_stack.access import ROLES, local_access, new_zid, owned_keys, router_acl, router_config
 from sas_stack.keys import generate_keys
 from sas_stack.launcher import query
 
@@ -80,6 +82,16 @@ def test_run_credentials_are_private_and_every_config_is_valid_zenoh(tmp_path):
         assert json.loads(access.node_configs[role].read_text())["listen"]["endpoints"] == []
     assert len(set(access.zids.values())) == len(ROLES)
     assert all(new_zid()[0] != "0" for _ in range(200))  # Zenoh refuses a leading zero
+    # no shared-memory transport anywhere: its lazy pool stalls the 2 ms loop (performance.md)
+    for role in ROLES:
+        config = zenoh.Config.from_file(str(access.node_configs[role]))
+        assert config.get_json("transport/shared_memory/enabled") == "false", role
+    router = router_config(access, ["tcp/127.0.0.1:0"])
+    assert router.get_json("transport/shared_memory/enabled") == "false"
+    bare = argparse.Namespace(
+        config=None, rt_priority=0, io_priority=0, mode=None, connect=[], listen=[]
+    )
+    assert zenoh_config(bare).get_json("transport/shared_memory/enabled") == "false"
 
 
 ROBOT = "tls/127.0.0.1:7448"
