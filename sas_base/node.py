@@ -374,6 +374,12 @@ def bounds_and_keys(bounds_name: str, prefix: str):
         raise NodeError(str(exc)) from None
 
 
+# Zenoh's shared-memory transport, off in every session of the stack (its nodes, router and
+# floor): its lazily made pool (16 MiB, mlocked on the first message above 3 kB) stalled both
+# ends of the control loop for 16 ms at the start of motion (docs/performance.md), and the link
+# it stands for is a network between two hosts, not a memory segment
+SHARED_MEMORY = False
+
 _RUST_PATH = re.compile(r"\s*\bat /\S+\.rs:\d+\.?")
 
 
@@ -405,9 +411,7 @@ def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
         config = zenoh.Config()
         # stay on the endpoints given: no multicast scouting on the network
         config.insert_json5("scouting/multicast/enabled", "false")
-        # no shared-memory transport: its pool, made on the first large message, stalls the
-        # 2 ms loop for 16 ms (docs/performance.md); the link it stands for is a network
-        config.insert_json5("transport/shared_memory/enabled", "false")
+        config.insert_json5("transport/shared_memory/enabled", json.dumps(SHARED_MEMORY))
     for name in ("rt_priority", "io_priority"):
         if not 0 <= getattr(args, name) <= 99:
             flag = "--" + name.replace("_", "-")

@@ -29,6 +29,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from sas_base.node import SHARED_MEMORY
+
 ROLES = ("robot_sim", "sas_service", "planner", "monitor", "observer")
 ZID_BOUND_ROLES = ("robot_sim", "sas_service", "planner", "monitor")  # one session each per run
 # observer: an operator's or a tool's read-only identity (dashboards, alarm consumers, tests)
@@ -299,10 +301,6 @@ LEASE_MS = 2000  # a frozen peer's links (and liveliness tokens) expire after th
 # [bytes] the largest message any link of a run reassembles (Zenoh's default: 1 GiB); the
 # largest the stack sends is a bundle (at most 1 MiB, wire.BUNDLE_MAX_SIZE) or a record chunk
 MAX_MESSAGE_BYTES = 4 * 2**20
-# Zenoh's shared-memory transport off: its lazily made pool (16 MiB, mlocked on the first
-# message above 3 kB) stalled both ends of the control loop for 16 ms at the start of motion
-# (docs/performance.md), and the link it stands for is a network, not a memory segment
-SHARED_MEMORY = False
 
 
 def _merged(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:

@@ -55,10 +55,12 @@ class FloorResult:
 def _config(listen: str | None, connect: str | None):
     import zenoh
 
+    from sas_base import node
+
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps("peer"))
     conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("transport/shared_memory/enabled", "false")  # as the stack's nodes
+    conf.insert_json5("transport/shared_memory/enabled", json.dumps(node.SHARED_MEMORY))
     conf.insert_json5("listen/endpoints", json.dumps([listen] if listen else []))
     conf.insert_json5("connect/endpoints", json.dumps([connect] if connect else []))
     return conf
