@@ -42,6 +42,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from sas_base.alarm_sources import SAS_STOP_KINDS
 from sas_base.checks import CommandLimits, StopReason, check_command, position_stop
 from sas_base.kinematics import Branch, IkResult, IkStatus, RobotModel
 from sas_base.messages import CartesianReference, JointCommand
@@ -142,19 +143,10 @@ class SasStatus(enum.Enum):
         return self in _STOP_STATUSES
 
 
+# the statuses that start a controlled stop are the wire's stop kinds (sas_base); then braking
 _STOP_STATUSES = frozenset(
-    (
-        SasStatus.IK_FAILED,
-        SasStatus.BRANCH_LOST,
-        SasStatus.IK_DISCONTINUOUS,
-        SasStatus.BOUND_STOP,
-        SasStatus.RANGE_STOP,
-        SasStatus.REFERENCE_INVALID,
-        SasStatus.REFERENCE_MISSING,
-        SasStatus.SINGULAR,
-        SasStatus.STOPPING,
-        SasStatus.STOPPED,
-    )
+    {status for status in SasStatus if status.value in SAS_STOP_KINDS}
+    | {SasStatus.STOPPING, SasStatus.STOPPED}
 )
 
 

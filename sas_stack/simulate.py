@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from planner.planner import CartesianPlanner
+from sas_base.alarm_sources import SAS_STOP_KINDS
 from sas_base.checks import CommandChecker, RateExtremes, StopReason
 from sas_base.kinematics import RobotModel
 from sas_base.messages import CartesianReference, JointCommand
@@ -28,7 +29,7 @@ from sas_base.wire import Telemetry
 from sas_service.hybrid import HybridRunner
 from sas_service.intake import ReferenceIntake
 from sas_service.intake import stop_reason as fault_stop_reason
-from sas_service.sas import SasCycle, SasOutput, SasState, SasStatus
+from sas_service.sas import SasCycle, SasOutput, SasState
 from sas_service.telemetry import telemetry_of
 from sas_stack.config import Scenario
 from sas_stack.preflight import Preflight, preflight, start_configurations
@@ -164,7 +165,7 @@ class RunRecorder:
         self.compute_ns.append(tel.compute_ns)
         if halt is not None and self.halt is None:
             self.halt = halt
-        elif self.halt is None and tel.sas_status in _HALT_STATUSES:
+        elif self.halt is None and tel.sas_status in SAS_STOP_KINDS:
             self.halt = StopReason(
                 tel.sas_status,
                 ref.tick,
@@ -305,20 +306,6 @@ def count_lines(summary: dict[str, Any]) -> list[str]:
         text = ", ".join(f"{k} {v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1]))
         lines.append(f"ticks per {label}: {text or '-'}")
     return lines
-
-
-_HALT_STATUSES = {
-    s.value
-    for s in (
-        SasStatus.IK_FAILED,
-        SasStatus.BRANCH_LOST,
-        SasStatus.IK_DISCONTINUOUS,
-        SasStatus.BOUND_STOP,
-        SasStatus.RANGE_STOP,
-        SasStatus.REFERENCE_INVALID,
-        SasStatus.REFERENCE_MISSING,
-    )
-}
 
 
 @dataclass

@@ -244,3 +244,14 @@ def test_singular_jacobian_is_a_controlled_stop_not_an_exception(model):
     np.testing.assert_array_equal(out.command.qd, np.zeros(6))  # at rest: it holds
     out, _ = cycle.step(new_state, ref)
     assert out.status is SasStatus.STOPPED
+
+
+def test_every_stop_status_is_a_wire_stop_kind_and_the_reverse():
+    """The cycle's stop statuses, the wire's stop kinds (alarms, monitor) and the recorder agree."""
+    from sas_base.alarm_sources import SAS_STOP_KINDS
+    from sas_base.wire import SAS_STATUS_CODES
+
+    starting = {s.value for s in SasStatus if s.stops} - {"stopping", "stopped"}
+    assert starting == set(SAS_STOP_KINDS)
+    assert {s.value for s in SasStatus} == set(SAS_STATUS_CODES)
+    assert SasStatus.SINGULAR.stops and not SasStatus.LP_RELAXED.stops
