@@ -1,7 +1,7 @@
 """The look-ahead's Φ̂ for a whole horizon in one compiled call (numba).
 
 :meth:`sas_service.sas.SasCycle.look_ahead_reference` is the reference: the same search in
-Python (SD over the horizon, gain, the two |q5| sweeps of :func:`sas_service.bends.bends_kernel`,
+Python (SD over the horizon, gain, the |q5| sweeps of :mod:`sas_service.bends`,
 the same-side test by the branch IK, the level loop and the hybrid's budget; docs/sas.md,
 "Look-ahead"). There it costs 100-150 µs a cycle, most of it interpreter overhead around a
 dozen kernel calls; :class:`LookAhead` does it in one call, with every constant packed once.
@@ -17,13 +17,12 @@ import numpy as np
 from numba import njit, types
 
 from sas_base.kinematics import Branch, RobotModel
-from sas_service.bends import bends_kernel
+from sas_service.bends import horizon_search, level_worst
 from sas_service.detector import DetectorParams, eq5
 from sas_service.ik import _ik
 from sas_service.linalg import F1, F2, F8, I1, kernel, matmul, rpy_matrix
 from sas_service.modifier import ModifierParams, search_directions
 
-_bends = njit(cache=True, nogil=True)(bends_kernel.py_func)
 _alarm = njit(cache=True, nogil=True)(eq5)
 
 # indices into the packed constants (LookAhead.consts)
@@ -87,8 +86,8 @@ def look_ahead_kernel(
     for k in range(m):
         vx, vy, vz = horizon[k, 3], horizon[k, 4], horizon[k, 5]
         speeds[k] = math.sqrt(vx * vx + vy * vy + vz * vz)
-    nominal, _ = _bends(
-        positions, rotations, q_nom, arm, wc_in_tool, fa_in_tool, directions, 0.0, 0
+    nominal, search = horizon_search(
+        positions, rotations, q_nom, arm, wc_in_tool, fa_in_tool, directions
     )
     alarmed = sd
     gain = (c1 * speeds[0] + c2) / (c3 + abs(q_nom[4])) if sd else 0.0
@@ -101,9 +100,9 @@ def look_ahead_kernel(
             alarmed = True
     if not alarmed:
         return False, none
-    nominal, worst = _bends(
-        positions, rotations, q_nom, arm, wc_in_tool, fa_in_tool, directions, gain, levels
-    )
+    # the worst |q5| of a level's candidates, computed when the search below reaches it
+    n = directions.shape[0]
+    worst = np.full((levels, n), np.inf)
     critical = int(np.argmin(nominal))
     q_critical = q_nom
     if critical > 0:
@@ -121,11 +120,11 @@ def look_ahead_kernel(
     else:
         top = speeds.max()
     target = consts[_MARGIN] * top / math.sqrt(consts[_QDD_MIN])
-    n = directions.shape[0]
     same_side = np.full(n, -1)  # per direction, checked at the largest magnitude: -1 unknown
     found = False
     chosen = np.zeros(3)
     for level in range(levels):
+        worst[level] = level_worst(search, gain, level, levels)
         order = np.argsort(-worst[level], kind="mergesort")
         picked = direction = -1
         for rank in range(n):  # every direction that improves, best first (ties: stable)
