@@ -293,26 +293,35 @@ class PlaybackTick(NamedTuple):
 RING_ROWS = 1024  # the preview's values kept by tick (rows of 24): above the longest preview
 
 
-@kernel(F2, I1, F1, I8, I1, F8)
-def pack_horizon(ring, ring_ticks, first, base, offsets, s):  # pragma: no cover - compiled
+@kernel(F2, I1, F1, I8, I1, F8, I8)
+def pack_horizon(ring, ring_ticks, first, base, offsets, s, last):  # pragma: no cover - compiled
     """(missing tick or -1, rows (m, 24), path ticks (m,)) of the horizon from the ring.
 
-    Row 0 is ``first`` at path tick ``s``, then the ring's rows of ticks ``base + offsets``;
-    the first of those not in the ring (``ring_ticks`` differs) is returned as missing.
+    Row 0 is ``first`` at path tick ``s``, then the ring's rows of ticks ``base + offsets``,
+    each capped at ``last`` (the path's last tick; -1: not known yet) as
+    :meth:`~sas_service.modifier.ModifierParams.preview_ticks` does: a capped tick that is not
+    after ``base`` or repeats the one before is left out. The first of those not in the ring
+    (``ring_ticks`` differs) is returned as missing.
     """
     n, size = offsets.shape[0], ring.shape[0]
     rows = np.empty((n + 1, 24))
     ticks = np.empty(n + 1)
     rows[0, :] = first
     ticks[0] = s
+    m = 1
     for k in range(n):
         t = base + offsets[k]
+        if 0 <= last < t:
+            t = last
+        if t <= base or (m > 1 and t == ticks[m - 1]):
+            continue
         slot = t % size
         if ring_ticks[slot] != t:
             return t, rows, ticks
-        rows[k + 1, :] = ring[slot]
-        ticks[k + 1] = t
-    return -1, rows, ticks
+        rows[m, :] = ring[slot]
+        ticks[m] = t
+        m += 1
+    return -1, rows[:m], ticks[:m]
 
 
 class Playback:
@@ -363,34 +372,44 @@ class Playback:
         reference = reference_at(refs, clock, robot_tick, self.dt)
         end = last is not None and clock.s >= last
         base = self.base
-        if self._top and (last is None or base + self._top <= last):  # none capped at the end
-            horizon = self._horizon(refs, reference, base)
+        if self._top:  # packed from the ring; near the end, capped at the last tick
+            horizon = self._horizon(refs, reference, base, last)
             if horizon is not None:
                 return PlaybackTick(reference, [], clock.s, end, horizon)
         preview = [refs[t] for t in self.modifier.preview_ticks(base, last) if t in refs]
         return PlaybackTick(reference, preview, clock.s, end)
 
     def _horizon(
-        self, refs: Mapping[int, CartesianReference], reference: CartesianReference, base: int
+        self,
+        refs: Mapping[int, CartesianReference],
+        reference: CartesianReference,
+        base: int,
+        last: int | None,
     ) -> tuple[np.ndarray, np.ndarray] | None:
         """The packed horizon of ``reference`` and the preview from ``base`` (None: one missing).
 
         The references of a motion never change once buffered (the SAS service takes one per
         tick), so a row copied into the ring stays that tick's. Usually only the preview's
-        farthest tick is new.
+        farthest tick is new. ``last``: the path's last tick, if known (the preview is capped
+        there).
         """
         ring, ring_ticks = self._ring, self._ring_ticks
-        top = base + self._top
-        if ring_ticks[top % RING_ROWS] != top and not self._fill(refs, top):
+        top = base + self._top if last is None else min(base + self._top, last)
+        if top > base and ring_ticks[top % RING_ROWS] != top and not self._fill(refs, top):
             return None
+        end = -1 if last is None else last
         while True:
             missing, rows, ticks = pack_horizon(
-                ring, ring_ticks, reference.values(), base, self._offsets, self.clock.s
+                ring, ring_ticks, reference.values(), base, self._offsets, self.clock.s, end
             )
             if missing < 0:
                 return rows, ticks
-            if not self._fill(refs, missing):
-                return None
+            # a new stretch (a motion's first ticks, a replay): every tick of it at once
+            for offset in self._offsets.tolist():
+                tick = base + offset if last is None else min(base + offset, last)
+                if tick >= missing and ring_ticks[tick % RING_ROWS] != tick:
+                    if not self._fill(refs, tick):
+                        return None
 
     def _fill(self, refs: Mapping[int, CartesianReference], tick: int) -> bool:
         """Copy the reference of ``tick`` into the ring; False if it is not buffered."""

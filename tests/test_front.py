@@ -146,7 +146,8 @@ def test_the_front_kernel_gives_the_separate_steps_results(model, enabled):
 
 def test_a_packed_horizon_gives_the_cycle_the_same_commands_as_its_preview(model):
     """The playback's ring (``PlaybackTick.horizon``) against the preview's references, along
-    paper-test1 at full speed: the same command, Φ and Φ̂ at every tick."""
+    paper-test1 at full speed: the same command, Φ and Φ̂ at every tick, the end's ticks
+    (the preview capped at the last tick) packed too."""
     from sas_service.time_scaling import Playback
     from sas_stack.simulate import references_of, run_preflight
 
@@ -173,7 +174,7 @@ def test_a_packed_horizon_gives_the_cycle_the_same_commands_as_its_preview(model
         playback.advance(1.0, out_a.command.qd, out_a.command.qdd, *_acc(params), last)
         if out_a.status.stops:
             break
-    assert used > 0.8 * len(references), used
+    assert used == tick + 1 == len(references), (used, tick)
     assert not math.isnan(float(out_a.command.q[0]))
 
 
