@@ -405,8 +405,7 @@ class Playback:
             if missing < 0:
                 return rows, ticks
             # a new stretch (a motion's first ticks, a replay): every tick of it at once
-            for offset in self._offsets.tolist():
-                tick = base + offset if last is None else min(base + offset, last)
+            for tick in self.modifier.preview_ticks(base, last):
                 if tick >= missing and ring_ticks[tick % RING_ROWS] != tick:
                     if not self._fill(refs, tick):
                         return None
