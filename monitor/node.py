@@ -26,9 +26,9 @@ import numpy as np
 import rerun as rr
 import zenoh
 
-from monitor.alarms import Alarm, AlarmTracker
-from monitor.columns import decode_batch
-from monitor.recorder import MonitorRecorder, RobotVisual
+from monitor.recording.alarms import Alarm, AlarmTracker
+from monitor.recording.columns import decode_batch
+from monitor.recording.recorder import MonitorRecorder, RobotVisual
 from sas_base import node, wire
 from sas_base.alarm_sources import publisher
 from sas_base.config import urdf_path
@@ -222,7 +222,9 @@ class MonitorNode:
             self.raise_alarm(alarm)
 
     def _handle_batch(self, kind: str, payloads: list[bytes]) -> None:
-        """One stream's payloads at once (:mod:`monitor.columns`), each as :meth:`_handle` would.
+        """One stream's payloads at once, each as :meth:`_handle` would.
+
+        Decoded by columns (:mod:`monitor.recording.columns`).
 
         Should anything fail here, the batch is handled again one payload at a time.
         """

@@ -3,13 +3,13 @@
 Each tick it publishes the robot state and expects the joint command for that tick. In
 ``lockstep`` timing it waits for it (deterministic runs); in ``realtime`` timing the tick is
 2 ms of wall clock and a late command is a missed deadline, handled by the configured
-:class:`~robot_sim.controller.DeadlinePolicy` (extrapolate, stop after so many misses).
+:class:`~robot_sim.core.controller.DeadlinePolicy` (extrapolate, stop after so many misses).
 Commands are kept in a queue keyed by tick (up to ``queue`` ticks ahead), so a SAS service may
 send them before their tick comes (the ``lead`` link mode, ``docs/wire.md``). The emulator's own
 loop overruns (a state published late on its schedule) are counted apart from the link's
 misses, and a late state gives the link its whole period from the moment it was published.
 ``<prefix>/robot/info`` answers dt, bounds, ranges and the link's rules at any time.
-Any command that breaks a bound stops it too (:mod:`robot_sim.controller`). Motion starts
+Any command that breaks a bound stops it too (:mod:`robot_sim.core.controller`). Motion starts
 only after a reset (``{"op": "reset", "q": [...]}`` then ``{"op": "start"}`` on the control
 queryable) whose first command equals the reset pose.
 """
@@ -27,9 +27,9 @@ import numpy as np
 import zenoh
 
 if TYPE_CHECKING:
-    from robot_sim.emulator import SmartSixEmulator
+    from robot_sim.core.emulator import SmartSixEmulator
 
-from robot_sim.controller import (
+from robot_sim.core.controller import (
     DEADLINE_POLICIES,
     DEFAULT_DEADLINE_POLICY,
     FIRST_COMMAND_TOLERANCE,
@@ -753,7 +753,7 @@ def main(argv: list[str] | None = None) -> int:
     model = RobotModel(urdf)
     dt = 1.0 / args.rate
     # PyBullet prints a banner when imported: import it only once the arguments are valid
-    from robot_sim.emulator import EmulatorError, SmartSixEmulator, connect
+    from robot_sim.core.emulator import EmulatorError, SmartSixEmulator, connect
 
     try:
         emulator = SmartSixEmulator(

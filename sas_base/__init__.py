@@ -6,7 +6,7 @@
   closed-form IK and its branches, joint ranges) and the bound sets;
 - ``checks``: the controller's checks of a joint command, the same for every runner;
 - ``config``: reading the TOML files of ``config/`` and routing a scenario's sections to the
-  package that validates each (``planner.config``, ``sas_service.config``);
+  package that validates each (``planner.config``, ``sas_service.core.config``);
 - ``node``: helpers every Zenoh process uses (arguments, sessions, signals, exit codes);
 - ``stats``, ``trace``: percentiles, and the trace CSV format.
 

@@ -7,7 +7,7 @@ The base reads the files and owns what the whole stack shares: the configuration
 robot model path, the bound sets (``bounds.toml`` and a scenario's ``bounds``), a scenario's
 ``[robot]`` section (start configuration) and the tick (``[cycle] dt`` of ``sas.toml``, or
 ``[sas.cycle]`` of a scenario). Each node validates its own sections: ``planner.config`` the
-path, time law and orientation; ``sas_service.config`` the SAS parameters.
+path, time law and orientation; ``sas_service.core.config`` the SAS parameters.
 
 Layer: base.
 """

@@ -40,13 +40,13 @@ from sas_base.messages import CartesianReference
 from sas_base.reference_checks import ReferenceFault
 from sas_base.rejoin import rejoin_step
 from sas_base.wire import MessageType, RobotStatus
-from sas_service.config import sas_params
-from sas_service.hybrid import HybridRunner, Planned
-from sas_service.intake import ReferenceIntake, stop_reason
-from sas_service.lead_rejoin import FIRST_REPLACED, LeadRejoin
-from sas_service.modes import SAS_MODES, enabled, mode_params
-from sas_service.sas import SasCycle, SasState
-from sas_service.telemetry import telemetry_payload
+from sas_service.core.config import sas_params
+from sas_service.core.cycle import SasCycle, SasState
+from sas_service.core.hybrid import HybridRunner, Planned
+from sas_service.core.modes import SAS_MODES, enabled, mode_params
+from sas_service.shell.intake import ReferenceIntake, stop_reason
+from sas_service.shell.lead_rejoin import FIRST_REPLACED, LeadRejoin
+from sas_service.shell.telemetry import telemetry_payload
 
 log = logging.getLogger("sas_service")
 NAME = "sas_service"

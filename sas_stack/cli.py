@@ -22,8 +22,8 @@ from pathlib import Path
 from typing import NoReturn
 
 from sas_base.wire import DEFAULT_LEAD
-from sas_service.errors import SasError
-from sas_service.modes import COMPARISON_MODES, SAS_MODES, enabled
+from sas_service.core.errors import SasError
+from sas_service.core.modes import COMPARISON_MODES, SAS_MODES, enabled
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_VIOLATION, EXIT_STACK_FAILURE = 0, 2, 3, 4
 log = logging.getLogger("sas_stack")
@@ -340,7 +340,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _bus_parsers(sub) -> None:
     """``echo``, ``topics`` and ``sas``: a running run's bus, with its observer identity."""
-    from sas_stack.bus import ECHO_KEYS
+    from sas_stack.tools.bus import ECHO_KEYS
 
     def run_option(p: argparse.ArgumentParser) -> None:
         p.add_argument(
@@ -366,7 +366,7 @@ def _bus_parsers(sub) -> None:
 
 def _run_bus(args: argparse.Namespace) -> int:
     from sas_base.node import StopFlag
-    from sas_stack import bus
+    from sas_stack.tools import bus
 
     try:
         if args.command == "echo":
@@ -416,8 +416,8 @@ def _run_check_planner(args: argparse.Namespace) -> int:
     import shlex
 
     from sas_base.node import NodeError
-    from sas_stack.conformance import format_report, judge, record_of
-    from sas_stack.launcher import StackOptions, pin_launcher, run_stack
+    from sas_stack.run.launcher import StackOptions, pin_launcher, run_stack
+    from sas_stack.tools.conformance import format_report, judge, record_of
 
     command = None
     if args.planner_command is not None:
@@ -468,7 +468,7 @@ def _run_check_planner(args: argparse.Namespace) -> int:
 
 def _link_arguments(p: argparse.ArgumentParser) -> None:
     """The real-time link's options (docs/wire.md, "Link modes" and "Missed deadlines")."""
-    from robot_sim.controller import DEADLINE_POLICIES, DEFAULT_DEADLINE_POLICY
+    from robot_sim.core.controller import DEADLINE_POLICIES, DEFAULT_DEADLINE_POLICY
 
     p.add_argument(
         "--link",
@@ -525,7 +525,7 @@ def _writable(path: Path | None, option: str) -> None:
 
 
 def _simulate_report(scenario, args, result) -> int:
-    from sas_stack.simulate import count_lines
+    from sas_stack.run.simulate import count_lines
 
     s = result.summary
     if result.preflight is not None and not result.preflight.ok:
@@ -566,7 +566,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
     from sas_base.config import urdf_path
     from sas_base.kinematics import RobotModel
     from sas_stack.config import load_scenario, with_sas_mode
-    from sas_stack.simulate import simulate
+    from sas_stack.run.simulate import simulate
 
     _writable(args.trace, "--trace")
     _writable(args.summary, "--summary")
@@ -598,7 +598,7 @@ def _run_check(args: argparse.Namespace) -> int:
     from sas_base.config import urdf_path
     from sas_base.kinematics import RobotModel
     from sas_stack.config import load_scenario, with_sas_mode
-    from sas_stack.simulate import references_of, run_preflight, simulate
+    from sas_stack.run.simulate import references_of, run_preflight, simulate
 
     scenario = load_scenario(args.scenario, bounds_name=args.bounds)
     model = RobotModel(urdf_path())
@@ -617,7 +617,7 @@ def _run_check(args: argparse.Namespace) -> int:
 
 
 def _run_paper(args: argparse.Namespace) -> int:
-    from sas_stack import paper
+    from sas_stack.lab import paper
 
     if not 1 <= args.jobs <= 64:
         raise UsageError(f"--jobs: must be in [1, 64], got {args.jobs}")
@@ -638,8 +638,8 @@ def _run_paper(args: argparse.Namespace) -> int:
 
 
 def _paper_command(args: argparse.Namespace) -> int:
-    from sas_stack import paper
-    from sas_stack.paper import run_fig7, run_table1
+    from sas_stack.lab import paper
+    from sas_stack.lab.paper import run_fig7, run_table1
 
     started = time.monotonic()
     if args.time_scaling is not None and args.what not in ("table1", "fig9"):
@@ -711,7 +711,7 @@ def _paper_command(args: argparse.Namespace) -> int:
 
 
 def _run_keys(args: argparse.Namespace) -> int:
-    from sas_stack.keys import generate_keys
+    from sas_stack.run.keys import generate_keys
 
     router = args.router or ["tls/127.0.0.1:7447"]
     bundles = args.bundle or ["robot", "pc"]
@@ -735,7 +735,7 @@ def _run_keys(args: argparse.Namespace) -> int:
 
 
 def _run_stack(args: argparse.Namespace) -> int:
-    from sas_stack.launcher import StackOptions, pin_launcher, run_stack
+    from sas_stack.run.launcher import StackOptions, pin_launcher, run_stack
 
     _writable(args.trace, "--trace")
     _writable(args.summary, "--summary")
@@ -799,7 +799,7 @@ def _port(port: int | None, option: str) -> int | None:
 
 
 def _run_export(args: argparse.Namespace) -> int:
-    from sas_stack.export import ExportError, export_mcap
+    from sas_stack.tools.export import ExportError, export_mcap
 
     _writable(args.mcap, "--mcap")
     try:
@@ -890,8 +890,8 @@ def _floats(text: str, option: str, count: int | None = None) -> list[float]:
 
 def _run_scan(args: argparse.Namespace) -> int:
     from sas_base.config import bound_set_names
-    from sas_stack import scan
     from sas_stack.config import load_scenario
+    from sas_stack.lab import scan
 
     _writable(args.out, "--out")
     bounds = [b.strip() for b in args.bounds.split(",") if b.strip()]
@@ -949,7 +949,7 @@ def _run_scan(args: argparse.Namespace) -> int:
 
 
 def _run_replay(args: argparse.Namespace) -> int:
-    from monitor.replay import ReplayError, replay
+    from monitor.recording.replay import ReplayError, replay
 
     out = args.out or (args.path if args.path.is_dir() else args.path.parent) / "replay.rrd"
     _writable(out, "--out")
@@ -962,8 +962,8 @@ def _run_replay(args: argparse.Namespace) -> int:
 
 
 def _run_plot(args: argparse.Namespace) -> int:
-    from monitor.plot import plot_trace
-    from monitor.replay import ReplayError, load_run
+    from monitor.recording.plot import plot_trace
+    from monitor.recording.replay import ReplayError, load_run
     from sas_base.config import load_bounds
 
     try:
@@ -983,13 +983,13 @@ def _run_plot(args: argparse.Namespace) -> int:
 def _run_bench(args: argparse.Namespace) -> int:
     from sas_base.config import urdf_path
     from sas_base.kinematics import RobotModel
-    from sas_stack.bench import bench, format_report
     from sas_stack.config import load_scenario
+    from sas_stack.lab.bench import bench, format_report
 
     if args.repeat < 1:
         raise UsageError(f"--repeat: must be >= 1, got {args.repeat}")
     if args.stack:
-        from sas_stack.bench_stack import bench_stack
+        from sas_stack.lab.bench_stack import bench_stack
 
         if not 1.0 <= args.seconds <= 3600.0:
             raise UsageError(f"--seconds: must be in [1, 3600], got {args.seconds}")

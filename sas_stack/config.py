@@ -2,7 +2,7 @@
 
 The base reads the file and the shared sections (bounds, ``[robot]``, the tick); the planner
 validates its path, time law and orientation (``planner.config``), the SAS its parameters
-(``sas_service.config``). :class:`Scenario` is what the application's runners (``simulate``,
+(``sas_service.core.config``). :class:`Scenario` is what the application's runners (``simulate``,
 ``run``, ``check``, ``scan``, ``bench``) work with.
 
 Layer: application.
@@ -19,9 +19,9 @@ from planner.config import planner_spec
 from planner.planner import PlannerSpec
 from sas_base.config import read_scenario, robot_settings, scenario_bounds, scenario_dt
 from sas_base.joint_bounds import JointBounds
-from sas_service.config import sas_params
-from sas_service.modes import mode_params
-from sas_service.sas import SasParams
+from sas_service.core.config import sas_params
+from sas_service.core.cycle import SasParams
+from sas_service.core.modes import mode_params
 
 
 @dataclass(frozen=True)
@@ -37,7 +37,7 @@ class Scenario:
         bounds_name: Name of the bound set (or "inline").
         initial_q: IK branch seed [rad], (6,).
         branch: Start configuration: "seed" (the one nearest ``initial_q``), "auto" (the
-            feasible one nearest it, :mod:`sas_stack.preflight`) or a branch name such as
+            feasible one nearest it, :mod:`sas_stack.run.preflight`) or a branch name such as
             "front/up/q5+".
     """
 
@@ -71,7 +71,10 @@ def load_scenario(name_or_path: str, bounds_name: str | None = None) -> Scenario
 
 
 def with_sas_mode(scenario: Scenario, mode: str) -> Scenario:
-    """The scenario with its SAS parameters as ``mode`` runs them (:mod:`sas_service.modes`)."""
+    """The scenario with its SAS parameters as ``mode`` runs them.
+
+    The modes are :mod:`sas_service.core.modes`'s.
+    """
     return replace(scenario, params=mode_params(scenario.params, mode))
 
 

@@ -34,9 +34,9 @@ from stack_helpers import (
 from sas_base import wire
 from sas_base.messages import JointCommand
 from sas_base.node import zenoh_config
-from sas_stack.access import ROLES, local_access, new_zid, owned_keys, router_acl, router_config
-from sas_stack.keys import generate_keys
-from sas_stack.launcher import query
+from sas_stack.run.access import ROLES, local_access, new_zid, owned_keys, router_acl, router_config
+from sas_stack.run.keys import generate_keys
+from sas_stack.run.launcher import query
 
 
 def test_each_key_is_granted_to_its_owner_only():
@@ -270,7 +270,7 @@ def test_a_second_planner_from_a_copy_of_the_config_gets_nothing_into_the_motion
     reaches the SAS (the router's access control binds the identity to the run's Zenoh ids),
     and the launcher's alarm is in the summary and in the monitor's end-of-run table."""
     from sas_stack.config import load_scenario
-    from sas_stack.simulate import references_of
+    from sas_stack.run.simulate import references_of
 
     simulated, trace, opts = simulated_and_stack_traces(tmp_path)
     opts.monitor = True
@@ -335,7 +335,7 @@ def test_commands_of_another_epoch_are_rejected_counted_and_never_executed(tmp_p
 
 def _tls_peer(bundle, identity: str, endpoint: str, zid: str | None = None) -> dict:
     """A peer's Zenoh config dialling ``endpoint`` with ``identity``'s certificate."""
-    from sas_stack.keys import tls_settings
+    from sas_stack.run.keys import tls_settings
 
     config = {
         "mode": "peer",
@@ -356,7 +356,7 @@ def test_robot_sims_listener_denies_every_certificate_but_the_sas_and_a_second_c
     reach robot_sim's private listener (TLS lets a CA-signed certificate in) and get nothing:
     no command executed, no control, record or report answered. A second CA's certificate
     is refused at the handshake by the router and by robot_sim."""
-    from sas_stack.keys import issue_certificate
+    from sas_stack.run.keys import issue_certificate
 
     keys_dir = tmp_path / "keys"
     assert cli("keys", str(keys_dir)).returncode == 0
@@ -486,7 +486,7 @@ def test_a_stolen_config_used_as_is_is_a_foreign_session_by_its_process(tmp_path
 
 
 def test_a_control_path_identity_in_another_process_is_an_impostor():
-    from sas_stack.sessions import Verdict, judge_link
+    from sas_stack.run.sessions import Verdict, judge_link
 
     local = {"127.0.0.1"}
     started = {"planner": 100, "sas_service": 101}

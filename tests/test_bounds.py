@@ -8,7 +8,7 @@ import pytest
 from sas_base.errors import ParameterError
 from sas_base.joint_bounds import JointBounds
 from sas_base.rotations import rpy_rate_matrix, rpy_to_matrix
-from sas_service.bounds import (
+from sas_service.core.bounds import (
     EbeStatus,
     Objective,
     bound_terms,
@@ -174,7 +174,7 @@ def test_box_keeps_every_joint_able_to_stop_in_its_range(model, rng):
 
 
 def test_room_weights_follow_the_displacement_to_go_and_keep_a_floor():
-    from sas_service.bounds import ROOM_FLOOR, room_weights
+    from sas_service.core.bounds import ROOM_FLOOR, room_weights
 
     zero = np.zeros(3)
     assert np.array_equal(room_weights(zero, zero, zero), np.ones(3))  # nothing to move
@@ -188,7 +188,7 @@ def test_room_weights_follow_the_displacement_to_go_and_keep_a_floor():
 def test_directed_box_still_guarantees_the_joint_bounds(model, rng):
     """Any weights only choose among safe boxes: sampled points of the directed box keep
     (17) and (22), and β, the component the OM moves, gets more room than with equal weights."""
-    from sas_service.bounds import room_weights
+    from sas_service.core.bounds import room_weights
 
     position = np.array([0.1, 0.83, 1.12])
     velocity = np.array([-0.4, 0.0, 0.0])

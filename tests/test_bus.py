@@ -9,7 +9,8 @@ from stack_helpers import cli, long_scenario, options, run, stack_session
 
 from sas_base import wire
 from sas_base.messages import CartesianReference, JointCommand
-from sas_stack import bus
+from sas_stack.run.access import SWITCH_KEY
+from sas_stack.tools import bus
 
 
 def test_each_payload_of_the_contract_is_one_line_in_degrees():
@@ -55,7 +56,7 @@ def test_echo_topics_and_the_run_time_switch_on_a_running_run(tmp_path):
         # any other identity is refused the switch by the access control: no answer
         planner = stack_session(stack, "planner")
         seen["planner"] = list(
-            planner.get(f"{opts.prefix}/{bus.SWITCH_KEY}", payload=b"on", timeout=1.0)
+            planner.get(f"{opts.prefix}/{SWITCH_KEY}", payload=b"on", timeout=1.0)
         )
         planner.close()
 

@@ -1,4 +1,4 @@
-"""The cycle's two fused kernels (sas_service.chain) against the separate steps they fuse."""
+"""The cycle's two fused kernels (sas_service.core.chain) against the separate steps they fuse."""
 
 import numpy as np
 import pytest
@@ -7,7 +7,7 @@ from sas_base.checks import CommandLimits, check_command
 from sas_base.config import urdf_path
 from sas_base.kinematics import RobotModel
 from sas_base.rotations import rpy_to_matrix
-from sas_service.bounds import (
+from sas_service.core.bounds import (
     JointBounds,
     Objective,
     bound_terms,
@@ -18,17 +18,17 @@ from sas_service.bounds import (
     range_velocity_limits,
     room_weights,
 )
-from sas_service.chain import (
+from sas_service.core.chain import (
     ebe_kernel,
     ebe_parts,
     pack_constants,
     velocity_kernel,
     velocity_parts,
 )
-from sas_service.filters import FilterState, filter_step
-from sas_service.linalg import inverse_or_raise
-from sas_service.lp import MAX_ITERATIONS, NO_BASIS
-from sas_service.synthesizer import joint_acceleration
+from sas_service.core.filters import FilterState, filter_step
+from sas_service.core.linalg import inverse_or_raise
+from sas_service.core.lp import MAX_ITERATIONS, NO_BASIS
+from sas_service.core.synthesizer import joint_acceleration
 
 DT = 0.002  # [s]
 

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-import robot_sim.controller
+import robot_sim.core.controller
 from sas_base import checks
 from sas_base.checks import CommandChecker, CommandLimits, RateExtremes, assess, check_command
 from sas_base.joint_bounds import JointBounds
@@ -16,8 +16,8 @@ def limits(model):
 
 
 def test_the_emulated_controller_uses_this_very_code():
-    assert robot_sim.controller.CommandChecker is checks.CommandChecker
-    assert robot_sim.controller.StopReason is checks.StopReason
+    assert robot_sim.core.controller.CommandChecker is checks.CommandChecker
+    assert robot_sim.core.controller.StopReason is checks.StopReason
 
 
 def test_backward_differences_are_checked_not_only_the_commanded_derivatives(model):

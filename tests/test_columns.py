@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import rerun as rr
 
-from monitor.alarms import AlarmTracker
-from monitor.columns import decode_batch
-from monitor.recorder import MonitorRecorder, RobotVisual
+from monitor.recording.alarms import AlarmTracker
+from monitor.recording.columns import decode_batch
+from monitor.recording.recorder import MonitorRecorder, RobotVisual
 from sas_base import wire
 from sas_base.config import urdf_path
 from sas_base.joint_bounds import JointBounds

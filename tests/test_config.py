@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from sas_base.config import ConfigError, load_bounds, scenario_names
-from sas_service.bounds import Objective
+from sas_service.core.bounds import Objective
 from sas_stack.config import load_scenario
 
 GOOD = """

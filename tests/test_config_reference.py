@@ -2,8 +2,8 @@
 
 from pathlib import Path
 
-from sas_service.config import SECTIONS
-from sas_stack.config_reference import SCENARIO_KEYS, render, validator_keys
+from sas_service.core.config import SECTIONS
+from sas_stack.tools.config_reference import SCENARIO_KEYS, render, validator_keys
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "config.md"
 
@@ -22,5 +22,5 @@ def test_every_sas_key_is_in_the_reference_with_its_default_from_sas_toml():
 
 def test_docs_config_md_is_up_to_date():
     assert DOC.read_text() == render(), (
-        "docs/config.md is out of date: python -m sas_stack.config_reference > docs/config.md"
+        "docs/config.md is out of date: python -m sas_stack.tools.config_reference > docs/config.md"
     )

@@ -9,7 +9,7 @@ import pytest
 
 from sas_base import wire
 from sas_base.messages import CartesianReference
-from sas_stack.conformance import PlannerRecord, format_report, judge
+from sas_stack.tools.conformance import PlannerRecord, format_report, judge
 from tests.stack_helpers import cli, free_port
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from robot_sim.controller import CommandChecker, DeadlineCounter, deadline_policy, extrapolate
-from robot_sim.emulator import SmartSixEmulator, connect
+from robot_sim.core.controller import CommandChecker, DeadlineCounter, deadline_policy, extrapolate
+from robot_sim.core.emulator import SmartSixEmulator, connect
 from sas_base.config import urdf_path
 from sas_base.joint_bounds import JointBounds
 

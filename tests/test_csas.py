@@ -1,4 +1,4 @@
-"""The CSAS-like baseline (``sas_stack.csas``): a wrist point-to-point, the arm on the path."""
+"""The CSAS-like baseline (``sas_stack.lab.csas``): a wrist point-to-point, the arm on the path."""
 
 import dataclasses
 
@@ -8,8 +8,8 @@ import pytest
 from sas_base.config import urdf_path
 from sas_base.kinematics import RobotModel
 from sas_base.rotations import rotation_angle
-from sas_stack import csas, paper, scan
-from sas_stack.simulate import references_of, run_preflight
+from sas_stack.lab import csas, paper, scan
+from sas_stack.run.simulate import references_of, run_preflight
 
 
 @pytest.fixture(scope="module")

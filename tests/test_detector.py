@@ -1,7 +1,7 @@
 import pytest
 
-from sas_service.detector import DetectorParams, singularity_alarm
-from sas_service.errors import ParameterError
+from sas_service.core.detector import DetectorParams, singularity_alarm
+from sas_service.core.errors import ParameterError
 
 PAPER = DetectorParams(a1=0.25, a2=0.16, b=0.65)
 

@@ -4,8 +4,8 @@ import math
 
 import numpy as np
 
-from sas_service.bounds import EquivalentBounds
-from sas_service.filters import FilterState, filter_step, track
+from sas_service.core.bounds import EquivalentBounds
+from sas_service.core.filters import FilterState, filter_step, track
 
 DT = 0.002
 

@@ -1,10 +1,10 @@
-"""The host's floor under the sync link (sas_stack.floor): two real processes over Zenoh."""
+"""The host's floor under the sync link (sas_stack.run.floor): two real processes over Zenoh."""
 
 import json
 
 from stack_helpers import cli, free_port
 
-from sas_stack.floor import measure_floor
+from sas_stack.run.floor import measure_floor
 
 
 def test_the_bare_ping_pong_counts_every_tick_as_answered_or_missed():

@@ -1,4 +1,4 @@
-"""The compiled front of the cycle (sas_service.front) against the separate steps it fuses."""
+"""The compiled front of the cycle (sas_service.core.front) against the separate steps it fuses."""
 
 import math
 
@@ -8,9 +8,10 @@ import pytest
 from sas_base.kinematics import IkStatus
 from sas_base.messages import CartesianReference
 from sas_base.rotations import rpy_to_matrix
-from sas_service.detector import singularity_alarm
-from sas_service.filters import FilterState
-from sas_service.front import (
+from sas_service.core.cycle import SasCycle, SasState
+from sas_service.core.detector import singularity_alarm
+from sas_service.core.filters import FilterState
+from sas_service.core.front import (
     FAULT,
     FOUND,
     HOLD_BAND,
@@ -23,7 +24,6 @@ from sas_service.front import (
     Q,
     front_kernel,
 )
-from sas_service.sas import SasCycle, SasState
 from sas_stack.config import load_scenario
 
 _CODES = {IkStatus.OK: 0, IkStatus.UNREACHABLE: 1, IkStatus.JOINT_LIMIT: 2}
@@ -148,8 +148,8 @@ def test_a_packed_horizon_gives_the_cycle_the_same_commands_as_its_preview(model
     """The playback's ring (``PlaybackTick.horizon``) against the preview's references, along
     paper-test1 at full speed: the same command, Φ and Φ̂ at every tick, the end's ticks
     (the preview capped at the last tick) packed too."""
-    from sas_service.time_scaling import Playback
-    from sas_stack.simulate import references_of, run_preflight
+    from sas_service.core.time_scaling import Playback
+    from sas_stack.run.simulate import references_of, run_preflight
 
     scenario = load_scenario("paper-test1")
     params = scenario.params

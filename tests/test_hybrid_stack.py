@@ -9,7 +9,7 @@ import pytest
 from stack_helpers import line_scenario, options, run
 
 from sas_stack.config import load_scenario, with_time_scaling
-from sas_stack.simulate import simulate
+from sas_stack.run.simulate import simulate
 
 # random line 20 of `scan random --seed 1` (18.6 mm from p̄, 0.32 m/s, B2): the SAS alone stops
 # at tick 590, the hybrid holds it by slowing down

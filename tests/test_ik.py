@@ -5,7 +5,7 @@ import math
 import numpy as np
 
 from sas_base.kinematics import Branch, IkStatus
-from sas_service.ik import BranchIk
+from sas_service.core.ik import BranchIk
 
 
 def test_compiled_ik_matches_the_model(model, rng):

@@ -1,4 +1,4 @@
-"""sas_service.intake: the compiled clear-pass test never says less than check_pair."""
+"""sas_service.shell.intake: the compiled clear-pass test never says less than check_pair."""
 
 import dataclasses
 
@@ -8,7 +8,7 @@ import pytest
 
 from sas_base.messages import CartesianReference
 from sas_base.reference_checks import check_pair, pair_tolerances
-from sas_service.intake import ReferenceIntake, pair_clear
+from sas_service.shell.intake import ReferenceIntake, pair_clear
 
 DT = 0.002
 FIELDS = (

@@ -1,4 +1,5 @@
-"""The lead link's rejoin (sas_service.lead_rejoin) against the controller's rule, without Zenoh.
+"""The lead link's rejoin (sas_service.shell.lead_rejoin) against the controller's rule, without
+Zenoh.
 
 A small model of the robot's side (docs/wire.md, "Queued commands after a miss"): it runs the
 queued command of each tick, or extrapolates it when a stall drops it; after such a tick a
@@ -16,7 +17,7 @@ import pytest
 from sas_base.checks import CommandLimits, check_command
 from sas_base.joint_bounds import JointBounds
 from sas_base.rejoin import extrapolate
-from sas_service.lead_rejoin import LeadRejoin
+from sas_service.shell.lead_rejoin import LeadRejoin
 
 DT = 0.002  # [s]
 BOUNDS = JointBounds.symmetric(10.0, 100.0)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sas_base.rotations import cross3, rpy_rate_matrix, rpy_rate_matrix_dot
-from sas_service.linalg import (
+from sas_service.core.linalg import (
     cross,
     inverse_or_raise,
     invert,
@@ -61,9 +61,9 @@ import numpy as np
 from sas_base.config import urdf_path
 from sas_base.kinematics import RobotModel
 from sas_base.messages import CartesianReference
-from sas_service import bounds, filters, linalg, lp, sas, synthesizer
+from sas_service.core import bounds, filters, linalg, lp, sas, synthesizer
 from sas_stack.config import load_scenario
-from sas_stack.simulate import simulate
+from sas_stack.run.simulate import simulate
 
 
 def signatures():

@@ -93,7 +93,7 @@ def test_a_lead_sas_follows_a_robot_that_sends_only_per_tick_states(tmp_path):
     from sas_base.config import urdf_path
     from sas_base.kinematics import RobotModel
     from sas_stack.config import load_scenario
-    from sas_stack.simulate import references_of, run_preflight
+    from sas_stack.run.simulate import references_of, run_preflight
 
     scenario = load_scenario("paper-test1")
     references = references_of(scenario)[:400]

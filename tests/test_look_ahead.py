@@ -1,4 +1,4 @@
-"""The compiled look-ahead (sas_service.look_ahead) against its Python reference."""
+"""The compiled look-ahead (sas_service.core.look_ahead) against its Python reference."""
 
 import dataclasses
 
@@ -10,11 +10,11 @@ from sas_base.config import urdf_path
 from sas_base.kinematics import RobotModel
 from sas_base.messages import CartesianReference
 from sas_base.rotations import rpy_to_matrix
-from sas_service.detector import singularity_alarm
-from sas_service.sas import SasCycle, SasState
-from sas_service.time_scaling import TimeScalingParams
+from sas_service.core.cycle import SasCycle, SasState
+from sas_service.core.detector import singularity_alarm
+from sas_service.core.time_scaling import TimeScalingParams
 from sas_stack.config import load_scenario
-from sas_stack.simulate import references_of, run_preflight
+from sas_stack.run.simulate import references_of, run_preflight
 
 HORIZONTAL_B2 = line_scenario(
     (0.65, 0.83, 1.0805), (-0.2, 0.83, 1.0805), 0.4, "B2", "Table I, 11-B2, 3.5 mm above p-bar"

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from sas_service.bounds import BoundTerms, Objective, build_lp
-from sas_service.highs_reference import solve_with_highs
-from sas_service.lp import LinearProgram, LpStatus, WarmStartCase, solve
+from sas_service.core.bounds import BoundTerms, Objective, build_lp
+from sas_service.core.highs_reference import solve_with_highs
+from sas_service.core.lp import LinearProgram, LpStatus, WarmStartCase, solve
 
 STATUS = {
     "Optimal": LpStatus.OPTIMAL,
@@ -119,7 +119,7 @@ def test_vertex_form_equals_reduced_form(rng):
 def test_weighted_ebe_lps_against_highs(rng):
     """The directed objective's weights (λ w_i <= room_i): the compiled EBE, warm-started, gives
     HiGHS's optimum on 1,000 drifting LPs whose weights change every cycle."""
-    from sas_service.bounds import evaluate_bounds
+    from sas_service.core.bounds import evaluate_bounds
 
     for _ in range(10):
         terms, basis = random_terms(rng), None

@@ -1,12 +1,12 @@
-"""SAS modes (``sas_service.modes``): what ``--sas on|paper|off`` and the comparisons run."""
+"""SAS modes (``sas_service.core.modes``): what ``--sas on|paper|off`` and the comparisons run."""
 
 import pytest
 from stack_helpers import cli
 
 from sas_base.config import ConfigError
-from sas_service.errors import ParameterError
-from sas_service.modes import PREVIEW_TICKS, SAS_MODES, enabled, mode_params
-from sas_service.modifier import ModifierParams
+from sas_service.core.errors import ParameterError
+from sas_service.core.modes import PREVIEW_TICKS, SAS_MODES, enabled, mode_params
+from sas_service.core.modifier import ModifierParams
 from sas_stack.config import load_scenario
 
 
@@ -75,7 +75,7 @@ def test_the_vertical_line_through_the_singular_point_turns_joint_4_the_way_that
     Verified from the commanded q, as every scan run."""
     import math
 
-    from sas_stack import paper, scan
+    from sas_stack.lab import paper, scan
 
     scan._init_worker("paper-test1", paper.BRANCH)
     start, end = paper.fig9_line(math.inf, 1, 0.0)
@@ -88,7 +88,7 @@ def test_the_look_ahead_holds_its_target_through_small_decreases():
     direction or none replaces it (the NFS no longer chases every tick's rounding)."""
     import numpy as np
 
-    from sas_service.front import _held  # compiled; "no last Φ̂" is passed as zeros
+    from sas_service.core.front import _held  # compiled; "no last Φ̂" is passed as zeros
 
     last = np.array([0.0, 0.05, 0.0])
     assert np.array_equal(_held(0.97 * last, last), last)
@@ -109,8 +109,8 @@ def test_the_default_sas_is_smoother_than_without_the_hold():
 
     from sas_base.config import urdf_path
     from sas_base.kinematics import RobotModel
-    from sas_service.modes import mode_params
-    from sas_stack.simulate import simulate
+    from sas_service.core.modes import mode_params
+    from sas_stack.run.simulate import simulate
 
     model, scenario = RobotModel(urdf_path()), load_scenario("paper-test1")
 

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from sas_base.rotations import rpy_to_matrix
-from sas_service.errors import ParameterError
-from sas_service.modifier import ModifierParams, OrientationModifier, search_directions
+from sas_service.core.errors import ParameterError
+from sas_service.core.modifier import ModifierParams, OrientationModifier, search_directions
 
 NOMINAL = rpy_to_matrix(np.array([math.pi / 2, 0.0, math.pi / 2]))
 

@@ -24,7 +24,7 @@ from stack_helpers import (
     start_node,
 )
 
-from monitor.alarms import AlarmTracker
+from monitor.recording.alarms import AlarmTracker
 from sas_base import wire
 from sas_base.joint_bounds import JointBounds
 from sas_base.messages import JointCommand
@@ -373,7 +373,7 @@ def test_monitor_survives_malformed_payloads_and_reports_a_lost_node(tmp_path):
 def test_vectorised_quaternions_match_pinocchio(rng):
     import pinocchio as pin
 
-    from monitor.recorder import quaternions_xyzw
+    from monitor.recording.recorder import quaternions_xyzw
 
     rotations = np.array([pin.exp3(rng.normal(size=3) * 2) for _ in range(500)])
     rotations[:4] = [
@@ -391,7 +391,7 @@ def test_vectorised_quaternions_match_pinocchio(rng):
 def in_process_monitor(model, out, prefix):
     """A monitor node in this process (its own peer session, recording to ``out``)."""
     from monitor.node import MonitorNode, open_recording
-    from monitor.recorder import MonitorRecorder, RobotVisual
+    from monitor.recording.recorder import MonitorRecorder, RobotVisual
 
     config = zenoh.Config()
     config.insert_json5("mode", '"peer"')
@@ -406,7 +406,7 @@ def in_process_monitor(model, out, prefix):
 
 def test_the_terminal_shows_every_error_and_sums_up_repeated_warnings(model, tmp_path, capsys):
     from monitor import node as monitor_node
-    from monitor.alarms import Alarm
+    from monitor.recording.alarms import Alarm
 
     out = tmp_path / "alarms.rrd"
     session, recorder, monitor = in_process_monitor(model, out, "quiet")
@@ -482,7 +482,7 @@ def test_a_million_payloads_on_every_key_it_hears_crash_no_monitor(tmp_path):
     """The real sas-monitor process, behind a router with the run's access control; each key
     fuzzed by the identity allowed to publish it (anyone else is dropped before the monitor).
     """
-    from sas_stack.access import local_access, router_config
+    from sas_stack.run.access import local_access, router_config
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     access = local_access(tmp_path / "z", "fz", [endpoint], None)
@@ -643,9 +643,9 @@ def test_the_singular_point_comes_from_the_robot_model_not_a_constant(model):
     nominal poses' |q5| and the IK: near the paper's p̄, which is 43 mm straight below."""
     import rerun as rr
 
-    from monitor.recorder import MonitorRecorder, RobotVisual
+    from monitor.recording.recorder import MonitorRecorder, RobotVisual
     from sas_stack.config import load_scenario
-    from sas_stack.simulate import references_of
+    from sas_stack.run.simulate import references_of
 
     refs = references_of(load_scenario("paper-test1"))
     recorder = MonitorRecorder(rr.RecordingStream("t"), RobotVisual(model), BOUNDS, 0.002)
@@ -667,7 +667,7 @@ def test_the_singular_point_comes_from_the_robot_model_not_a_constant(model):
 
 
 def test_the_3d_view_is_framed_on_the_robot_and_the_path():
-    from monitor.recorder import ROBOT_HEIGHT, framing
+    from monitor.recording.recorder import ROBOT_HEIGHT, framing
 
     path = np.array([[0.65, 0.83, 1.12], [-0.2, 0.83, 1.12]])
     eye = framing(path)
@@ -682,7 +682,7 @@ def test_the_3d_view_is_framed_on_the_robot_and_the_path():
 
 
 def test_when_the_run_ends_every_plot_shows_all_of_it():
-    from monitor.recorder import blueprint
+    from monitor.recording.recorder import blueprint
 
     def views(item):
         found = [item] if hasattr(item, "properties") and "TimeAxis" in item.properties else []

@@ -107,7 +107,7 @@ def test_sim_on_one_host_planner_and_sas_on_another(two_hosts, tmp_path):
         "robot_sim.json5",
     }
     assert [p.relative_to(keys).as_posix() for p in keys.rglob("ca.key")] == ["ca/ca.key"]
-    from sas_stack.keys import tls_settings
+    from sas_stack.run.keys import tls_settings
 
     stray_config = {
         "mode": "peer",

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from stack_helpers import cli
 
-from sas_stack import paper, scan
+from sas_stack.lab import paper, scan
 
 
 def test_table1_cases_are_the_papers_lines_and_speeds():

@@ -7,8 +7,8 @@ import pytest
 
 from planner.path import Polyline
 from sas_stack.config import load_scenario
-from sas_stack.preflight import StartPoseError, preflight
-from sas_stack.simulate import references_of
+from sas_stack.run.preflight import StartPoseError, preflight
+from sas_stack.run.simulate import references_of
 
 
 def line(z, branch="seed"):

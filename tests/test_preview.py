@@ -4,8 +4,8 @@ import pytest
 from stack_helpers import cli, line_scenario, options, run
 
 from sas_base.config import ConfigError
-from sas_service.errors import ParameterError
-from sas_service.modifier import ModifierParams
+from sas_service.core.errors import ParameterError
+from sas_service.core.modifier import ModifierParams
 from sas_stack.config import load_scenario
 
 PREVIEW_SCENARIO = """
@@ -98,7 +98,7 @@ def test_horizon_bends_are_the_wrist_bends_of_every_candidate_at_every_pose():
     from sas_base.config import urdf_path
     from sas_base.kinematics import RobotModel
     from sas_base.rotations import rpy_to_matrix
-    from sas_service.modifier import horizon_bends, search_directions
+    from sas_service.core.modifier import horizon_bends, search_directions
 
     model = RobotModel(urdf_path())
     rng = np.random.default_rng(7)

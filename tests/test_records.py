@@ -26,8 +26,8 @@ from stack_helpers import (
 
 from sas_base import wire
 from sas_base.trace import read_trace
-from sas_stack.bus import open_observer
-from sas_stack.launcher import HEAP_REUSE
+from sas_stack.run.launcher import HEAP_REUSE
+from sas_stack.tools.bus import open_observer
 
 
 def executed_rows(result) -> dict[str, np.ndarray]:

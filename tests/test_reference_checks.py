@@ -8,10 +8,10 @@ import pytest
 
 from sas_base.messages import CartesianReference
 from sas_base.reference_checks import T_TOLERANCE, check_pair, check_time, rotation_rate
-from sas_service.hybrid import STOP_HOLD_TICKS
-from sas_service.sas import SasStatus
+from sas_service.core.cycle import SasStatus
+from sas_service.core.hybrid import STOP_HOLD_TICKS
 from sas_stack.config import load_scenario
-from sas_stack.simulate import references_of, simulate
+from sas_stack.run.simulate import references_of, simulate
 
 DT = 0.002
 

@@ -11,12 +11,12 @@ from sas_base.checks import CommandChecker
 from sas_base.joint_bounds import JointBounds
 from sas_base.messages import CartesianReference
 from sas_base.rotations import rpy_to_matrix
-from sas_service.bounds import build_lp
-from sas_service.highs_reference import solve_with_highs
-from sas_service.lp import LpStatus
-from sas_service.sas import SasCycle, SasParams, SasState, SasStatus
+from sas_service.core.bounds import build_lp
+from sas_service.core.cycle import SasCycle, SasParams, SasState, SasStatus
+from sas_service.core.highs_reference import solve_with_highs
+from sas_service.core.lp import LpStatus
 from sas_stack.config import load_scenario
-from sas_stack.simulate import initial_state
+from sas_stack.run.simulate import initial_state
 
 
 @pytest.fixture(scope="module")

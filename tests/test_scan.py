@@ -6,7 +6,12 @@ import numpy as np
 from stack_helpers import cli
 
 from sas_stack.config import load_scenario
-from sas_stack.scan import SINGULAR_POINT, distance_to_singular_point, random_cases, verify_commands
+from sas_stack.lab.scan import (
+    SINGULAR_POINT,
+    distance_to_singular_point,
+    random_cases,
+    verify_commands,
+)
 
 
 def test_small_scan_writes_one_verified_row_per_run(tmp_path):

@@ -4,7 +4,7 @@ import numpy as np
 import pinocchio as pin
 
 from sas_base.rotations import rpy_to_matrix
-from sas_service.synthesizer import synthesize
+from sas_service.core.synthesizer import synthesize
 
 
 def test_angular_velocity_and_acceleration_by_finite_differences(rng):

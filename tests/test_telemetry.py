@@ -4,10 +4,10 @@ import numpy as np
 
 from planner.planner import CartesianPlanner
 from sas_base import wire
-from sas_service.sas import SasCycle, SasState
-from sas_service.telemetry import telemetry_of, telemetry_payload
+from sas_service.core.cycle import SasCycle, SasState
+from sas_service.shell.telemetry import telemetry_of, telemetry_payload
 from sas_stack.config import load_scenario
-from sas_stack.simulate import initial_state
+from sas_stack.run.simulate import initial_state
 
 
 def test_the_payload_path_gives_the_same_bytes_on_a_whole_run(model, rng):

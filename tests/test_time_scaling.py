@@ -1,4 +1,5 @@
-"""The hybrid's clock, interpolation and plan (sas_service.time_scaling, sas_service.hybrid)."""
+"""The hybrid's clock, interpolation and plan (sas_service.core.time_scaling,
+sas_service.core.hybrid)."""
 
 from __future__ import annotations
 
@@ -8,18 +9,18 @@ import pytest
 from sas_base import wire
 from sas_base.config import load_bounds
 from sas_base.messages import CartesianReference
-from sas_service.errors import ParameterError
-from sas_service.time_scaling import (
+from sas_service.core.errors import ParameterError
+from sas_service.core.time_scaling import (
     PathClock,
     TimeScalingParams,
     clock_step,
     rate_change_room,
     reference_at,
 )
-from sas_stack import scan
 from sas_stack.config import load_scenario, with_time_scaling
-from sas_stack.csas import backward_differences
-from sas_stack.simulate import references_of, simulate
+from sas_stack.lab import scan
+from sas_stack.lab.csas import backward_differences
+from sas_stack.run.simulate import references_of, simulate
 
 DT = 0.002
 # random line 20 of `scan random --seed 1`: the SAS alone stops at tick 590 (joint 4

@@ -1,4 +1,4 @@
-"""The time-optimal baseline (sas_stack.topp): TOPP-RA on the nominal path."""
+"""The time-optimal baseline (sas_stack.lab.topp): TOPP-RA on the nominal path."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import numpy as np
 
 from sas_base.config import load_bounds
 from sas_stack.config import load_scenario, with_bounds
-from sas_stack.simulate import references_of, run_preflight
-from sas_stack.topp import ik_path, time_optimal
+from sas_stack.lab.topp import ik_path, time_optimal
+from sas_stack.run.simulate import references_of, run_preflight
 
 
 def _start(model, scenario):

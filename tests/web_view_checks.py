@@ -1,7 +1,8 @@
 """What a screenshot of the served Rerun view shows, measured on its pixels.
 
 The web viewer draws everything into one WebGL canvas, so the page has no DOM to query: the
-checks read the picture. The layout is the monitor's blueprint (monitor/recorder.py): the 3D
+checks read the picture. The layout is the monitor's blueprint (monitor/recording/recorder.py): the
+3D
 robot top left, the alarm table below it, Fig. 3 (joints 4 and 6, four panels) on the right.
 Colours are the project's palette (sas_base.style).
 """
@@ -13,7 +14,7 @@ import numpy as np
 
 from sas_base.style import rgb
 
-ROBOT_GREY = [150, 155, 165]  # the links' colour (monitor.recorder.RobotVisual)
+ROBOT_GREY = [150, 155, 165]  # the links' colour (monitor.recording.recorder.RobotVisual)
 
 
 def read_png(path) -> np.ndarray:

@@ -1,0 +1,1 @@
+"""What the monitor records, without Zenoh: Rerun recording, blueprint, alarms, replay, plots."""

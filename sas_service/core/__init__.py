@@ -1,0 +1,1 @@
+"""The pure SAS: the paper's blocks in pipeline order, the look-ahead, the hybrid; no Zenoh."""

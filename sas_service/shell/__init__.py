@@ -1,0 +1,1 @@
+"""The SAS service's Zenoh shell: links, intake, telemetry, rejoin, records, queries."""

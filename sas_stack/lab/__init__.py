@@ -1,0 +1,1 @@
+"""The paper lab: Table I, figures, scans, baselines (CSAS-like, TOPP-RA, slowdown), benchmarks."""

@@ -1,0 +1,1 @@
+"""The stack runner: launch, supervise, access and keys, records, verdict, link watching."""

@@ -1,0 +1,1 @@
+"""The tools around a run: bus echo/topics/switch, export, view, check-planner, config reference."""
