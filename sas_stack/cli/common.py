@@ -1,0 +1,120 @@
+"""What every ``sas-stack`` command shares: exit codes, the parser that raises, common options."""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+from typing import NoReturn
+
+from sas_base.wire import DEFAULT_LEAD
+
+EXIT_OK, EXIT_BAD_INPUT, EXIT_VIOLATION, EXIT_STACK_FAILURE = 0, 2, 3, 4
+
+
+class UsageError(Exception):
+    """Bad command-line input."""
+
+
+class Parser(argparse.ArgumentParser):
+    """An argument parser whose errors raise :class:`UsageError` (one line, exit 2)."""
+
+    def error(self, message: str) -> NoReturn:
+        """Raise the usage error instead of printing it and exiting."""
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def time_scaling_argument(parser: argparse.ArgumentParser) -> None:
+    """``--time-scaling on|off``: the hybrid, for every command that runs the SAS."""
+    parser.add_argument(
+        "--time-scaling",
+        choices=["on", "off"],
+        help="the hybrid: the SAS may also slow the path down where no deviation within the"
+        " budget holds it (default: [time_scaling] enabled of config/sas.toml, off)",
+    )
+
+
+def link_arguments(p: argparse.ArgumentParser) -> None:
+    """The real-time link's options (docs/wire.md, "Link modes" and "Missed deadlines")."""
+    from robot_sim.core.controller import DEADLINE_POLICIES, DEFAULT_DEADLINE_POLICY
+
+    p.add_argument(
+        "--link",
+        choices=["lead", "sync"],
+        default="lead",
+        help="lead: the SAS sends commands up to --lead ticks ahead, robot_sim queues them"
+        " (default); sync: one reply per robot state, as a real controller's link",
+    )
+    p.add_argument(
+        "--lead",
+        type=int,
+        default=DEFAULT_LEAD,
+        help=f"lead link: ticks ahead (default {DEFAULT_LEAD})",
+    )
+    p.add_argument(
+        "--deadline-policy",
+        choices=sorted(DEADLINE_POLICIES),
+        default=DEFAULT_DEADLINE_POLICY,
+        help=f"realtime: what a missed deadline does (default {DEFAULT_DEADLINE_POLICY})",
+    )
+    p.add_argument(
+        "--planner-window",
+        type=int,
+        metavar="TICKS",
+        help="the planner's window: references sent ahead of the robot's tick (1 ... any;"
+        " a window longer than the path sends it all at once)",
+    )
+
+
+def link_options(args: argparse.Namespace) -> dict:
+    """The link's options of :func:`link_arguments`, checked, as ``StackOptions`` keywords."""
+    if not 1 <= args.lead <= 1000:
+        raise UsageError(f"--lead: must be in [1, 1000] ticks, got {args.lead}")
+    if args.planner_window is not None and args.planner_window < 1:
+        raise UsageError(f"--planner-window: must be >= 1 tick, got {args.planner_window}")
+    return {
+        "link": args.link,
+        "lead": args.lead,
+        "deadline_policy": args.deadline_policy,
+        "planner_window": args.planner_window,
+    }
+
+
+def writable(path: Path | None, option: str) -> None:
+    """An output path must be writable before anything runs (not after a whole motion)."""
+    if path is None:
+        return
+    folder = path.parent.resolve()
+    if not folder.is_dir():
+        raise UsageError(f"{option} {path}: folder {path.parent} does not exist")
+    if path.is_dir():
+        raise UsageError(f"{option} {path}: is a folder, expected a file")
+    if not os.access(path if path.exists() else folder, os.W_OK):
+        raise UsageError(f"{option} {path}: not writable")
+
+
+def checked_port(port: int | None, option: str) -> int | None:
+    """A TCP port given on the command line, in [1, 65535] (None: none given)."""
+    if port is not None and not 1 <= port <= 65535:
+        raise UsageError(f"{option}: must be in [1, 65535], got {port}")
+    return port
+
+
+def floats(text: str, option: str, count: int | None = None) -> list[float]:
+    """Comma-separated numbers of ``option`` (exactly ``count`` of them if given)."""
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise UsageError(f"{option}: expected comma-separated numbers, got {text!r}") from None
+    if not values or (count is not None and len(values) != count):
+        raise UsageError(f"{option}: expected {count or 'some'} numbers, got {text!r}")
+    return values
+
+
+def apply_time_scaling(scenario, args: argparse.Namespace):
+    """``scenario`` with ``--time-scaling`` applied, if given."""
+    from sas_stack.config import with_time_scaling
+
+    if args.time_scaling is None:
+        return scenario
+    return with_time_scaling(scenario, args.time_scaling == "on")
