@@ -130,7 +130,7 @@ def test_the_front_kernel_gives_the_separate_steps_results(model, enabled):
         assert bool(code & FOUND) == (phi_hat is not None)
         if phi_hat is not None:
             np.testing.assert_array_equal(out[PHI_HAT], phi_hat)
-        fault, q, o_r_mod = cycle._modified_fault(state, ref, branch)
+        fault, q, o_r_mod = cycle.stops.modified_fault(state, ref, branch)
         assert bool(code & FAULT) == (fault is not None), fault
         if fault is None:
             np.testing.assert_array_equal(out[Q], q)

@@ -12,6 +12,7 @@ from sas_base.messages import CartesianReference
 from sas_base.rotations import rpy_to_matrix
 from sas_service.core.cycle import SasCycle, SasState
 from sas_service.core.detector import singularity_alarm
+from sas_service.core.look_ahead_reference import LookAheadReference
 from sas_service.core.time_scaling import TimeScalingParams
 from sas_stack.config import load_scenario
 from sas_stack.run.simulate import references_of, run_preflight
@@ -40,7 +41,9 @@ def _both(cycle, ref, later, q_nom, sd, branch, s_now):
     horizon = np.array([ref.values(), *[r.values() for r in later]])
     ticks = np.array([s_now, *[r.tick for r in later]], dtype=float)
     compiled = cycle._look_ahead(horizon, ticks, q_nom, s_now, sd, branch)
-    reference = cycle.look_ahead_reference(ref, later, q_nom, branch, sd, s_now)
+    reference = LookAheadReference(cycle.model, cycle.params).look_ahead(
+        ref, later, q_nom, branch, sd, s_now
+    )
     return compiled, reference
 
 

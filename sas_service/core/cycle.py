@@ -33,30 +33,19 @@ Beyond the paper (docs/sas.md, "Guarantees"):
 
 from __future__ import annotations
 
-import enum
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
 
-from sas_base.alarm_sources import SAS_STOP_KINDS
-from sas_base.checks import CommandLimits, StopReason, check_command, position_stop
-from sas_base.kinematics import Branch, IkResult, IkStatus, RobotModel
+from sas_base.checks import CommandLimits, StopReason, check_command
+from sas_base.kinematics import Branch, RobotModel
 from sas_base.messages import CartesianReference, JointCommand
-from sas_base.rotations import rpy_to_matrix
 from sas_service.core.bounds import (
     UNIT_WEIGHTS,
-    BoundTerms,
-    EbeResult,
-    EbeStatus,
-    EquivalentBounds,
-    JointBounds,
     Objective,
-    ebe_result,
-    first_unstoppable,
     next_basis,
     objective_rows,
     room_weights,
@@ -66,13 +55,9 @@ from sas_service.core.chain import (
     FILTER,
     QD,
     ebe_kernel,
-    ebe_parts,
     pack_constants,
     velocity_kernel,
-    velocity_parts,
 )
-from sas_service.core.detector import DetectorParams, singularity_alarm
-from sas_service.core.errors import ParameterError
 from sas_service.core.filters import FilterState
 from sas_service.core.front import (
     FAULT,
@@ -89,268 +74,43 @@ from sas_service.core.front import (
 from sas_service.core.ik import BranchIk
 from sas_service.core.linalg import compile_kernels
 from sas_service.core.look_ahead import LookAhead
-from sas_service.core.lp import (
-    LP_OPTIMAL,
-    MAX_ITERATIONS,
-    NO_BASIS,
-    LpStatus,
-    WarmStartCase,
+from sas_service.core.look_ahead_reference import BUDGET_SHARE
+from sas_service.core.lp import LP_OPTIMAL, MAX_ITERATIONS, NO_BASIS
+from sas_service.core.modifier import OrientationModifier
+from sas_service.core.state import (  # noqa: F401  (re-exported: the cycle's public types)
+    EbeOutcome,
+    SasOutput,
+    SasParams,
+    SasState,
+    SasStatus,
 )
-from sas_service.core.modifier import ModifierParams, OrientationModifier, horizon_bends
-from sas_service.core.time_scaling import TimeScalingParams
+from sas_service.core.stops import _ZERO3, Stops, _nonzero, bound_stop, singular_stop
 
-BUDGET_SHARE = 0.95  # the hybrid's look-ahead asks for at most 95 % of the deviation budget
-CONTINUITY_FACTOR = 10.0  # a step beyond 10x the velocity bound over one tick is a jump
-BRAKING_FRACTION = 0.98  # the controlled stop brakes at 98 % of the acceleration bounds
-
-
-def singular_stop(tick: int, q: np.ndarray) -> StopReason:
-    """The controlled stop of a pose whose tool Jacobian is singular (no velocity IK)."""
-    return StopReason(
-        kind=SasStatus.SINGULAR.value,
-        tick=tick,
-        value=float(q[4]),
-        message=(
-            f"SAS controlled stop at tick {tick}: the tool Jacobian is singular at"
-            f" q5 = {float(q[4]):+.6f} rad (no joint velocity follows the path there)"
-        ),
-    )
-
-
-class SasStatus(enum.Enum):
-    """Outcome of one cycle. Anything but OK raises the SAS alarm flag.
-
-    The last ten start or continue a controlled stop (:attr:`stops`).
-    """
-
-    OK = "ok"
-    LP_RELAXED = "lp_relaxed"  # the nominal motion alone breaks a bound (LP infeasible)
-    LP_FAILED = "lp_failed"  # the solver failed; the deviation's derivatives were frozen
-    IK_FAILED = "ik_failed"  # no IK solution (out of reach): controlled stop
-    BRANCH_LOST = "branch_lost"  # the branch's solution leaves a joint range: controlled stop
-    IK_DISCONTINUOUS = "ik_discontinuous"  # the solution jumps: controlled stop
-    BOUND_STOP = "bound_stop"  # the command would fail the controller's checks: stop
-    RANGE_STOP = "range_stop"  # past this tick a joint could no longer stop in its range
-    REFERENCE_INVALID = "reference_invalid"  # a reference failed its checks: controlled stop
-    REFERENCE_MISSING = "reference_missing"  # a reference will not come: controlled stop
-    SINGULAR = "singular"  # the tool Jacobian of the pose is singular: controlled stop
-    STOPPING = "stopping"  # braking after one of the above
-    STOPPED = "stopped"  # at rest after a controlled stop, holding
-
-    @property
-    def stops(self) -> bool:
-        """Whether the cycle is part of a controlled stop."""
-        return self in _STOP_STATUSES
-
-
-# the statuses that start a controlled stop are the wire's stop kinds (sas_base); then braking
-_STOP_STATUSES = frozenset(
-    {status for status in SasStatus if status.value in SAS_STOP_KINDS}
-    | {SasStatus.STOPPING, SasStatus.STOPPED}
-)
-
-
-@dataclass(frozen=True)
-class SasParams:
-    """All parameters of the SAS (Section VI of the paper by default).
-
-    Attributes:
-        detector: SD thresholds.
-        modifier: OM parameters.
-        k: Weight of velocity against acceleration bounds in the LP [1/s].
-        objective: LP objective.
-        dt: Sample time [s].
-        joint_bounds: Bounds (1)-(2).
-        margin: Fraction of each bound the EBE keeps in reserve for the backward differences
-            the controller checks (docs/sas.md, "Discrete time"); in [0, 0.5).
-        time_scaling: The hybrid's parameters (disabled by default; docs/sas.md, "Hybrid").
-    """
-
-    detector: DetectorParams = field(default_factory=DetectorParams)
-    modifier: ModifierParams = field(default_factory=ModifierParams)
-    k: float = 10.0
-    objective: Objective = Objective.HALF_WIDTHS
-    dt: float = 0.002
-    joint_bounds: JointBounds = field(default_factory=lambda: JointBounds.symmetric(10, 100))
-    margin: float = 0.02
-    time_scaling: TimeScalingParams = field(default_factory=TimeScalingParams)
-
-    def __post_init__(self) -> None:
-        if not 0.0 < self.dt <= 0.1:
-            raise ParameterError(f"cycle.dt: must be in (0, 0.1] s, got {self.dt}")
-        if not self.k > 0.0:
-            raise ParameterError(f"bounds_evaluator.k: must be > 0, got {self.k}")
-        if not 0.0 <= self.margin < 0.5:
-            raise ParameterError(f"bounds_evaluator.margin: must be in [0, 0.5), got {self.margin}")
-
-    @property
-    def ebe_bounds(self) -> JointBounds:
-        """The bounds the EBE keeps: ``joint_bounds`` shrunk by ``margin``."""
-        b, keep = self.joint_bounds, 1.0 - self.margin
-        return JointBounds(
-            b.qd_lower * keep, b.qd_upper * keep, b.qdd_lower * keep, b.qdd_upper * keep
-        )
-
-
-class SasState(NamedTuple):
-    """What the SAS carries from one cycle to the next.
-
-    Attributes:
-        filter: NFS state (Φ, Φ̇) at the coming tick.
-        q_nominal: IK of the previous nominal pose [rad], (6,).
-        q_command: Previous commanded joints [rad], (6,).
-        basis: Previous optimal LP basis.
-        first: Whether no cycle ran yet (no backward difference for q̇5).
-        q_command_before: Commanded joints two ticks back [rad], (6,) (backward differences).
-        branch: IK branch the motion keeps (None: the branch of ``q_command``, set by the
-            first cycle).
-        halt: Why a controlled stop started, once it has (None while running).
-        phi_hat: The look-ahead's last Φ̂ [rad], (3,) (None: none yet), which a continuous
-            look-ahead holds while its new one is the same but up to
-            :data:`sas_service.core.front.HOLD_BAND` smaller.
-    """
-
-    filter: FilterState
-    q_nominal: np.ndarray
-    q_command: np.ndarray
-    basis: np.ndarray | None = None
-    first: bool = True
-    q_command_before: np.ndarray | None = None
-    branch: Branch | None = None
-    halt: StopReason | None = None
-    phi_hat: np.ndarray | None = None
-
-    @property
-    def q_before(self) -> np.ndarray:
-        """Commanded joints two ticks back [rad] (the last ones if not recorded)."""
-        return self.q_command if self.q_command_before is None else self.q_command_before
-
-    @classmethod
-    def initial(cls, q: np.ndarray, branch: Branch | None = None) -> SasState:
-        """State before the first cycle, at rest at ``q`` [rad], which also sets the branch."""
-        q = np.asarray(q, dtype=float)
-        return cls(
-            FilterState.at_rest(), q.copy(), q.copy(), q_command_before=q.copy(), branch=branch
-        )
-
-
-class SasOutput(NamedTuple):
-    """Everything one cycle produces: the command and its telemetry.
-
-    Attributes:
-        status: Outcome; ``alarm`` is True unless OK.
-        command: Joint command for the tick.
-        sd_alarm: SD output, eq. (5).
-        q5_nominal: q5 of the nominal pose [rad].
-        phi_hat: OM output Φ̂ [rad], (3,).
-        phi: Applied deviation Φ [rad], (3,).
-        phi_dot: Φ̇ [rad/s], (3,).
-        phi_ddot: Φ̈ [rad/s²], (3,).
-        oRtool: Orientation of the modified tool frame T̃, (3, 3).
-        lp_ns: Time of the compiled EBE call [ns]: the terms, the LP, the NFS step, q̈ and the
-            checks (a duration, for telemetry only; the LP is most of it).
-        ebe: The EBE's outputs (None when the LP did not run), read through ``bounds``,
-            ``ebe_status``, ``lp_status``, ``lp_case``, ``lp_iterations``, ``lp_objective``
-            and ``terms``.
-        halt: Why the controlled stop started, on that tick and every later one (else None).
-    """
-
-    status: SasStatus
-    command: JointCommand
-    sd_alarm: bool
-    q5_nominal: float
-    phi_hat: np.ndarray
-    phi: np.ndarray
-    phi_dot: np.ndarray
-    phi_ddot: np.ndarray
-    oRtool: np.ndarray
-    lp_ns: int = 0
-    ebe: EbeOutcome | None = None
-    halt: StopReason | None = None
-
-    @property
-    def alarm(self) -> bool:
-        """The SAS alarm flag the rest of the stack sees."""
-        return self.status is not SasStatus.OK
-
-    @property
-    def bounds(self) -> EquivalentBounds:
-        """Equivalent bounds used by the NFS (zero when the LP did not run or failed)."""
-        return EquivalentBounds.zero() if self.ebe is None else self.ebe.result.bounds
-
-    @property
-    def ebe_status(self) -> EbeStatus | None:
-        """EBE outcome (None when the LP did not run)."""
-        return None if self.ebe is None else self.ebe.result.status
-
-    @property
-    def lp_status(self) -> LpStatus | None:
-        """LP solver status (None when the LP did not run)."""
-        return None if self.ebe is None else self.ebe.result.lp.status
-
-    @property
-    def lp_case(self) -> WarmStartCase | None:
-        """Warm-start case (None when the LP did not run)."""
-        return None if self.ebe is None else self.ebe.result.lp.case
-
-    @property
-    def lp_iterations(self) -> int:
-        """Simplex pivots (0 when the LP did not run)."""
-        return 0 if self.ebe is None else self.ebe.result.lp.iterations
-
-    @property
-    def lp_objective(self) -> float:
-        """Optimal λ of the LP (NaN when not solved)."""
-        return math.nan if self.ebe is None else self.ebe.result.lp.objective
-
-    @property
-    def terms(self) -> BoundTerms | None:
-        """The terms of (17)-(22) the LP was built from (None when the LP did not run)."""
-        return None if self.ebe is None else self.ebe.terms
-
-
-class EbeOutcome:
-    """The EBE's compiled outputs of one cycle, made result objects when first read.
-
-    The cycle needs only the command, the next state and two status flags from the EBE; the
-    rest (:class:`EbeResult`, :class:`BoundTerms`) is telemetry, built here on first access,
-    after the command has left, not inside the cycle.
-
-    Args:
-        basis: The basis the LP was warm-started from (None: none).
-        raw: :func:`sas_service.core.chain.ebe_kernel`'s result.
-        chain: :func:`sas_service.core.chain.velocity_kernel`'s packed array (A and q̇).
-    """
-
-    __slots__ = ("_basis", "_chain", "_raw", "_result")
-
-    def __init__(self, basis: np.ndarray | None, raw: tuple, chain: np.ndarray) -> None:
-        self._basis, self._raw, self._chain = basis, raw, chain
-        self._result: EbeResult | None = None
-
-    @property
-    def result(self) -> EbeResult:
-        """The EBE's result (built once)."""
-        if self._result is None:
-            _, lp, box, _, _, _ = ebe_parts(self._raw)
-            self._result = ebe_result(self._basis, *lp, box)
-        return self._result
-
-    @property
-    def terms(self) -> BoundTerms:
-        """The terms of (17)-(22)."""
-        (bias, qd_lower, qd_upper, qdd_lower, qdd_upper), *_ = ebe_parts(self._raw)
-        _, a_matrix, _, qd = velocity_parts(self._chain)
-        return BoundTerms(a_matrix, qd_lower, qd_upper, qdd_lower, qdd_upper, qd, bias)
-
-
-_ZERO3 = np.zeros(3)
 _WARMED: list[bool] = []  # non-empty once a cycle has warmed the kernels up in this process
 
 
-def _nonzero(vector: np.ndarray) -> bool:
-    """Whether a 3-vector has a nonzero entry (``ndarray.any`` costs ~10x more on three)."""
-    return vector[0] != 0.0 or vector[1] != 0.0 or vector[2] != 0.0
+class _Front(NamedTuple):
+    """Steps 1-3 of one cycle: SD, OM and the IK of the modified pose."""
+
+    q_nominal: np.ndarray  # IK of the nominal pose [rad], (6,)
+    sd: bool  # the SD's alarm (eq. 5)
+    phi_hat: np.ndarray  # the OM's Φ̂ [rad], (3,)
+    q: np.ndarray | None  # q̃, the IK of the modified pose [rad] (None: a fault)
+    oRtool: np.ndarray | None  # ⁰R_T̃, the modified tool orientation, (3, 3)
+    fault: StopReason | None  # why the cycle stops here (None: it goes on)
+
+
+class _Ebe(NamedTuple):
+    """Steps 4-6 of one cycle: the EBE's LP, the NFS step and the joint command."""
+
+    status: SasStatus  # OK, LP_RELAXED or LP_FAILED
+    values: np.ndarray  # the command's q, q̇, q̈, (18,)
+    passes: bool  # the compiled checks passed (the command needs no Python check)
+    basis: np.ndarray | None  # the next cycle's warm-start basis
+    next_filter: FilterState  # the NFS state (Φ, Φ̇) of the coming tick
+    phi_ddot: np.ndarray  # Φ̈ [rad/s²], (3,)
+    lp_ns: int  # [ns] the compiled EBE call (0: it did not run)
+    ebe: EbeOutcome | None  # its results for telemetry (None: it did not run)
 
 
 class SasCycle:
@@ -371,6 +131,7 @@ class SasCycle:
             touch the cycle. None: nothing.
         yielded_ns: The time spent in ``yield_point`` so far [ns], for a caller that times
             the cycle to leave out.
+        stops: Its faults, named, and the controlled stop (:class:`Stops`).
     """
 
     def __init__(self, model: RobotModel, params: SasParams, enabled: bool = True) -> None:
@@ -382,29 +143,24 @@ class SasCycle:
         self.enabled = enabled
         self.modifier = OrientationModifier(model, params.modifier)
         self.limits = CommandLimits.of(model.lower, model.upper, params.joint_bounds, params.dt)
-        self._ebe_bounds = params.ebe_bounds
+        self.stops = Stops(model, self.ik, params)
         jb = params.joint_bounds
-        self._qdd_min = float(min(np.min(-jb.qdd_lower), np.min(jb.qdd_upper)))  # [rad/s²]
-        b = params.joint_bounds
-        speed = np.maximum(-b.qd_lower, b.qd_upper)
-        self._max_step = CONTINUITY_FACTOR * speed * params.dt  # [rad] per tick
-        self._braking = (-BRAKING_FRACTION * b.qdd_lower, BRAKING_FRACTION * b.qdd_upper)
-        # the same as plain floats, for the per-joint checks of the cycle
-        self._ranges = (model.lower.tolist(), model.upper.tolist())
-        self._steps = self._max_step.tolist()
-        front = np.concatenate((self._max_step, *self._braking)).astype(float)
+        qdd_min = float(min(np.min(-jb.qdd_lower), np.min(jb.qdd_upper)))  # [rad/s²]
+        front = self.stops.front_constants
         assert front.shape == (N_FRONT,)
         front.setflags(write=False)
         self._front_consts = front  # continuity steps, braking up and down (front_kernel)
         self._one_tick = np.zeros(1)  # the ticks of a one-row horizon (unused by the kernel)
-        self._chain_consts = pack_constants(model.lower, model.upper, self._ebe_bounds, self.limits)
+        self._chain_consts = pack_constants(
+            model.lower, model.upper, params.ebe_bounds, self.limits
+        )
         self._template = objective_rows(params.objective, float(params.k))
         hybrid = params.time_scaling
         self._look_ahead = LookAhead(
             model,
             params.detector,
             params.modifier,
-            self._qdd_min,
+            qdd_min,
             params.dt,
             BUDGET_SHARE * hybrid.max_deviation if hybrid.enabled else None,
         )
@@ -450,39 +206,83 @@ class SasCycle:
         s_tick: float | None = None,
         horizon: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> tuple[SasOutput, SasState]:
-        """Run one cycle for the reference of tick ``ref.tick``.
+        """Run one cycle for the reference of tick ``ref.tick``: the paper's pipeline.
 
         ``preview``, later references of the same path, lets the SD and the OM act on the
-        whole horizon (:meth:`look_ahead_reference`, compiled in
-        :mod:`sas_service.core.look_ahead`): the deviation starts earlier and is chosen to
-        keep |q5| up until the tool is past the singular point, not only now. ``s_tick`` is
-        where ``ref`` is on the path's own time line [ticks] when the hybrid plays it slower
-        (default: ``ref.tick``); the preview's ticks count on that line. ``horizon``, instead
-        of ``preview``: the same already packed, (rows (m, 24): ``ref``'s values then the later
-        references', their path ticks (m,), all after ``s_tick``) as
-        :meth:`sas_service.core.time_scaling.Playback.tick` keeps them.
+        whole horizon (the look-ahead, compiled in :mod:`sas_service.core.look_ahead`;
+        :mod:`sas_service.core.look_ahead_reference` is the same search in Python): the
+        deviation starts earlier and is chosen to keep |q5| up until the tool is past the
+        singular point, not only now. ``s_tick`` is where ``ref`` is on the path's own time
+        line [ticks] when the hybrid plays it slower (default: ``ref.tick``); the preview's
+        ticks count on that line. ``horizon``, instead of ``preview``: the same already packed,
+        (rows (m, 24): ``ref``'s values then the later references', their path ticks (m,), all
+        after ``s_tick``) as :meth:`sas_service.core.time_scaling.Playback.tick` keeps them.
         """
-        model, params = self.model, self.params
-        if state.halt is not None:
-            return self._brake(state, ref, None, state.halt)
-        branch = state.branch or model.branch_of(state.q_command)
+        if state.halt is not None:  # a controlled stop under way: brake on
+            return self.stops.brake(state, ref, None, state.halt)
+        branch = state.branch or self.model.branch_of(state.q_command)
         ref_values = ref.values()
         s_now = float(ref.tick) if s_tick is None else s_tick
-        rows, ticks_array = ref_values.reshape(1, 24), self._one_tick  # the reference alone
+        rows, ticks = self._horizon(ref, ref_values, preview, s_now, horizon)
+        # 1-3. SD (eq. 5), OM (eqs. 6-10, the look-ahead) and the IK of ⁰R_T R(Φ_k)
+        front = self._detect_and_modify(state, ref, rows, ticks, s_now, branch)
+        if front.fault is not None:
+            return self._stop(state, ref, front, front.fault, branch)
+        # OS, eqs. (11)-(12) and (15): ω_T̃ and q̇ = J⁻¹ v̄_T̃ at (Φ_k, Φ̇_k)
+        o_r_t, filt = ref.oRtool, state.filter
+        ok, chain = velocity_kernel(
+            self.model.jacobian(front.q), o_r_t, ref_values, filt.position, filt.velocity
+        )
+        if not ok:  # no joint velocity gives the tool's: stop before any command uses it
+            return self._stop(state, ref, front, singular_stop(ref.tick, front.q), branch)
+        j_dot_qd = self.model.jacobian_dot_qd(front.q, chain[QD])
+        # 4-6. EBE (eqs. 17-22) and its LP (28-32), NFS (Φ̈_k), OS (13)-(14) and q̈ (20)
+        ebe = self._bound_and_filter(state, front, chain, j_dot_qd, o_r_t, ref_values)
+        # the controller's own checks, before the command leaves
+        fault = self._checked(state, ref, front.q, chain[QD], ebe)
+        if fault is not None:
+            return self._stop(state, ref, front, fault, branch)
+        return self._output(state, ref, front, ebe, branch)
+
+    def _horizon(
+        self,
+        ref: CartesianReference,
+        ref_values: np.ndarray,
+        preview: Sequence[CartesianReference],
+        s_now: float,
+        horizon: tuple[np.ndarray, np.ndarray] | None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The poses the SD and the OM look at: (rows (m, 24), their path ticks (m,))."""
         if self.enabled and horizon is not None:
-            rows, ticks_array = horizon
-        elif self.enabled and preview:
+            return horizon
+        if self.enabled and preview:
             later = [r for r in preview if r.tick > s_now]
             if later:
                 rows = np.concatenate([ref_values, *[r.values() for r in later]])
-                rows = rows.reshape(len(later) + 1, 24)
-                ticks_array = np.array([s_now, *[r.tick for r in later]], dtype=float)
+                ticks = np.array([s_now, *[r.tick for r in later]], dtype=float)
+                return rows.reshape(len(later) + 1, 24), ticks
+        return ref_values.reshape(1, 24), self._one_tick  # the reference alone
+
+    def _detect_and_modify(
+        self,
+        state: SasState,
+        ref: CartesianReference,
+        rows: np.ndarray,
+        ticks: np.ndarray,
+        s_now: float,
+        branch: Branch,
+    ) -> _Front:
+        """Steps 1-3 in one compiled call: nominal IK, SD, OM (Φ̂), IK of the modified pose.
+
+        On a fault flagged by the kernel the same IK and tests run in Python to name it
+        (:meth:`Stops.modified_fault`); the fault is None if that path finds none.
+        """
         filt = state.filter
-        phi, phi_dot = filt.position, filt.velocity
+        phi = filt.position
         look = self._look_ahead
         code, front = front_kernel(
             rows,
-            ticks_array,
+            ticks,
             s_now,
             state.q_nominal,
             state.q_command,
@@ -507,31 +307,35 @@ class SasCycle:
             phi_hat = self.modifier(ref.position_tool_in_base, ref.oRtool, q_nom, speed).phi_hat
         if phi_hat is None:
             phi_hat = _ZERO3
-        # switched off with a deviation still applied: keep the chain running with Φ̂ = 0,
-        # so the NFS brings Φ back to 0 within the bounds instead of jumping
-        active = self.enabled or _nonzero(phi) or _nonzero(phi_dot)
-        o_r_t = ref.oRtool
+        fault = None
         if code & FAULT:
-            fault, q, o_r_mod = self._modified_fault(state, ref, branch)
-            if fault is not None:
-                return self._brake(state, ref, phi_hat, fault, q_nom, bool(sd), branch)
+            fault, q, o_r_mod = self.stops.modified_fault(state, ref, branch)
         else:
             q = front[Q]
-            o_r_mod = front[R_MOD].reshape(3, 3) if _nonzero(phi) else o_r_t
-        ok, chain = velocity_kernel(model.jacobian(q), o_r_t, ref_values, phi, phi_dot)
-        if not ok:  # no joint velocity gives the tool's: stop before any command uses it
-            fault = singular_stop(ref.tick, q)
-            return self._brake(state, ref, phi_hat, fault, q_nom, bool(sd), branch)
-        qd = chain[QD]
-        j_dot_qd = model.jacobian_dot_qd(q, qd)
+            o_r_mod = front[R_MOD].reshape(3, 3) if _nonzero(phi) else ref.oRtool
+        return _Front(q_nom, bool(sd), phi_hat, q, o_r_mod, fault)
 
-        status = SasStatus.OK
-        lp_ns = 0
-        basis = state.basis
-        ebe = None
+    def _bound_and_filter(
+        self,
+        state: SasState,
+        front: _Front,
+        chain: np.ndarray,
+        j_dot_qd: np.ndarray,
+        o_r_t: np.ndarray,
+        ref_values: np.ndarray,
+    ) -> _Ebe:
+        """Steps 4-6 in one compiled call: EBE terms, the LP, the NFS step, OS, q̈.
+
+        Switched off with a deviation still applied, the chain keeps running with Φ̂ = 0, so
+        that the NFS brings Φ back to 0 within the bounds instead of jumping; with the SAS off
+        and Φ = 0 (inactive) it gives the plain IK's command and no LP runs.
+        """
+        phi, phi_dot = state.filter.position, state.filter.velocity
+        active = self.enabled or _nonzero(phi) or _nonzero(phi_dot)
+        params = self.params
         weights = UNIT_WEIGHTS
         if active and params.objective is Objective.DIRECTED:
-            weights = room_weights(phi_hat, phi, phi_dot)
+            weights = room_weights(front.phi_hat, phi, phi_dot)
         start = time.perf_counter_ns()
         result = ebe_kernel(
             chain,
@@ -540,8 +344,8 @@ class SasCycle:
             ref_values,
             phi,
             phi_dot,
-            phi_hat,
-            q,
+            front.phi_hat,
+            front.q,
             state.q_command,
             state.q_before,
             self._chain_consts,
@@ -554,60 +358,78 @@ class SasCycle:
         )
         lp_code, case, _, relaxed, passes, new_basis, packed = result
         values = packed[COMMAND]
-        if active:
-            lp_ns = time.perf_counter_ns() - start
-            self._yield()
-            ebe = EbeOutcome(state.basis, result, chain)
-            if lp_code != LP_OPTIMAL:
-                status = SasStatus.LP_FAILED  # the basis stays the previous one
-            elif relaxed:
-                status = SasStatus.LP_RELAXED
-            basis = next_basis(state.basis, lp_code, new_basis, case)
-            nfs = packed[FILTER]
-            phi_ddot = nfs[6:9]
-            next_filter = FilterState(nfs[0:3], nfs[3:6], phi_ddot)
-        else:
-            next_filter = FilterState.at_rest()  # inactive: Φ, Φ̇ and Φ̈ are all zero
-            phi_ddot = next_filter.acceleration
-        if active and not passes:  # the controller's own checks, before the command leaves
-            before, qdd = state.q_before, values[12:18]
-            reason = check_command(self.limits, ref.tick, q, qd, qdd, state.q_command, before)
-            if reason is not None:
-                fault = StopReason(
-                    kind=SasStatus.BOUND_STOP.value,
-                    tick=ref.tick,
-                    joint=reason.joint,
-                    quantity=reason.quantity,
-                    value=reason.value,
-                    bound=reason.bound,
-                    message=(
-                        f"SAS controlled stop at tick {ref.tick}: joint {reason.joint}"
-                        f" {reason.quantity} {reason.value:+.4f} would break its bound"
-                        f" {reason.bound:+.4f} (command not sent)"
-                    ),
-                )
-                return self._brake(state, ref, phi_hat, fault, q_nom, bool(sd), branch)
-        if active and passes:  # the checks passed: 18 finite values
+        if not active:  # Φ, Φ̇ and Φ̈ are all zero
+            rest = FilterState.at_rest()
+            return _Ebe(SasStatus.OK, values, False, state.basis, rest, rest.acceleration, 0, None)
+        lp_ns = time.perf_counter_ns() - start
+        self._yield()
+        status = SasStatus.OK
+        if lp_code != LP_OPTIMAL:
+            status = SasStatus.LP_FAILED  # the basis stays the previous one
+        elif relaxed:
+            status = SasStatus.LP_RELAXED
+        basis = next_basis(state.basis, lp_code, new_basis, case)
+        nfs = packed[FILTER]
+        phi_ddot = nfs[6:9]
+        next_filter = FilterState(nfs[0:3], nfs[3:6], phi_ddot)
+        outcome = EbeOutcome(state.basis, result, chain)
+        return _Ebe(status, values, passes, basis, next_filter, phi_ddot, lp_ns, outcome)
+
+    def _checked(
+        self, state: SasState, ref: CartesianReference, q: np.ndarray, qd: np.ndarray, ebe: _Ebe
+    ) -> StopReason | None:
+        """The controller's checks of the command, where the compiled ones did not pass it."""
+        if ebe.ebe is None or ebe.passes:  # inactive (plain IK), or passed in the kernel
+            return None
+        before, qdd = state.q_before, ebe.values[12:18]
+        reason = check_command(self.limits, ref.tick, q, qd, qdd, state.q_command, before)
+        return None if reason is None else bound_stop(ref.tick, reason)
+
+    def _output(
+        self, state: SasState, ref: CartesianReference, front: _Front, ebe: _Ebe, branch: Branch
+    ) -> tuple[SasOutput, SasState]:
+        """The command and its telemetry, and the state the next cycle starts from."""
+        values = ebe.values
+        if ebe.ebe is not None and ebe.passes:  # the checks passed: 18 finite values
             command = JointCommand.from_checked_values(ref.tick, ref.t, values)
         else:
             command = JointCommand.from_values(ref.tick, ref.t, values)
+        filt = state.filter
         output = SasOutput(
-            status=status,
+            status=ebe.status,
             command=command,
-            sd_alarm=bool(sd),
-            q5_nominal=float(q_nom[4]),
-            phi_hat=phi_hat,
-            phi=phi,
-            phi_dot=phi_dot,
-            phi_ddot=phi_ddot,
-            oRtool=o_r_mod,
-            lp_ns=lp_ns,
-            ebe=ebe,
+            sd_alarm=front.sd,
+            q5_nominal=float(front.q_nominal[4]),
+            phi_hat=front.phi_hat,
+            phi=filt.position,
+            phi_dot=filt.velocity,
+            phi_ddot=ebe.phi_ddot,
+            oRtool=front.oRtool,
+            lp_ns=ebe.lp_ns,
+            ebe=ebe.ebe,
         )
-        held = phi_hat if phi_hat is not _ZERO3 else None
+        held = front.phi_hat if front.phi_hat is not _ZERO3 else None
         return output, SasState(
-            next_filter, q_nom, q, basis, False, state.q_command, branch, phi_hat=held
+            ebe.next_filter,
+            front.q_nominal,
+            front.q,
+            ebe.basis,
+            False,
+            state.q_command,
+            branch,
+            phi_hat=held,
         )
+
+    def _stop(
+        self,
+        state: SasState,
+        ref: CartesianReference,
+        front: _Front,
+        fault: StopReason,
+        branch: Branch,
+    ) -> tuple[SasOutput, SasState]:
+        """Start the controlled stop for ``fault``, found in this cycle."""
+        return self.stops.brake(state, ref, front.phi_hat, fault, front.q_nominal, front.sd, branch)
 
     def _yield(self) -> None:
         if self.yield_point is not None:
@@ -624,301 +446,4 @@ class SasCycle:
         the cycle brakes from the last command as for its own faults; ``ref`` gives only the
         tick, t and the nominal orientation reported with the command.
         """
-        return self._brake(state, ref, None, state.halt or fault)
-
-    def look_ahead_reference(
-        self,
-        ref: CartesianReference,
-        later: Sequence[CartesianReference],
-        q_nom: np.ndarray,
-        branch: Branch,
-        sd: bool,
-        s_now: float,
-    ) -> np.ndarray | None:
-        """The look-ahead's Φ̂ for the horizon ``ref`` + ``later``, or None if the SD is quiet.
-
-        With the hybrid on, a Φ̂ beyond its deviation budget is scaled down to it.
-
-        The SD runs on every pose of the horizon (|q5| from the vectorised wrist bend, q̇5 as
-        the difference to the current nominal q5). If it alarms anywhere, the gain is the
-        paper's largest c(q) over the alarmed poses; the candidates are the 26 directions of
-        eq. (6) at ``levels`` fractions of it. For each fraction, smallest first, the directions
-        are tried in the order of their *worst* |q5| over the horizon, largest first (ties in
-        a stable order); the first that improves on the nominal worst and keeps the tool on
-        the same side of the singular point is kept (joint 4 within π/2 of
-        its nominal value where the nominal passes closest, so joint 4 does not swing the
-        other way round, towards its range); the first fraction whose worst |q5| reaches the
-        need is Φ̂, else the largest one kept. The need is ``q5_margin`` · w / sqrt(q̈_max),
-        q̈_max the smallest acceleration bound, w the horizon's top speed ‖v_T‖ (``need =
-        "speed"``) or the fastest rate of the nominal |q5| over it [rad/s] (``"sweep"``: how
-        fast the forearm axis sweeps past the flange axis). With ``continuous`` the magnitude
-        is interpolated, in that direction, between the level below and that one, to where the
-        worst |q5| just meets the need (zero if the nominal already meets it; docs/sas.md,
-        "SAS modes").
-        """
-        model, params = self.model, self.params
-        mod = params.modifier
-        poses = [ref, *later]
-        positions = np.array([r.position_tool_in_base for r in poses])
-        rotations = np.array([r.oRtool for r in poses])
-        speeds = [math.hypot(*r.velocity_tool_in_base.tolist()) for r in poses]
-        nominal = horizon_bends(model, positions, rotations, q_nom, 0.0, 0).nominal
-        q5 = branch.wrist * nominal
-        gains = [mod.gain(speeds[0], q_nom[4])] if sd else []
-        for k, r in enumerate(later, start=1):
-            q5_dot = (q5[k] - q_nom[4]) / ((r.tick - s_now) * params.dt)
-            if singularity_alarm(float(q5[k]), q5_dot, params.detector):
-                gains.append(mod.gain(speeds[k], float(q5[k])))
-        if not gains:
-            return None
-        hybrid = params.time_scaling
-        bends = horizon_bends(model, positions, rotations, q_nom, max(gains), mod.levels)
-        critical = int(np.argmin(bends.nominal))
-        q_critical = q_nom
-        if critical > 0:
-            solved = self.ik(
-                positions[critical], rotations[critical], q_nom, branch, check_ranges=False
-            )
-            if not solved.ok:
-                return None
-            q_critical = solved.q
-        base = float(bends.nominal.min())
-        target = self._need(ref, later, bends.nominal, speeds, s_now)
-        same_side: dict[int, bool] = {}  # per direction, checked at the largest magnitude
-
-        def keeps_side(direction: int) -> bool:
-            if direction not in same_side:
-                side = self.ik(
-                    positions[critical],
-                    rotations[critical] @ rpy_to_matrix(bends.candidate(mod.levels - 1, direction)),
-                    q_critical,
-                    branch,
-                    check_ranges=False,
-                )
-                kept = bool(side.ok and abs(side.q[3] - q_critical[3]) < 0.5 * math.pi)
-                if kept and mod.continuous:
-                    # where the wrist passes closest, joint 4 has made about half of its swing:
-                    # the whole swing must end inside joint 4's range (on a line through p̄
-                    # the nominal's joint 4 there tells neither way round apart)
-                    end = q_nom[3] + 2.0 * (side.q[3] - q_nom[3])
-                    kept = bool(model.lower[3] <= end <= model.upper[3])
-                same_side[direction] = kept
-            return same_side[direction]
-
-        chosen = None
-        for level in range(mod.levels):
-            worst = bends.worst[level]
-            picked = direction = -1
-            for direction in np.argsort(-worst, kind="stable").tolist():
-                if worst[direction] <= base:
-                    break
-                if keeps_side(direction):
-                    picked = direction
-                    chosen = bends.candidate(level, direction)
-                    break
-            if picked < 0:  # none kept here: the last level's stands if its test passes
-                if not mod.continuous and chosen is not None and worst[direction] >= target:
-                    break
-                continue
-            if worst[picked] >= target:
-                short = float(bends.worst[level - 1, picked]) if level else base
-                if mod.continuous and worst[picked] > short:
-                    # the magnitude where the worst |q5| reaches the target, linear between
-                    # the level below (or none) and this one, in this direction
-                    share = max(target - short, 0.0) / (worst[picked] - short)
-                    chosen = bends.candidate(level - 1 + share, picked)
-                break
-        if hybrid.enabled and chosen is not None:
-            # within the budget, less a reserve: the NFS may overshoot a Φ̂ that turns a little
-            largest = float(np.abs(chosen).max())
-            if largest > BUDGET_SHARE * hybrid.max_deviation:
-                chosen = chosen * (BUDGET_SHARE * hybrid.max_deviation / largest)
-        return chosen
-
-    def _need(
-        self,
-        ref: CartesianReference,
-        later: Sequence[CartesianReference],
-        nominal: np.ndarray,
-        speeds: Sequence[float],
-        s_now: float,
-    ) -> float:
-        """The |q5| [rad] the look-ahead keeps over the horizon (``ModifierParams.need``).
-
-        Joint 4's acceleration near the singular point grows like (w / sin|q5|)²: keep
-        |q5| >= q5_margin w / sqrt(q̈_max) (docs/sas.md, "SAS modes"), w the horizon's top
-        speed ‖v_T‖ or the fastest rate of the nominal |q5| over it (the forearm axis's sweep).
-        """
-        mod = self.params.modifier
-        if mod.need == "sweep":
-            ticks = np.array([s_now] + [r.tick for r in later], dtype=float)
-            rates = np.abs(np.diff(nominal)) / (np.diff(ticks) * self.params.dt)
-            return mod.q5_margin * float(rates.max()) / math.sqrt(self._qdd_min)
-        return mod.q5_margin * max(speeds) / math.sqrt(self._qdd_min)
-
-    def _modified_fault(
-        self, state: SasState, ref: CartesianReference, branch: Branch
-    ) -> tuple[StopReason | None, np.ndarray, np.ndarray]:
-        """Step 3 in Python when the front kernel found a fault: (the fault, q̃, ⁰R_T̃).
-
-        The same compiled IK and the same tests, with the reasons named; the fault is None only
-        if this path finds none (then the cycle goes on with its q̃).
-        """
-        p, o_r_t, phi = ref.position_tool_in_base, ref.oRtool, state.filter.position
-        nominal = self.ik(p, o_r_t, state.q_nominal, branch, check_ranges=False)
-        if _nonzero(phi):
-            modified, o_r_mod = self.ik.deviated(p, o_r_t, phi, state.q_command, branch)
-        else:
-            o_r_mod = o_r_t
-            modified = self._nominal_as_command(nominal, p, o_r_t, state.q_command, branch)
-        fault = (
-            None
-            if modified is nominal
-            else self._ik_fault(modified, nominal, state.q_command, branch, ref.tick)
-        )
-        if fault is None:
-            fault = self._range_fault(modified.q, state.q_command, branch, ref.tick)
-        return fault, modified.q, o_r_mod
-
-    def _nominal_as_command(
-        self, nominal: IkResult, p: np.ndarray, o_r_t: np.ndarray, q_near: np.ndarray, branch
-    ) -> IkResult:
-        """With Φ = 0 the command is the nominal solution, if it is in range and continuous."""
-        if nominal.ok:
-            q = nominal.q.tolist()
-            in_range = all(lo <= qj <= hi for qj, lo, hi in zip(q, *self._ranges, strict=True))
-            if in_range and self._jump(q, q_near.tolist()) is None:
-                return nominal
-        return self.ik(p, o_r_t, q_near, branch)
-
-    def _jump(self, q: list[float], q_near: list[float]) -> int | None:
-        """The first joint (0-based) that moves more than its continuity step, or None."""
-        for j, (qj, nj, step) in enumerate(zip(q, q_near, self._steps, strict=True)):
-            if abs(qj - nj) > step:
-                return j
-        return None
-
-    def _ik_fault(
-        self, modified: IkResult, nominal: IkResult, q_near: np.ndarray, branch, tick: int
-    ) -> StopReason | None:
-        """The reason to stop when the commanded pose has no continuous solution on the branch."""
-        model = self.model
-        if modified.status is IkStatus.UNREACHABLE or nominal.status is IkStatus.UNREACHABLE:
-            return StopReason(
-                kind=SasStatus.IK_FAILED.value,
-                tick=tick,
-                message=f"no inverse-kinematics solution at tick {tick}: the wrist centre is"
-                " out of the arm's reach",
-            )
-        if modified.status is IkStatus.JOINT_LIMIT:
-            joint = modified.joint
-            value = float(modified.q[joint - 1])
-            bound = model.limit_beyond(joint, value)
-            return position_stop(
-                SasStatus.BRANCH_LOST.value,
-                tick,
-                joint,
-                value,
-                bound,
-                f"IK branch {branch} lost at tick {tick}: joint {joint} would be at"
-                f" {value:+.4f} rad, beyond its range limit {bound:+.4f} rad",
-            )
-        j = self._jump(modified.q.tolist(), q_near.tolist())
-        if j is not None:
-            jump = float(modified.q[j] - q_near[j])
-            return position_stop(
-                SasStatus.IK_DISCONTINUOUS.value,
-                tick,
-                j + 1,
-                jump,
-                float(self._max_step[j]),
-                f"IK solution not continuous at tick {tick}: joint {j + 1} would jump"
-                f" by {jump:+.4f} rad in one tick on branch {branch}",
-            )
-        return None
-
-    def _range_fault(
-        self, q: np.ndarray, q_prev: np.ndarray, branch, tick: int
-    ) -> StopReason | None:
-        """The reason to stop now if, after commanding ``q``, a joint could not stop in range.
-
-        With v = (q - q_prev)/dt, braking at :data:`BRAKING_FRACTION` of the acceleration bound
-        from ``q_prev`` must end inside the range (``sas_service.core.bounds.stopping_speed``); the
-        previous tick passed the same test, so stopping from it instead always can.
-        """
-        dt = self.params.dt
-        j, upper = first_unstoppable(
-            q, q_prev, self.model.lower, self.model.upper, *self._braking, self.params.dt
-        )
-        if j >= 0:
-            qj, v = float(q[j]), float((q[j] - q_prev[j]) / dt)
-            limit = float(self.model.upper[j] if upper else self.model.lower[j])
-            return position_stop(
-                SasStatus.RANGE_STOP.value,
-                tick,
-                j + 1,
-                qj,
-                limit,
-                f"SAS controlled stop at tick {tick}: joint {j + 1} moving at"
-                f" {v:+.3f} rad/s at {qj:+.4f} rad could no longer stop before its range"
-                f" limit {limit:+.4f} rad on branch {branch}",
-            )
-        return None
-
-    def _brake(
-        self,
-        state: SasState,
-        ref: CartesianReference,
-        phi_hat: np.ndarray | None,
-        fault: StopReason,
-        q_nom: np.ndarray | None = None,
-        sd: bool = False,
-        branch: Branch | None = None,
-    ) -> tuple[SasOutput, SasState]:
-        """One tick of the controlled stop: every joint brakes at its bound, then holds.
-
-        From the backward-difference velocity v of the last two commands, each joint's next
-        velocity is v reduced by at most :data:`BRAKING_FRACTION` of its acceleration bound
-        times dt, down to zero; the position moves by it. The command therefore passes the
-        controller's checks, backward differences included, and (by :meth:`_range_fault`)
-        every joint stops inside its range.
-        """
-        dt = self.params.dt
-        q_prev = state.q_command
-        before = state.q_before
-        v_prev = (q_prev - before) / dt
-        moving = v_prev != 0.0
-        decel = np.where(v_prev > 0.0, self._braking[0], self._braking[1]) * dt
-        v_next = np.sign(v_prev) * np.maximum(np.abs(v_prev) - decel, 0.0)
-        q = q_prev + v_next * dt
-        qdd = (v_next - v_prev) / dt
-        if state.halt is None:
-            status = SasStatus(fault.kind)
-        else:
-            status = SasStatus.STOPPING if moving.any() else SasStatus.STOPPED
-        command = JointCommand(tick=ref.tick, t=ref.t, q=q, qd=v_next, qdd=qdd)
-        filt = state.filter
-        output = SasOutput(
-            status=status,
-            command=command,
-            sd_alarm=sd,
-            q5_nominal=float(state.q_nominal[4] if q_nom is None else q_nom[4]),
-            phi_hat=_ZERO3 if phi_hat is None else phi_hat,
-            phi=filt.position,
-            phi_dot=np.zeros(3),
-            phi_ddot=np.zeros(3),
-            oRtool=ref.oRtool @ rpy_to_matrix(filt.position),
-            halt=fault,
-        )
-        frozen = FilterState(filt.position, np.zeros(3), np.zeros(3))
-        next_state = SasState(
-            frozen,
-            state.q_nominal,
-            q,
-            state.basis,
-            False,
-            q_prev,
-            branch or state.branch,
-            fault,
-        )
-        return output, next_state
+        return self.stops.brake(state, ref, None, state.halt or fault)

@@ -10,7 +10,7 @@ one packed result.
 
 It decides, it does not explain: on any fault (no IK, a branch that leaves a range, a jump, a
 joint that could no longer stop in its range) it returns the fault bit, and the cycle runs the
-Python path (:meth:`sas_service.core.cycle.SasCycle._modified_fault`) that names the joint, the
+Python path (:meth:`sas_service.core.stops.Stops.modified_fault`) that names the joint, the
 value
 and the bound. ``tests/test_front.py`` checks it against those separate calls on random
 draws.

@@ -1,7 +1,7 @@
 """The look-ahead's Φ̂ for a whole horizon in one compiled call (numba).
 
-:meth:`sas_service.core.cycle.SasCycle.look_ahead_reference` is the reference: the same search in
-Python (SD over the horizon, gain, the |q5| sweeps of :mod:`sas_service.core.bends`,
+:class:`sas_service.core.look_ahead_reference.LookAheadReference` is the reference: the same
+search in Python (SD over the horizon, gain, the |q5| sweeps of :mod:`sas_service.core.bends`,
 the same-side test by the branch IK, the level loop and the hybrid's budget; docs/sas.md,
 "Look-ahead"). There it costs 100-150 µs a cycle, most of it interpreter overhead around a
 dozen kernel calls; :class:`LookAhead` does it in one call, with every constant packed once.
