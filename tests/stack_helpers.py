@@ -15,7 +15,8 @@ import zenoh
 
 from sas_base.node import StopFlag
 from sas_stack.run.access import ZID_BOUND_ROLES, new_zid
-from sas_stack.run.launcher import StackOptions, run_stack
+from sas_stack.run.launcher import run_stack
+from sas_stack.run.options import StackOptions
 
 # per role, a Zenoh id every test stack admits beside the node's own: the sessions a test
 # starts on purpose as that role (to inject faults) use it; any other copy gets nothing

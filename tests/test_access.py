@@ -35,8 +35,8 @@ from sas_base import wire
 from sas_base.messages import JointCommand
 from sas_base.node import zenoh_config
 from sas_stack.run.access import ROLES, local_access, new_zid, owned_keys, router_acl, router_config
+from sas_stack.run.capture import query
 from sas_stack.run.keys import generate_keys
-from sas_stack.run.launcher import query
 
 
 def test_each_key_is_granted_to_its_owner_only():
@@ -466,9 +466,9 @@ def test_a_stolen_config_used_as_is_is_a_foreign_session_by_its_process(tmp_path
                     time.sleep(0.3)
             assert session is not None, "the monitor's id never came free"
             deadline = time.monotonic() + 10.0
-            while not stack.foreign and time.monotonic() < deadline:
+            while not stack.links.foreign and time.monotonic() < deadline:
                 time.sleep(0.05)
-            seen["foreign"] = dict(stack.foreign)
+            seen["foreign"] = dict(stack.links.foreign)
             seen["pid"] = os.getpid()
             session.close()
 

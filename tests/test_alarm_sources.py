@@ -56,7 +56,7 @@ def test_a_flood_of_made_up_alarm_kinds_and_huge_alarms_cannot_grow_the_launcher
 
     import zenoh
 
-    from sas_stack.run.launcher import (
+    from sas_stack.run.capture import (
         ALARMS_KEPT,
         MAX_ALARM_KINDS,
         OTHER_KINDS,

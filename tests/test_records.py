@@ -26,7 +26,7 @@ from stack_helpers import (
 
 from sas_base import wire
 from sas_base.trace import read_trace
-from sas_stack.run.launcher import HEAP_REUSE
+from sas_stack.run.scheduling import HEAP_REUSE
 from sas_stack.tools.bus import open_observer
 
 

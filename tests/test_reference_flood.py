@@ -10,7 +10,7 @@ from stack_helpers import long_scenario, options, run, stack_session
 
 from sas_base import wire
 from sas_base.messages import CartesianReference
-from sas_stack.run.launcher import query
+from sas_stack.run.capture import query
 
 BLOCK = zenoh.CongestionControl.BLOCK
 

@@ -17,7 +17,7 @@ from sas_base import wire
 from sas_base.messages import JointCommand
 from sas_base.trace import read_trace
 from sas_stack.config import load_scenario
-from sas_stack.run.launcher import HEAP_REUSE, host_cpu_times, node_environment, steal_percent
+from sas_stack.run.scheduling import HEAP_REUSE, host_cpu_times, node_environment, steal_percent
 
 
 @pytest.fixture(scope="module")

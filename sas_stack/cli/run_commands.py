@@ -262,7 +262,9 @@ def _run_check(args: argparse.Namespace) -> int:
 
 
 def _run_stack(args: argparse.Namespace) -> int:
-    from sas_stack.run.launcher import StackOptions, pin_launcher, run_stack
+    from sas_stack.run.launcher import run_stack
+    from sas_stack.run.options import StackOptions
+    from sas_stack.run.scheduling import pin_launcher
 
     writable(args.trace, "--trace")
     writable(args.summary, "--summary")

@@ -192,7 +192,9 @@ def _run_check_planner(args: argparse.Namespace) -> int:
     import shlex
 
     from sas_base.node import NodeError
-    from sas_stack.run.launcher import StackOptions, pin_launcher, run_stack
+    from sas_stack.run.launcher import run_stack
+    from sas_stack.run.options import StackOptions
+    from sas_stack.run.scheduling import pin_launcher
     from sas_stack.tools.conformance import format_report, judge, record_of
 
     command = None

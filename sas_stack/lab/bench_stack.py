@@ -16,7 +16,9 @@ import math
 from pathlib import Path
 from typing import Any
 
-from sas_stack.run.launcher import StackOptions, new_run_dir, pin_launcher, run_stack
+from sas_stack.run.launcher import new_run_dir, run_stack
+from sas_stack.run.options import StackOptions
+from sas_stack.run.scheduling import pin_launcher
 
 LEG = ([0.65, 0.83, 1.12], [-0.2, 0.83, 1.12])  # paper-test1's line
 LEG_SECONDS = 2.4  # one leg at 0.4 m/s with its rise and stop, about
@@ -166,7 +168,7 @@ def _floor(opts: StackOptions, rate: float, seconds: float, stack_fraction: floa
     the stack ran. Printed beside the stack's misses; the ratio is the stack's own share.
     """
     from sas_stack.run.floor import measure_floor
-    from sas_stack.run.launcher import _free_port as free_port
+    from sas_stack.run.stack import free_port
 
     plan = opts.cpu_plan or {}
     robot_priority = min(99, opts.rt_priority + 10) if opts.rt_priority > 0 else 0

@@ -286,7 +286,7 @@ def format_report(judgement: Judgement) -> str:
 
 
 def record_of(capture: Any, dt: float, sas_report: dict) -> PlannerRecord:
-    """The planner's part of a launcher :class:`~sas_stack.run.launcher.Capture`."""
+    """The planner's part of a launcher :class:`~sas_stack.run.capture.Capture`."""
     ticks = sas_report.get("due_wait_ticks")
     return PlannerRecord(
         payloads=dict(capture.references),
