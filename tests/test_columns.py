@@ -9,7 +9,8 @@ import rerun as rr
 
 from monitor.recording.alarms import AlarmTracker
 from monitor.recording.columns import decode_batch
-from monitor.recording.recorder import MonitorRecorder, RobotVisual
+from monitor.recording.recorder import MonitorRecorder
+from monitor.recording.robot_visual import RobotVisual
 from sas_base import wire
 from sas_base.config import urdf_path
 from sas_base.joint_bounds import JointBounds

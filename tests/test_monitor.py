@@ -145,7 +145,7 @@ def sas_off_run(tmp_path_factory):
 def test_alarms_are_red_on_a_terminal_only(monkeypatch):
     import io
 
-    from monitor.node import terminal_colours
+    from monitor.live.terminal import terminal_colours
 
     class Tty(io.StringIO):
         def isatty(self):
@@ -373,7 +373,7 @@ def test_monitor_survives_malformed_payloads_and_reports_a_lost_node(tmp_path):
 def test_vectorised_quaternions_match_pinocchio(rng):
     import pinocchio as pin
 
-    from monitor.recording.recorder import quaternions_xyzw
+    from monitor.recording.robot_visual import quaternions_xyzw
 
     rotations = np.array([pin.exp3(rng.normal(size=3) * 2) for _ in range(500)])
     rotations[:4] = [
@@ -390,8 +390,10 @@ def test_vectorised_quaternions_match_pinocchio(rng):
 
 def in_process_monitor(model, out, prefix):
     """A monitor node in this process (its own peer session, recording to ``out``)."""
-    from monitor.node import MonitorNode, open_recording
-    from monitor.recording.recorder import MonitorRecorder, RobotVisual
+    from monitor.live.monitor import MonitorNode
+    from monitor.live.viewer import open_recording
+    from monitor.recording.recorder import MonitorRecorder
+    from monitor.recording.robot_visual import RobotVisual
 
     config = zenoh.Config()
     config.insert_json5("mode", '"peer"')
@@ -405,7 +407,7 @@ def in_process_monitor(model, out, prefix):
 
 
 def test_the_terminal_shows_every_error_and_sums_up_repeated_warnings(model, tmp_path, capsys):
-    from monitor import node as monitor_node
+    from monitor.live import terminal as monitor_node
     from monitor.recording.alarms import Alarm
 
     out = tmp_path / "alarms.rrd"
@@ -643,7 +645,8 @@ def test_the_singular_point_comes_from_the_robot_model_not_a_constant(model):
     nominal poses' |q5| and the IK: near the paper's p̄, which is 43 mm straight below."""
     import rerun as rr
 
-    from monitor.recording.recorder import MonitorRecorder, RobotVisual
+    from monitor.recording.recorder import MonitorRecorder
+    from monitor.recording.robot_visual import RobotVisual
     from sas_stack.config import load_scenario
     from sas_stack.run.simulate import references_of
 
@@ -667,7 +670,7 @@ def test_the_singular_point_comes_from_the_robot_model_not_a_constant(model):
 
 
 def test_the_3d_view_is_framed_on_the_robot_and_the_path():
-    from monitor.recording.recorder import ROBOT_HEIGHT, framing
+    from monitor.recording.layout import ROBOT_HEIGHT, framing
 
     path = np.array([[0.65, 0.83, 1.12], [-0.2, 0.83, 1.12]])
     eye = framing(path)
@@ -682,7 +685,7 @@ def test_the_3d_view_is_framed_on_the_robot_and_the_path():
 
 
 def test_when_the_run_ends_every_plot_shows_all_of_it():
-    from monitor.recording.recorder import blueprint
+    from monitor.recording.layout import blueprint
 
     def views(item):
         found = [item] if hasattr(item, "properties") and "TimeAxis" in item.properties else []

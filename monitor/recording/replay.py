@@ -17,7 +17,8 @@ import pinocchio as pin
 import rerun as rr
 
 from monitor.recording.alarms import AlarmTracker
-from monitor.recording.recorder import MonitorRecorder, RobotVisual
+from monitor.recording.recorder import MonitorRecorder
+from monitor.recording.robot_visual import RobotVisual
 from sas_base.config import ConfigError, load_bounds, urdf_path
 from sas_base.kinematics import RobotModel
 from sas_base.messages import CartesianReference, JointCommand
