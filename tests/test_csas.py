@@ -8,7 +8,7 @@ import pytest
 from sas_base.config import urdf_path
 from sas_base.kinematics import RobotModel
 from sas_base.rotations import rotation_angle
-from sas_stack.lab import csas, paper, scan
+from sas_stack.lab import csas, paper, scan, table1
 from sas_stack.run.simulate import references_of, run_preflight
 
 
@@ -19,7 +19,7 @@ def model():
 
 def _line(line: str, speed: float = 0.4, bounds: str = "B1"):
     scan._init_worker("paper-test1", paper.BRANCH)
-    scenario = scan.scenario_of(scan._WORKER["base"], paper._case(0, line, speed, bounds, "csas"))
+    scenario = scan.scenario_of(scan._WORKER["base"], table1._case(0, line, speed, bounds, "csas"))
     return dataclasses.replace(scenario, branch=paper.BRANCH)
 
 
@@ -69,7 +69,7 @@ def test_the_nearest_end_moves_the_wrist_least(model):
 def test_a_run_is_judged_by_the_controllers_checks_and_the_independent_one(model):
     scan._init_worker("paper-test1", paper.BRANCH)
     for line in ("vertical", "horizontal"):
-        row = scan.run_case(paper._case(0, line, 0.4, "B2", "csas"))
+        row = scan.run_case(table1._case(0, line, 0.4, "B2", "csas"))
         assert row["verdict"] == "held" and row["independent_ok"] is True
         assert row["max_deviation_deg"] > 0.1
     # with bounds so tight that the wrist's own point-to-point breaks them, it is refused

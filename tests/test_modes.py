@@ -75,10 +75,10 @@ def test_the_vertical_line_through_the_singular_point_turns_joint_4_the_way_that
     Verified from the commanded q, as every scan run."""
     import math
 
-    from sas_stack.lab import paper, scan
+    from sas_stack.lab import fig9, paper, scan
 
     scan._init_worker("paper-test1", paper.BRANCH)
-    start, end = paper.fig9_line(math.inf, 1, 0.0)
+    start, end = fig9.fig9_line(math.inf, 1, 0.0)
     row = scan.run_case(scan.ScanCase(0, "fig9", tuple(start), tuple(end), 0.1, "paper", "on", 0))
     assert row["verdict"] == "held" and row["independent_ok"] and not row["silent"], row
 

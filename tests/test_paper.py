@@ -7,14 +7,15 @@ import numpy as np
 import pytest
 from stack_helpers import cli
 
-from sas_stack.lab import paper, scan
+from sas_stack.lab import fig3_6, fig7, fig9, paper, scan
+from sas_stack.lab import table1 as table_one
 
 
 def test_table1_cases_are_the_papers_lines_and_speeds():
-    cases = paper.table1_cases()
+    cases = table_one.table1_cases()
     # 16 SAS rows and the 4 CSAS ones; then each SAS row as the paper wrote it and with issue
     # 10's look-ahead, each CSAS row with the other end choice
-    assert len(paper.PAPER_TABLE1) == 20 and len(cases) == 20 + 12 + 4 + 12
+    assert len(table_one.PAPER_TABLE1) == 20 and len(cases) == 20 + 12 + 4 + 12
     assert [c.sas for c in cases].count("paper") == 12
     vertical = [c for c in cases if c.family == "table1-vertical"]
     horizontal = [c for c in cases if c.family == "table1-horizontal"]
@@ -60,7 +61,7 @@ def table1(tmp_path_factory):
 
 def test_every_row_is_verified_independently_and_printed_beside_the_paper(table1):
     out, rows, stdout = table1
-    expected = paper.table1_rows(paper.select_rows(TABLE1_ROWS))
+    expected = table_one.table1_rows(table_one.select_rows(TABLE1_ROWS))
     assert [(r["experiment"], r["sas"]) for r in rows] == [(p.experiment, m) for p, m in expected]
     assert [r["sas"] for r in rows] == [
         "off", "on", "csas", "paper", "csas-continuous", "preview"
@@ -118,18 +119,18 @@ def test_the_time_scaling_baseline_is_the_fastest_held_speed(table1):
     for (line, bounds), speed in speeds.items():
         assert 0.01 <= speed < 0.4
         # the speed found holds with the SAS off; 2 % faster does not
-        assert paper._held(line, speed, bounds)[0]
-        assert not paper._held(line, speed * 1.02, bounds)[0]
+        assert table_one._held(line, speed, bounds)[0]
+        assert not table_one._held(line, speed * 1.02, bounds)[0]
     for row in rows:
-        if row["sas"] in paper.SAS_ROW_MODES:
+        if row["sas"] in table_one.SAS_ROW_MODES:
             assert float(row["time_scaling_lost_s"]) > 0  # slower than the case's speed
 
 
 def test_precluded_heights_are_the_runs_of_consecutive_failures():
     rows = [{"z": 1.05 + 0.001 * i, "held": h, "step": 0.001} for i, h in enumerate("yynnnyny")]
     rows = [{**r, "held": r["held"] == "y"} for r in rows]
-    assert paper.precluded(rows) == [(1.052, 1.054), (1.056, 1.056)]
-    assert paper.precluded([{**r, "held": True} for r in rows]) == []
+    assert fig7.precluded(rows) == [(1.052, 1.054), (1.056, 1.056)]
+    assert fig7.precluded([{**r, "held": True} for r in rows]) == []
 
 
 def test_fig7_writes_the_band_beside_the_papers(tmp_path):
@@ -176,12 +177,12 @@ def test_fig9_stops_each_approach_at_its_first_line_that_does_not_hold(tmp_path)
         if row["mm"] in ("", "0"):
             continue
         slope, side, mm, sas = float(row["slope"]), int(row["side"]), int(row["mm"]), row["sas"]
-        assert paper._fig9_held(slope, side, mm, 0.4, sas)  # the distance reported holds
-        assert not paper._fig9_held(slope, side, mm - 1, 0.4, sas)  # 1 mm closer does not
+        assert fig9._fig9_held(slope, side, mm, 0.4, sas)  # the distance reported holds
+        assert not fig9._fig9_held(slope, side, mm - 1, 0.4, sas)  # 1 mm closer does not
     text = (tmp_path / "fig9.md").read_text()
     assert "| 0.4 | ∞ |" in text and "SAS on: at least 3 times closer than SAS off in" in text
-    assert paper._three_times_closer(0, 12) and paper._three_times_closer(4, 12)
-    assert not paper._three_times_closer(5, 12) and not paper._three_times_closer(None, 12)
+    assert fig9._three_times_closer(0, 12) and fig9._three_times_closer(4, 12)
+    assert not fig9._three_times_closer(5, 12) and not fig9._three_times_closer(None, 12)
 
 
 def test_fig3_6_compares_the_sas_no_sas_and_the_csas_like_baseline(tmp_path):
@@ -193,7 +194,7 @@ def test_fig3_6_compares_the_sas_no_sas_and_the_csas_like_baseline(tmp_path):
     assert text in done.stdout
     with open(tmp_path / "fig3_6.csv") as stream:
         rows = list(csv.DictReader(stream))
-    by_mode = {m: [r for r in rows if r["mode"] == m] for m in paper.FIG3_6_MODES}
+    by_mode = {m: [r for r in rows if r["mode"] == m] for m in fig3_6.FIG3_6_MODES}
     bound_v, bound_a = 10.0, 100.0  # paper-test1's bounds
     for mode, trace in by_mode.items():
         qd4 = max(abs(float(r["qd4"])) for r in trace)
@@ -211,7 +212,7 @@ def test_fig3_6_compares_the_sas_no_sas_and_the_csas_like_baseline(tmp_path):
             r
             for r in trace
             if max(abs(float(r[a])) for a in ("alpha", "beta", "gamma"))
-            > math.radians(paper.DEVIATED_DEG)
+            > math.radians(fig3_6.DEVIATED_DEG)
         ]
         first = np.array([float(rows[0][k]) for k in ("x", "y", "z")])
         return len(rows), float(np.linalg.norm(first - paper.P_BAR))

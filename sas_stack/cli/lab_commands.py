@@ -138,8 +138,9 @@ def _run_paper(args: argparse.Namespace) -> int:
 
 
 def _paper_command(args: argparse.Namespace) -> int:
-    from sas_stack.lab import paper
-    from sas_stack.lab.paper import run_fig7, run_table1
+    from sas_stack.lab import fig3_6, fig9, table1
+    from sas_stack.lab.fig7 import run_fig7
+    from sas_stack.lab.table1 import run_table1
 
     started = time.monotonic()
     if args.time_scaling is not None and args.what not in ("table1", "fig9"):
@@ -147,12 +148,12 @@ def _paper_command(args: argparse.Namespace) -> int:
             f"--time-scaling: only table1 and fig9 have hybrid columns, not {args.what}"
         )
     if args.what == "fig9":
-        speeds = floats(args.speeds, "--speeds") if args.speeds else list(paper.FIG9_SPEEDS)
-        slopes = floats(args.slopes, "--slopes") if args.slopes else list(paper.FIG9_SLOPES)
+        speeds = floats(args.speeds, "--speeds") if args.speeds else list(fig9.FIG9_SPEEDS)
+        slopes = floats(args.slopes, "--slopes") if args.slopes else list(fig9.FIG9_SLOPES)
         if not all(0 < v <= 2.0 for v in speeds):
             raise UsageError(f"--speeds: each in (0, 2] m/s, got {speeds}")
         modes = ["on", "paper", "off", "csas", *(["preview"] if args.preview else [])]
-        results = paper.run_fig9(
+        results = fig9.run_fig9(
             args.out,
             speeds,
             slopes,
@@ -180,7 +181,7 @@ def _paper_command(args: argparse.Namespace) -> int:
         )
         return EXIT_OK
     if args.what == "fig3-6":
-        paper.run_fig3_6(args.out)
+        fig3_6.run_fig3_6(args.out)
         print((args.out / "fig3_6.md").read_text(), end="")
         print(
             f"wrote {args.out / 'fig3_6.md'}, fig3_6.csv and fig3_joint4/6, fig4_alpha,"
@@ -191,7 +192,7 @@ def _paper_command(args: argparse.Namespace) -> int:
     if args.experiments is not None:
         experiments = [e.strip() for e in args.experiments.split(",") if e.strip()]
         try:
-            paper.select_rows(experiments)
+            table1.select_rows(experiments)
         except ValueError as exc:
             raise UsageError(str(exc)) from None
     table = run_table1(
