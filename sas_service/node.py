@@ -36,8 +36,8 @@ from sas_service.shell.sync_link import SYNC_AHEAD
 log = logging.getLogger("sas_service")
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``sas-service``."""
+def _parser():
+    """The arguments of ``sas-service``."""
     p = node.parser("sas-service", "Singularity Avoidance System service")
     node.add_zenoh_arguments(p)
     p.add_argument(
@@ -77,8 +77,11 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="compile the SAS kernels (numba, cached on disk) and exit; scripts/setup runs it",
     )
-    args = p.parse_args(argv)
-    node.setup_logging(args.verbose, NAME)
+    return p
+
+
+def _checked(args) -> tuple:
+    """The arguments checked: (SAS parameters, bound set's name, keys); one line if bad."""
     if args.sas not in SAS_MODES:
         raise node.NodeError(f"--sas: got {args.sas!r}, allowed: {list(SAS_MODES)}")
     if args.link not in LINKS:
@@ -97,6 +100,14 @@ def main(argv: list[str] | None = None) -> int:
         keys = wire.Keys(args.prefix)
     except (ConfigError, ValueError) as exc:
         raise node.NodeError(str(exc)) from None
+    return params, bounds_name, keys
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``sas-service``."""
+    args = _parser().parse_args(argv)
+    node.setup_logging(args.verbose, NAME)
+    params, bounds_name, keys = _checked(args)
     config = node.zenoh_config(args)
     started = time.monotonic()
     cycle = SasCycle(RobotModel(urdf_path()), params, enabled=enabled(args.sas))

@@ -138,8 +138,8 @@ def fail(message, code=1):
     sys.exit(code)
 
 
-def main():
-    """Plan, then stream the references until the robot is done or SIGINT/SIGTERM."""
+def arguments():
+    """The command line, checked (argparse's one line and exit 2 if bad)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("-c", "--config", help="Zenoh JSON5 config (credentials, endpoints)")
     parser.add_argument("-e", "--connect", action="append", default=[])
@@ -160,18 +160,20 @@ def main():
     parser.add_argument("--speed", type=float, default=0.4, help="cruise speed [m/s]")
     args = parser.parse_args()
     try:
-        ends = [float(v) for v in args.line.split(",")]
+        args.ends = [float(v) for v in args.line.split(",")]
     except ValueError:
-        ends = []
-    if len(ends) != 6 or not 0.0 < args.speed <= 2.0:
+        args.ends = []
+    if len(args.ends) != 6 or not 0.0 < args.speed <= 2.0:
         parser.error("--line: six numbers x0,y0,z0,x1,y1,z1 [m]; --speed: in (0, 2] m/s")
     if args.window is not None and args.window < 1:
         parser.error(f"--window: must be >= 1 tick, got {args.window}")
     if not args.wait >= 0.0:
         parser.error(f"--wait: must be >= 0 s, got {args.wait}")
+    return args
 
-    rotation = rotation_rpy(math.pi / 2, 0.0, math.pi / 2)
 
+def zenoh_config(args):
+    """The session's config: the file given, then the endpoints and mode of the command line."""
     try:
         config = zenoh.Config.from_file(args.config) if args.config else zenoh.Config()
         if args.mode:
@@ -183,69 +185,91 @@ def main():
             config.insert_json5("listen/endpoints", json.dumps(args.listen))
     except (zenoh.ZError, ValueError) as exc:
         fail(f"-c {args.config}: {one_line(exc)}", code=2)
-    session = open_session(config, args.wait)
+    return config
+
+
+class Stream:
+    """The references of one motion, sent ``window`` ticks ahead of the robot's latest state."""
+
+    def __init__(self, samples, rotation, dt, window):
+        self.samples, self.rotation, self.dt, self.window = samples, rotation, dt, window
+        self.robot_tick = 0
+        self.next_tick = 0
+        self.started = threading.Event()  # the robot ran this motion (RUNNING after a reference)
+        self.done = []  # the robot's final status, once seen
+        self.consumer = threading.Event()  # the SAS service is alive
+        self.wake = threading.Event()
+        self.stop = threading.Event()
+
+    def on_state(self, sample):
+        """A robot state: its tick; the end of the motion."""
+        payload = sample.payload.to_bytes()
+        self.robot_tick = STATE_TICK.unpack_from(payload, 4)[0]
+        status = STATE_STATUS.unpack_from(payload, HEADER.size)[0]
+        if status == RUNNING and self.next_tick > 0:
+            self.started.set()
+        elif status in (FINISHED, STOPPED) and self.started.is_set() and not self.stop.is_set():
+            self.done.append("FINISHED" if status == FINISHED else "STOPPED")
+            self.stop.set()  # the robot is done with this motion: so is the planner
+        self.wake.set()
+
+    def on_alive(self, sample):
+        """The SAS service's liveliness token: references may go."""
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.consumer.set()
+            self.wake.set()
+
+    def send_due(self, pub):
+        """Send every reference up to ``window`` ticks past the robot's latest tick."""
+        samples = self.samples
+        while self.next_tick < len(samples) and self.next_tick <= self.robot_tick + self.window:
+            tick = self.next_tick
+            p, v, a = samples[tick]
+            last = tick == len(samples) - 1
+            body = REFERENCE.pack(
+                FLAG_LAST if last else 0, *p, *v, *a, *self.rotation, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+            )
+            pub.put(HEADER.pack(MAGIC, VERSION, TYPE_REFERENCE, tick, tick * self.dt) + body)
+            self.next_tick += 1
+
+
+def main():
+    """Plan, then stream the references until the robot is done or SIGINT/SIGTERM."""
+    args = arguments()
+    rotation = rotation_rpy(math.pi / 2, 0.0, math.pi / 2)
+    session = open_session(zenoh_config(args), args.wait)
     dt = robot_dt(session, args.prefix)
     window = args.window or sas_window(session, args.prefix)
     if window is None:
         print(f"no answer from {args.prefix}/sas/info: a window of {WINDOW} ticks")
         window = WINDOW
-    samples = list(plan(ends[:3], ends[3:], speed=args.speed, accel=2.0, dt=dt))
-    robot_tick = [0]
-    next_tick = 0
-    started = threading.Event()  # the robot ran this motion (seen RUNNING after a reference)
-    done = []  # the robot's final status, once seen
-    consumer = threading.Event()
-    wake = threading.Event()
-    stop = threading.Event()
+    samples = list(plan(args.ends[:3], args.ends[3:], speed=args.speed, accel=2.0, dt=dt))
+    stream = Stream(samples, rotation, dt, window)
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: (stop.set(), wake.set()))
-
-    def on_state(sample):
-        payload = sample.payload.to_bytes()
-        robot_tick[0] = STATE_TICK.unpack_from(payload, 4)[0]
-        status = STATE_STATUS.unpack_from(payload, HEADER.size)[0]
-        if status == RUNNING and next_tick > 0:
-            started.set()
-        elif status in (FINISHED, STOPPED) and started.is_set() and not stop.is_set():
-            done.append("FINISHED" if status == FINISHED else "STOPPED")
-            stop.set()  # the robot is done with this motion: so is the planner
-        wake.set()
-
-    def on_alive(sample):
-        if sample.kind == zenoh.SampleKind.PUT:
-            consumer.set()
-            wake.set()
-
+        signal.signal(sig, lambda *_: (stream.stop.set(), stream.wake.set()))
     pub = session.declare_publisher(
         f"{args.prefix}/planner/reference", congestion_control=zenoh.CongestionControl.BLOCK
     )
     subs = [
-        session.declare_subscriber(f"{args.prefix}/robot/state", on_state),
+        session.declare_subscriber(f"{args.prefix}/robot/state", stream.on_state),
         session.liveliness().declare_subscriber(
-            f"{args.prefix}/alive/sas_service", on_alive, history=True
+            f"{args.prefix}/alive/sas_service", stream.on_alive, history=True
         ),
     ]
     token = session.liveliness().declare_token(f"{args.prefix}/alive/planner")
-    while not stop.is_set():
-        wake.wait(0.05)
-        wake.clear()
-        if not consumer.is_set():
-            continue
-        while next_tick < len(samples) and next_tick <= robot_tick[0] + window:
-            p, v, a = samples[next_tick]
-            last = next_tick == len(samples) - 1
-            body = REFERENCE.pack(
-                FLAG_LAST if last else 0, *p, *v, *a, *rotation, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-            )
-            pub.put(HEADER.pack(MAGIC, VERSION, TYPE_REFERENCE, next_tick, next_tick * dt) + body)
-            next_tick += 1
+    while not stream.stop.is_set():
+        stream.wake.wait(0.05)
+        stream.wake.clear()
+        if stream.consumer.is_set():
+            stream.send_due(pub)
     token.undeclare()
     for sub in subs:
         sub.undeclare()
     pub.undeclare()
     session.close()
-    if done:
-        print(f"the robot is {done[0]}: done ({next_tick} references sent)", flush=True)
+    if stream.done:
+        sent = stream.next_tick
+        print(f"the robot is {stream.done[0]}: done ({sent} references sent)", flush=True)
 
 
 if __name__ == "__main__":

@@ -165,38 +165,7 @@ class SasCycle:
             BUDGET_SHARE * hybrid.max_deviation if hybrid.enabled else None,
         )
         if not _WARMED:
-            self.warm_up()
-
-    def warm_up(self) -> None:
-        """Compile (or load from numba's disk cache) every kernel the cycle calls, now.
-
-        Then runs a few cycles, SAS on and off, on a still reference at a pose clear of the
-        singularity and of the joint ranges (first calls are slow). The constructor calls it
-        once per process; it takes about a second from the cache, and about a minute the first
-        time after an install or a change to a kernel's source.
-        """
-        compile_kernels()
-        model = self.model
-        q = 0.5 * (model.lower + model.upper)
-        q[4] = 0.6  # [rad]: clear of the wrist singularity
-        position, rotation = model.forward(q)
-        zeros = [0.0] * 3
-        values = (*position.tolist(), *zeros, *zeros, *rotation.ravel().tolist(), *zeros, *zeros)
-        enabled = self.enabled
-        try:
-            for self.enabled in (True, False):
-                state = SasState.initial(q)
-                for tick in range(4):
-                    ref = CartesianReference.from_checked_values(
-                        tick, tick * self.params.dt, values
-                    )
-                    later = CartesianReference.from_checked_values(
-                        tick + 1, (tick + 1) * self.params.dt, values
-                    )
-                    _, state = self.step(state, ref, (later,))
-        finally:
-            self.enabled = enabled
-        _WARMED.append(True)
+            warm_up(self)
 
     def step(
         self,
@@ -447,3 +416,35 @@ class SasCycle:
         tick, t and the nominal orientation reported with the command.
         """
         return self.stops.brake(state, ref, None, state.halt or fault)
+
+
+def warm_up(cycle: SasCycle) -> None:
+    """Compile (or load from numba's disk cache) every kernel the cycle calls, now.
+
+    Then runs a few cycles, SAS on and off, on a still reference at a pose clear of the
+    singularity and of the joint ranges (first calls are slow). The constructor calls it
+    once per process; it takes about a second from the cache, and about a minute the first
+    time after an install or a change to a kernel's source.
+    """
+    compile_kernels()
+    model = cycle.model
+    q = 0.5 * (model.lower + model.upper)
+    q[4] = 0.6  # [rad]: clear of the wrist singularity
+    position, rotation = model.forward(q)
+    zeros = [0.0] * 3
+    values = (*position.tolist(), *zeros, *zeros, *rotation.ravel().tolist(), *zeros, *zeros)
+    enabled = cycle.enabled
+    try:
+        for cycle.enabled in (True, False):
+            state = SasState.initial(q)
+            for tick in range(4):
+                ref = CartesianReference.from_checked_values(
+                    tick, tick * cycle.params.dt, values
+                )
+                later = CartesianReference.from_checked_values(
+                    tick + 1, (tick + 1) * cycle.params.dt, values
+                )
+                _, state = cycle.step(state, ref, (later,))
+    finally:
+        cycle.enabled = enabled
+    _WARMED.append(True)

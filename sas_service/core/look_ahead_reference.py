@@ -67,23 +67,16 @@ class LookAheadReference:
         worst |q5| just meets the need (zero if the nominal already meets it; docs/sas.md,
         "SAS modes").
         """
-        model, params = self.model, self.params
+        params = self.params
         mod = params.modifier
         poses = [ref, *later]
         positions = np.array([r.position_tool_in_base for r in poses])
         rotations = np.array([r.oRtool for r in poses])
         speeds = [math.hypot(*r.velocity_tool_in_base.tolist()) for r in poses]
-        nominal = horizon_bends(model, positions, rotations, q_nom, 0.0, 0).nominal
-        q5 = branch.wrist * nominal
-        gains = [mod.gain(speeds[0], q_nom[4])] if sd else []
-        for k, r in enumerate(later, start=1):
-            q5_dot = (q5[k] - q_nom[4]) / ((r.tick - s_now) * params.dt)
-            if singularity_alarm(float(q5[k]), q5_dot, params.detector):
-                gains.append(mod.gain(speeds[k], float(q5[k])))
+        gains = self._gains(later, positions, rotations, speeds, q_nom, branch, sd, s_now)
         if not gains:
             return None
-        hybrid = params.time_scaling
-        bends = horizon_bends(model, positions, rotations, q_nom, max(gains), mod.levels)
+        bends = horizon_bends(self.model, positions, rotations, q_nom, max(gains), mod.levels)
         critical = int(np.argmin(bends.nominal))
         q_critical = q_nom
         if critical > 0:
@@ -93,29 +86,33 @@ class LookAheadReference:
             if not solved.ok:
                 return None
             q_critical = solved.q
-        base = float(bends.nominal.min())
         target = self.need(ref, later, bends.nominal, speeds, s_now)
-        same_side: dict[int, bool] = {}  # per direction, checked at the largest magnitude
+        pose = (positions[critical], rotations[critical], q_critical, q_nom, branch)
+        chosen = self._search(bends, target, _SameSide(self, bends, pose))
+        hybrid = params.time_scaling
+        if hybrid.enabled and chosen is not None:
+            # within the budget, less a reserve: the NFS may overshoot a Φ̂ that turns a little
+            largest = float(np.abs(chosen).max())
+            if largest > BUDGET_SHARE * hybrid.max_deviation:
+                chosen = chosen * (BUDGET_SHARE * hybrid.max_deviation / largest)
+        return chosen
 
-        def keeps_side(direction: int) -> bool:
-            if direction not in same_side:
-                side = self.ik(
-                    positions[critical],
-                    rotations[critical] @ rpy_to_matrix(bends.candidate(mod.levels - 1, direction)),
-                    q_critical,
-                    branch,
-                    check_ranges=False,
-                )
-                kept = bool(side.ok and abs(side.q[3] - q_critical[3]) < 0.5 * math.pi)
-                if kept and mod.continuous:
-                    # where the wrist passes closest, joint 4 has made about half of its swing:
-                    # the whole swing must end inside joint 4's range (on a line through p̄
-                    # the nominal's joint 4 there tells neither way round apart)
-                    end = q_nom[3] + 2.0 * (side.q[3] - q_nom[3])
-                    kept = bool(model.lower[3] <= end <= model.upper[3])
-                same_side[direction] = kept
-            return same_side[direction]
+    def _gains(self, later, positions, rotations, speeds, q_nom, branch, sd, s_now) -> list:
+        """The paper's gain c(q) at each pose of the horizon where the SD alarms."""
+        params, mod = self.params, self.params.modifier
+        nominal = horizon_bends(self.model, positions, rotations, q_nom, 0.0, 0).nominal
+        q5 = branch.wrist * nominal
+        gains = [mod.gain(speeds[0], q_nom[4])] if sd else []
+        for k, r in enumerate(later, start=1):
+            q5_dot = (q5[k] - q_nom[4]) / ((r.tick - s_now) * params.dt)
+            if singularity_alarm(float(q5[k]), q5_dot, params.detector):
+                gains.append(mod.gain(speeds[k], float(q5[k])))
+        return gains
 
+    def _search(self, bends, target: float, keeps_side) -> np.ndarray | None:
+        """The level loop: per fraction of the gain, the best direction that keeps its side."""
+        mod = self.params.modifier
+        base = float(bends.nominal.min())
         chosen = None
         for level in range(mod.levels):
             worst = bends.worst[level]
@@ -139,11 +136,6 @@ class LookAheadReference:
                     share = max(target - short, 0.0) / (worst[picked] - short)
                     chosen = bends.candidate(level - 1 + share, picked)
                 break
-        if hybrid.enabled and chosen is not None:
-            # within the budget, less a reserve: the NFS may overshoot a Φ̂ that turns a little
-            largest = float(np.abs(chosen).max())
-            if largest > BUDGET_SHARE * hybrid.max_deviation:
-                chosen = chosen * (BUDGET_SHARE * hybrid.max_deviation / largest)
         return chosen
 
     def need(
@@ -166,3 +158,38 @@ class LookAheadReference:
             rates = np.abs(np.diff(nominal)) / (np.diff(ticks) * self.params.dt)
             return mod.q5_margin * float(rates.max()) / math.sqrt(self._qdd_min)
         return mod.q5_margin * max(speeds) / math.sqrt(self._qdd_min)
+
+
+class _SameSide:
+    """Whether a direction keeps the tool on the same side of the singular point (cached).
+
+    Checked at the largest magnitude, where the nominal passes closest: joint 4 within π/2 of
+    its nominal value there, and (continuous) its whole swing inside joint 4's range.
+    """
+
+    def __init__(self, reference: LookAheadReference, bends, pose: tuple) -> None:
+        self.reference, self.bends, self.pose = reference, bends, pose
+        self.same_side: dict[int, bool] = {}  # per direction
+
+    def __call__(self, direction: int) -> bool:
+        if direction in self.same_side:
+            return self.same_side[direction]
+        ref = self.reference
+        mod, model = ref.params.modifier, ref.model
+        position, rotation, q_critical, q_nom, branch = self.pose
+        side = ref.ik(
+            position,
+            rotation @ rpy_to_matrix(self.bends.candidate(mod.levels - 1, direction)),
+            q_critical,
+            branch,
+            check_ranges=False,
+        )
+        kept = bool(side.ok and abs(side.q[3] - q_critical[3]) < 0.5 * math.pi)
+        if kept and mod.continuous:
+            # where the wrist passes closest, joint 4 has made about half of its swing: the
+            # whole swing must end inside joint 4's range (on a line through p̄ the nominal's
+            # joint 4 there tells neither way round apart)
+            end = q_nom[3] + 2.0 * (side.q[3] - q_nom[3])
+            kept = bool(model.lower[3] <= end <= model.upper[3])
+        self.same_side[direction] = kept
+        return kept

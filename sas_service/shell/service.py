@@ -27,6 +27,7 @@ from sas_service.core.hybrid import HybridRunner, Planned
 from sas_service.shell.control import ServiceControl
 from sas_service.shell.intake import stop_reason
 from sas_service.shell.lead_link import LeadLink
+from sas_service.shell.peers import Peers
 from sas_service.shell.references import ReferenceWindow
 from sas_service.shell.sync_link import SyncLink
 from sas_service.shell.telemetry import telemetry_payload
@@ -37,7 +38,6 @@ LINKS = ("lead", "sync")
 DEFAULT_LEAD = wire.DEFAULT_LEAD  # lead link: ticks computed ahead of the robot's latest state
 REFERENCE_CHANNEL = 1 << 15  # references buffered before Zenoh applies back-pressure
 FIRST_COMMAND_GRACE = 1.0  # [s] a wait for the first command's references is due after it
-PLANNER_CONFIRM = 0.5  # [s] to confirm that the planner's token has gone
 DRAIN_PER_TICK = 4  # references decoded per computed tick (all, when the one needed is missing)
 
 
@@ -76,7 +76,6 @@ class SasServiceNode:
         self.robot_running = False
         self.robot_ready = False
         self.robot_realtime = False  # the robot's ticks follow the clock (robot/info "timing")
-        self._timing: str | None = None
         self._requested_at = 0.0  # [s] monotonic, when the latest robot tick was seen
         self.sent_telemetry: list[bytes] = []  # the record of this motion's telemetry
         self.runner: HybridRunner | None = None  # the motion under way's SAS state and plan
@@ -108,58 +107,13 @@ class SasServiceNode:
             else SyncLink(self, session, keys, pipeline)
         )
         self.control = ServiceControl(self, session, keys)
-        # the planner's token: once it has gone (confirmed), a reference still missing will
-        # not come, and the motion stops at once rather than after the reference timeout
-        self.planner_gone = False
-        self.planner_sub = session.liveliness().declare_subscriber(
-            keys.alive("planner"), self._on_planner, history=True
-        )
+        self.peers = Peers(session, keys, self.link.robot_policy, self._on_robot_timing)
         self.token = session.liveliness().declare_token(keys.alive(NAME))
-        # the robot's timing, for the window rule's due waits: asked once, off the cycle's
-        # thread (a motion never waits for it; until it is known the robot counts as lockstep)
-        threading.Thread(target=self._learn_timing, name="robot-timing", daemon=True).start()
 
     # ------------------------------------------------------------------ around the loop
-    def _learn_timing(self) -> None:
-        for _ in range(60):
-            timing = self._robot_timing()
-            if timing is not None:
-                self._timing = timing
-                self.robot_realtime = timing == "realtime"
-                log.info("the robot's timing: %s", timing)
-                return
-            time.sleep(0.5)
-
-    def _robot_timing(self) -> str | None:
-        """The robot's ``timing`` (lockstep or realtime), from its ``robot/info``; None: unknown."""
-        try:
-            for reply in self.session.get(self.keys.robot_info, timeout=1.0):
-                if reply.ok is not None:
-                    info = wire.decode_json(reply.ok.payload.to_bytes())
-                    if not isinstance(info, wire.Rejection):
-                        timing = info.get("timing")
-                        policy = info.get("deadline_policy")
-                        if isinstance(policy, dict):
-                            self.link.robot_policy(policy)
-                        return timing if timing in ("lockstep", "realtime") else None
-        except zenoh.ZError as exc:
-            log.warning("could not ask %s for the robot's timing: %s", self.keys.robot_info, exc)
-        return None
-
-    def _on_planner(self, sample: zenoh.Sample) -> None:
-        if sample.kind == zenoh.SampleKind.PUT:
-            self.planner_gone = False
-            return
-        try:  # a DELETE of a token still alive has been seen under load: ask before believing
-            replies = self.session.liveliness().get(
-                self.keys.alive("planner"), timeout=PLANNER_CONFIRM
-            )
-            alive = any(reply.ok is not None for reply in replies)
-        except zenoh.ZError:
-            alive = False
-        if not alive:
-            self.planner_gone = True
-            log.info("the planner's liveliness token went away")
+    def _on_robot_timing(self, timing: str) -> None:
+        """The robot's timing is known: it follows the clock, or waits for each command."""
+        self.robot_realtime = timing == "realtime"
 
     def alarm(self, kind: str, message: str, tick: int = -1) -> None:
         """Publish an alarm (rate-limited per kind) and log it."""
@@ -245,7 +199,7 @@ class SasServiceNode:
         self.runner = HybridRunner(self.cycle, SasState.initial(state.q_command), 0)
         self.halt = None
         self.robot_running = False
-        self.robot_realtime = self._timing == "realtime"  # None yet: as lockstep
+        self.robot_realtime = self.peers.timing == "realtime"  # None yet: as lockstep
         self.references.new_motion()
         self.sent_telemetry = []
         with self.lock:
@@ -318,8 +272,9 @@ class SasServiceNode:
                 continue  # the channel is in tick order: the one needed comes soon
             now = time.monotonic()
             timed_out = now >= deadline
-            gone = window.missing(runner, timed_out, self.planner_gone, self.reference_timeout)
-            if gone is not None or timed_out:  # kept as a fault: ready
+            gone = self.peers.planner_gone
+            missing = window.missing(runner, timed_out, gone, self.reference_timeout)
+            if missing is not None or timed_out:  # kept as a fault: ready
                 break
             if runner.pending and now >= release_at:
                 # the planner's window ends inside the hybrid's plan: release the oldest held
@@ -360,7 +315,7 @@ class SasServiceNode:
                 *self.control.queryables,
                 self.reference_sub,
                 *self.link.declared(),
-                self.planner_sub,
+                self.peers.planner_sub,
                 self.command_pub,
                 self.telemetry_pub,
                 self.bundle,

@@ -16,16 +16,15 @@ from __future__ import annotations
 
 import logging
 import os
-import struct
 import threading
 from typing import TYPE_CHECKING
 
 import zenoh
 
 from sas_base import wire
-from sas_base.rejoin import rejoin_step
 from sas_base.wire import RobotStatus
 from sas_service.core.hybrid import Planned
+from sas_service.shell.sync_rejoin import COMMAND_Q, COMMAND_Q_OFFSET, SYNC_AHEAD, SyncRejoin
 
 if TYPE_CHECKING:
     from sas_service.shell.service import SasServiceNode
@@ -37,16 +36,11 @@ log = logging.getLogger("sas_service")
 # way, and a refill at every other state still made one in ten wait (2 cycles in a row,
 # measured); one a tick ends long before the next state comes. (No pipeline at all, each
 # cycle computed on request, ended runs within a second: the cycle itself, 551 µs p50 a tick
-# apart here, was then on the reply's path.)
-SYNC_AHEAD = 25
+# apart here, was then on the reply's path.) SYNC_AHEAD is defined with the rejoin's buffers.
 HOLD_TICKS = 100  # ticks past the last command still answered with its pose at rest
 STATE_CHANNEL = 64  # robot states waiting for the compute thread (2.5 ticks' worth of a
 # 25-tick pipeline is never reached: it answers one a tick)
 WAKE_PERIOD = 0.02  # [s] the compute thread's longest block on the state channel
-REBASED_REPORTED = 100_000  # re-based ticks listed in the report (the count is exact)
-COMMAND_Q_OFFSET = wire.HEADER.size + 12  # [bytes] q of a COMMAND: after flags and epoch
-_COMMAND_Q = struct.Struct("<6d")
-REJOIN_TOLERANCE = 1e-9  # [rad] a q_command farther than this from the one sent: extrapolated
 
 
 class SyncLink:
@@ -74,8 +68,10 @@ class SyncLink:
         self.service, self.pipeline = service, pipeline
         cycle = service.cycle
         jb = cycle.params.joint_bounds  # the rejoin's bounds, as floats (its reply path)
-        self._rate_bounds = (jb.qd_lower.tolist(), jb.qd_upper.tolist())
-        self._acceleration_bounds = (jb.qdd_lower.tolist(), jb.qdd_upper.tolist())
+        self._bounds = (
+            (jb.qd_lower.tolist(), jb.qd_upper.tolist()),
+            (jb.qdd_lower.tolist(), jb.qdd_upper.tolist()),
+        )
         self.reset()
         # the compute thread blocks on the channel; a local wake-up bounds the block
         self.state_sub = session.declare_subscriber(
@@ -97,16 +93,11 @@ class SyncLink:
 
     def reset(self) -> None:
         """A new motion: nothing of the last one's executed history is this one's."""
-        self._executed: list[tuple[int, list[float]]] = []  # (tick, q) executed, last two
-        self._sent_q: dict[int, tuple[float, ...]] = {}  # tick → q sent (the last few)
-        # tick → q as computed (before any re-basing), from the oldest the rejoin may need on
-        self._own_q: dict[int, tuple[float, ...]] = {}
+        s = self.service
+        self.rejoin = SyncRejoin(
+            s.lock, s.alarm, lambda: s.epoch, self._bounds, s.cycle.params.dt
+        )
         self._final: tuple[int, float, tuple[float, ...], bool] | None = None  # the last command
-        self._rejoining = False
-        self.rejoins = 0  # episodes: the robot executed an extrapolation, the SAS rejoined
-        self.rejoin_ticks = 0  # commands re-based on the executed positions
-        self.rejoin_infeasible = 0  # re-based commands that could not keep a rate bound
-        self.rebased_ticks: list[int] = []  # the ticks of those commands (for the launcher)
 
     def robot_policy(self, policy: dict) -> None:
         """The robot's deadline policy: the rejoin here follows what the robot executed."""
@@ -147,7 +138,7 @@ class SyncLink:
         s = self.service
         payload = None
         if state.status is RobotStatus.RUNNING:
-            self._note_executed(state.tick, state.q_command)
+            self.rejoin.note_executed(state.tick, state.q_command)
         if s.robot_running or self._primed():
             payload = s.ready.pop(state.tick, None)
             if payload is None and self._final is not None and state.tick > self._final[0]:
@@ -160,7 +151,7 @@ class SyncLink:
     def answer(self, tick: int, payload: bytes) -> None:
         """Answer the state of ``tick`` (from the pipeline buffer), re-based if rejoining."""
         s = self.service
-        payload = self._rebased(tick, payload)
+        payload = self.rejoin.rebased(tick, payload)
         s.command_pub.put(payload)
         s.bundle.add(payload)
 
@@ -177,29 +168,23 @@ class SyncLink:
 
     def rejoin_report(self) -> dict:
         """The rejoin's part of ``sas/report``."""
-        return {
-            "episodes": self.rejoins,
-            "ticks": self.rejoin_ticks,
-            "infeasible": self.rejoin_infeasible,
-            "rebased_ticks": list(self.rebased_ticks),  # capped where it grows
-            "rounds": 0,  # the lead link's replacement plans: none here
-        }
+        return self.rejoin.report()
 
     def send(self, planned: Planned, telemetry: bytes) -> None:
         """Keep one released command until the robot asks (answer now if it has)."""
         s = self.service
         out, tick, last = planned.output, planned.robot_tick, planned.at.last
         payload = wire.encode_command(out.command, s.epoch, last=last, alarm=out.alarm)
-        own = _COMMAND_Q.unpack_from(payload, COMMAND_Q_OFFSET)
+        own = COMMAND_Q.unpack_from(payload, COMMAND_Q_OFFSET)
         with s.lock:
-            self._own_q[tick] = own
+            self.rejoin.own_q[tick] = own
             if last:
                 self._final = (tick, out.command.t, own, out.alarm)
             requested = s.requested >= tick and (s.robot_running or self._primed())
             if not requested:
                 s.ready[tick] = payload
         if requested:
-            payload = self._rebased(tick, payload)
+            payload = self.rejoin.rebased(tick, payload)
             s.command_pub.put(payload)  # the robot already asked: answer now
             s.bundle.add(payload)
         s.telemetry_pub.put(telemetry)
@@ -269,108 +254,8 @@ class SyncLink:
         last_tick, last_t, q, alarm = self._final
         if tick > last_tick + HOLD_TICKS:
             return None  # the robot ran on without it: its own policy stops it
-        self._own_q[tick] = q
+        self.rejoin.own_q[tick] = q
         zeros = [0.0] * 6
         dt = self.service.cycle.params.dt
         t = last_t + (tick - last_tick) * dt
         return wire.encode_command_values(tick, t, self.service.epoch, q, zeros, zeros, True, alarm)
-
-    def _note_executed(self, tick: int, q_command) -> None:
-        """Under the lock: the STATE of ``tick`` says what ran at ``tick`` - 1.
-
-        A q_command that is not what this node sent for that tick (or nothing was sent in
-        time) is the controller's extrapolation of a missed deadline: the commands from now
-        on are re-based on the executed positions until they rejoin the SAS's own
-        (:meth:`_rebased`).
-        """
-        if self._executed and self._executed[-1][0] == tick - 1:
-            return  # the same state again
-        executed = q_command.tolist()  # floats: the reply path has no time for small arrays
-        self._executed = [*self._executed[-1:], (tick - 1, executed)]  # replaced, not mutated
-        sent = self._sent_q.get(tick - 1)
-        if sent is None or any(
-            abs(a - b) > REJOIN_TOLERANCE for a, b in zip(sent, executed, strict=True)
-        ):
-            if not self._rejoining and tick > 1:
-                self.rejoins += 1
-                log.info("tick %d: the robot executed an extrapolation: rejoining", tick - 1)
-            self._rejoining = tick > 1
-
-    def _rebased(self, tick: int, payload: bytes) -> bytes:
-        """The command of ``tick``, re-based on what the robot executed if needed.
-
-        After a missed deadline the robot executed its extrapolation, not the SAS's command:
-        :func:`sas_base.rejoin.rejoin_step` brings the commands back onto the SAS's trajectory
-        with backward differences inside the bounds, against the executed positions.
-        """
-        lock = self.service.lock
-        with lock:
-            history = self._executed if self._rejoining else None
-            if history is None:  # the usual reply: sent as computed
-                self._remember_sent(tick, payload)
-                return payload
-        if len(history) == 2 and [t for t, _ in history] == [tick - 2, tick - 1]:
-            decoded = wire.decode_command_values(payload)
-            if not isinstance(decoded, wire.Rejection):
-                payload = self._rejoin(tick, decoded, history[-1][1], history[-2][1])
-        with lock:
-            self._remember_sent(tick, payload)
-        return payload
-
-    def _remember_sent(self, tick: int, payload: bytes) -> None:
-        """Under the lock: the q of the command sent for ``tick``, read off its bytes."""
-        self._sent_q[tick] = _COMMAND_Q.unpack_from(payload, COMMAND_Q_OFFSET)
-        if len(self._sent_q) > 8:  # the last few are enough (ticks may be skipped)
-            for old in sorted(self._sent_q)[:-4]:
-                del self._sent_q[old]
-        if len(self._own_q) > 2 * SYNC_AHEAD + 8:  # computed ahead: keep the last two sent on
-            self._own_q = {t: q for t, q in self._own_q.items() if t >= tick - 2}
-
-    def _own(self, tick: int, decoded: wire.CommandValues, back: int) -> tuple[float, ...]:
-        """The SAS's own q [rad] of ``tick`` - ``back``, as computed (before any re-basing).
-
-        From the backward differences of ``decoded`` (the command of ``tick``) if not kept.
-        """
-        own = self._own_q.get(tick - back)
-        if own is not None:
-            return own
-        dt = self.service.cycle.params.dt
-        q1 = [q - v * dt for q, v in zip(decoded.q, decoded.qd, strict=True)]
-        if back == 1:
-            return tuple(q1)
-        return tuple(
-            q - (v - a * dt) * dt for q, v, a in zip(q1, decoded.qd, decoded.qdd, strict=True)
-        )
-
-    def _rejoin(
-        self, tick: int, decoded: wire.CommandValues, q_prev: list[float], q_prev2: list[float]
-    ) -> bytes:
-        """One re-based command (see :meth:`_rebased`)."""
-        s = self.service
-        out = rejoin_step(
-            q_prev,
-            q_prev2,
-            decoded.q,
-            self._own(tick, decoded, 1),
-            self._own(tick, decoded, 2),
-            self._rate_bounds,
-            self._acceleration_bounds,
-            s.cycle.params.dt,
-        )
-        self.rejoin_ticks += 1
-        if len(self.rebased_ticks) < REBASED_REPORTED:
-            self.rebased_ticks.append(tick)
-        if not out.feasible:
-            self.rejoin_infeasible += 1
-            s.alarm(
-                "rejoin_infeasible",
-                f"tick {tick}: after a missed deadline no command keeps the velocity bounds",
-                tick,
-            )
-        if out.joined:
-            with s.lock:
-                self._rejoining = False
-            log.info("tick %d: rejoined the SAS's trajectory", tick)
-        return wire.encode_command_values(
-            tick, decoded.t, s.epoch, out.q, out.qd, out.qdd, decoded.last, decoded.alarm
-        )

@@ -80,6 +80,17 @@ def bench_stack(
     )
     pin_launcher(opts)
     result = run_stack(opts)
+    report = _report(result, opts, rate, monitor)
+    _print_report(report, opts, rate, monitor)
+    if opts.link == "sync" and floor:
+        report.update(_floor(opts, rate, report["seconds"], report["deadline_miss_fraction"]))
+    if json_path:
+        json_path.write_text(json.dumps(report, indent=2) + "\n")
+    return result.exit_code
+
+
+def _report(result, opts: StackOptions, rate: float, monitor: bool) -> dict[str, Any]:
+    """The bench's figures from the run's summary."""
     s = result.summary
     stop = s.get("controller_stop") or {}
     controller = s.get("controller") or {}
@@ -111,6 +122,13 @@ def bench_stack(
         "completed": s["completed"],
         "run_dir": str(result.run_dir),
     }
+    return report
+
+
+def _print_report(report: dict[str, Any], opts: StackOptions, rate: float, monitor: bool) -> None:
+    """The bench's figures on the terminal."""
+    stop = report["controller_stop"] or {}
+    cpu = report["cpu_percent"]
     print(
         f"stack bench: {rate:g} Hz, {report['ticks']} ticks ({report['seconds']:.1f} s),"
         f" {opts.link} link"
@@ -153,11 +171,6 @@ def bench_stack(
             "  CPU time stolen by the hypervisor [%]: "
             + ", ".join(f"{name} {value:.2f}" for name, value in sorted(steal.items()))
         )
-    if opts.link == "sync" and floor:
-        report.update(_floor(opts, rate, report["seconds"], report["deadline_miss_fraction"]))
-    if json_path:
-        json_path.write_text(json.dumps(report, indent=2) + "\n")
-    return result.exit_code
 
 
 def _floor(opts: StackOptions, rate: float, seconds: float, stack_fraction: float) -> dict:

@@ -124,12 +124,35 @@ def _measured(path: Path) -> list[dict]:
 
 def export_mcap(run_dir: Path, out: Path) -> dict[str, int]:
     """Write ``run_dir`` as MCAP to ``out``; the messages written per topic."""
-    import pinocchio as pin
     from mcap_ros2.writer import Writer
 
     from sas_base.config import urdf_path
     from sas_base.kinematics import RobotModel
 
+    trace, summary = _read_run(run_dir)
+    measured = _measured(run_dir / "measured.csv")  # read before anything is written
+    model = RobotModel(urdf_path())
+    t = trace["t"]
+    counts = {"/joint_commands": 0, "/tool_pose": 0, "/tool_pose_nominal": 0, "/diagnostics": 0}
+    with open(out, "wb") as stream:
+        writer = Writer(stream)
+        schemas = {
+            "joint": writer.register_msgdef("sensor_msgs/msg/JointState", JOINT_STATE),
+            "pose": writer.register_msgdef("geometry_msgs/msg/PoseStamped", POSE_STAMPED),
+            "diagnostics": writer.register_msgdef(
+                "diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTIC_ARRAY
+            ),
+        }
+        _write_commands(writer, schemas, trace, model, counts)
+        _write_measured(writer, schemas["joint"], measured, counts)
+        dt = float(t[1] - t[0]) if len(t) > 1 else 0.002
+        _write_alarms(writer, schemas["diagnostics"], summary, dt, t, counts)
+        writer.finish()
+    return counts
+
+
+def _read_run(run_dir: Path) -> tuple[dict, dict]:
+    """The run's trace (every column the export needs) and its summary ({} if none)."""
     trace_path = run_dir / "trace.csv"
     if not trace_path.is_file():
         raise ExportError(f"export {run_dir}: no trace.csv there (a run folder?)")
@@ -148,88 +171,93 @@ def export_mcap(run_dir: Path, out: Path) -> dict[str, int]:
             summary = json.loads((run_dir / "summary.json").read_text())
         except ValueError as exc:
             raise ExportError(f"export {run_dir / 'summary.json'}: {exc}") from None
-    measured = _measured(run_dir / "measured.csv")  # read before anything is written
-    model = RobotModel(urdf_path())
+    return trace, summary
+
+
+def _write_commands(writer, schemas: dict, trace: dict, model, counts: dict[str, int]) -> None:
+    """Per tick: the executed command, the tool's pose at it (FK), the nominal pose."""
+    import pinocchio as pin
+
     q = np.stack([trace[f"q{j}"] for j in range(1, 7)], axis=1)
     qd = np.stack([trace[f"qd{j}"] for j in range(1, 7)], axis=1)
     qdd = np.stack([trace[f"qdd{j}"] for j in range(1, 7)], axis=1)
     t = trace["t"]
-    counts = {"/joint_commands": 0, "/tool_pose": 0, "/tool_pose_nominal": 0, "/diagnostics": 0}
-    with open(out, "wb") as stream:
-        writer = Writer(stream)
-        joint_schema = writer.register_msgdef("sensor_msgs/msg/JointState", JOINT_STATE)
-        pose_schema = writer.register_msgdef("geometry_msgs/msg/PoseStamped", POSE_STAMPED)
-        diag_schema = writer.register_msgdef(
-            "diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTIC_ARRAY
+    joint_schema, pose_schema = schemas["joint"], schemas["pose"]
+    for i in range(len(t)):
+        stamp = int(round(float(t[i]) * 1e9))
+        writer.write_message(
+            "/joint_commands",
+            joint_schema,
+            {
+                "header": _header(float(t[i])),
+                "name": JOINTS,
+                "position": q[i].tolist(),
+                "velocity": qd[i].tolist(),
+                "effort": qdd[i].tolist(),  # q̈ [rad/s²]: JointState has no such field
+            },
+            log_time=stamp,
+            publish_time=stamp,
         )
-        for i in range(len(t)):
-            stamp = int(round(float(t[i]) * 1e9))
-            writer.write_message(
-                "/joint_commands",
-                joint_schema,
-                {
-                    "header": _header(float(t[i])),
-                    "name": JOINTS,
-                    "position": q[i].tolist(),
-                    "velocity": qd[i].tolist(),
-                    "effort": qdd[i].tolist(),  # q̈ [rad/s²]: JointState has no such field
-                },
-                log_time=stamp,
-                publish_time=stamp,
-            )
-            p, o_r_t = model.forward(q[i])
-            xyzw = pin.Quaternion(o_r_t).coeffs()  # x, y, z, w
-            writer.write_message("/tool_pose", pose_schema, _pose(float(t[i]), p, xyzw), stamp)
-            ref = (trace["px"][i], trace["py"][i], trace["pz"][i])
-            ref_q = (trace["ref_qx"][i], trace["ref_qy"][i], trace["ref_qz"][i], trace["ref_qw"][i])
-            writer.write_message(
-                "/tool_pose_nominal", pose_schema, _pose(float(t[i]), ref, ref_q), stamp
-            )
-            counts["/joint_commands"] += 1
-            counts["/tool_pose"] += 1
-            counts["/tool_pose_nominal"] += 1
-        for row in measured:
-            stamp = int(round(row["t"] * 1e9))
-            writer.write_message(
-                "/joint_states",
-                joint_schema,
-                {
-                    "header": _header(row["t"]),
-                    "name": JOINTS,
-                    "position": row["q"],
-                    "velocity": row["qd"],
-                    "effort": [],
-                },
-                log_time=stamp,
-                publish_time=stamp,
-            )
-            counts["/joint_states"] = counts.get("/joint_states", 0) + 1
-        dt = float(t[1] - t[0]) if len(t) > 1 else 0.002
-        alarms = list(summary.get("alarms") or [])
-        verdict = summary.get("verdict") or {}
-        if isinstance(verdict, dict) and verdict.get("held") is False:
-            alarms.append({"node": "verdict", "kind": str(verdict.get("kind")), **verdict})
-        for alarm in alarms:
-            if not isinstance(alarm, dict):
-                continue
-            tick = alarm.get("tick")
-            at = float(tick) * dt if isinstance(tick, int) and tick >= 0 else float(t[-1])
-            kind = str(alarm.get("kind", "alarm"))
-            status = {
-                "level": 1 if kind in WARNINGS else 2,
-                "name": f"sas_stack/{alarm.get('node', '?')}/{kind}",
-                "message": str(alarm.get("message", ""))[:1000],
-                "hardware_id": "comau_smart_six",
-                "values": [
-                    {"key": str(k), "value": str(v)[:200]}
-                    for k, v in alarm.items()
-                    if k not in ("message", "version")
-                ],
-            }
-            stamp = int(round(at * 1e9))
-            writer.write_message(
-                "/diagnostics", diag_schema, {"header": _header(at), "status": [status]}, stamp
-            )
-            counts["/diagnostics"] += 1
-        writer.finish()
-    return counts
+        p, o_r_t = model.forward(q[i])
+        xyzw = pin.Quaternion(o_r_t).coeffs()  # x, y, z, w
+        writer.write_message("/tool_pose", pose_schema, _pose(float(t[i]), p, xyzw), stamp)
+        ref = (trace["px"][i], trace["py"][i], trace["pz"][i])
+        ref_q = (trace["ref_qx"][i], trace["ref_qy"][i], trace["ref_qz"][i], trace["ref_qw"][i])
+        writer.write_message(
+            "/tool_pose_nominal", pose_schema, _pose(float(t[i]), ref, ref_q), stamp
+        )
+        counts["/joint_commands"] += 1
+        counts["/tool_pose"] += 1
+        counts["/tool_pose_nominal"] += 1
+
+
+def _write_measured(writer, joint_schema, measured: list[dict], counts: dict[str, int]) -> None:
+    """The joints the emulator measured (``measured.csv``), as ``/joint_states``."""
+    for row in measured:
+        stamp = int(round(row["t"] * 1e9))
+        writer.write_message(
+            "/joint_states",
+            joint_schema,
+            {
+                "header": _header(row["t"]),
+                "name": JOINTS,
+                "position": row["q"],
+                "velocity": row["qd"],
+                "effort": [],
+            },
+            log_time=stamp,
+            publish_time=stamp,
+        )
+        counts["/joint_states"] = counts.get("/joint_states", 0) + 1
+
+
+def _write_alarms(
+    writer, diag_schema, summary: dict, dt: float, t: np.ndarray, counts: dict[str, int]
+) -> None:
+    """The run's alarms and a failed verdict as ``/diagnostics``, at their ticks (else the end)."""
+    alarms = list(summary.get("alarms") or [])
+    verdict = summary.get("verdict") or {}
+    if isinstance(verdict, dict) and verdict.get("held") is False:
+        alarms.append({"node": "verdict", "kind": str(verdict.get("kind")), **verdict})
+    for alarm in alarms:
+        if not isinstance(alarm, dict):
+            continue
+        tick = alarm.get("tick")
+        at = float(tick) * dt if isinstance(tick, int) and tick >= 0 else float(t[-1])
+        kind = str(alarm.get("kind", "alarm"))
+        status = {
+            "level": 1 if kind in WARNINGS else 2,
+            "name": f"sas_stack/{alarm.get('node', '?')}/{kind}",
+            "message": str(alarm.get("message", ""))[:1000],
+            "hardware_id": "comau_smart_six",
+            "values": [
+                {"key": str(k), "value": str(v)[:200]}
+                for k, v in alarm.items()
+                if k not in ("message", "version")
+            ],
+        }
+        stamp = int(round(at * 1e9))
+        writer.write_message(
+            "/diagnostics", diag_schema, {"header": _header(at), "status": [status]}, stamp
+        )
+        counts["/diagnostics"] += 1
