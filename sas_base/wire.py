@@ -14,6 +14,10 @@ followed by the body of its type (``docs/wire.md`` lists every field). Decoding 
 it returns the message or a :class:`Rejection` naming why (size, magic, version, type,
 non-finite value), which the nodes count and report as alarms. Alarms, reports and control
 requests are UTF-8 JSON objects with a ``"version"`` field.
+
+Size exception (about 680 lines): the whole contract a planner in another language
+implements, in one module and in the order of docs/wire.md (header, keys, each body, bundles,
+JSON), so that the two are checked against each other section by section.
 """
 
 from __future__ import annotations

@@ -1,12 +1,12 @@
 """The application: the ``sas-stack`` commands on top of the four nodes and the base.
 
-- ``cli``: ``sas-stack run|simulate|check|scan|bench|replay|plot``;
-- ``launcher``: ``run``, the whole stack as separate processes over Zenoh;
-- ``simulate``: the in-process lockstep runner and the run recorder (verdict, trace,
-  summary) that ``run`` shares;
-- ``preflight``: the path checked on its IK branch before any motion;
-- ``config``: a whole scenario, composed from the sections each package validates;
-- ``bench``, ``bench_stack``, ``scan``: benchmarks and families of runs.
+- ``cli/``: the command line, one module per command group;
+- ``run/``: the stack runner: the launcher, processes and router, access and keys, link
+  watching, records, the verdict and summary, the in-process run and the pre-flight;
+- ``lab/``: the paper lab: Table I and the figures, scans, baselines, benchmarks;
+- ``tools/``: the tools around a run: the bus, export, check-planner, the config reference;
+- ``config``: a whole scenario, composed from the sections each package validates.
 
 Layer: application. It may import everything (the nodes and the base); nothing imports it.
+Inside it: ``cli`` > ``lab`` | ``tools`` > ``run`` > ``config`` (import-linter).
 """

@@ -148,6 +148,12 @@ def ebe_kernel(
         LP's x (:data:`X`), and (bias, q̇⁻, q̇⁺, q̈⁻, q̈⁺) of (17)-(22) (:data:`ROWS`):
         :func:`ebe_parts` splits it. With ``active`` False (SAS off, no deviation) steps 4-5
         are skipped: the LP's status is -1, Φ̈ = 0.
+
+    Size exception (100 lines): the compiled form of steps 4-6, written in the order of eqs.
+    (17)-(22), the LP (28)-(32), the NFS and eq. (20), to be read top to bottom beside
+    docs/sas.md; its parts are the compiled functions it calls (the LP, the filters, the
+    synthesizer). It was kept whole in the reshaping of issue 39, whose commands had to stay
+    bit-equal.
     """
     j_inv = np.ascontiguousarray(chain[J_INV]).reshape(6, 6)
     a_matrix = np.ascontiguousarray(chain[A]).reshape(6, 3)

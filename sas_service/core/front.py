@@ -98,6 +98,10 @@ def front_kernel(
 ):  # pragma: no cover - compiled
     """(code, packed (24,)) of steps 1-3 for the reference ``horizon[0]``.
 
+    Size exception (92 lines): steps 1-3 in one compiled call, in the cycle's order (nominal
+    IK, SD, look-ahead, its hold, the modified IK, continuity, ranges); each step is a
+    compiled function it calls. Kept whole in the reshaping of issue 39 (bit-equal commands).
+
     Args:
         horizon: (m, 24) reference values, the current one first, then later ones (the
             look-ahead runs only with m > 1 and ``enabled``).

@@ -66,6 +66,11 @@ def look_ahead_kernel(
 ):  # pragma: no cover - compiled
     """(found, Φ̂ (3,) [rad]) of the look-ahead over ``horizon`` (m, 24): ref first, then later.
 
+    Size exception (100 lines): the compiled twin of
+    :class:`~sas_service.core.look_ahead_reference.LookAheadReference`, step for step, so that
+    the two read side by side (tests/test_look_ahead.py holds them equal); kept whole in the
+    reshaping of issue 39 (bit-equal commands).
+
     Rows are the references' 24 values (p, v, a, R row-major, ω, α); ``ticks`` (m,) their
     path ticks (the first one unused: ``s_now`` is where the current reference is); ``branch``
     (shoulder, elbow, wrist); ``consts`` and ``flags`` as :class:`LookAhead` packs them.
