@@ -315,11 +315,13 @@ def _run_stack(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     if args.keep_serving and (result.run_dir / "recording.rrd").is_file():
-        from sas_stack.cli.tool_commands import serve_recording
+        from sas_stack.tools.view import ViewError, serve_recording
 
-        serve_recording(
-            result.run_dir / "recording.rrd", args.web_host, args.web_port, args.grpc_port
-        )
+        rrd = result.run_dir / "recording.rrd"
+        try:
+            serve_recording(rrd, args.web_host, args.web_port, args.grpc_port)
+        except ViewError as exc:
+            raise UsageError(str(exc)) from None
     return result.exit_code
 
 

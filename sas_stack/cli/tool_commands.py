@@ -4,9 +4,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
-import shutil
-import subprocess
 import sys
 from pathlib import Path
 
@@ -15,12 +12,12 @@ from sas_stack.cli.common import (
     EXIT_STACK_FAILURE,
     EXIT_VIOLATION,
     UsageError,
-    checked_port,
     link_arguments,
     link_options,
     time_scaling_argument,
     writable,
 )
+from sas_stack.tools.view import ViewError, serve_recording, viewer
 
 log = logging.getLogger("sas_stack")
 
@@ -262,66 +259,12 @@ def _run_view(args: argparse.Namespace) -> int:
     rrd = args.run_dir / "recording.rrd"
     if not rrd.is_file():
         raise UsageError(f"view {args.run_dir}: no recording.rrd there (a run folder?)")
-    if args.web:
-        return serve_recording(rrd, args.web_host, args.web_port, args.grpc_port)
-    return _viewer([str(rrd)])
-
-
-def _viewer(arguments: list[str], quiet: bool = False) -> int:
-    """Run the Rerun viewer of this environment with ``arguments`` until it ends or Ctrl-C.
-
-    ``quiet``: only its warnings and errors (its INFO lines repeat the URL already printed),
-    unless ``RUST_LOG`` says otherwise.
-    """
-    viewer = Path(sys.executable).parent / "rerun"
-    if not viewer.is_file():
-        viewer = Path(shutil.which("rerun") or "rerun")
-    env = dict(os.environ)
-    if quiet:
-        env.setdefault("RUST_LOG", "warn")
     try:
-        return subprocess.call([str(viewer), *arguments], env=env)
-    except KeyboardInterrupt:
-        return EXIT_OK
-    except OSError as exc:
-        raise UsageError(f"view: cannot start the Rerun viewer {viewer}: {exc.strerror}") from None
-
-
-def serve_recording(rrd: Path, host: str, port: int | None, grpc_port: int | None = None) -> int:
-    """Serve ``rrd`` to a browser on ``host`` until Ctrl-C.
-
-    ``port`` is the page's, ``grpc_port`` the relay's that feeds it the recording (free ones
-    if None). The URL printed opens the recording; the page alone would open Rerun's welcome
-    screen.
-    """
-    import socket
-    from urllib.parse import quote
-
-    def free() -> int:
-        with socket.socket() as sock:
-            sock.bind((host, 0))
-            return sock.getsockname()[1]
-
-    port = checked_port(port, "--web-port") or free()
-    grpc_port = checked_port(grpc_port, "--grpc-port") or free()
-    if port == grpc_port:
-        raise UsageError(f"--web-port and --grpc-port: must differ, both are {port}")
-    relay = f"rerun+http://{host}:{grpc_port}/proxy"
-    print(f"serving {rrd} (Ctrl-C ends)", flush=True)
-    print(f"web viewer: http://{host}:{port}/?url={quote(relay, safe='')}", flush=True)
-    return _viewer(
-        [
-            "--serve-web",
-            "--bind",
-            host,
-            "--web-viewer-port",
-            str(port),
-            "--port",
-            str(grpc_port),
-            str(rrd),
-        ],
-        quiet=True,
-    )
+        if args.web:
+            return serve_recording(rrd, args.web_host, args.web_port, args.grpc_port)
+        return viewer([str(rrd)])
+    except ViewError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def _run_replay(args: argparse.Namespace) -> int:
