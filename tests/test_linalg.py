@@ -61,7 +61,7 @@ import numpy as np
 from sas_base.config import urdf_path
 from sas_base.kinematics import RobotModel
 from sas_base.messages import CartesianReference
-from sas_service.core import bounds, filters, linalg, lp, sas, synthesizer
+from sas_service.core import bounds, cycle, filters, linalg, lp, synthesizer
 from sas_stack.config import load_scenario
 from sas_stack.run.simulate import simulate
 
@@ -79,7 +79,7 @@ def signatures():
 
 scenario = load_scenario("paper-test1")
 model = RobotModel(urdf_path())
-cycle = sas.SasCycle(model, scenario.params)  # warms the kernels up, as every node does
+sas_cycle = cycle.SasCycle(model, scenario.params)  # warms the kernels up, as every node does
 before = signatures()
 on = simulate(scenario, model, sas_enabled=True)
 off = simulate(scenario, model, sas_enabled=False, stop_on_violation=False)
@@ -87,11 +87,11 @@ off = simulate(scenario, model, sas_enabled=False, stop_on_violation=False)
 q = (model.lower + model.upper) / 2
 q[4] = 0.4
 p, rotation = model.forward(q)
-state = sas.SasState.initial(q)
+state = cycle.SasState.initial(q)
 for tick, r in enumerate((rotation, np.asfortranarray(rotation), np.ascontiguousarray(rotation))):
     zero = np.zeros(3)
     ref = CartesianReference(tick, 0.002 * tick, p, zero, zero, r, [0, 0, 0], [0, 0, 0])
-    out, state = cycle.step(state, ref)
+    out, state = sas_cycle.step(state, ref)
 after = signatures()
 new = {k: sorted(set(after[k]) - set(before.get(k, []))) for k in after}
 print(json.dumps({
