@@ -24,6 +24,22 @@ class Parser(argparse.ArgumentParser):
         raise UsageError(f"{self.prog}: {message}")
 
 
+def sas_arguments(parser: argparse.ArgumentParser, bounds: bool = True) -> None:
+    """``--sas`` (on, paper, off) and, if ``bounds``, ``--bounds``: every command running one."""
+    from sas_service.core.modes import SAS_MODES
+
+    parser.add_argument(
+        "--sas",
+        choices=list(SAS_MODES),
+        default="on",
+        help="on: the project's SAS (default); paper: the paper's, as written; off: plain IK",
+    )
+    if bounds:
+        parser.add_argument(
+            "--bounds", help="bound set of config/bounds.toml (overrides the scenario)"
+        )
+
+
 def time_scaling_argument(parser: argparse.ArgumentParser) -> None:
     """``--time-scaling on|off``: the hybrid, for every command that runs the SAS."""
     parser.add_argument(
@@ -95,9 +111,13 @@ def writable(path: Path | None, option: str) -> None:
 
 def checked_port(port: int | None, option: str) -> int | None:
     """A TCP port given on the command line, in [1, 65535] (None: none given)."""
-    if port is not None and not 1 <= port <= 65535:
-        raise UsageError(f"{option}: must be in [1, 65535], got {port}")
-    return port
+    from sas_stack.tools.view import ViewError
+    from sas_stack.tools.view import checked_port as view_port
+
+    try:
+        return view_port(port, option)
+    except ViewError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def floats(text: str, option: str, count: int | None = None) -> list[float]:

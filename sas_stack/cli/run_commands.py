@@ -8,7 +8,7 @@ import logging
 import sys
 from pathlib import Path
 
-from sas_service.core.modes import SAS_MODES, enabled
+from sas_service.core.modes import enabled
 from sas_stack.cli.common import (
     EXIT_OK,
     EXIT_VIOLATION,
@@ -17,6 +17,7 @@ from sas_stack.cli.common import (
     checked_port,
     link_arguments,
     link_options,
+    sas_arguments,
     time_scaling_argument,
     writable,
 )
@@ -28,13 +29,7 @@ def add_simulate(sub) -> None:
     """``sas-stack simulate``."""
     sim = sub.add_parser("simulate", help="run a scenario in-process, tick by tick")
     sim.add_argument("scenario", help="built-in scenario name or path of a TOML file")
-    sim.add_argument(
-        "--sas",
-        choices=list(SAS_MODES),
-        default="on",
-        help="on: the project's SAS (default); paper: the paper's, as written; off: plain IK",
-    )
-    sim.add_argument("--bounds", help="bound set of config/bounds.toml (overrides the scenario)")
+    sas_arguments(sim)
     time_scaling_argument(sim)
     sim.add_argument("--trace", type=Path, metavar="FILE.csv", help="write the per-tick trace")
     sim.add_argument("--summary", type=Path, metavar="FILE.json", help="write the summary")
@@ -53,13 +48,7 @@ def add_check(sub) -> None:
         "check", help="pre-flight a scenario (path, IK branch, ranges), then a dry run"
     )
     check.add_argument("scenario", help="built-in scenario name or path of a TOML file")
-    check.add_argument(
-        "--sas",
-        choices=list(SAS_MODES),
-        default="on",
-        help="on: the project's SAS (default); paper: the paper's, as written; off: plain IK",
-    )
-    check.add_argument("--bounds", help="bound set of config/bounds.toml (overrides the scenario)")
+    sas_arguments(check)
     time_scaling_argument(check)
     check.set_defaults(handler=_run_check)
 
@@ -68,12 +57,7 @@ def add_run(sub) -> None:
     """``sas-stack run``."""
     run = sub.add_parser("run", help="run a scenario through the distributed stack")
     run.add_argument("scenario", help="built-in scenario name or path of a TOML file")
-    run.add_argument(
-        "--sas",
-        choices=list(SAS_MODES),
-        default="on",
-        help="on: the project's SAS (default); paper: the paper's, as written; off: plain IK",
-    )
+    sas_arguments(run, bounds=False)
     run.add_argument(
         "--mode",
         choices=["lockstep", "realtime"],

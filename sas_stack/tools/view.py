@@ -18,7 +18,7 @@ class ViewError(Exception):
     """The viewer cannot start, or its ports are bad (one line, exit 2)."""
 
 
-def _checked_port(port: int | None, option: str) -> int | None:
+def checked_port(port: int | None, option: str) -> int | None:
     """A TCP port given on the command line, in [1, 65535] (None: none given)."""
     if port is not None and not 1 <= port <= 65535:
         raise ViewError(f"{option}: must be in [1, 65535], got {port}")
@@ -60,8 +60,8 @@ def serve_recording(rrd: Path, host: str, port: int | None, grpc_port: int | Non
             sock.bind((host, 0))
             return sock.getsockname()[1]
 
-    port = _checked_port(port, "--web-port") or free()
-    grpc_port = _checked_port(grpc_port, "--grpc-port") or free()
+    port = checked_port(port, "--web-port") or free()
+    grpc_port = checked_port(grpc_port, "--grpc-port") or free()
     if port == grpc_port:
         raise ViewError(f"--web-port and --grpc-port: must differ, both are {port}")
     relay = f"rerun+http://{host}:{grpc_port}/proxy"
