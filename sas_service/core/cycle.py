@@ -87,6 +87,9 @@ from sas_service.core.state import (  # noqa: F401  (re-exported: the cycle's pu
 from sas_service.core.stops import _ZERO3, Stops, _nonzero, bound_stop, singular_stop
 
 _WARMED: list[bool] = []  # non-empty once a cycle has warmed the kernels up in this process
+# the stages' results are built from a tuple in one C call: a NamedTuple's generated __new__
+# costs 0.43 µs against 0.17 µs (measured), and the cycle builds two
+_new = tuple.__new__
 
 
 class _Front(NamedTuple):
@@ -282,7 +285,7 @@ class SasCycle:
         else:
             q = front[Q]
             o_r_mod = front[R_MOD].reshape(3, 3) if _nonzero(phi) else ref.oRtool
-        return _Front(q_nom, bool(sd), phi_hat, q, o_r_mod, fault)
+        return _new(_Front, (q_nom, bool(sd), phi_hat, q, o_r_mod, fault))
 
     def _bound_and_filter(
         self,
@@ -329,7 +332,8 @@ class SasCycle:
         values = packed[COMMAND]
         if not active:  # Φ, Φ̇ and Φ̈ are all zero
             rest = FilterState.at_rest()
-            return _Ebe(SasStatus.OK, values, False, state.basis, rest, rest.acceleration, 0, None)
+            inactive = (SasStatus.OK, values, False, state.basis, rest, rest.acceleration, 0, None)
+            return _new(_Ebe, inactive)
         lp_ns = time.perf_counter_ns() - start
         self._yield()
         status = SasStatus.OK
@@ -342,7 +346,7 @@ class SasCycle:
         phi_ddot = nfs[6:9]
         next_filter = FilterState(nfs[0:3], nfs[3:6], phi_ddot)
         outcome = EbeOutcome(state.basis, result, chain)
-        return _Ebe(status, values, passes, basis, next_filter, phi_ddot, lp_ns, outcome)
+        return _new(_Ebe, (status, values, passes, basis, next_filter, phi_ddot, lp_ns, outcome))
 
     def _checked(
         self, state: SasState, ref: CartesianReference, q: np.ndarray, qd: np.ndarray, ebe: _Ebe
