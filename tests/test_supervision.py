@@ -113,13 +113,15 @@ def test_the_monitor_dying_is_an_alarm_the_run_goes_on_and_its_recording_reads(t
             time.sleep(0.005)
         stack.processes["monitor"].send_signal(signal.SIGKILL)
 
-    # eight legs: the lockstep robot runs a leg in about 0.5 s here, so the motion outlasts
-    # the 2 s before the kill with room (four legs were done in under 2 s)
-    result = run(options(tmp_path, scenario=long_scenario(tmp_path, legs=8)), kill_monitor)
+    # twenty legs: the lockstep robot runs a leg in 0.2-0.5 s here, so the motion outlasts
+    # the 2 s before the kill with room (eight legs, 9,801 ticks, were once done in under 2 s
+    # on a quiet machine, and four often)
+    result = run(options(tmp_path, scenario=long_scenario(tmp_path, legs=20)), kill_monitor)
     assert result.exit_code == 0, result.summary["failure"]
     s = result.summary
     killed_at, tick_at_kill = seen[-1]
-    assert s["completed"] and s["verdict"]["held"] and s["cycles"] > tick_at_kill > 0
+    assert s["completed"] and s["verdict"]["held"]
+    assert s["cycles"] > tick_at_kill > 0, "the motion ended before the monitor was killed"
     assert [a["kind"] for a in s["alarms"]].count("monitor_lost") == 1
     # the killed monitor's recording opens, with the data up to at most 1.5 s before the kill
     # (it sends to Rerun every 0.5 s, and Rerun's file sink batches on top of that)
