@@ -159,6 +159,11 @@ class LeadLink:
         """A robot state of this motion (under the lock): never answered in this link."""
         return None
 
+    def answer(self, tick: int, payload: bytes) -> None:
+        """Send ``payload`` for the state of ``tick`` (never asked: :meth:`on_state` is None)."""
+        self.service.command_pub.put(payload)
+        self.service.bundle.add(payload)
+
     def last_answered(self) -> bool:
         """Whether the motion's commands are all out: they are, once computed."""
         return True

@@ -27,6 +27,7 @@ from sas_service.core.hybrid import HybridRunner, Planned
 from sas_service.shell.control import ServiceControl
 from sas_service.shell.intake import stop_reason
 from sas_service.shell.lead_link import LeadLink
+from sas_service.shell.link import Link
 from sas_service.shell.peers import Peers
 from sas_service.shell.references import ReferenceWindow
 from sas_service.shell.sync_link import SyncLink
@@ -101,7 +102,7 @@ class SasServiceNode:
         self.references = ReferenceWindow(
             self.reference_sub, cycle.params.dt, self.lock, self.alarm, self.reject
         )
-        self.link: LeadLink | SyncLink = (
+        self.link: Link = (
             LeadLink(self, session, keys, lead)
             if link == "lead"
             else SyncLink(self, session, keys, pipeline)
