@@ -60,13 +60,7 @@ class LeadLink:
         self.service, self.lead = service, lead
         self.burst = max(1, lead // LEAD_BATCH_DIVISOR)  # ticks per burst
         cycle = service.cycle
-        jb = cycle.params.joint_bounds  # the rejoin's bounds, as floats
-        self.rejoin = LeadRejoin(
-            cycle.limits,
-            (jb.qd_lower.tolist(), jb.qd_upper.tolist()),
-            (jb.qdd_lower.tolist(), jb.qdd_upper.tolist()),
-            cycle.params.dt,
-        )
+        self.rejoin = LeadRejoin(cycle.limits, *service.float_bounds, cycle.params.dt)
         self._command_meta: dict[int, tuple[float, bool, bool]] = {}  # tick → t, last, alarm
         self._prefill_until = 0.0  # hold the first commands back until then [s]
         self.prefilled = False  # the first commands are out

@@ -86,6 +86,11 @@ class SasServiceNode:
         self.epoch = 0  # the run epoch of the motion under way (from its READY state)
         self._new_epoch = 0
         self.lock = threading.Condition()
+        jb = cycle.params.joint_bounds  # the rejoins' bounds, as floats (the reply path's)
+        self.float_bounds = (
+            (jb.qd_lower.tolist(), jb.qd_upper.tolist()),
+            (jb.qdd_lower.tolist(), jb.qdd_upper.tolist()),
+        )
         link_class = LeadLink if link == "lead" else SyncLink
         self.command_pub = session.declare_publisher(keys.command, **link_class.COMMAND_OPTIONS)
         self.telemetry_pub = session.declare_publisher(

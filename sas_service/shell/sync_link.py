@@ -67,11 +67,6 @@ class SyncLink:
     ) -> None:
         self.service, self.pipeline = service, pipeline
         cycle = service.cycle
-        jb = cycle.params.joint_bounds  # the rejoin's bounds, as floats (its reply path)
-        self._bounds = (
-            (jb.qd_lower.tolist(), jb.qd_upper.tolist()),
-            (jb.qdd_lower.tolist(), jb.qdd_upper.tolist()),
-        )
         self.reset()
         # the compute thread blocks on the channel; a local wake-up bounds the block
         self.state_sub = session.declare_subscriber(
@@ -95,7 +90,7 @@ class SyncLink:
         """A new motion: nothing of the last one's executed history is this one's."""
         s = self.service
         self.rejoin = SyncRejoin(
-            s.lock, s.alarm, lambda: s.epoch, self._bounds, s.cycle.params.dt
+            s.lock, s.alarm, lambda: s.epoch, s.float_bounds, s.cycle.params.dt
         )
         self._final: tuple[int, float, tuple[float, ...], bool] | None = None  # the last command
 

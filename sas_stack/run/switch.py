@@ -28,17 +28,17 @@ class SasSwitch:
 
     def __init__(self, session: zenoh.Session, keys: wire.Keys) -> None:
         self.session, self.keys = session, keys
-        self._switch = session.declare_queryable(f"{keys.prefix}/{SWITCH_KEY}")
-        self._switch_closed = threading.Event()
-        self._switch_thread = threading.Thread(
+        self._queryable = session.declare_queryable(f"{keys.prefix}/{SWITCH_KEY}")
+        self._closed = threading.Event()
+        self._thread = threading.Thread(
             target=self._serve_switch, name="sas-switch", daemon=True
         )
-        self._switch_thread.start()
+        self._thread.start()
 
     def _serve_switch(self) -> None:
         """Answer ``<prefix>/launcher/sas``: ``on``, ``off`` or nothing (read), via sas/enabled."""
-        while not self._switch_closed.wait(0.05):
-            while (request := self._switch.try_recv()) is not None:
+        while not self._closed.wait(0.05):
+            while (request := self._queryable.try_recv()) is not None:
                 payload = request.payload.to_bytes() if request.payload else b""
                 if payload not in (b"", b"on", b"off"):
                     answer: dict | None = {"ok": False, "error": "expected 'on', 'off' or nothing"}
@@ -56,6 +56,6 @@ class SasSwitch:
 
     def close(self) -> None:
         """Stop answering."""
-        self._switch_closed.set()
-        self._switch_thread.join(timeout=1.0)
-        self._switch.undeclare()
+        self._closed.set()
+        self._thread.join(timeout=1.0)
+        self._queryable.undeclare()
