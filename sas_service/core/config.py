@@ -50,6 +50,11 @@ SECTIONS = {
         "cap_factor",
         "release_ticks",
         "max_rewinds",
+        "planned",
+        "law_margin",
+        "law_window",
+        "max_laws",
+        "law_ticks",
     },
     "cycle": CYCLE_KEYS,  # the stack's tick, validated by the base
 }
@@ -97,6 +102,11 @@ def sas_params(file: ScenarioFile, joint_bounds: JointBounds) -> SasParams:
                 cap_factor=number(ts, "cap_factor", ts_where, 0.85),
                 release_ticks=_whole(ts, "release_ticks", ts_where, 150),
                 max_rewinds=_whole(ts, "max_rewinds", ts_where, 24),
+                planned=_flag(ts, "planned", ts_where, True),
+                law_margin=number(ts, "law_margin", ts_where, 0.85),
+                law_window=_whole(ts, "law_window", ts_where, 10),
+                max_laws=_whole(ts, "max_laws", ts_where, 6),
+                law_ticks=_whole(ts, "law_ticks", ts_where, 250),
             ),
             dt=dt,
             joint_bounds=joint_bounds,

@@ -442,9 +442,7 @@ def warm_up(cycle: SasCycle) -> None:
         for cycle.enabled in (True, False):
             state = SasState.initial(q)
             for tick in range(4):
-                ref = CartesianReference.from_checked_values(
-                    tick, tick * cycle.params.dt, values
-                )
+                ref = CartesianReference.from_checked_values(tick, tick * cycle.params.dt, values)
                 later = CartesianReference.from_checked_values(
                     tick + 1, (tick + 1) * cycle.params.dt, values
                 )

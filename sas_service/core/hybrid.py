@@ -28,16 +28,24 @@ A planner that stops streaming after a fault therefore cannot leave the robot wa
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+import numpy as np
+
 from sas_base.checks import StopReason
 from sas_base.messages import CartesianReference
 from sas_service.core.cycle import SasCycle, SasOutput, SasState, SasStatus
+from sas_service.core.linalg import rpy_matrix
+from sas_service.core.time_law import RateLaw, backward, forward
 from sas_service.core.time_scaling import PathClock, Playback, PlaybackTick
 
+PHI_TICKS = 150.0  # past the plan, a planned law's Φ(s) reaches Φ̂ over about these [ticks]
+LAW_TIGHTEN = 0.95  # a replay that stops again plans on this share of the bounds before
+FLOOR_DOUBT = 1.5  # a planned law this close to min_rate is not trusted (caps instead)
 STOP_HOLD_TICKS = 50  # after a controlled stop, the motion ends 0.1 s after every joint is at rest
 
 
@@ -88,6 +96,8 @@ class HybridRunner:
         self.cap = 1.0  # on ṡ
         self.cap_until: float | None = None  # [reference ticks] the cap holds until then
         self.rewinds = 0  # of the current pass
+        self.law: RateLaw | None = None  # the planned ṡ of the current pass
+        self.laws = 0  # planned laws of the current pass
         self.replays = 0  # rewinds in the whole motion
         self.finished = False
         self._reference: CartesianReference | None = None  # of the last cycle computed
@@ -95,6 +105,10 @@ class HybridRunner:
         self._at_rest = 0  # ticks held at rest after a controlled stop
         bounds = params.ebe_bounds
         self._acc = (bounds.qdd_lower, bounds.qdd_upper)
+        keep = self.params.law_margin
+        self._law_bounds = tuple(
+            keep * b for b in (bounds.qd_lower, bounds.qd_upper, bounds.qdd_lower, bounds.qdd_upper)
+        )
 
     @property
     def released_until(self) -> int:
@@ -142,8 +156,9 @@ class HybridRunner:
         out, state = self.cycle.step(self.state, at.reference, at.preview, at.s, at.horizon)
         # the cycle's own time: not the replies its yield point served meanwhile
         elapsed = time.perf_counter_ns() - start - (self.cycle.yielded_ns - yielded)
-        if self.delay and out.halt is not None and self.state.halt is None and self._rewind(clock):
-            return []
+        if self.delay and out.halt is not None and self.state.halt is None:
+            if self._plan_law(clock, refs, last) or self._rewind(clock):
+                return []
         self._reference, self._reference_clock = at.reference, clock
         self.pending.append((Planned(self.robot_tick, at, out, elapsed, clock), snapshot))
         self.state = state
@@ -151,8 +166,9 @@ class HybridRunner:
             return self._finish()
         if self.cap_until is not None and at.s > self.cap_until:
             self.cap, self.cap_until, self.rewinds = 1.0, None, 0  # past the pass: full speed
+            self.law, self.laws = None, 0
         cmd = out.command
-        self.playback.advance(self.cap, cmd.qd, cmd.qdd, *self._acc, last)
+        self.playback.advance(self.cap, cmd.qd, cmd.qdd, *self._acc, last, self.law)
         self.robot_tick += 1
         released = []
         while len(self.pending) > self.delay:
@@ -220,3 +236,114 @@ class HybridRunner:
         self.rewinds += 1
         self.replays += 1
         return True
+
+    def _plan_law(
+        self, clock: PathClock, refs: Mapping[int, CartesianReference], last: int | None
+    ) -> bool:
+        """Replay under a planned time law that brakes in time for the stop at ``clock``.
+
+        The joint path is the plan's own: the nominal references of every path tick from the
+        oldest command held to ``law_ticks`` past the stop, each turned by the deviation Φ
+        the plan had there (held at its last value past the plan), solved on the motion's
+        branch. :func:`~sas_service.core.time_law.backward` gives the fastest ṡ from which
+        the rest can still keep the bounds; the replay starts at the latest held command
+        below it, far enough back for the smoothing, and follows
+        :func:`~sas_service.core.time_law.forward`'s law from its speed (the lower of it and
+        any earlier law of the same pass). False if no law can be planned (``planned`` off,
+        ``max_laws`` reached, nothing held, a pose without IK at the start): the caps then.
+        """
+        p = self.params
+        if not p.planned or self.laws >= p.max_laws or not self.pending:
+            return False
+        held = [planned for planned, _ in self.pending]
+        first = math.ceil(held[0].clock.s)
+        end = math.floor(clock.s) + p.law_ticks
+        if last is not None:
+            end = min(end, last)
+        q = self._deviated_joints(held, refs, first, end)
+        if q is None:
+            return False
+        dt = self.cycle.params.dt
+        keep = LAW_TIGHTEN**self.laws  # each law of one pass keeps more in reserve
+        bounds = tuple(keep * b for b in self._law_bounds)
+        top = backward(q, bounds, dt, p.max_rate_change)
+        ticks = np.arange(first, first + q.shape[0], dtype=float)
+        index = None
+        for k in range(len(held) - 1, -1, -1):
+            at = held[k].clock
+            if at.s >= first and at.rate**2 <= float(np.interp(at.s, ticks, top)):
+                index = k
+                break
+        if index is None:
+            return False
+        index = max(0, index - p.law_window - 1)  # the smoothing brakes that much earlier
+        start = held[index].clock
+        begin = math.ceil(start.s)
+        law = forward(
+            q[begin - first :],
+            begin,
+            top[begin - first :],
+            bounds,
+            dt,
+            p.max_rate_change,
+            start.rate,
+            p.min_rate,
+            p.law_window,
+        )
+        if float(law.rates.min()) <= FLOOR_DOUBT * p.min_rate:
+            return False  # the law needs the slowest speed: its path is no guide, the caps
+        self._replay_from(index)
+        self.law = law.below(self.law)
+        self.cap, self.cap_until = 1.0, float(self.law.end)
+        self.laws += 1
+        self.replays += 1
+        return True
+
+    def _deviated_joints(
+        self,
+        held: list[Planned],
+        refs: Mapping[int, CartesianReference],
+        first: int,
+        end: int,
+    ) -> np.ndarray | None:
+        """Joints (n, 6) [rad] of path ticks ``first`` ... (at most ``end``) with the plan's Φ.
+
+        The path stops at the first reference not buffered or pose without a solution; None
+        if fewer than three ticks remain.
+        """
+        s_held = np.array([planned.clock.s for planned in held])
+        phi_held = np.array([planned.output.phi for planned in held])
+        phi_rate = np.zeros(3)  # [rad / path tick] at the plan's end
+        if len(held) >= 2 and s_held[-1] > s_held[-2]:
+            phi_rate = (phi_held[-1] - phi_held[-2]) / (s_held[-1] - s_held[-2])
+        phi_hat = np.asarray(held[-1].output.phi_hat, dtype=float)
+        gap = phi_held[-1] - phi_hat
+        branch = self.state.branch or self.cycle.model.branch_of(held[0].output.command.q)
+        q_near = held[0].output.command.q
+        rows = []
+        for tick in range(first, end + 1):
+            ref = refs.get(tick)
+            if ref is None:
+                break
+            if tick <= s_held[-1]:
+                phi = [float(np.interp(tick, s_held, phi_held[:, c])) for c in range(3)]
+            else:  # past the plan: on to the look-ahead's Φ̂, critically damped in s
+                u = (tick - s_held[-1]) / PHI_TICKS
+                phi = phi_hat + (gap + (phi_rate * PHI_TICKS + gap) * u) * math.exp(-u)
+                phi = phi.tolist()
+            rotation = ref.oRtool @ rpy_matrix(phi[0], phi[1], phi[2])
+            solved = self.cycle.ik(ref.position_tool_in_base, rotation, q_near, branch, False)
+            if not solved.ok:
+                break
+            q_near = solved.q
+            rows.append(q_near)
+        return np.array(rows) if len(rows) >= 3 else None
+
+    def _replay_from(self, index: int) -> None:
+        """Drop the held commands from ``index`` on and restore the plan's state there."""
+        planned, snapshot = self.pending[index]
+        for _ in range(len(self.pending) - index):
+            self.pending.pop()
+        self.state = snapshot.state
+        self.playback.clock = snapshot.clock
+        self.robot_tick = planned.robot_tick

@@ -35,6 +35,7 @@ from sas_base.messages import CartesianReference
 from sas_service.core.errors import ParameterError
 from sas_service.core.linalg import F1, F2, F8, I1, I8, kernel
 from sas_service.core.modifier import ModifierParams
+from sas_service.core.time_law import RateLaw
 
 RATE_SNAP = 1e-4  # ṡ this close to 1 is the nominal time law again
 
@@ -60,6 +61,13 @@ class TimeScalingParams:
         release_ticks: The cap holds until the path is this many reference ticks past the
             stop's point, then ṡ returns to 1.
         max_rewinds: Replays of one pass at most; then the stop stands.
+        planned: Whether a stop found in the plan is answered by a planned time law
+            (:mod:`sas_service.core.time_law`; False: by the caps alone, as issue 22's hybrid).
+        law_margin: Share of the joint velocity and acceleration bounds the planned law may
+            use for the path's own motion (the rest is the deviation's and the rounding's).
+        law_window: The planned law is smoothed over this many ticks each side (s̈ in ramps).
+        max_laws: Planned laws of one pass at most; then the caps take over.
+        law_ticks: The planned law covers the path this many ticks past the stop's point.
     """
 
     enabled: bool = False
@@ -73,10 +81,17 @@ class TimeScalingParams:
     cap_factor: float = 0.85
     release_ticks: int = 150
     max_rewinds: int = 24
+    planned: bool = True
+    law_margin: float = 0.85
+    law_window: int = 10
+    max_laws: int = 6
+    law_ticks: int = 250
 
     def __post_init__(self) -> None:
-        if not isinstance(self.enabled, bool):
-            raise ParameterError(f"time_scaling.enabled: need true or false, got {self.enabled!r}")
+        for flag in ("enabled", "planned"):
+            value = getattr(self, flag)
+            if not isinstance(value, bool):
+                raise ParameterError(f"time_scaling.{flag}: need true or false, got {value!r}")
         checks = (
             ("max_deviation_deg", self.max_deviation_deg, 0.0, 45.0),
             ("min_rate", self.min_rate, 0.0, 1.0),
@@ -84,16 +99,19 @@ class TimeScalingParams:
             ("share", self.share, 0.0, 1.0),
             ("time_constant", self.time_constant, 0.0, 10.0),
             ("cap_factor", self.cap_factor, 0.0, 0.99),
+            ("law_margin", self.law_margin, 0.0, 1.0),
         )
         for name, value, low, high in checks:
             if not (isinstance(value, int | float) and low < value <= high):
                 raise ParameterError(f"time_scaling.{name}: need ({low}, {high}], got {value!r}")
 
-        for name in ("plan_ticks", "rewind_ticks", "release_ticks", "max_rewinds"):
+        whole = ("plan_ticks", "rewind_ticks", "release_ticks", "max_rewinds", "max_laws")
+        for name in (*whole, "law_ticks", "law_window"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 5000:
+            low = 0 if name == "law_window" else 1
+            if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= 5000:
                 raise ParameterError(
-                    f"time_scaling.{name}: need whole ticks in [1, 5000], got {value!r}"
+                    f"time_scaling.{name}: need whole ticks in [{low}, 5000], got {value!r}"
                 )
         if self.rewind_ticks > self.plan_ticks:
             raise ParameterError(
@@ -163,6 +181,30 @@ def clock_step(
     rate = max(params.min_rate, rate)
     change = (rate - clock.rate) / dt  # what the snap and the floor leave
     s = clock.s + clock.rate + 0.5 * change * dt  # [ticks]: ∫ ṡ over the tick
+    if last is not None and s >= last:
+        s = float(last)
+    return PathClock(s, rate, change)
+
+
+def follow_step(
+    clock: PathClock, rate_next: float, params: TimeScalingParams, dt: float, last: float | None
+) -> PathClock:
+    """The clock one tick later with ṡ at ``rate_next`` (a planned law's), |s̈| within bound.
+
+    Args:
+        clock: This tick's clock.
+        rate_next: ṡ the law wants at the next tick, clipped to [``min_rate``, 1].
+        params: Hybrid parameters (``max_rate_change``, ``min_rate``).
+        dt: Sample time [s].
+        last: The path's last reference tick: s stops there.
+    """
+    step = params.max_rate_change * dt
+    wanted = min(1.0, max(params.min_rate, rate_next))
+    rate = min(clock.rate + step, max(clock.rate - step, wanted))
+    if rate > 1.0 - RATE_SNAP:
+        rate = 1.0
+    change = (rate - clock.rate) / dt
+    s = clock.s + clock.rate + 0.5 * change * dt
     if last is not None and s >= last:
         s = float(last)
     return PathClock(s, rate, change)
@@ -427,11 +469,21 @@ class Playback:
         qdd_lower: np.ndarray,
         qdd_upper: np.ndarray,
         last: int | None,
+        law: RateLaw | None = None,
     ) -> PathClock:
-        """Move the clock one robot tick on, after the command (q̇, q̈) of this tick."""
+        """Move the clock one robot tick on, after the command (q̇, q̈) of this tick.
+
+        With a planned ``law`` covering the next tick, ṡ follows it (capped at
+        ``target_rate``); otherwise ṡ heads for ``target_rate`` (:func:`clock_step`).
+        """
         clock = self.clock
         if not self.params.enabled:
             self.clock = PathClock(clock.s + 1.0)
+            return self.clock
+        ahead = clock.s + clock.rate  # [ticks]: about where the next tick is
+        if law is not None and ahead <= law.end:
+            rate = min(target_rate, law.rate_at(ahead))
+            self.clock = follow_step(clock, rate, self.params, self.dt, last)
             return self.clock
         if clock.nominal and target_rate >= 1.0:
             room = (0.0, 0.0)

@@ -1,0 +1,273 @@
+"""The hybrid's planned time law: the fastest path speed ṡ(s) a joint path allows (TOPP).
+
+Given the joints q(τ) of a path sampled at every path tick (τ = s dt, the nominal time law's
+own time), the commanded joint motion on a time law s(t) is
+
+    q̇ = q' ṡ,      q̈ = q' s̈ + q'' ṡ²          (q' = dq/dτ, q'' = d²q/dτ²)
+
+and with x = ṡ² the law is a path in the (s, x) plane, x_{i+1} = x_i + 2 s̈_i dt over one path
+tick. The fastest law under |q̇| and q̈ bounds is found the way time-optimal path
+parameterisation by reachability analysis does it (Pham and Pham, "A New Approach to
+Time-Optimal Path Parameterization based on Reachability Analysis", IEEE T-RO 2018; here
+with one variable a grid point, so each step is a bisection, not an LP):
+
+1. the *backward pass* (:func:`controllable_speeds`): X_i, the largest x at grid point i
+   from which some admissible s̈ reaches an x <= X_{i+1}, so that a law below X can always
+   brake in time for everything after it (X_{n-1}: the velocity limit there);
+2. the *forward pass* (:func:`fastest_law`): from the speed the commands have, the largest
+   admissible s̈ at every point that keeps the next x below X: slow as late as possible,
+   recover as early as possible;
+3. the *smoothing* (:func:`smooth_below`): a moving minimum and then a moving mean of ṡ over
+   ``window`` ticks, pointwise below the law, so that s̈ changes in ramps, not steps.
+
+All pure, on numpy arrays; the passes are compiled (numba). :class:`RateLaw` holds the result
+for the hybrid's clock (:mod:`sas_service.core.hybrid`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from sas_service.core.linalg import F1, F2, F8, kernel
+
+_FLAT = 1e-9  # [rad/s]: a joint moving slower than this per unit ṡ bounds no s̈
+
+
+@njit(cache=True, nogil=True)
+def _derivatives(q, dt):  # pragma: no cover - compiled
+    """(q' (n, 6) [rad/s], q'' (n, 6) [rad/s²]) by central differences over path ticks."""
+    n = q.shape[0]
+    d1 = np.zeros_like(q)
+    d2 = np.zeros_like(q)
+    for i in range(n):
+        lo, hi = max(i - 1, 0), min(i + 1, n - 1)
+        for j in range(q.shape[1]):
+            d1[i, j] = (q[hi, j] - q[lo, j]) / ((hi - lo) * dt)
+            if 0 < i < n - 1:
+                d2[i, j] = (q[i + 1, j] - 2.0 * q[i, j] + q[i - 1, j]) / (dt * dt)
+    if n >= 3:
+        for j in range(q.shape[1]):
+            d2[0, j] = d2[1, j]
+            d2[n - 1, j] = d2[n - 2, j]
+    return d1, d2
+
+
+@njit(cache=True, nogil=True)
+def _rate_change_range(d1, d2, x, qdd_lower, qdd_upper, u_max):  # pragma: no cover
+    """(lowest, highest) s̈ [1/s] the joints allow at x = ṡ² (lowest > highest: none)."""
+    low, high = -u_max, u_max
+    for j in range(d1.shape[0]):
+        lo, hi = qdd_lower[j] - d2[j] * x, qdd_upper[j] - d2[j] * x
+        if abs(d1[j]) < _FLAT:
+            if lo > 0.0 or hi < 0.0:
+                return 1.0, -1.0
+            continue
+        if d1[j] > 0.0:
+            low, high = max(low, lo / d1[j]), min(high, hi / d1[j])
+        else:
+            low, high = max(low, hi / d1[j]), min(high, lo / d1[j])
+    return low, high
+
+
+@njit(cache=True, nogil=True)
+def _speed_limits(d1, qd_lower, qd_upper, rate_max):  # pragma: no cover - compiled
+    """The largest ṡ² point by point, from the velocity bounds and ``rate_max``."""
+    n = d1.shape[0]
+    limits = np.empty(n)
+    for i in range(n):
+        x = rate_max * rate_max
+        for j in range(d1.shape[1]):
+            v = d1[i, j]
+            if v > _FLAT:
+                x = min(x, (qd_upper[j] / v) ** 2)
+            elif v < -_FLAT:
+                x = min(x, (qd_lower[j] / v) ** 2)
+        limits[i] = x
+    return limits
+
+
+@njit(cache=True, nogil=True)
+def _brakes(d1, d2, x, reach, qdd_lower, qdd_upper, dt, u_max):  # pragma: no cover
+    """Whether at x = ṡ² some admissible s̈ takes the next tick's x to ``reach`` or below."""
+    u_lo, u_hi = _rate_change_range(d1, d2, x, qdd_lower, qdd_upper, u_max)
+    u_lo = max(u_lo, -x / (2.0 * dt))  # x may not go below zero
+    return u_lo <= u_hi and x + 2.0 * dt * u_lo <= reach
+
+
+@kernel(F2, F1, F1, F1, F1, F8, F8, F8)
+def controllable_speeds(
+    q, qd_lower, qd_upper, qdd_lower, qdd_upper, dt, u_max, rate_max
+):  # pragma: no cover - compiled
+    """X (n,): the largest ṡ² at each path tick from which the rest can keep the bounds.
+
+    Args:
+        q: Joints at consecutive path ticks [rad], (n, 6), n >= 3.
+        qd_lower: Joint velocity lower bounds [rad/s], (6,).
+        qd_upper: Joint velocity upper bounds [rad/s], (6,).
+        qdd_lower: Joint acceleration lower bounds [rad/s²], (6,).
+        qdd_upper: Joint acceleration upper bounds [rad/s²], (6,).
+        dt: Path tick [s].
+        u_max: |s̈| at most [1/s].
+        rate_max: ṡ at most.
+    """
+    d1, d2 = _derivatives(q, dt)
+    limits = _speed_limits(d1, qd_lower, qd_upper, rate_max)
+    n = q.shape[0]
+    top = np.empty(n)
+    top[n - 1] = limits[n - 1]
+    for i in range(n - 2, -1, -1):
+        if _brakes(d1[i], d2[i], limits[i], top[i + 1], qdd_lower, qdd_upper, dt, u_max):
+            top[i] = limits[i]
+            continue
+        low, high = 0.0, limits[i]  # the x that can brake form an interval [0, x*]
+        while high - low > 1e-12 * max(1.0, high):
+            x = 0.5 * (low + high)
+            if _brakes(d1[i], d2[i], x, top[i + 1], qdd_lower, qdd_upper, dt, u_max):
+                low = x
+            else:
+                high = x
+        top[i] = low
+    return top
+
+
+@kernel(F2, F1, F1, F1, F8, F8, F8, F8)
+def fastest_law(
+    q, top, qdd_lower, qdd_upper, dt, u_max, x_start, x_floor
+):  # pragma: no cover - compiled
+    """The ṡ² (n,) of the fastest law from ``x_start`` that stays below ``top``.
+
+    Args:
+        q: Joints at consecutive path ticks [rad], (n, 6).
+        top: :func:`controllable_speeds` of ``q``.
+        qdd_lower: Joint acceleration lower bounds [rad/s²], (6,).
+        qdd_upper: Joint acceleration upper bounds [rad/s²], (6,).
+        dt: Path tick [s].
+        u_max: |s̈| at most [1/s].
+        x_start: ṡ² at the first tick.
+        x_floor: ṡ² at least (the hybrid's slowest path speed, squared).
+    """
+    d1, d2 = _derivatives(q, dt)
+    n = q.shape[0]
+    x = np.empty(n)
+    x[0] = x_start
+    for i in range(n - 1):
+        u_lo, u_hi = _rate_change_range(d1[i], d2[i], x[i], qdd_lower, qdd_upper, u_max)
+        u = min(u_hi, (top[i + 1] - x[i]) / (2.0 * dt))
+        u = max(u, -u_max)  # above ``top`` (a late start): brake as hard as allowed
+        x[i + 1] = max(x[i] + 2.0 * dt * u, x_floor)
+    return x
+
+
+def smooth_below(rates: np.ndarray, window: int) -> np.ndarray:
+    """A moving minimum, then a moving mean, of ``rates`` over ``window`` ticks each side.
+
+    The mean of the minima over a window is at most the minimum at its centre's, so the
+    result never exceeds ``rates``; its steps are spread over 2 ``window`` + 1 ticks. The
+    first value is kept (the law starts at the speed the commands have).
+    """
+    if window <= 0 or rates.shape[0] < 3:
+        return rates.copy()
+    n, w = rates.shape[0], window
+    padded = np.concatenate([np.full(w, rates[0]), rates, np.full(w, rates[-1])])
+    view = np.lib.stride_tricks.sliding_window_view(padded, 2 * w + 1)
+    eroded = view.min(axis=1)
+    padded = np.concatenate([np.full(w, eroded[0]), eroded, np.full(w, eroded[-1])])
+    smooth = np.lib.stride_tricks.sliding_window_view(padded, 2 * w + 1).mean(axis=1)
+    smooth = np.minimum(smooth[:n], rates)
+    smooth[0] = rates[0]
+    return smooth
+
+
+@dataclass(frozen=True)
+class RateLaw:
+    """A planned ṡ by path tick: ``rates[i]`` at path tick ``first + i``.
+
+    Attributes:
+        first: The path tick of ``rates[0]``.
+        rates: ṡ at consecutive path ticks, in (0, 1].
+    """
+
+    first: int
+    rates: np.ndarray
+
+    @property
+    def end(self) -> int:
+        """The last path tick the law covers."""
+        return self.first + self.rates.shape[0] - 1
+
+    def rate_at(self, s: float) -> float:
+        """ṡ at path time ``s`` [ticks], linear between ticks.
+
+        Past the end: 1. Before the start: the first value.
+        """
+        if s >= self.end:
+            return 1.0 if s > self.end else float(self.rates[-1])
+        u = max(0.0, s - self.first)
+        i = int(math.floor(u))
+        f = u - i
+        return float((1.0 - f) * self.rates[i] + f * self.rates[i + 1])
+
+    def below(self, other: RateLaw | None) -> RateLaw:
+        """The pointwise minimum of this law and ``other`` over this one's ticks.
+
+        ``other`` bounds nothing before its first tick.
+        """
+        if other is None:
+            return self
+        ticks = np.arange(self.first, self.end + 1, dtype=float)
+        theirs = np.array([other.rate_at(t) if t >= other.first else 1.0 for t in ticks])
+        return RateLaw(self.first, np.minimum(self.rates, theirs))
+
+
+Bounds = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # q̇ low, high; q̈ low, high
+
+
+def backward(q: np.ndarray, bounds: Bounds, dt: float, u_max: float) -> np.ndarray:
+    """X (n,): :func:`controllable_speeds` of joints ``q`` (n, 6) [rad], with ṡ <= 1."""
+    qd_lo, qd_hi, qdd_lo, qdd_hi = (np.ascontiguousarray(b, dtype=float) for b in bounds)
+    return controllable_speeds(
+        np.ascontiguousarray(q, dtype=float), qd_lo, qd_hi, qdd_lo, qdd_hi, dt, u_max, 1.0
+    )
+
+
+def forward(
+    q: np.ndarray,
+    first: int,
+    top: np.ndarray,
+    bounds: Bounds,
+    dt: float,
+    u_max: float,
+    rate_start: float,
+    rate_floor: float,
+    window: int,
+) -> RateLaw:
+    """The smoothed :class:`RateLaw` from ``rate_start`` at path tick ``first``, below ``top``.
+
+    Args:
+        q: Joints at consecutive path ticks from ``first`` [rad], (n, 6).
+        first: The path tick of ``q[0]``.
+        top: :func:`backward` of ``q``.
+        bounds: (q̇ lower, q̇ upper, q̈ lower, q̈ upper) [rad/s, rad/s²], each (6,).
+        dt: Path tick [s].
+        u_max: |s̈| at most [1/s].
+        rate_start: ṡ at ``first``.
+        rate_floor: ṡ at least.
+        window: :func:`smooth_below`'s half-width [ticks].
+    """
+    _, _, qdd_lo, qdd_hi = (np.ascontiguousarray(b, dtype=float) for b in bounds)
+    x = fastest_law(
+        np.ascontiguousarray(q, dtype=float),
+        np.ascontiguousarray(top, dtype=float),
+        qdd_lo,
+        qdd_hi,
+        dt,
+        u_max,
+        rate_start * rate_start,
+        rate_floor * rate_floor,
+    )
+    rates = np.minimum(np.sqrt(np.maximum(x, 0.0)), 1.0)
+    return RateLaw(first, smooth_below(rates, window))
