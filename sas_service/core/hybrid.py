@@ -2,13 +2,16 @@
 
 With the time scaling on (``[time_scaling] enabled``), the SAS runs ``plan_ticks`` ahead of
 the commands it lets out. A controlled stop found in that plan (any :class:`SasStatus` that
-stops: a bound the command would break, a joint range, the IK) is not released: the plan
-rewinds to ``rewind_ticks`` before the stop (or to the oldest command still held), caps the
-path speed ṡ at ``cap_factor`` of what it was, and replays from there, ṡ easing down with the
-first-order law of :func:`sas_service.core.time_scaling.clock_step` within every joint's
-acceleration room. The cap is lowered again if the replay stops again, up to ``max_rewinds``
-times for one pass; it is lifted ``release_ticks`` reference ticks past the stop's point and ṡ
-returns to 1.
+stops: a bound the command would break, a joint range, the IK) is not released. The plan is
+replayed from a command still held under a *planned time law*
+(:mod:`sas_service.core.time_law`): TOPP's backward and forward passes over the plan's own
+deviated joint path, from the latest held command that can still brake in time
+(:meth:`HybridRunner._plan_law`). Only when no law can be planned, the caps of issue 22: the
+plan rewinds to ``rewind_ticks`` before the stop, caps the path speed ṡ at ``cap_factor`` of
+what it was, and replays, ṡ easing down with the first-order law of
+:func:`sas_service.core.time_scaling.clock_step` within every joint's acceleration room; the
+cap is lowered again if the replay stops again, up to ``max_rewinds`` times for one pass, and
+lifted ``release_ticks`` reference ticks past the stop's point.
 
 So a path the SAS alone holds is never slowed: with no stop in the plan the released commands
 are the SAS's own, bit for bit (only later). Every released command passed the controller's

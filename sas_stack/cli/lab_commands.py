@@ -89,6 +89,12 @@ def add_scan(sub) -> None:
     time_scaling_argument(scan)
     scan.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     scan.add_argument("--no-progress", action="store_true", help="no progress bar")
+    scan.add_argument(
+        "--topp",
+        action="store_true",
+        help="also TOPP-RA's time-optimal law (nominal orientation) of every line that lost"
+        " time, and the comparison, line by line",
+    )
     scan.set_defaults(handler=_run_scan)
 
 
@@ -267,6 +273,15 @@ def _run_scan(args: argparse.Namespace) -> int:
     )
     for line in scan.report(rows):
         print(line)
+    if args.topp:
+        from sas_stack.lab import hybrid_results
+
+        rows = hybrid_results.with_topp(
+            rows, cases, args.scenario, args.branch, args.jobs, not args.no_progress
+        )
+        scan.write_csv(args.out, rows, scan.columns() + hybrid_results.TOPP_COLUMNS)
+        for line in hybrid_results.topp_report(rows):
+            print(line)
     print(f"{len(rows)} runs: {args.out}")
     return EXIT_VIOLATION if any(r["silent"] for r in rows) else EXIT_OK
 

@@ -163,7 +163,7 @@ def _fig9_hybrid(out_dir, results, speeds, slopes, jobs, progress) -> str:
                 f"| {v} | {'∞' if math.isinf(m) else m} "
                 f"| {_mm(alone.get((v, m, 1)), 'on')} / {_mm(alone.get((v, m, -1)), 'on')} "
                 f"| {hybrid_results.hybrid_cell(up)} / {hybrid_results.hybrid_cell(down)} "
-                f"| {lost(up['topp_lost_s'])} / {lost(down['topp_lost_s'])} "
+                f"| {hybrid_results.topp_cell(up)} / {hybrid_results.topp_cell(down)} "
                 f"| {lost(up['uniform_lost_s'])} / {lost(down['uniform_lost_s'])} "
                 f"| {hybrid_results.hybrid_cell(centre)}, "
                 f"{fmt(centre['hybrid_deviation_deg'])} |"

@@ -45,6 +45,7 @@ def topp_case(case: scan.ScanCase) -> dict[str, Any]:
         "nominal_motion_s": result.nominal_duration,
         "topp_qd_ratio": result.max_qd_ratio,
         "topp_qdd_ratio": result.max_qdd_ratio,
+        "topp_feasible": result.feasible_at_dt,
     }
 
 
@@ -111,11 +112,84 @@ def baselines(
     return merged
 
 
+TOPP_COLUMNS = [
+    "topp_status",
+    "topp_lost_s",
+    "topp_duration_s",
+    "nominal_motion_s",
+    "topp_qd_ratio",
+    "topp_qdd_ratio",
+    "topp_feasible",
+]
+
+
+def with_topp(
+    rows: Sequence[dict[str, Any]],
+    cases: Sequence[scan.ScanCase],
+    base: str,
+    branch: str | None,
+    jobs: int,
+    progress: bool,
+) -> list[dict[str, Any]]:
+    """``rows`` (a scan's, in the order of ``cases``) with TOPP-RA's columns where time was lost.
+
+    The others lost none: they need no time-optimal law to compare with.
+    """
+    slowed = [i for i, r in enumerate(rows) if float(r.get("time_lost_s") or 0.0) > 0.0]
+    found = scan.parallel_map(
+        topp_case, [cases[i] for i in slowed], base, branch, jobs, progress, "line"
+    )
+    out = [dict(r) for r in rows]
+    for i, added in zip(slowed, found, strict=True):
+        out[i].update(added)
+    return out
+
+
+def topp_report(rows: Sequence[dict[str, Any]]) -> list[str]:
+    """Lines for the terminal: the slowed lines' time lost beside TOPP-RA's, line by line.
+
+    TOPP-RA has no jerk bound, so on some lines its law is faster than the nominal one (a
+    negative time lost); no time scaling of the nominal law can be, so the comparison is
+    with max(TOPP-RA's, 0).
+    """
+    slowed = [r for r in rows if "topp_status" in r]
+    lines = [f"lines the hybrid slowed: {len(slowed)}"]
+    above = 0
+    for r in slowed:
+        lost, topp = float(r["time_lost_s"]), r.get("topp_lost_s")
+        worse = r.get("topp_feasible") and topp is not None and lost > max(topp, 0.0) + 1e-9
+        above += bool(worse)
+        lines.append(
+            f"  line {r['index']}: {r['distance_mm']:.1f} mm, {float(r['speed']):.3f} m/s,"
+            f" {r['bounds']}: hybrid {lost:.3f} s, TOPP-RA {topp_cell(r)} s"
+            + (" (above)" if worse else "")
+        )
+    total = sum(float(r.get("time_lost_s") or 0.0) for r in rows)
+    lines.append(
+        f"time lost over all {len(rows)} lines: {total:.3f} s; slowed lines above TOPP-RA's"
+        f" where its law is feasible at 2 ms: {above}"
+    )
+    return lines
+
+
 def fmt_lost(value: Any) -> str:
     """A time lost [s] for a table cell."""
     if value is None or (isinstance(value, float) and not np.isfinite(value)):
         return "—"
     return f"{value:.2f}"
+
+
+def topp_cell(row: dict[str, Any]) -> str:
+    """TOPP-RA's time lost, one cell.
+
+    "not feasible at 2 ms" where its law sampled at dt breaks a bound, with by how much (the
+    larger of the q̇ and q̈ ratios).
+    """
+    text = fmt_lost(row.get("topp_lost_s"))
+    if row.get("topp_status") == "ok" and not row.get("topp_feasible", True):
+        ratio = max(row["topp_qd_ratio"], row["topp_qdd_ratio"])
+        text += f" (not feasible at 2 ms: ×{ratio:.2f})"
+    return text
 
 
 def hybrid_cell(row: dict[str, Any]) -> str:

@@ -259,11 +259,8 @@ def markdown(table: Sequence[dict[str, Any]]) -> str:
 
 
 def _hybrid_cells(row: dict[str, Any]) -> str:
-    from sas_stack.lab.hybrid_results import fmt_lost, hybrid_cell
+    from sas_stack.lab.hybrid_results import hybrid_cell, topp_cell
 
     if "hybrid_verdict" not in row:
         return " — | — | — |"
-    return (
-        f" {hybrid_cell(row)} | {fmt(row['hybrid_deviation_deg'])}"
-        f" | {fmt_lost(row['topp_lost_s'])} |"
-    )
+    return f" {hybrid_cell(row)} | {fmt(row['hybrid_deviation_deg'])} | {topp_cell(row)} |"

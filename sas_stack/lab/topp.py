@@ -23,6 +23,9 @@ from sas_base.kinematics import Branch, RobotModel
 from sas_stack.config import Scenario
 
 GRID_POINTS = 3000  # the issue's measurement: TOPP-RA on 3,000 grid points of the IK path
+# a law sampled at dt that breaks a bound by more than this share is "not feasible at 2 ms":
+# below it, the rounding of TOPP-RA's grid (0.1-0.8 % measured on the scan's lines)
+FEASIBLE_RATIO = 1.01
 
 
 @dataclass(frozen=True)
@@ -47,6 +50,15 @@ class ToppResult:
     max_qd_ratio: float = math.nan
     max_qdd_ratio: float = math.nan
     message: str = ""
+
+    @property
+    def feasible_at_dt(self) -> bool:
+        """Whether the law, sampled at the controller's dt, keeps every bound.
+
+        Within :data:`FEASIBLE_RATIO`, the grid's rounding.
+        """
+        worst = max(self.max_qd_ratio, self.max_qdd_ratio)
+        return self.status == "ok" and worst <= FEASIBLE_RATIO
 
 
 def ik_path(

@@ -37,8 +37,6 @@ from sas_stack.run.switch import SasSwitch
 log = logging.getLogger("sas_stack.run.launcher")
 
 
-
-
 def free_port() -> int:
     """A TCP port free on 127.0.0.1 now (for robot_sim's private listener)."""
     import socket

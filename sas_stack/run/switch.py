@@ -30,9 +30,7 @@ class SasSwitch:
         self.session, self.keys = session, keys
         self._queryable = session.declare_queryable(f"{keys.prefix}/{SWITCH_KEY}")
         self._closed = threading.Event()
-        self._thread = threading.Thread(
-            target=self._serve_switch, name="sas-switch", daemon=True
-        )
+        self._thread = threading.Thread(target=self._serve_switch, name="sas-switch", daemon=True)
         self._thread.start()
 
     def _serve_switch(self) -> None:
