@@ -160,7 +160,7 @@ class HybridRunner:
         # the cycle's own time: not the replies its yield point served meanwhile
         elapsed = time.perf_counter_ns() - start - (self.cycle.yielded_ns - yielded)
         if self.delay and out.halt is not None and self.state.halt is None:
-            if self._plan_law(clock, refs, last) or self._rewind(clock):
+            if self._plan_law(clock, last) or self._rewind(clock):
                 return []
         self._reference, self._reference_clock = at.reference, clock
         self.pending.append((Planned(self.robot_tick, at, out, elapsed, clock), snapshot))
@@ -240,9 +240,7 @@ class HybridRunner:
         self.replays += 1
         return True
 
-    def _plan_law(
-        self, clock: PathClock, refs: Mapping[int, CartesianReference], last: int | None
-    ) -> bool:
+    def _plan_law(self, clock: PathClock, last: int | None) -> bool:
         """Replay under a planned time law that brakes in time for the stop at ``clock``.
 
         The joint path is the plan's own: the nominal references of every path tick from the
@@ -263,7 +261,7 @@ class HybridRunner:
         end = math.floor(clock.s) + p.law_ticks
         if last is not None:
             end = min(end, last)
-        q = self._deviated_joints(held, refs, first, end)
+        q = self._deviated_joints(held, first, end)
         if q is None:
             return False
         dt = self.cycle.params.dt
@@ -305,14 +303,14 @@ class HybridRunner:
     def _deviated_joints(
         self,
         held: list[Planned],
-        refs: Mapping[int, CartesianReference],
         first: int,
         end: int,
     ) -> np.ndarray | None:
         """Joints (n, 6) [rad] of path ticks ``first`` ... (at most ``end``) with the plan's Φ.
 
-        The path stops at the first reference not buffered or pose without a solution; None
-        if fewer than three ticks remain.
+        The references are the ones the runner has taken (:meth:`Playback.row`), so that
+        ``simulate`` and the SAS service plan the same law. The path stops at the first one
+        not kept or pose without a solution; None if fewer than three ticks remain.
         """
         s_held = np.array([planned.clock.s for planned in held])
         phi_held = np.array([planned.output.phi for planned in held])
@@ -325,8 +323,8 @@ class HybridRunner:
         q_near = held[0].output.command.q
         rows = []
         for tick in range(first, end + 1):
-            ref = refs.get(tick)
-            if ref is None:
+            row = self.playback.row(tick)  # the references the runner has taken, not ``refs``
+            if row is None:
                 break
             if tick <= s_held[-1]:
                 phi = [float(np.interp(tick, s_held, phi_held[:, c])) for c in range(3)]
@@ -334,8 +332,8 @@ class HybridRunner:
                 u = (tick - s_held[-1]) / PHI_TICKS
                 phi = phi_hat + (gap + (phi_rate * PHI_TICKS + gap) * u) * math.exp(-u)
                 phi = phi.tolist()
-            rotation = ref.oRtool @ rpy_matrix(phi[0], phi[1], phi[2])
-            solved = self.cycle.ik(ref.position_tool_in_base, rotation, q_near, branch, False)
+            rotation = row[9:18].reshape(3, 3) @ rpy_matrix(phi[0], phi[1], phi[2])
+            solved = self.cycle.ik(row[0:3], rotation, q_near, branch, False)
             if not solved.ok:
                 break
             q_near = solved.q

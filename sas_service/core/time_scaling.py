@@ -388,6 +388,9 @@ class Playback:
         # reference is copied in once, when it first enters the preview, not every tick
         self._ring = np.zeros((RING_ROWS, 24))
         self._ring_ticks = np.full(RING_ROWS, -1, dtype=np.intp)
+        # the planned time law reads the path at every tick: the ring then keeps each one
+        self._dense = bool(params.enabled and params.planned and self._top)
+        self._kept = first - 1  # every tick from the motion's first to this one is kept
 
     @property
     def base(self) -> int:
@@ -400,7 +403,29 @@ class Playback:
         ticks = [i] if self.clock.s == i else [i, i + 1]
         if last is not None:
             ticks = sorted({min(t, last) for t in ticks})
-        return ticks + [t for t in self.modifier.preview_ticks(i, last) if t not in ticks]
+        ticks += [t for t in self.modifier.preview_ticks(i, last) if t not in ticks]
+        if self._dense:  # every tick up to the preview's farthest, each once (the ring keeps it)
+            top = max(ticks)
+            ticks += [t for t in range(max(self._kept + 1, i), top) if t not in ticks]
+        return ticks
+
+    def _keep_dense(self, refs: Mapping[int, CartesianReference]) -> None:
+        """Copy every reference from the last kept one to the preview's farthest into the ring."""
+        top = self.base + self._top
+        tick = max(self._kept + 1, self.base)
+        while tick <= top:
+            if not self._fill(refs, tick):
+                break
+            self._kept = tick
+            tick += 1
+
+    def row(self, tick: int) -> np.ndarray | None:
+        """The reference values (24,) of ``tick`` kept in the ring, or None.
+
+        None: not kept, or overwritten (older than :data:`RING_ROWS` ticks before the newest).
+        """
+        slot = tick % RING_ROWS
+        return self._ring[slot] if self._ring_ticks[slot] == tick else None
 
     def tick(
         self, refs: Mapping[int, CartesianReference], robot_tick: int, last: int | None
@@ -412,6 +437,8 @@ class Playback:
         """
         clock = self.clock
         reference = reference_at(refs, clock, robot_tick, self.dt)
+        if self._dense:
+            self._keep_dense(refs)
         end = last is not None and clock.s >= last
         base = self.base
         if self._top:  # packed from the ring; near the end, capped at the last tick
