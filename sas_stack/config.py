@@ -17,10 +17,17 @@ import numpy as np
 
 from planner.config import planner_spec
 from planner.planner import PlannerSpec
-from sas_base.config import read_scenario, robot_settings, scenario_bounds, scenario_dt
+from sas_base.config import (
+    ConfigError,
+    read_scenario,
+    robot_settings,
+    scenario_bounds,
+    scenario_dt,
+)
 from sas_base.joint_bounds import JointBounds
 from sas_service.core.config import sas_params
 from sas_service.core.cycle import SasParams
+from sas_service.core.errors import ParameterError
 from sas_service.core.modes import mode_params
 
 
@@ -81,6 +88,19 @@ def with_sas_mode(scenario: Scenario, mode: str) -> Scenario:
 def with_time_scaling(scenario: Scenario, on: bool) -> Scenario:
     """The scenario with the hybrid's time scaling switched on or off (``--time-scaling``)."""
     hybrid = replace(scenario.params.time_scaling, enabled=on)
+    return replace(scenario, params=replace(scenario.params, time_scaling=hybrid))
+
+
+def with_max_deviation(scenario: Scenario, degrees: float) -> Scenario:
+    """The scenario with the hybrid's deviation budget [deg] (``--max-deviation``).
+
+    Raises:
+        ConfigError: The budget is outside [0, 45] degrees.
+    """
+    try:
+        hybrid = replace(scenario.params.time_scaling, max_deviation_deg=float(degrees))
+    except ParameterError as exc:
+        raise ConfigError(str(exc)) from None
     return replace(scenario, params=replace(scenario.params, time_scaling=hybrid))
 
 

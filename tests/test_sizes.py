@@ -43,7 +43,7 @@ def test_every_part_is_about_its_size_or_says_why():
 
 
 def test_the_rule_sees_a_part_too_long_and_its_reason():
-    long = "def f():\n    \"\"\"F.\"\"\"\n" + "    x = 1\n" * 98
+    long = 'def f():\n    """F."""\n' + "    x = 1\n" * 98
     assert _over(long, "m.py") == ["function m.py:1 f: 100 lines (about 80)"]
     excused = long.replace("F.", "F.\n\n    Size exception: one formula.")
     assert _over(excused, "m.py") == []

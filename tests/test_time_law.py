@@ -45,16 +45,15 @@ def test_the_law_keeps_the_bounds_it_plans_for(seed):
     rng = np.random.default_rng(seed)
     q = _sweep_path(rng)
     top = backward(q, BOUNDS, DT, 20.0)
-    law = forward(q, 0, top, BOUNDS, DT, 20.0, 1.0, 0.02, 10)
-    assert np.all(law.rates <= np.sqrt(top) + 1e-9)  # the smoothed law stays below X
+    law = forward(q, 0, top, BOUNDS, DT, 20.0, 1.0, 0.02)
+    assert np.all(law.rates <= np.sqrt(top) + 1e-9)  # the law stays below X
     executed = _executed(q, law)
     qd = np.diff(executed, axis=0) / DT
     qdd = np.diff(qd, axis=0) / DT
-    # the velocity within rounding; the acceleration within 20 % (the law is planned on a
-    # grid of path ticks and followed a tick late: the hybrid plans on law_margin of the
-    # bounds, and the cycle's own checks are the guarantee)
+    # within a few per cent (the joints' accelerations are kept at both ends of each
+    # interval; the executed law runs on a spline of the path, a tick at a time)
     assert np.abs(qd).max() <= 5.0 * 1.02, np.abs(qd).max()
-    assert np.abs(qdd).max() <= 25.0 * 1.2, np.abs(qdd).max()
+    assert np.abs(qdd).max() <= 25.0 * 1.06, np.abs(qdd).max()
 
 
 def test_a_path_inside_the_bounds_is_not_slowed():
@@ -73,7 +72,7 @@ def test_the_law_slows_no_more_than_the_velocity_bound_needs():
     q[:300, 3] = 0.0  # at rest, then a step of velocity: the law must brake before it
     q[300:, 3] = 10.0 * (tau[300:] - tau[300])
     top = backward(q, BOUNDS, DT, 50.0)
-    law = forward(q, 0, top, BOUNDS, DT, 50.0, 1.0, 0.02, 0)
+    law = forward(q, 0, top, BOUNDS, DT, 50.0, 1.0, 0.02)
     assert law.rates[600] == pytest.approx(0.5, rel=1e-6)
     assert law.rates[:200].min() == 1.0
 
@@ -110,3 +109,35 @@ def test_the_planned_law_loses_less_time_than_the_caps_alone(model):
         assert result.verdict.held, result.verdict.line()
         lost[planned] = result.summary["time_scaling"]["time_lost_s"]
     assert lost[True] < 0.7 * lost[False], lost
+
+
+def test_budget_zero_is_the_time_law_alone_and_planned_beats_the_caps(model):
+    """Table I row 5-B2 with no orientation change: the path is exact, the law near optimal.
+
+    Measured 2026-12-25: the planned law loses 0.44 s, the caps alone 2.73 s (TOPP-RA at the
+    nominal orientation: 0.27 s, without a jerk bound).
+    """
+    from sas_stack.lab import table1
+
+    scan._init_worker("paper-test1", "auto")
+    base = scan._WORKER["base"]
+    index = next(
+        i
+        for i, (row, mode) in enumerate(table1.table1_rows())
+        if row.experiment == "5-B2" and mode == "on"
+    )
+    case = dataclasses.replace(
+        table1.table1_cases()[index], time_scaling=True, max_deviation_deg=0.0
+    )
+    lost = {}
+    for planned in (False, True):
+        scenario = scan.scenario_of(base, case)
+        hybrid = dataclasses.replace(scenario.params.time_scaling, planned=planned)
+        scenario = dataclasses.replace(
+            scenario, params=dataclasses.replace(scenario.params, time_scaling=hybrid)
+        )
+        result = simulate(scenario, model)
+        assert result.verdict.held, result.verdict.line()
+        assert result.summary["max_deviation_deg"] == 0.0
+        lost[planned] = result.summary["time_scaling"]["time_lost_s"]
+    assert lost[True] < 0.6 and lost[True] < 0.3 * lost[False], lost

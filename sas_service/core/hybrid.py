@@ -261,12 +261,40 @@ class HybridRunner:
         end = math.floor(clock.s) + p.law_ticks
         if last is not None:
             end = min(end, last)
-        q = self._deviated_joints(held, first, end)
-        if q is None:
-            return False
-        dt = self.cycle.params.dt
         keep = LAW_TIGHTEN**self.laws  # each law of one pass keeps more in reserve
         bounds = tuple(keep * b for b in self._law_bounds)
+        planned = self._candidate(held, first, end, bounds)
+        if planned is None:
+            return False
+        index, law = planned
+        if float(law.rates.min()) <= FLOOR_DOUBT * p.min_rate:
+            return False  # the law needs the slowest speed: its path is no guide, the caps
+        self._replay_from(index)
+        self.law = law.below(self.law)
+        self.cap, self.cap_until = 1.0, float(self.law.end)
+        self.laws += 1
+        self.replays += 1
+        return True
+
+    def _candidate(
+        self,
+        held: list[Planned],
+        first: int,
+        end: int,
+        bounds: tuple[np.ndarray, ...],
+    ) -> tuple[int, RateLaw] | None:
+        """(the held command to replay from, its law), or None: no held command can brake."""
+        p = self.params
+        q = self._deviated_joints(held, first, end)
+        if q is None:
+            return None
+        dt = self.cycle.params.dt
+        deviated = any(np.any(planned.output.phi != 0.0) for planned in held) or np.any(
+            held[-1].output.phi_hat != 0.0
+        )
+        # the exact path (no deviation): the law as planned; while Φ moves: smoothed, so that
+        # s̈ does not step under the NFS
+        window = p.law_window if deviated else 0
         top = backward(q, bounds, dt, p.max_rate_change)
         ticks = np.arange(first, first + q.shape[0], dtype=float)
         index = None
@@ -276,8 +304,9 @@ class HybridRunner:
                 index = k
                 break
         if index is None:
-            return False
-        index = max(0, index - p.law_window - 1)  # the smoothing brakes that much earlier
+            return None
+        if window:
+            index = max(0, index - window - 1)  # the smoothing brakes that much earlier
         start = held[index].clock
         begin = math.ceil(start.s)
         law = forward(
@@ -289,16 +318,9 @@ class HybridRunner:
             p.max_rate_change,
             start.rate,
             p.min_rate,
-            p.law_window,
+            window,
         )
-        if float(law.rates.min()) <= FLOOR_DOUBT * p.min_rate:
-            return False  # the law needs the slowest speed: its path is no guide, the caps
-        self._replay_from(index)
-        self.law = law.below(self.law)
-        self.cap, self.cap_until = 1.0, float(self.law.end)
-        self.laws += 1
-        self.replays += 1
-        return True
+        return index, law
 
     def _deviated_joints(
         self,

@@ -17,8 +17,15 @@ with one variable a grid point, so each step is a bisection, not an LP):
 2. the *forward pass* (:func:`fastest_law`): from the speed the commands have, the largest
    admissible s̈ at every point that keeps the next x below X: slow as late as possible,
    recover as early as possible;
-3. the *smoothing* (:func:`smooth_below`): a moving minimum and then a moving mean of ṡ over
-   ``window`` ticks, pointwise below the law, so that s̈ changes in ramps, not steps.
+3. optionally (``window``), the *smoothing* (:func:`smooth_below`): a moving minimum and then
+   a moving mean of ṡ, pointwise below the law, so that s̈ changes in ramps, not steps. It
+   does not keep the accelerations exactly (up to 25 % over the planned share measured on
+   Table I's B2 rows): the hybrid uses it only while the SAS moves Φ, whose filter a step of
+   s̈ (a step of every q̈) disturbs, and the cycle's checks and the replays catch the rest.
+
+The joints' accelerations are kept at both ends of every interval (TOPP-RA's first-order
+interpolation scheme), which on the paper's lines keeps the executed law within 1-3 % of
+the share of the bounds it was planned on (at the collocation points alone: up to 45 % over).
 
 All pure, on numpy arrays; the passes are compiled (numba). :class:`RateLaw` holds the result
 for the hybrid's clock (:mod:`sas_service.core.hybrid`).
@@ -91,16 +98,32 @@ def _speed_limits(d1, qd_lower, qd_upper, rate_max):  # pragma: no cover - compi
 
 
 @njit(cache=True, nogil=True)
-def _brakes(d1, d2, x, reach, qdd_lower, qdd_upper, dt, u_max):  # pragma: no cover
+def _interval_range(d1, d2, e1, e2, x, qdd_lower, qdd_upper, dt, u_max):  # pragma: no cover
+    """(lowest, highest) s̈ [1/s] over one interval, from x = ṡ² at its start.
+
+    The joints' accelerations are kept at both ends of the interval (TOPP-RA's first-order
+    interpolation scheme): at the start with (q', q'') = (``d1``, ``d2``), at the end with
+    (``e1``, ``e2``) and x + 2 s̈ dt, i.e. coefficients e1 + 2 dt e2 on s̈ and e2 on x.
+    """
+    low, high = _rate_change_range(d1, d2, x, qdd_lower, qdd_upper, u_max)
+    end = np.empty(d1.shape[0])
+    for j in range(d1.shape[0]):
+        end[j] = e1[j] + 2.0 * dt * e2[j]
+    low2, high2 = _rate_change_range(end, e2, x, qdd_lower, qdd_upper, u_max)
+    return max(low, low2), min(high, high2)
+
+
+@njit(cache=True, nogil=True)
+def _brakes(d1, d2, e1, e2, x, reach, qdd_lower, qdd_upper, dt, u_max):  # pragma: no cover
     """Whether at x = ṡ² some admissible s̈ takes the next tick's x to ``reach`` or below."""
-    u_lo, u_hi = _rate_change_range(d1, d2, x, qdd_lower, qdd_upper, u_max)
+    u_lo, u_hi = _interval_range(d1, d2, e1, e2, x, qdd_lower, qdd_upper, dt, u_max)
     u_lo = max(u_lo, -x / (2.0 * dt))  # x may not go below zero
     return u_lo <= u_hi and x + 2.0 * dt * u_lo <= reach
 
 
-@kernel(F2, F1, F1, F1, F1, F8, F8, F8)
+@kernel(F2, F1, F1, F1, F1, F8, F8, F1)
 def controllable_speeds(
-    q, qd_lower, qd_upper, qdd_lower, qdd_upper, dt, u_max, rate_max
+    q, qd_lower, qd_upper, qdd_lower, qdd_upper, dt, u_max, ceiling
 ):  # pragma: no cover - compiled
     """X (n,): the largest ṡ² at each path tick from which the rest can keep the bounds.
 
@@ -112,21 +135,24 @@ def controllable_speeds(
         qdd_upper: Joint acceleration upper bounds [rad/s²], (6,).
         dt: Path tick [s].
         u_max: |s̈| at most [1/s].
-        rate_max: ṡ at most.
+        ceiling: ṡ² at most at each path tick, (n,) (1 where only the bounds limit it).
     """
     d1, d2 = _derivatives(q, dt)
-    limits = _speed_limits(d1, qd_lower, qd_upper, rate_max)
+    limits = _speed_limits(d1, qd_lower, qd_upper, 1.0)
+    for i in range(limits.shape[0]):
+        limits[i] = min(limits[i], ceiling[i])
     n = q.shape[0]
     top = np.empty(n)
     top[n - 1] = limits[n - 1]
     for i in range(n - 2, -1, -1):
-        if _brakes(d1[i], d2[i], limits[i], top[i + 1], qdd_lower, qdd_upper, dt, u_max):
+        e1, e2 = d1[i + 1], d2[i + 1]
+        if _brakes(d1[i], d2[i], e1, e2, limits[i], top[i + 1], qdd_lower, qdd_upper, dt, u_max):
             top[i] = limits[i]
             continue
         low, high = 0.0, limits[i]  # the x that can brake form an interval [0, x*]
         while high - low > 1e-12 * max(1.0, high):
             x = 0.5 * (low + high)
-            if _brakes(d1[i], d2[i], x, top[i + 1], qdd_lower, qdd_upper, dt, u_max):
+            if _brakes(d1[i], d2[i], e1, e2, x, top[i + 1], qdd_lower, qdd_upper, dt, u_max):
                 low = x
             else:
                 high = x
@@ -155,7 +181,9 @@ def fastest_law(
     x = np.empty(n)
     x[0] = x_start
     for i in range(n - 1):
-        u_lo, u_hi = _rate_change_range(d1[i], d2[i], x[i], qdd_lower, qdd_upper, u_max)
+        u_lo, u_hi = _interval_range(
+            d1[i], d2[i], d1[i + 1], d2[i + 1], x[i], qdd_lower, qdd_upper, dt, u_max
+        )
         u = min(u_hi, (top[i + 1] - x[i]) / (2.0 * dt))
         u = max(u, -u_max)  # above ``top`` (a late start): brake as hard as allowed
         x[i + 1] = max(x[i] + 2.0 * dt * u, x_floor)
@@ -229,9 +257,9 @@ Bounds = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # q̇ low, high;
 def backward(q: np.ndarray, bounds: Bounds, dt: float, u_max: float) -> np.ndarray:
     """X (n,): :func:`controllable_speeds` of joints ``q`` (n, 6) [rad], with ṡ <= 1."""
     qd_lo, qd_hi, qdd_lo, qdd_hi = (np.ascontiguousarray(b, dtype=float) for b in bounds)
-    return controllable_speeds(
-        np.ascontiguousarray(q, dtype=float), qd_lo, qd_hi, qdd_lo, qdd_hi, dt, u_max, 1.0
-    )
+    q = np.ascontiguousarray(q, dtype=float)
+    ceiling = np.ones(q.shape[0])
+    return controllable_speeds(q, qd_lo, qd_hi, qdd_lo, qdd_hi, dt, u_max, ceiling)
 
 
 def forward(
@@ -243,9 +271,9 @@ def forward(
     u_max: float,
     rate_start: float,
     rate_floor: float,
-    window: int,
+    window: int = 0,
 ) -> RateLaw:
-    """The smoothed :class:`RateLaw` from ``rate_start`` at path tick ``first``, below ``top``.
+    """The :class:`RateLaw` from ``rate_start`` at path tick ``first``, below ``top``.
 
     Args:
         q: Joints at consecutive path ticks from ``first`` [rad], (n, 6).
@@ -256,7 +284,7 @@ def forward(
         u_max: |s̈| at most [1/s].
         rate_start: ṡ at ``first``.
         rate_floor: ṡ at least.
-        window: :func:`smooth_below`'s half-width [ticks].
+        window: :func:`smooth_below`'s half-width [ticks]; 0: the law as planned.
     """
     _, _, qdd_lo, qdd_hi = (np.ascontiguousarray(b, dtype=float) for b in bounds)
     x = fastest_law(
@@ -270,4 +298,4 @@ def forward(
         rate_floor * rate_floor,
     )
     rates = np.minimum(np.sqrt(np.maximum(x, 0.0)), 1.0)
-    return RateLaw(first, smooth_below(rates, window))
+    return RateLaw(first, smooth_below(rates, window) if window > 0 else rates)

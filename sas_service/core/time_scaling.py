@@ -46,7 +46,8 @@ class TimeScalingParams:
 
     Attributes:
         enabled: Whether the SAS may slow the path down (``--time-scaling on``).
-        max_deviation_deg: The deviation budget: no component of Φ beyond it [deg].
+        max_deviation_deg: The deviation budget: no component of Φ beyond it [deg]; 0: no
+            orientation change at all, the path is held by the time law alone.
         min_rate: The slowest path speed, a share of the nominal (ṡ >= it).
         max_rate_change: |s̈| at most [1/s]: from full speed to a stop in 1/it seconds.
         share: Share of each joint's remaining acceleration room that a change of s̈ may take
@@ -65,7 +66,8 @@ class TimeScalingParams:
             (:mod:`sas_service.core.time_law`; False: by the caps alone, as issue 22's hybrid).
         law_margin: Share of the joint velocity and acceleration bounds the planned law may
             use for the path's own motion (the rest is the deviation's and the rounding's).
-        law_window: The planned law is smoothed over this many ticks each side (s̈ in ramps).
+        law_window: While the SAS moves Φ, the planned law is smoothed over this many ticks
+            each side (s̈ in ramps, not steps under the NFS); 0: never.
         max_laws: Planned laws of one pass at most; then the caps take over.
         law_ticks: The planned law covers the path this many ticks past the stop's point.
     """
@@ -92,8 +94,12 @@ class TimeScalingParams:
             value = getattr(self, flag)
             if not isinstance(value, bool):
                 raise ParameterError(f"time_scaling.{flag}: need true or false, got {value!r}")
+        budget = self.max_deviation_deg  # 0: no orientation change, the time law alone
+        if not (isinstance(budget, int | float) and 0.0 <= budget <= 45.0):
+            raise ParameterError(
+                f"time_scaling.max_deviation_deg: need [0, 45] degrees, got {budget!r}"
+            )
         checks = (
-            ("max_deviation_deg", self.max_deviation_deg, 0.0, 45.0),
             ("min_rate", self.min_rate, 0.0, 1.0),
             ("max_rate_change", self.max_rate_change, 0.0, 100.0),
             ("share", self.share, 0.0, 1.0),
@@ -187,20 +193,22 @@ def clock_step(
 
 
 def follow_step(
-    clock: PathClock, rate_next: float, params: TimeScalingParams, dt: float, last: float | None
+    clock: PathClock, law: RateLaw, params: TimeScalingParams, dt: float, last: float | None
 ) -> PathClock:
-    """The clock one tick later with ṡ at ``rate_next`` (a planned law's), |s̈| within bound.
+    """The clock one tick later, landing on a planned ``law``: ṡ_{k+1} = law(s_{k+1}).
 
-    Args:
-        clock: This tick's clock.
-        rate_next: ṡ the law wants at the next tick, clipped to [``min_rate``, 1].
-        params: Hybrid parameters (``max_rate_change``, ``min_rate``).
-        dt: Sample time [s].
-        last: The path's last reference tick: s stops there.
+    With s_{k+1} = s_k + ṡ_k + ½ s̈ dt and the law linear over the tick ahead, s̈ solves
+    ṡ_k + s̈ dt = L(s*) + L' ½ s̈ dt (s* = s_k + ṡ_k, L' per tick), so that a clock on the law
+    stays on it: near the singular point a joint's velocity per unit of path speed is large
+    and a small error of s̈ is a large error of its acceleration. |s̈| within
+    ``max_rate_change``, ṡ within [``min_rate``, 1].
     """
-    step = params.max_rate_change * dt
-    wanted = min(1.0, max(params.min_rate, rate_next))
-    rate = min(clock.rate + step, max(clock.rate - step, wanted))
+    ahead = clock.s + clock.rate
+    target = law.rate_at(ahead)
+    slope = law.rate_at(ahead + 1.0) - target  # [1 / tick]
+    change = (target - clock.rate) / (dt * max(1.0 - 0.5 * slope, 0.5))
+    change = min(params.max_rate_change, max(-params.max_rate_change, change))
+    rate = min(1.0, max(params.min_rate, clock.rate + change * dt))
     if rate > 1.0 - RATE_SNAP:
         rate = 1.0
     change = (rate - clock.rate) / dt
@@ -508,10 +516,11 @@ class Playback:
             self.clock = PathClock(clock.s + 1.0)
             return self.clock
         ahead = clock.s + clock.rate  # [ticks]: about where the next tick is
-        if law is not None and ahead <= law.end:
-            rate = min(target_rate, law.rate_at(ahead))
-            self.clock = follow_step(clock, rate, self.params, self.dt, last)
+        if law is not None and ahead <= law.end and target_rate >= 1.0:
+            self.clock = follow_step(clock, law, self.params, self.dt, last)
             return self.clock
+        if law is not None and ahead <= law.end:  # a cap below the law as well: the lower
+            target_rate = min(target_rate, law.rate_at(ahead))
         if clock.nominal and target_rate >= 1.0:
             room = (0.0, 0.0)
         else:

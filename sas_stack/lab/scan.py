@@ -39,6 +39,7 @@ from sas_stack.config import (
     Scenario,
     load_scenario,
     with_bounds,
+    with_max_deviation,
     with_sas_mode,
     with_time_scaling,
 )
@@ -68,6 +69,7 @@ class ScanCase:
             "csas" / "csas-continuous" (:mod:`sas_stack.lab.csas`, nearest / continuous end).
         distance: Distance of the line from p̄ [m].
         time_scaling: The hybrid on or off (None: as the base scenario's configuration).
+        max_deviation_deg: The hybrid's deviation budget [deg] (None: the configuration's).
     """
 
     index: int
@@ -79,6 +81,7 @@ class ScanCase:
     sas: str
     distance: float
     time_scaling: bool | None = None
+    max_deviation_deg: float | None = None
 
 
 def distance_to_singular_point(start: np.ndarray, end: np.ndarray) -> float:
@@ -164,6 +167,8 @@ def scenario_of(base: Scenario, case: ScanCase) -> Scenario:
         scenario = with_sas_mode(scenario, case.sas)
     if case.time_scaling is not None:
         scenario = with_time_scaling(scenario, case.time_scaling)
+    if case.max_deviation_deg is not None:
+        scenario = with_max_deviation(scenario, case.max_deviation_deg)
     return with_bounds(scenario, load_bounds(case.bounds), case.bounds)
 
 
