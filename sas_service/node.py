@@ -55,6 +55,12 @@ def _parser():
         help="the hybrid (default: [time_scaling] enabled of the configuration)",
     )
     p.add_argument(
+        "--max-deviation",
+        type=float,
+        metavar="DEG",
+        help="the hybrid's deviation budget [deg] (default: [time_scaling] max_deviation_deg)",
+    )
+    p.add_argument(
         "--reference-timeout",
         type=float,
         default=10.0,
@@ -96,6 +102,9 @@ def _checked(args) -> tuple:
         params = mode_params(sas_params(scenario, joint_bounds), args.sas)
         if args.time_scaling is not None:
             hybrid = dataclasses.replace(params.time_scaling, enabled=args.time_scaling == "on")
+            params = dataclasses.replace(params, time_scaling=hybrid)
+        if args.max_deviation is not None:
+            hybrid = dataclasses.replace(params.time_scaling, max_deviation_deg=args.max_deviation)
             params = dataclasses.replace(params, time_scaling=hybrid)
         keys = wire.Keys(args.prefix)
     except (ConfigError, ValueError) as exc:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from stack_helpers import line_scenario, options, run
 
-from sas_stack.config import load_scenario, with_time_scaling
+from sas_stack.config import load_scenario, with_max_deviation, with_time_scaling
 from sas_stack.run.simulate import simulate
 
 # random line 20 of `scan random --seed 1` (18.6 mm from p̄, 0.32 m/s, B2): the SAS alone stops
@@ -68,3 +68,29 @@ def test_the_stack_gives_the_hybrids_verdict_and_commands(tmp_path, model, line,
     stack_p = np.array([[float(r[i]) for i in at] for r in stack_rows])
     sim_p = np.array([[float(r[i]) for i in at] for r in sim_rows])
     np.testing.assert_allclose(stack_p, sim_p, rtol=0, atol=1e-12)
+
+
+def test_the_budget_reaches_the_sas_service(tmp_path, model, line):
+    """``--max-deviation 0`` through the stack: the time law alone, as ``simulate`` has it."""
+    scenario = with_max_deviation(with_time_scaling(load_scenario(str(line)), True), 0.0)
+    expected = simulate(scenario, model, trace_path=tmp_path / "sim.csv")
+    assert expected.verdict.held and expected.summary["max_deviation_deg"] == 0.0
+    result = run(
+        options(
+            tmp_path,
+            scenario=str(line),
+            time_scaling="on",
+            max_deviation=0.0,
+            monitor=False,
+            trace=tmp_path / "stack.csv",
+        )
+    )
+    s = result.summary
+    assert result.exit_code == 0, s["verdict"]
+    assert s["max_deviation_deg"] == 0.0 and s["cycles"] == expected.summary["cycles"]
+    head, stack_rows = _trace(tmp_path / "stack.csv")
+    _, sim_rows = _trace(tmp_path / "sim.csv")
+    at = [head.index(f"q{j}") for j in range(1, 7)]
+    stack_q = np.array([[float(r[i]) for i in at] for r in stack_rows])
+    sim_q = np.array([[float(r[i]) for i in at] for r in sim_rows])
+    np.testing.assert_array_equal(stack_q, sim_q)

@@ -3,6 +3,8 @@ sas_service.core.hybrid)."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -200,3 +202,35 @@ def test_the_cli_takes_on_or_off_only():
     done = cli("simulate", "paper-test1", "--time-scaling", "maybe")
     assert done.returncode == 2 and "--time-scaling" in done.stderr
     assert "Traceback" not in done.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["simulate", "paper-test1", "--max-deviation", "3"], "add --time-scaling on"),
+        (["simulate", "paper-test1", "--time-scaling", "on", "--max-deviation", "50"], "[0, 45]"),
+        (["simulate", "paper-test1", "--time-scaling", "on", "--max-deviation", "nan"], "[0, 45]"),
+        (["run", "paper-test1", "--max-deviation", "-1"], "[0, 45]"),
+        (["scan", "random", "--count", "1", "--out", "x.csv", "--max-deviation", "2"], "hybrid"),
+        (["paper", "fig7", "--max-deviation", "2"], "only table1 and fig9"),
+        (["paper", "pareto", "--budgets", "0,50"], "--budgets"),
+    ],
+)
+def test_the_budget_is_checked_in_one_line(args, says, tmp_path):
+    from tests.stack_helpers import cli
+
+    done = cli(*args, cwd=tmp_path)
+    assert done.returncode == 2, done.stderr
+    assert says in done.stderr and len(done.stderr.strip().splitlines()) == 1, done.stderr
+    assert "Traceback" not in done.stderr
+
+
+def test_a_budget_caps_the_deviation_and_zero_is_the_time_law_alone(model):
+    scan._init_worker("paper-test1", "auto")
+    base = scan._WORKER["base"]
+    for budget in (0.0, 2.0):
+        case = dataclasses.replace(_line_case(True), max_deviation_deg=budget)
+        result = simulate(scan.scenario_of(base, case), model)
+        assert result.verdict.held, result.verdict.line()
+        assert result.summary["max_deviation_deg"] <= budget + 1e-9
+        assert result.summary["time_scaling"]["time_lost_s"] > 0.0

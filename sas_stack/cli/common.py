@@ -48,6 +48,14 @@ def time_scaling_argument(parser: argparse.ArgumentParser) -> None:
         help="the hybrid: the SAS may also slow the path down where no deviation within the"
         " budget holds it (default: [time_scaling] enabled of config/sas.toml, off)",
     )
+    parser.add_argument(
+        "--max-deviation",
+        type=float,
+        metavar="DEG",
+        help="the hybrid's deviation budget [deg], 0-45: the orientation changes up to it,"
+        " the time law does the rest; 0: the time law alone (default: [time_scaling]"
+        " max_deviation_deg, 10)",
+    )
 
 
 def link_arguments(p: argparse.ArgumentParser) -> None:
@@ -131,10 +139,46 @@ def floats(text: str, option: str, count: int | None = None) -> list[float]:
     return values
 
 
-def apply_time_scaling(scenario, args: argparse.Namespace):
-    """``scenario`` with ``--time-scaling`` applied, if given."""
-    from sas_stack.config import with_time_scaling
+def check_max_deviation(value: float | None, hybrid: bool) -> None:
+    """``--max-deviation``: a number in [0, 45] degrees, and only with the hybrid on.
 
-    if args.time_scaling is None:
-        return scenario
-    return with_time_scaling(scenario, args.time_scaling == "on")
+    Raises:
+        UsageError: It is not, in one line.
+    """
+    if value is None:
+        return
+    if not 0.0 <= value <= 45.0:  # also NaN
+        raise UsageError(f"--max-deviation: need degrees in [0, 45], got {value}")
+    if not hybrid:
+        raise UsageError(
+            "--max-deviation: the deviation budget is the hybrid's; add --time-scaling on"
+        )
+
+
+def stack_max_deviation(args: argparse.Namespace) -> float | None:
+    """``--max-deviation`` of a command that launches the stack, checked.
+
+    Whether the hybrid is on: ``--time-scaling``, else the scenario's configuration.
+    """
+    if args.max_deviation is None:
+        return None
+    if args.time_scaling is not None:
+        hybrid = args.time_scaling == "on"
+    else:
+        from sas_stack.config import load_scenario
+
+        hybrid = load_scenario(args.scenario).params.time_scaling.enabled
+    check_max_deviation(args.max_deviation, hybrid)
+    return args.max_deviation
+
+
+def apply_time_scaling(scenario, args: argparse.Namespace):
+    """``scenario`` with ``--time-scaling`` and ``--max-deviation`` applied, if given."""
+    from sas_stack.config import with_max_deviation, with_time_scaling
+
+    if args.time_scaling is not None:
+        scenario = with_time_scaling(scenario, args.time_scaling == "on")
+    check_max_deviation(args.max_deviation, scenario.params.time_scaling.enabled)
+    if args.max_deviation is not None:
+        scenario = with_max_deviation(scenario, args.max_deviation)
+    return scenario

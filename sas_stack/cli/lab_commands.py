@@ -14,6 +14,7 @@ from sas_stack.cli.common import (
     EXIT_OK,
     EXIT_VIOLATION,
     UsageError,
+    check_max_deviation,
     floats,
     link_arguments,
     link_options,
@@ -30,7 +31,9 @@ def add_paper(sub) -> None:
         "paper", help="reproduce a table or figure of the paper beside its numbers"
     )
     paper.add_argument(
-        "what", choices=["table1", "fig3-6", "fig7", "fig9"], help="which table or figure"
+        "what",
+        choices=["table1", "fig3-6", "fig7", "fig9", "pareto"],
+        help="which table or figure; pareto: the hybrid's time lost at deviation budgets",
     )
     paper.add_argument(
         "--speeds",
@@ -40,6 +43,7 @@ def add_paper(sub) -> None:
         "--slopes", help="fig9: slopes m, 'inf' for the vertical (default: the paper's 10)"
     )
     paper.add_argument("--preview", action="store_true", help="fig9: also with the look-ahead")
+    paper.add_argument("--budgets", help="pareto: deviation budgets [deg] (default 0,1,2,3,5,10)")
     time_scaling_argument(paper)
     paper.add_argument("--z-step", type=float, default=0.001, help="fig7: height step [m]")
     paper.add_argument(
@@ -153,6 +157,14 @@ def _paper_command(args: argparse.Namespace) -> int:
         raise UsageError(
             f"--time-scaling: only table1 and fig9 have hybrid columns, not {args.what}"
         )
+    if args.max_deviation is not None:
+        if args.what not in ("table1", "fig9"):
+            raise UsageError(
+                f"--max-deviation: only table1 and fig9 run the hybrid, not {args.what}"
+            )
+        check_max_deviation(args.max_deviation, args.time_scaling == "on")
+    if args.what == "pareto":
+        return _pareto(args, started)
     if args.what == "fig9":
         speeds = floats(args.speeds, "--speeds") if args.speeds else list(fig9.FIG9_SPEEDS)
         slopes = floats(args.slopes, "--slopes") if args.slopes else list(fig9.FIG9_SLOPES)
@@ -167,6 +179,7 @@ def _paper_command(args: argparse.Namespace) -> int:
             args.jobs,
             not args.no_progress,
             hybrid=args.time_scaling == "on",
+            budget=args.max_deviation,
         )
         print((args.out / "fig9.md").read_text(), end="")
         runs = sum(r["runs"] for r in results)
@@ -207,6 +220,7 @@ def _paper_command(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         experiments=experiments,
         hybrid=args.time_scaling == "on",
+        budget=args.max_deviation,
     )
     print((args.out / "table1.md").read_text(), end="")
     print(
@@ -214,6 +228,29 @@ def _paper_command(args: argparse.Namespace) -> int:
         f" ({time.monotonic() - started:.0f} s)"
     )
     silent = [r for r in table if r["verdict"] == "held" and not r["independent_ok"]]
+    return EXIT_VIOLATION if silent else EXIT_OK
+
+
+def _pareto(args: argparse.Namespace, started: float) -> int:
+    from sas_stack.lab import fig9
+    from sas_stack.lab.pareto import BUDGETS, run_pareto
+
+    budgets = floats(args.budgets, "--budgets") if args.budgets else list(BUDGETS)
+    if not budgets or not all(0.0 <= b <= 45.0 for b in budgets):
+        raise UsageError(f"--budgets: degrees in [0, 45], got {args.budgets}")
+    speeds = floats(args.speeds, "--speeds") if args.speeds else list(fig9.FIG9_SPEEDS)
+    slopes = floats(args.slopes, "--slopes") if args.slopes else list(fig9.FIG9_SLOPES)
+    if not all(0 < v <= 2.0 for v in speeds):
+        raise UsageError(f"--speeds: each in (0, 2] m/s, got {speeds}")
+    table = run_pareto(args.out, budgets, speeds, slopes, args.jobs, not args.no_progress)
+    print((args.out / "pareto.md").read_text(), end="")
+    print(
+        f"wrote {args.out / 'pareto.md'} and pareto.csv ({len(table)} lines,"
+        f" {time.monotonic() - started:.0f} s)"
+    )
+    silent = [
+        r for r in table for b in budgets if r[f"verdict_{b:g}"] == "held" and not r[f"held_{b:g}"]
+    ]
     return EXIT_VIOLATION if silent else EXIT_OK
 
 
@@ -268,6 +305,11 @@ def _run_scan(args: argparse.Namespace) -> int:
     if args.time_scaling is not None:
         on = args.time_scaling == "on"
         cases = [dataclasses.replace(case, time_scaling=on) for case in cases]
+    if args.max_deviation is not None:
+        configured = load_scenario(args.scenario).params.time_scaling.enabled
+        hybrid = configured if args.time_scaling is None else args.time_scaling == "on"
+        check_max_deviation(args.max_deviation, hybrid)
+        cases = [dataclasses.replace(c, max_deviation_deg=args.max_deviation) for c in cases]
     rows = scan.run_scan(
         cases, args.out, args.scenario, args.branch, args.jobs, progress=not args.no_progress
     )

@@ -18,6 +18,7 @@ from sas_stack.cli.common import (
     link_arguments,
     link_options,
     sas_arguments,
+    stack_max_deviation,
     time_scaling_argument,
     writable,
 )
@@ -265,6 +266,7 @@ def _run_stack(args: argparse.Namespace) -> int:
         scenario=args.scenario,
         sas=args.sas,
         time_scaling=args.time_scaling,
+        max_deviation=stack_max_deviation(args),
         timing=args.mode,
         planner=args.planner,
         bounds=args.bounds,

@@ -84,6 +84,7 @@ def run_fig9(
     jobs: int = 2,
     progress: bool = True,
     hybrid: bool = False,
+    budget: float | None = None,
 ) -> list[dict[str, Any]]:
     """Scan Fig. 9's approaches (both sides of p̄) on ``jobs`` processes; CSV and markdown.
 
@@ -99,27 +100,39 @@ def run_fig9(
     scan.write_csv(out_dir / "fig9.csv", results, list(results[0]))
     text = _fig9_markdown(results, speeds, slopes, modes)
     if hybrid:
-        text += "\n" + _fig9_hybrid(out_dir, results, speeds, slopes, jobs, progress)
+        text += "\n" + _fig9_hybrid(out_dir, results, speeds, slopes, jobs, progress, budget)
     (out_dir / "fig9.md").write_text(text)
     return results
 
 
-def _fig9_case(slope: float, side: int, mm: int, speed: float) -> scan.ScanCase:
+def _fig9_case(
+    slope: float, side: int, mm: int, speed: float, budget: float | None = None
+) -> scan.ScanCase:
     start, end = fig9_line(slope, side, mm / 1e3)
-    return scan.ScanCase(0, "fig9", tuple(start), tuple(end), speed, "paper", "on", mm / 1e3)
+    return scan.ScanCase(
+        0,
+        "fig9",
+        tuple(start),
+        tuple(end),
+        speed,
+        "paper",
+        "on",
+        mm / 1e3,
+        max_deviation_deg=budget,
+    )
 
 
-def _fig9_hybrid(out_dir, results, speeds, slopes, jobs, progress) -> str:
+def _fig9_hybrid(out_dir, results, speeds, slopes, jobs, progress, budget=None) -> str:
     """The hybrid's table of Fig. 9: time lost beside TOPP-RA and the uniform slowdown."""
     from sas_stack.lab import hybrid_results
 
     near = [(v, m, s) for v in speeds for m in slopes for s in (1, -1)]
     through = [(v, m) for v in speeds for m in slopes]
-    cases = [_fig9_case(m, s, 1, v) for v, m, s in near]
+    cases = [_fig9_case(m, s, 1, v, budget) for v, m, s in near]
     rows = hybrid_results.baselines(cases, jobs, progress, BRANCH)
     crossed = scan.parallel_map(
         hybrid_results.hybrid_case,
-        [_fig9_case(m, 1, 0, v) for v, m in through],
+        [_fig9_case(m, 1, 0, v, budget) for v, m in through],
         "paper-test1",
         BRANCH,
         jobs,

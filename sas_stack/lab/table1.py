@@ -19,6 +19,7 @@ same line and bound set; the table gives the time it loses against the case's sp
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -170,11 +171,13 @@ def run_table1(
     progress: bool = True,
     experiments: Sequence[str] | None = None,
     hybrid: bool = False,
+    budget: float | None = None,
 ) -> list[dict[str, Any]]:
     """Run Table I (or its rows ``experiments``) and the time-scaling baseline of their lines.
 
     With ``hybrid`` (``--time-scaling on``) the SAS rows also run with the hybrid, beside
-    TOPP-RA's time-optimal law of the same line (:mod:`sas_stack.lab.hybrid_results`).
+    TOPP-RA's time-optimal law of the same line (:mod:`sas_stack.lab.hybrid_results`), at
+    the deviation budget ``budget`` [deg] (None: the configuration's).
     Writes ``table1.csv`` and ``table1.md``.
     """
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -222,7 +225,11 @@ def run_table1(
 
         picked = [i for i, row in enumerate(table) if row["sas"] == "on"]
         extra = hybrid_results.baselines(
-            [cases[i] for i in picked], jobs, progress, BRANCH, uniform=False
+            [dataclasses.replace(cases[i], max_deviation_deg=budget) for i in picked],
+            jobs,
+            progress,
+            BRANCH,
+            uniform=False,
         )
         for i, added in zip(picked, extra, strict=True):
             table[i].update(added)

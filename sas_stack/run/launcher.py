@@ -28,7 +28,13 @@ from sas_base.config import urdf_path
 from sas_base.kinematics import RobotModel
 from sas_base.messages import CartesianReference
 from sas_service.core.modes import enabled
-from sas_stack.config import Scenario, load_scenario, with_sas_mode, with_time_scaling
+from sas_stack.config import (
+    Scenario,
+    load_scenario,
+    with_max_deviation,
+    with_sas_mode,
+    with_time_scaling,
+)
 from sas_stack.run.capture import query, write_measured
 from sas_stack.run.options import StackFailure, StackOptions, StackResult
 from sas_stack.run.preflight import Preflight
@@ -103,6 +109,8 @@ def _run_stack(
     scenario = with_sas_mode(load_scenario(opts.scenario, bounds_name=opts.bounds), opts.sas)
     if opts.time_scaling is not None:
         scenario = with_time_scaling(scenario, opts.time_scaling == "on")
+    if opts.max_deviation is not None:
+        scenario = with_max_deviation(scenario, opts.max_deviation)
     model = RobotModel(urdf_path())
     _check_endpoints(opts)
     known = _known_references(opts, scenario)

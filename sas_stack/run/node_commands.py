@@ -102,6 +102,7 @@ def sas_service_argv(
         "--sas",
         opts.sas,
         *(["--time-scaling", opts.time_scaling] if opts.time_scaling else []),
+        *(["--max-deviation", repr(opts.max_deviation)] if opts.max_deviation is not None else []),
         "--link",
         opts.link,
         "--lead",

@@ -21,6 +21,7 @@ class StackOptions:
     scenario: str
     sas: str = "on"
     time_scaling: str | None = None  # "on", "off" or None: the configuration's
+    max_deviation: float | None = None  # [deg] the hybrid's budget; None: the configuration's
     timing: str = "lockstep"
     planner: str = "line"
     bounds: str | None = None
