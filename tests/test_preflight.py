@@ -47,3 +47,24 @@ def test_a_branch_the_start_pose_does_not_have_is_bad_input(model):
     scenario = line(1.12)
     with pytest.raises(StartPoseError, match="no solution on branch front/down/q5\\+"):
         preflight(model, references_of(scenario), scenario.initial_q, "front/down/q5+")
+
+
+@pytest.mark.parametrize(("offset_mm", "refused"), [(0.0, True), (0.01, True), (0.1, False)])
+@pytest.mark.parametrize("end", ["start", "end"])
+def test_a_path_that_starts_or_ends_on_the_singular_locus_is_refused(
+    model, offset_mm, refused, end
+):
+    p_bar = np.array([0.0, 0.83, 1.077])
+    direction = np.array([-1.0, 0.0, -0.3]) / np.linalg.norm([-1.0, 0.0, -0.3])
+    normal = np.cross(direction, [0.0, 1.0, 0.0])
+    near = p_bar + offset_mm * 1e-3 * normal / np.linalg.norm(normal)
+    points = [near, near + 0.3 * direction] if end == "start" else [near - 0.3 * direction, near]
+    scenario = load_scenario("paper-test1")
+    spec = dataclasses.replace(scenario.planner, path=Polyline.through([list(p) for p in points]))
+    scenario = dataclasses.replace(scenario, planner=spec, branch="auto")
+    check = preflight(model, references_of(scenario), scenario.initial_q, "auto")
+    assert check.ok is not refused
+    if refused:
+        message = check.reason.message
+        assert f"the path {end}s on the wrist's singular locus" in message and "\n" not in message
+        assert check.reason.joint == 5

@@ -15,6 +15,7 @@ acceleration bounds: those are the SAS's job, and the run's own checks judge the
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -27,6 +28,13 @@ from sas_base.messages import CartesianReference
 from sas_service.core.ik import BranchIk
 
 SEED, AUTO = "seed", "auto"
+
+
+# [rad] a path that starts or ends with the nominal |q5| below this is on the wrist's singular
+# locus: joint 4 is undetermined there and must jump as soon as the tool moves. Measured on a
+# line of paper-test1's orientation at 0.2 m/s: from p̄ (0°) and from 0.01 mm (0.001°) it stops
+# at its first motion tick in every mode; from 0.1 mm (0.008°) the hybrid holds it
+Q5_ON_LOCUS = math.radians(0.004)
 
 
 class StartPoseError(ConfigError):
@@ -160,7 +168,26 @@ def check_path(
             reason = position_stop("preflight", ref.tick, joint, value, bound, message)
             return PathCheck(q_start, branch, reason)
         q = result.q
+        if ref is references[0] or ref is references[-1]:
+            problem = _on_locus(ref, q, ref is references[0])
+            if problem is not None:
+                return PathCheck(q_start, branch, problem)
     return PathCheck(np.asarray(q_start, dtype=float), branch, None)
+
+
+def _on_locus(ref: CartesianReference, q: np.ndarray, start: bool) -> StopReason | None:
+    """The problem of a path that starts (``start``) or ends on the singular locus, or None."""
+    q5 = float(q[4])
+    if abs(q5) >= Q5_ON_LOCUS:
+        return None
+    where = "starts" if start else "ends"
+    message = (
+        f"the path {where} on the wrist's singular locus (|q5| = {math.degrees(abs(q5)):.3f}°"
+        f" < {math.degrees(Q5_ON_LOCUS):.3f}° at tick {ref.tick}): joint 4 is undetermined"
+        f" there and would have to jump when the tool moves; move the path's {where[:-1]}"
+        " off the locus (0.1 mm from p̄ is enough for the hybrid) or tilt the tool there"
+    )
+    return StopReason("preflight", ref.tick, message, joint=5, value=q5, bound=Q5_ON_LOCUS)
 
 
 def start_configurations(
