@@ -119,3 +119,24 @@ def test_no_kernel_compiles_inside_a_run():
     assert report["held"] and report["ticks"] > 2000 and report["last"] == "ok"
     assert report["warmed"] >= 8
     assert report["new"] == {}
+
+
+def test_a_changed_source_drops_the_compiled_cache_once(tmp_path, monkeypatch):
+    """Numba keys a kernel's cache on its own file: an edit of a module it calls must drop it."""
+    from sas_service.core import linalg as module
+
+    package = tmp_path / "pkg"
+    cache = package / "__pycache__"
+    cache.mkdir(parents=True)
+    (package / "a.py").write_text("x = 1\n")
+    (cache / "a.f-1.py311.nbi").write_text("stale")
+    monkeypatch.setattr(module, "_PACKAGE", package)
+    monkeypatch.setattr(module, "_CHECKED", [])
+    assert module.drop_stale_cache() and not (cache / "a.f-1.py311.nbi").exists()
+    (cache / "a.f-1.py311.nbi").write_text("fresh")
+    monkeypatch.setattr(module, "_CHECKED", [])
+    assert not module.drop_stale_cache() and (cache / "a.f-1.py311.nbi").exists()  # same sources
+    (package / "a.py").write_text("x = 2\n")
+    monkeypatch.setattr(module, "_CHECKED", [])
+    assert module.drop_stale_cache() and not (cache / "a.f-1.py311.nbi").exists()
+    assert not module.drop_stale_cache()  # once per process

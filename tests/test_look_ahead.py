@@ -138,3 +138,29 @@ def test_the_compiled_look_ahead_agrees_on_random_horizons(model):
 
     _run(model, scenario, scenario.params, visit)
     assert draws["n"] > 300 and draws["chosen"] > 50, draws
+
+
+def test_joint_4_turns_the_nominal_way_round_on_a_line_through_the_singular_point(model):
+    """Line 12 of ``scan random --seed 3 --distance-mm 0,0.5`` (B2, 0.31 m/s, 0.0098 mm from
+    p̄): the nominal joint 4 turns -175° past p̄; the look-ahead's deviation used to turn it
+    the other way, +157°, and the line ended in a joint-4 range stop at +210°."""
+    from sas_stack.lab import scan
+    from sas_stack.run.simulate import simulate
+
+    scan._init_worker("paper-test1", "auto")
+    case = scan.ScanCase(
+        0,
+        "random",
+        (0.204661, 0.830528, 0.933426),
+        (-0.204670, 0.829484, 1.220562),
+        0.3111,
+        "B2",
+        "on",
+        0.0098e-3,
+    )
+    scenario = scan.scenario_of(scan._WORKER["base"], case)
+    commands = []
+    result = simulate(scenario, model, observers=[lambda ref, out: commands.append(out.command.q)])
+    assert result.verdict.held, result.verdict.line()
+    q4 = np.degrees(np.array(commands)[:, 3])
+    assert q4.max() < 120.0 and q4.min() > -80.0  # the nominal's span: -65° ... +115°

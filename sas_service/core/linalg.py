@@ -11,13 +11,21 @@ arrays of any layout and read-only (a C, Fortran or strided, writable or not, ar
 to it), so that a call can never trigger a compilation inside a cycle: an argument that does
 not convert is a TypeError. They are compiled, or loaded from numba's disk cache, on first
 use or by :func:`compile_kernels`, which the SAS cycle's constructor calls.
+
+Numba keys each cached kernel on its own file only: a kernel that calls another module's
+compiled functions (the front kernel calls the look-ahead's, which calls the IK's) would keep
+their old code after that module is edited. So before the first compilation of a process,
+:func:`drop_stale_cache` compares one fingerprint of every ``sas_service`` source with the one
+the cache was built from, and removes the cache when they differ.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -51,6 +59,7 @@ class Kernel:
     def compile(self) -> Any:
         """Compile, or load from the disk cache, now; returns the dispatcher."""
         if self._dispatcher is None:
+            drop_stale_cache()
             self._dispatcher = njit(self.signature, cache=True, nogil=True)(self.py_func)
         return self._dispatcher
 
@@ -77,6 +86,42 @@ def kernel(*signature: Any) -> Callable[[Callable[..., Any]], Kernel]:
         return compiled
 
     return wrap
+
+
+_PACKAGE = Path(__file__).resolve().parents[1]  # sas_service/
+_STAMP = "numba-sources.sha256"
+_CHECKED: list[bool] = []  # once per process
+
+
+def drop_stale_cache() -> bool:
+    """Remove numba's cache of ``sas_service`` if its sources changed since; True if it did.
+
+    The fingerprint is a SHA-256 of every ``.py`` file of the package (path and contents),
+    kept beside the cache in each ``__pycache__`` folder that holds numba files. Checked once
+    per process, before the first kernel compiles; a folder that cannot be written is left
+    as it is (an installed, read-only package does not change).
+    """
+    if _CHECKED:
+        return False
+    _CHECKED.append(True)
+    digest = hashlib.sha256()
+    for source in sorted(_PACKAGE.rglob("*.py")):
+        digest.update(str(source.relative_to(_PACKAGE)).encode())
+        digest.update(source.read_bytes())
+    fingerprint = digest.hexdigest()
+    dropped = False
+    for cache in sorted(_PACKAGE.rglob("__pycache__")):
+        stamp = cache / _STAMP
+        try:
+            if stamp.is_file() and stamp.read_text() == fingerprint:
+                continue
+            for stale in [*cache.glob("*.nbi"), *cache.glob("*.nbc")]:
+                stale.unlink(missing_ok=True)
+                dropped = True
+            stamp.write_text(fingerprint)
+        except OSError:
+            continue
+    return dropped
 
 
 def compile_kernels() -> float:

@@ -21,6 +21,7 @@ from sas_service.core.bends import horizon_search, level_worst
 from sas_service.core.detector import DetectorParams, eq5
 from sas_service.core.ik import _ik
 from sas_service.core.linalg import F1, F2, F8, I1, kernel, matmul, rpy_matrix
+from sas_service.core.look_ahead_reference import SWEEP_MOVED
 from sas_service.core.modifier import ModifierParams, search_directions
 
 _alarm = njit(cache=True, nogil=True)(eq5)
@@ -116,6 +117,11 @@ def look_ahead_kernel(
         )
         if code != 0:
             return False, none
+    sweep = q_critical[3] - q_nom[3]  # the nominal joint 4's way round, up to the horizon's end
+    if critical < m - 1:
+        code, q_last = _solve(positions[m - 1], rotations[m - 1], q_critical, branch, consts, False)
+        if code == 0:
+            sweep = q_last[3] - q_nom[3]
     base = nominal.min()
     top = 0.0
     if flags[_SWEEP] != 0:
@@ -144,6 +150,9 @@ def look_ahead_kernel(
                 if kept and continuous:
                     end = q_nom[3] + 2.0 * (side[3] - q_nom[3])
                     kept = lower[3] <= end <= upper[3]
+                moved = side[3] - q_nom[3]
+                if kept and abs(sweep) > SWEEP_MOVED and abs(moved) > SWEEP_MOVED:
+                    kept = moved * sweep > 0.0  # joint 4 the nominal's way round, not the other
                 same_side[direction] = 1 if kept else 0
             if same_side[direction] == 1:
                 picked = direction

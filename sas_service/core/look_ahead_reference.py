@@ -21,6 +21,9 @@ from sas_service.core.modifier import horizon_bends
 from sas_service.core.state import SasParams
 
 BUDGET_SHARE = 0.95  # the hybrid's look-ahead asks for at most 95 % of the deviation budget
+# [rad] a candidate whose joint 4 has moved this far from its nominal value at the critical pose
+# has a way round (the same-side test compares it with the nominal's)
+SWEEP_MOVED = 0.2
 
 
 class LookAheadReference:
@@ -86,8 +89,13 @@ class LookAheadReference:
             if not solved.ok:
                 return None
             q_critical = solved.q
+        sweep = float(q_critical[3] - q_nom[3])  # the nominal joint 4's way round, to the end
+        if critical < len(poses) - 1:
+            solved = self.ik(positions[-1], rotations[-1], q_critical, branch, check_ranges=False)
+            if solved.ok:
+                sweep = float(solved.q[3] - q_nom[3])
         target = self.need(ref, later, bends.nominal, speeds, s_now)
-        pose = (positions[critical], rotations[critical], q_critical, q_nom, branch)
+        pose = (positions[critical], rotations[critical], q_critical, q_nom, branch, sweep)
         chosen = self._search(bends, target, _SameSide(self, bends, pose))
         hybrid = params.time_scaling
         if hybrid.enabled and chosen is not None:
@@ -164,7 +172,8 @@ class _SameSide:
     """Whether a direction keeps the tool on the same side of the singular point (cached).
 
     Checked at the largest magnitude, where the nominal passes closest: joint 4 within π/2 of
-    its nominal value there, and (continuous) its whole swing inside joint 4's range.
+    its nominal value there, (continuous) its whole swing inside joint 4's range, and, where
+    the horizon sees the nominal joint 4 turn past the critical pose, the same way round.
     """
 
     def __init__(self, reference: LookAheadReference, bends, pose: tuple) -> None:
@@ -176,7 +185,7 @@ class _SameSide:
             return self.same_side[direction]
         ref = self.reference
         mod, model = ref.params.modifier, ref.model
-        position, rotation, q_critical, q_nom, branch = self.pose
+        position, rotation, q_critical, q_nom, branch, sweep = self.pose
         side = ref.ik(
             position,
             rotation @ rpy_to_matrix(self.bends.candidate(mod.levels - 1, direction)),
@@ -191,5 +200,11 @@ class _SameSide:
             # joint 4 there tells neither way round apart)
             end = q_nom[3] + 2.0 * (side.q[3] - q_nom[3])
             kept = bool(model.lower[3] <= end <= model.upper[3])
+        moved = float(side.q[3] - q_nom[3])
+        if kept and abs(sweep) > SWEEP_MOVED and abs(moved) > SWEEP_MOVED:
+            # over the horizon the nominal joint 4 turns one way (its short way round): a
+            # candidate that turns it the other way takes the long way, towards its range (a
+            # line through p̄ ended in a joint-4 range stop that way)
+            kept = moved * sweep > 0.0
         self.same_side[direction] = kept
         return kept
