@@ -21,7 +21,7 @@ from sas_service.core.bends import horizon_search, level_worst
 from sas_service.core.detector import DetectorParams, eq5
 from sas_service.core.ik import _ik
 from sas_service.core.linalg import F1, F2, F8, I1, kernel, matmul, rpy_matrix
-from sas_service.core.look_ahead_reference import SWEEP_MOVED
+from sas_service.core.look_ahead_reference import SWEEP_MOVED, SWEEP_TURN
 from sas_service.core.modifier import ModifierParams, search_directions
 
 _alarm = njit(cache=True, nogil=True)(eq5)
@@ -33,6 +33,7 @@ N_CONSTS = 42
 # indices into the packed flags
 _LEVELS, _CONTINUOUS, _SWEEP, _HYBRID = range(4)
 _HALF_PI = 0.5 * math.pi
+_TWO_PI = 2.0 * math.pi
 
 
 @njit(cache=True, nogil=True)
@@ -151,8 +152,10 @@ def look_ahead_kernel(
                     end = q_nom[3] + 2.0 * (side[3] - q_nom[3])
                     kept = lower[3] <= end <= upper[3]
                 moved = side[3] - q_nom[3]
-                if kept and abs(sweep) > SWEEP_MOVED and abs(moved) > SWEEP_MOVED:
-                    kept = moved * sweep > 0.0  # joint 4 the nominal's way round, not the other
+                if kept and abs(sweep) > SWEEP_TURN and abs(moved) > SWEEP_MOVED:
+                    if moved * sweep < 0.0:  # the other way round: a turn longer by 2π
+                        end = q_nom[3] + sweep - math.copysign(_TWO_PI, sweep)
+                        kept = lower[3] <= end <= upper[3]
                 same_side[direction] = 1 if kept else 0
             if same_side[direction] == 1:
                 picked = direction

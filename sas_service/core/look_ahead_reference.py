@@ -24,6 +24,9 @@ BUDGET_SHARE = 0.95  # the hybrid's look-ahead asks for at most 95 % of the devi
 # [rad] a candidate whose joint 4 has moved this far from its nominal value at the critical pose
 # has a way round (the same-side test compares it with the nominal's)
 SWEEP_MOVED = 0.2
+# [rad] ... and the nominal joint 4 turns one way round by more than this over the horizon: it
+# is passing the singular point (far from it, joint 4 turns less and either way is short)
+SWEEP_TURN = 0.5 * math.pi
 
 
 class LookAheadReference:
@@ -201,10 +204,11 @@ class _SameSide:
             end = q_nom[3] + 2.0 * (side.q[3] - q_nom[3])
             kept = bool(model.lower[3] <= end <= model.upper[3])
         moved = float(side.q[3] - q_nom[3])
-        if kept and abs(sweep) > SWEEP_MOVED and abs(moved) > SWEEP_MOVED:
+        if kept and abs(sweep) > SWEEP_TURN and abs(moved) > SWEEP_MOVED and moved * sweep < 0:
             # over the horizon the nominal joint 4 turns one way (its short way round): a
-            # candidate that turns it the other way takes the long way, towards its range (a
-            # line through p̄ ended in a joint-4 range stop that way)
-            kept = moved * sweep > 0.0
+            # candidate that turns it the other way makes a turn 2π longer, which must end
+            # inside joint 4's range (lines through p̄ ended in joint-4 range stops that way)
+            end = q_nom[3] + sweep - math.copysign(2.0 * math.pi, sweep)
+            kept = bool(model.lower[3] <= end <= model.upper[3])
         self.same_side[direction] = kept
         return kept
