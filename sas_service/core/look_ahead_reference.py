@@ -20,7 +20,7 @@ from sas_service.core.ik import BranchIk
 from sas_service.core.modifier import horizon_bends
 from sas_service.core.state import SasParams
 
-BUDGET_SHARE = 0.95  # the hybrid's look-ahead asks for at most 95 % of the deviation budget
+BUDGET_SHARE = 0.85  # the hybrid's look-ahead asks for at most 85 % of the deviation budget
 # [rad] a candidate whose joint 4 has moved this far from its nominal value at the critical pose
 # has a way round (the same-side test compares it with the nominal's)
 SWEEP_MOVED = 0.2

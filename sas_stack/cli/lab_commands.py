@@ -232,7 +232,7 @@ def _paper_command(args: argparse.Namespace) -> int:
 
 
 def _pareto(args: argparse.Namespace, started: float) -> int:
-    from sas_stack.lab import fig9
+    from sas_stack.lab import fig9, table1
     from sas_stack.lab.pareto import BUDGETS, run_pareto
 
     budgets = floats(args.budgets, "--budgets") if args.budgets else list(BUDGETS)
@@ -242,7 +242,16 @@ def _pareto(args: argparse.Namespace, started: float) -> int:
     slopes = floats(args.slopes, "--slopes") if args.slopes else list(fig9.FIG9_SLOPES)
     if not all(0 < v <= 2.0 for v in speeds):
         raise UsageError(f"--speeds: each in (0, 2] m/s, got {speeds}")
-    table = run_pareto(args.out, budgets, speeds, slopes, args.jobs, not args.no_progress)
+    experiments = None
+    if args.experiments is not None:
+        experiments = [e.strip() for e in args.experiments.split(",") if e.strip()]
+        try:
+            table1.select_rows(experiments)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+    table = run_pareto(
+        args.out, budgets, speeds, slopes, args.jobs, not args.no_progress, experiments
+    )
     print((args.out / "pareto.md").read_text(), end="")
     print(
         f"wrote {args.out / 'pareto.md'} and pareto.csv ({len(table)} lines,"

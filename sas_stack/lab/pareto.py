@@ -42,12 +42,15 @@ class ParetoLine:
     paper_deg: float | None = None
 
 
-def pareto_lines(speeds: Sequence[float], slopes: Sequence[float]) -> list[ParetoLine]:
-    """Table I's SAS rows, then the Fig. 9 lines 1 mm above and below p̄."""
+def pareto_lines(
+    speeds: Sequence[float], slopes: Sequence[float], experiments: Sequence[str] | None = None
+) -> list[ParetoLine]:
+    """Table I's SAS rows (or ``experiments``), then the Fig. 9 lines 1 mm above and below p̄."""
     lines = []
     cases = table1.table1_cases()
     for i, (row, mode) in enumerate(table1.table1_rows()):
-        if row.sas == "on" and mode == "on":
+        wanted = experiments is None or row.experiment in experiments
+        if row.sas == "on" and mode == "on" and wanted:
             lines.append(ParetoLine(row.experiment, cases[i], row.deviation_deg))
     for v in speeds:
         for m in slopes:
@@ -65,9 +68,13 @@ def run_pareto(
     slopes: Sequence[float] = fig9.FIG9_SLOPES,
     jobs: int = 2,
     progress: bool = True,
+    experiments: Sequence[str] | None = None,
 ) -> list[dict[str, Any]]:
-    """Every line at every budget, and TOPP-RA once a line; writes pareto.csv and pareto.md."""
-    lines = pareto_lines(speeds, slopes)
+    """Every line at every budget, and TOPP-RA once a line; writes pareto.csv and pareto.md.
+
+    ``experiments``: only these Table I rows (None: all twelve SAS rows).
+    """
+    lines = pareto_lines(speeds, slopes, experiments)
     runs = [
         dataclasses.replace(line.case, sas="on", time_scaling=True, max_deviation_deg=b)
         for line in lines
