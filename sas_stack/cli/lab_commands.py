@@ -148,7 +148,7 @@ def _run_paper(args: argparse.Namespace) -> int:
 
 
 def _paper_command(args: argparse.Namespace) -> int:
-    from sas_stack.lab import fig3_6, fig9, table1
+    from sas_stack.lab import fig3_6, fig9
     from sas_stack.lab.fig7 import run_fig7
     from sas_stack.lab.table1 import run_table1
 
@@ -207,13 +207,7 @@ def _paper_command(args: argparse.Namespace) -> int:
             f" fig5_beta, fig6_gamma .png ({time.monotonic() - started:.0f} s)"
         )
         return EXIT_OK
-    experiments = None
-    if args.experiments is not None:
-        experiments = [e.strip() for e in args.experiments.split(",") if e.strip()]
-        try:
-            table1.select_rows(experiments)
-        except ValueError as exc:
-            raise UsageError(str(exc)) from None
+    experiments = _experiments(args)
     table = run_table1(
         args.out,
         jobs=args.jobs,
@@ -231,8 +225,22 @@ def _paper_command(args: argparse.Namespace) -> int:
     return EXIT_VIOLATION if silent else EXIT_OK
 
 
+def _experiments(args: argparse.Namespace) -> list[str] | None:
+    """``--experiments``: the Table I rows asked for (None: every row), checked."""
+    from sas_stack.lab import table1
+
+    if args.experiments is None:
+        return None
+    experiments = [e.strip() for e in args.experiments.split(",") if e.strip()]
+    try:
+        table1.select_rows(experiments)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    return experiments
+
+
 def _pareto(args: argparse.Namespace, started: float) -> int:
-    from sas_stack.lab import fig9, table1
+    from sas_stack.lab import fig9
     from sas_stack.lab.pareto import BUDGETS, run_pareto
 
     budgets = floats(args.budgets, "--budgets") if args.budgets else list(BUDGETS)
@@ -242,13 +250,7 @@ def _pareto(args: argparse.Namespace, started: float) -> int:
     slopes = floats(args.slopes, "--slopes") if args.slopes else list(fig9.FIG9_SLOPES)
     if not all(0 < v <= 2.0 for v in speeds):
         raise UsageError(f"--speeds: each in (0, 2] m/s, got {speeds}")
-    experiments = None
-    if args.experiments is not None:
-        experiments = [e.strip() for e in args.experiments.split(",") if e.strip()]
-        try:
-            table1.select_rows(experiments)
-        except ValueError as exc:
-            raise UsageError(str(exc)) from None
+    experiments = _experiments(args)
     table = run_pareto(
         args.out, budgets, speeds, slopes, args.jobs, not args.no_progress, experiments
     )
