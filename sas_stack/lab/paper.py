@@ -1,6 +1,6 @@
 """The paper lab's shared parts: the paper's lines, p̄, the branch rule, the results file.
 
-``sas-stack paper table1|fig3-6|fig7|fig9`` reproduce the paper's Table I and figures on this
+``sas-stack paper table1|fig3-6|fig7|fig9|pareto`` reproduce the paper's Table I and figures on this
 model, beside its numbers (:mod:`sas_stack.lab.table1`, :mod:`sas_stack.lab.fig3_6`,
 :mod:`sas_stack.lab.fig7`, :mod:`sas_stack.lab.fig9`); :func:`update_results` puts their
 markdown into ``docs/results.md``.
@@ -58,6 +58,7 @@ FIGURES = {  # the PNGs each command writes, linked from its block of the result
     "fig3-6": ("fig3_joint4", "fig4_alpha", "fig5_beta", "fig6_gamma"),
     "fig7": ("fig7",),
     "fig9": (),
+    "pareto": (),
 }
 
 
