@@ -38,6 +38,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 
 from sas_base.checks import StopReason
 from sas_base.messages import CartesianReference
@@ -47,6 +48,8 @@ from sas_service.core.time_law import RateLaw, backward, forward
 from sas_service.core.time_scaling import PathClock, Playback, PlaybackTick
 
 PHI_TICKS = 150.0  # past the plan, a planned law's Φ(s) reaches Φ̂ over about these [ticks]
+LAW_STEP = 0.02  # [rad] a joint moving more than this in a tick: the law's path sampled finer
+LAW_SPLIT = 32  # ... in at most this many parts a tick
 LAW_TIGHTEN = 0.95  # a replay that stops again plans on this share of the bounds before
 FLOOR_DOUBT = 1.5  # a planned law this close to min_rate is not trusted (caps instead)
 STOP_HOLD_TICKS = 50  # after a controlled stop, the motion ends 0.1 s after every joint is at rest
@@ -266,9 +269,9 @@ class HybridRunner:
         planned = self._candidate(held, first, end, bounds)
         if planned is None:
             return False
-        index, law = planned
-        if float(law.rates.min()) <= FLOOR_DOUBT * p.min_rate:
-            return False  # the law needs the slowest speed: its path is no guide, the caps
+        index, law, exact = planned
+        if not exact and float(law.rates.min()) <= FLOOR_DOUBT * p.min_rate:
+            return False  # the law needs the slowest speed: its guessed path is no guide
         self._replay_from(index)
         self.law = law.below(self.law)
         self.cap, self.cap_until = 1.0, float(self.law.end)
@@ -282,21 +285,26 @@ class HybridRunner:
         first: int,
         end: int,
         bounds: tuple[np.ndarray, ...],
-    ) -> tuple[int, RateLaw] | None:
-        """(the held command to replay from, its law), or None: no held command can brake."""
+    ) -> tuple[int, RateLaw, bool] | None:
+        """(the held command to replay from, its law, whether its path is exact: no deviation).
+
+        None: no held command can brake in time.
+        """
         p = self.params
-        q = self._deviated_joints(held, first, end)
-        if q is None:
+        # exact: the orientation does not change (budget 0, or the SAS off), so the path
+        # is known and the law holds as planned, sampled finer where joint 4 turns fast; else
+        # Φ(s) past the plan is a guess, and the law is planned tick by tick and smoothed
+        exact = p.max_deviation_deg == 0.0 or not self.cycle.enabled
+        deviated = not exact
+        path = self._deviated_joints(held, first, end, fine=exact)
+        if path is None:
             return None
+        q, ticks = path
         dt = self.cycle.params.dt
-        deviated = any(np.any(planned.output.phi != 0.0) for planned in held) or np.any(
-            held[-1].output.phi_hat != 0.0
-        )
         # the exact path (no deviation): the law as planned; while Φ moves: smoothed, so that
         # s̈ does not step under the NFS
         window = p.law_window if deviated else 0
-        top = backward(q, bounds, dt, p.max_rate_change)
-        ticks = np.arange(first, first + q.shape[0], dtype=float)
+        top = backward(q, bounds, dt, p.max_rate_change, ticks)
         index = None
         for k in range(len(held) - 1, -1, -1):
             at = held[k].clock
@@ -309,28 +317,38 @@ class HybridRunner:
             index = max(0, index - window - 1)  # the smoothing brakes that much earlier
         start = held[index].clock
         begin = math.ceil(start.s)
+        at = int(np.searchsorted(ticks, begin))  # the grid point of tick ``begin``
         law = forward(
-            q[begin - first :],
+            q[at:],
             begin,
-            top[begin - first :],
+            top[at:],
             bounds,
             dt,
             p.max_rate_change,
             start.rate,
             p.min_rate,
             window,
+            ticks[at:],
         )
-        return index, law
+        return index, law, not deviated
 
     def _deviated_joints(
         self,
         held: list[Planned],
         first: int,
         end: int,
-    ) -> np.ndarray | None:
-        """Joints (n, 6) [rad] of path ticks ``first`` ... (at most ``end``) with the plan's Φ.
+        fine: bool = True,
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """(joints (n, 6) [rad], their path ticks (n,)) from ``first`` to at most ``end``.
 
-        The references are the ones the runner has taken (:meth:`Playback.row`), so that
+        Every path tick, with the plan's Φ, and (``fine``: an exact path) between two ticks
+        where a joint moves more than :data:`LAW_STEP` the path is sampled finer (up to
+        :data:`LAW_SPLIT` parts, the pose interpolated as the clock's references are: Hermite
+        in position, geodesic in orientation): near the singular point joint 4 turns fast
+        within a tick (measured on the Fig. 9 lines 1 mm from p̄ at budget 0: per tick, the
+        law needed ṡ below ``min_rate`` and the caps lost 12-16 s; sampled finer, 0.44-0.49 s
+        against TOPP-RA's 0.22-0.30 s). The
+        references are the ones the runner has taken (:meth:`Playback.row`), so that
         ``simulate`` and the SAS service plan the same law. The path stops at the first one
         not kept or pose without a solution; None if fewer than three ticks remain.
         """
@@ -341,26 +359,54 @@ class HybridRunner:
             phi_rate = (phi_held[-1] - phi_held[-2]) / (s_held[-1] - s_held[-2])
         phi_hat = np.asarray(held[-1].output.phi_hat, dtype=float)
         gap = phi_held[-1] - phi_hat
+
+        def phi_at(s: float) -> list[float]:
+            if s <= s_held[-1]:
+                return [float(np.interp(s, s_held, phi_held[:, c])) for c in range(3)]
+            u = (s - s_held[-1]) / PHI_TICKS  # past the plan: on to Φ̂, critically damped
+            return (phi_hat + (gap + (phi_rate * PHI_TICKS + gap) * u) * math.exp(-u)).tolist()
+
         branch = self.state.branch or self.cycle.model.branch_of(held[0].output.command.q)
+        dt = self.cycle.params.dt
+
+        def solve(position, rotation, s, q_near):
+            phi = phi_at(s)
+            turned = rotation @ rpy_matrix(phi[0], phi[1], phi[2])
+            solved = self.cycle.ik(position, turned, q_near, branch, False)
+            return solved.q if solved.ok else None
+
         q_near = held[0].output.command.q
-        rows = []
+        rows, joints = [], []
         for tick in range(first, end + 1):
             row = self.playback.row(tick)  # the references the runner has taken, not ``refs``
             if row is None:
                 break
-            if tick <= s_held[-1]:
-                phi = [float(np.interp(tick, s_held, phi_held[:, c])) for c in range(3)]
-            else:  # past the plan: on to the look-ahead's Φ̂, critically damped in s
-                u = (tick - s_held[-1]) / PHI_TICKS
-                phi = phi_hat + (gap + (phi_rate * PHI_TICKS + gap) * u) * math.exp(-u)
-                phi = phi.tolist()
-            rotation = row[9:18].reshape(3, 3) @ rpy_matrix(phi[0], phi[1], phi[2])
-            solved = self.cycle.ik(row[0:3], rotation, q_near, branch, False)
-            if not solved.ok:
+            q = solve(row[0:3], row[9:18].reshape(3, 3), float(tick), q_near)
+            if q is None:
                 break
-            q_near = solved.q
-            rows.append(q_near)
-        return np.array(rows) if len(rows) >= 3 else None
+            rows.append(row.copy())
+            joints.append(q)
+            q_near = q
+        if len(joints) < 3:
+            return None
+        out_q, out_s = [joints[0]], [float(first)]
+        for k in range(len(joints) - 1):
+            moved = float(np.abs(joints[k + 1] - joints[k]).max())
+            parts = min(LAW_SPLIT, math.ceil(moved / LAW_STEP)) if fine else 1
+            q_near = joints[k]
+            a, b = rows[k], rows[k + 1]
+            for part in range(1, parts):
+                f = part / parts
+                position, rotation = _between(a, b, f, dt)
+                q = solve(position, rotation, first + k + f, q_near)
+                if q is None:
+                    break
+                out_q.append(q)
+                out_s.append(first + k + f)
+                q_near = q
+            out_q.append(joints[k + 1])
+            out_s.append(float(first + k + 1))
+        return np.array(out_q), np.array(out_s)
 
     def _replay_from(self, index: int) -> None:
         """Drop the held commands from ``index`` on and restore the plan's state there."""
@@ -370,3 +416,20 @@ class HybridRunner:
         self.state = snapshot.state
         self.playback.clock = snapshot.clock
         self.robot_tick = planned.robot_tick
+
+
+def _between(a: np.ndarray, b: np.ndarray, f: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(position [m], ⁰R_tool) a share ``f`` of the way between two consecutive references.
+
+    ``a``, ``b`` are reference rows (p, v, a, R row-major, ω, α); as
+    :func:`sas_service.core.time_scaling.reference_at`: Hermite in position, geodesic in R.
+    """
+    f2, f3 = f * f, f * f * f
+    position = (
+        (2 * f3 - 3 * f2 + 1) * a[0:3]
+        + (f3 - 2 * f2 + f) * dt * a[3:6]
+        + (-2 * f3 + 3 * f2) * b[0:3]
+        + (f3 - f2) * dt * b[3:6]
+    )
+    ra, rb = a[9:18].reshape(3, 3), b[9:18].reshape(3, 3)
+    return position, ra @ pin.exp3(f * pin.log3(ra.T @ rb))

@@ -45,17 +45,24 @@ _FLAT = 1e-9  # [rad/s]: a joint moving slower than this per unit ṡ bounds no 
 
 
 @njit(cache=True, nogil=True)
-def _derivatives(q, dt):  # pragma: no cover - compiled
-    """(q' (n, 6) [rad/s], q'' (n, 6) [rad/s²]) by central differences over path ticks."""
+def _derivatives(q, tau):  # pragma: no cover - compiled
+    """(q' (n, 6) [rad/s], q'' (n, 6) [rad/s²]) by central differences at path times ``tau``.
+
+    The grid may be uneven (finer where the joints move fast): the three-point formulas.
+    """
     n = q.shape[0]
     d1 = np.zeros_like(q)
     d2 = np.zeros_like(q)
     for i in range(n):
-        lo, hi = max(i - 1, 0), min(i + 1, n - 1)
         for j in range(q.shape[1]):
-            d1[i, j] = (q[hi, j] - q[lo, j]) / ((hi - lo) * dt)
-            if 0 < i < n - 1:
-                d2[i, j] = (q[i + 1, j] - 2.0 * q[i, j] + q[i - 1, j]) / (dt * dt)
+            if i == 0 or i == n - 1:
+                lo, hi = max(i - 1, 0), min(i + 1, n - 1)
+                d1[i, j] = (q[hi, j] - q[lo, j]) / (tau[hi] - tau[lo])
+                continue
+            h0, h1 = tau[i] - tau[i - 1], tau[i + 1] - tau[i]
+            back, ahead = (q[i, j] - q[i - 1, j]) / h0, (q[i + 1, j] - q[i, j]) / h1
+            d1[i, j] = (back * h1 + ahead * h0) / (h0 + h1)
+            d2[i, j] = 2.0 * (ahead - back) / (h0 + h1)
     if n >= 3:
         for j in range(q.shape[1]):
             d2[0, j] = d2[1, j]
@@ -121,23 +128,23 @@ def _brakes(d1, d2, e1, e2, x, reach, qdd_lower, qdd_upper, dt, u_max):  # pragm
     return u_lo <= u_hi and x + 2.0 * dt * u_lo <= reach
 
 
-@kernel(F2, F1, F1, F1, F1, F8, F8, F1)
+@kernel(F2, F1, F1, F1, F1, F1, F8, F1)
 def controllable_speeds(
-    q, qd_lower, qd_upper, qdd_lower, qdd_upper, dt, u_max, ceiling
+    q, tau, qd_lower, qd_upper, qdd_lower, qdd_upper, u_max, ceiling
 ):  # pragma: no cover - compiled
     """X (n,): the largest ṡ² at each path tick from which the rest can keep the bounds.
 
     Args:
-        q: Joints at consecutive path ticks [rad], (n, 6), n >= 3.
+        q: Joints along the path [rad], (n, 6), n >= 3.
+        tau: Their path times [s], (n,), increasing.
         qd_lower: Joint velocity lower bounds [rad/s], (6,).
         qd_upper: Joint velocity upper bounds [rad/s], (6,).
         qdd_lower: Joint acceleration lower bounds [rad/s²], (6,).
         qdd_upper: Joint acceleration upper bounds [rad/s²], (6,).
-        dt: Path tick [s].
         u_max: |s̈| at most [1/s].
-        ceiling: ṡ² at most at each path tick, (n,) (1 where only the bounds limit it).
+        ceiling: ṡ² at most at each point, (n,) (1 where only the bounds limit it).
     """
-    d1, d2 = _derivatives(q, dt)
+    d1, d2 = _derivatives(q, tau)
     limits = _speed_limits(d1, qd_lower, qd_upper, 1.0)
     for i in range(limits.shape[0]):
         limits[i] = min(limits[i], ceiling[i])
@@ -146,6 +153,7 @@ def controllable_speeds(
     top[n - 1] = limits[n - 1]
     for i in range(n - 2, -1, -1):
         e1, e2 = d1[i + 1], d2[i + 1]
+        dt = tau[i + 1] - tau[i]
         if _brakes(d1[i], d2[i], e1, e2, limits[i], top[i + 1], qdd_lower, qdd_upper, dt, u_max):
             top[i] = limits[i]
             continue
@@ -160,27 +168,28 @@ def controllable_speeds(
     return top
 
 
-@kernel(F2, F1, F1, F1, F8, F8, F8, F8)
+@kernel(F2, F1, F1, F1, F1, F8, F8, F8)
 def fastest_law(
-    q, top, qdd_lower, qdd_upper, dt, u_max, x_start, x_floor
+    q, tau, top, qdd_lower, qdd_upper, u_max, x_start, x_floor
 ):  # pragma: no cover - compiled
     """The ṡ² (n,) of the fastest law from ``x_start`` that stays below ``top``.
 
     Args:
-        q: Joints at consecutive path ticks [rad], (n, 6).
+        q: Joints along the path [rad], (n, 6).
+        tau: Their path times [s], (n,), increasing.
         top: :func:`controllable_speeds` of ``q``.
         qdd_lower: Joint acceleration lower bounds [rad/s²], (6,).
         qdd_upper: Joint acceleration upper bounds [rad/s²], (6,).
-        dt: Path tick [s].
         u_max: |s̈| at most [1/s].
         x_start: ṡ² at the first tick.
         x_floor: ṡ² at least (the hybrid's slowest path speed, squared).
     """
-    d1, d2 = _derivatives(q, dt)
+    d1, d2 = _derivatives(q, tau)
     n = q.shape[0]
     x = np.empty(n)
     x[0] = x_start
     for i in range(n - 1):
+        dt = tau[i + 1] - tau[i]
         u_lo, u_hi = _interval_range(
             d1[i], d2[i], d1[i + 1], d2[i + 1], x[i], qdd_lower, qdd_upper, dt, u_max
         )
@@ -212,54 +221,85 @@ def smooth_below(rates: np.ndarray, window: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class RateLaw:
-    """A planned ṡ by path tick: ``rates[i]`` at path tick ``first + i``.
+    """A planned ṡ along the path: ``rates[i]`` at path tick ``first + i`` (or ``ticks[i]``).
 
     Attributes:
         first: The path tick of ``rates[0]``.
-        rates: ṡ at consecutive path ticks, in (0, 1].
+        rates: ṡ at those points, in (0, 1].
+        ticks: The points' path ticks, increasing (None: every tick from ``first``); finer
+            than a tick where the joints move fast.
     """
 
     first: int
     rates: np.ndarray
+    ticks: np.ndarray | None = None
 
     @property
-    def end(self) -> int:
+    def points(self) -> np.ndarray:
+        """The path ticks of ``rates``."""
+        if self.ticks is not None:
+            return self.ticks
+        return np.arange(self.first, self.first + self.rates.shape[0], dtype=float)
+
+    @property
+    def end(self) -> float:
         """The last path tick the law covers."""
+        if self.ticks is not None:
+            return float(self.ticks[-1])
         return self.first + self.rates.shape[0] - 1
 
     def rate_at(self, s: float) -> float:
-        """ṡ at path time ``s`` [ticks], linear between ticks.
+        """ṡ at path time ``s`` [ticks], linear between points.
 
         Past the end: 1. Before the start: the first value.
         """
         if s >= self.end:
             return 1.0 if s > self.end else float(self.rates[-1])
-        u = max(0.0, s - self.first)
-        i = int(math.floor(u))
-        f = u - i
+        if self.ticks is None:
+            u = max(0.0, s - self.first)
+            i = int(math.floor(u))
+            f = u - i
+        else:
+            if s <= self.ticks[0]:
+                return float(self.rates[0])
+            i = int(np.searchsorted(self.ticks, s, side="right")) - 1
+            f = (s - self.ticks[i]) / (self.ticks[i + 1] - self.ticks[i])
         return float((1.0 - f) * self.rates[i] + f * self.rates[i + 1])
 
     def below(self, other: RateLaw | None) -> RateLaw:
-        """The pointwise minimum of this law and ``other`` over this one's ticks.
+        """The pointwise minimum of this law and ``other`` over this one's points.
 
-        ``other`` bounds nothing before its first tick.
+        ``other`` bounds nothing before its first point.
         """
         if other is None:
             return self
-        ticks = np.arange(self.first, self.end + 1, dtype=float)
-        theirs = np.array([other.rate_at(t) if t >= other.first else 1.0 for t in ticks])
-        return RateLaw(self.first, np.minimum(self.rates, theirs))
+        start = float(other.points[0])
+        theirs = np.array([other.rate_at(t) if t >= start else 1.0 for t in self.points])
+        return RateLaw(self.first, np.minimum(self.rates, theirs), self.ticks)
 
 
 Bounds = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # q̇ low, high; q̈ low, high
 
 
-def backward(q: np.ndarray, bounds: Bounds, dt: float, u_max: float) -> np.ndarray:
-    """X (n,): :func:`controllable_speeds` of joints ``q`` (n, 6) [rad], with ṡ <= 1."""
+def _times(n: int, dt: float, ticks: np.ndarray | None) -> np.ndarray:
+    """Path times [s] of ``n`` points: ``ticks`` · dt, or every tick."""
+    if ticks is None:
+        return np.arange(n, dtype=float) * dt
+    return np.ascontiguousarray(ticks, dtype=float) * dt
+
+
+def backward(
+    q: np.ndarray, bounds: Bounds, dt: float, u_max: float, ticks: np.ndarray | None = None
+) -> np.ndarray:
+    """X (n,): :func:`controllable_speeds` of joints ``q`` (n, 6) [rad], with ṡ <= 1.
+
+    ``ticks``: the points' path ticks (None: consecutive ticks); ``dt`` the path tick [s].
+    """
     qd_lo, qd_hi, qdd_lo, qdd_hi = (np.ascontiguousarray(b, dtype=float) for b in bounds)
     q = np.ascontiguousarray(q, dtype=float)
     ceiling = np.ones(q.shape[0])
-    return controllable_speeds(q, qd_lo, qd_hi, qdd_lo, qdd_hi, dt, u_max, ceiling)
+    tau = _times(q.shape[0], dt, ticks)
+    return controllable_speeds(q, tau, qd_lo, qd_hi, qdd_lo, qdd_hi, u_max, ceiling)
 
 
 def forward(
@@ -272,11 +312,12 @@ def forward(
     rate_start: float,
     rate_floor: float,
     window: int = 0,
+    ticks: np.ndarray | None = None,
 ) -> RateLaw:
     """The :class:`RateLaw` from ``rate_start`` at path tick ``first``, below ``top``.
 
     Args:
-        q: Joints at consecutive path ticks from ``first`` [rad], (n, 6).
+        q: Joints along the path from ``first`` [rad], (n, 6).
         first: The path tick of ``q[0]``.
         top: :func:`backward` of ``q``.
         bounds: (q̇ lower, q̇ upper, q̈ lower, q̈ upper) [rad/s, rad/s²], each (6,).
@@ -284,18 +325,22 @@ def forward(
         u_max: |s̈| at most [1/s].
         rate_start: ṡ at ``first``.
         rate_floor: ṡ at least.
-        window: :func:`smooth_below`'s half-width [ticks]; 0: the law as planned.
+        window: :func:`smooth_below`'s half-width [points]; 0: the law as planned.
+        ticks: The points' path ticks (None: consecutive ticks from ``first``).
     """
     _, _, qdd_lo, qdd_hi = (np.ascontiguousarray(b, dtype=float) for b in bounds)
     x = fastest_law(
         np.ascontiguousarray(q, dtype=float),
+        _times(q.shape[0], dt, ticks),
         np.ascontiguousarray(top, dtype=float),
         qdd_lo,
         qdd_hi,
-        dt,
         u_max,
         rate_start * rate_start,
         rate_floor * rate_floor,
     )
     rates = np.minimum(np.sqrt(np.maximum(x, 0.0)), 1.0)
-    return RateLaw(first, smooth_below(rates, window) if window > 0 else rates)
+    if window > 0:
+        rates = smooth_below(rates, window)
+    points = None if ticks is None else np.ascontiguousarray(ticks, dtype=float)
+    return RateLaw(first, rates, points)
