@@ -38,18 +38,14 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 
 from sas_base.checks import StopReason
 from sas_base.messages import CartesianReference
 from sas_service.core.cycle import SasCycle, SasOutput, SasState, SasStatus
-from sas_service.core.linalg import rpy_matrix
+from sas_service.core.law_path import PlanDeviation, law_path
 from sas_service.core.time_law import RateLaw, backward, forward
 from sas_service.core.time_scaling import PathClock, Playback, PlaybackTick
 
-PHI_TICKS = 150.0  # past the plan, a planned law's Φ(s) reaches Φ̂ over about these [ticks]
-LAW_STEP = 0.02  # [rad] a joint moving more than this in a tick: the law's path sampled finer
-LAW_SPLIT = 32  # ... in at most this many parts a tick
 LAW_TIGHTEN = 0.95  # a replay that stops again plans on this share of the bounds before
 FLOOR_DOUBT = 1.5  # a planned law this close to min_rate is not trusted (caps instead)
 STOP_HOLD_TICKS = 50  # after a controlled stop, the motion ends 0.1 s after every joint is at rest
@@ -296,7 +292,7 @@ class HybridRunner:
         # Φ(s) past the plan is a guess, and the law is planned tick by tick and smoothed
         exact = p.max_deviation_deg == 0.0 or not self.cycle.enabled
         deviated = not exact
-        path = self._deviated_joints(held, first, end, fine=exact)
+        path = self._deviated_joints(held, first, end, exact)
         if path is None:
             return None
         q, ticks = path
@@ -333,80 +329,25 @@ class HybridRunner:
         return index, law, not deviated
 
     def _deviated_joints(
-        self,
-        held: list[Planned],
-        first: int,
-        end: int,
-        fine: bool = True,
+        self, held: list[Planned], first: int, end: int, fine: bool
     ) -> tuple[np.ndarray, np.ndarray] | None:
-        """(joints (n, 6) [rad], their path ticks (n,)) from ``first`` to at most ``end``.
-
-        Every path tick, with the plan's Φ, and (``fine``: an exact path) between two ticks
-        where a joint moves more than :data:`LAW_STEP` the path is sampled finer (up to
-        :data:`LAW_SPLIT` parts, the pose interpolated as the clock's references are: Hermite
-        in position, geodesic in orientation): near the singular point joint 4 turns fast
-        within a tick (measured on the Fig. 9 lines 1 mm from p̄ at budget 0: per tick, the
-        law needed ṡ below ``min_rate`` and the caps lost 12-16 s; sampled finer, 0.44-0.49 s
-        against TOPP-RA's 0.22-0.30 s). The
-        references are the ones the runner has taken (:meth:`Playback.row`), so that
-        ``simulate`` and the SAS service plan the same law. The path stops at the first one
-        not kept or pose without a solution; None if fewer than three ticks remain.
-        """
-        s_held = np.array([planned.clock.s for planned in held])
-        phi_held = np.array([planned.output.phi for planned in held])
-        phi_rate = np.zeros(3)  # [rad / path tick] at the plan's end
-        if len(held) >= 2 and s_held[-1] > s_held[-2]:
-            phi_rate = (phi_held[-1] - phi_held[-2]) / (s_held[-1] - s_held[-2])
-        phi_hat = np.asarray(held[-1].output.phi_hat, dtype=float)
-        gap = phi_held[-1] - phi_hat
-
-        def phi_at(s: float) -> list[float]:
-            if s <= s_held[-1]:
-                return [float(np.interp(s, s_held, phi_held[:, c])) for c in range(3)]
-            u = (s - s_held[-1]) / PHI_TICKS  # past the plan: on to Φ̂, critically damped
-            return (phi_hat + (gap + (phi_rate * PHI_TICKS + gap) * u) * math.exp(-u)).tolist()
-
+        """The law's joint path (:func:`sas_service.core.law_path.law_path`) of the plan."""
+        deviation = PlanDeviation.of(
+            np.array([planned.clock.s for planned in held]),
+            np.array([planned.output.phi for planned in held]),
+            np.asarray(held[-1].output.phi_hat, dtype=float),
+        )
         branch = self.state.branch or self.cycle.model.branch_of(held[0].output.command.q)
-        dt = self.cycle.params.dt
-
-        def solve(position, rotation, s, q_near):
-            phi = phi_at(s)
-            turned = rotation @ rpy_matrix(phi[0], phi[1], phi[2])
-            solved = self.cycle.ik(position, turned, q_near, branch, False)
-            return solved.q if solved.ok else None
-
-        q_near = held[0].output.command.q
-        rows, joints = [], []
-        for tick in range(first, end + 1):
-            row = self.playback.row(tick)  # the references the runner has taken, not ``refs``
-            if row is None:
-                break
-            q = solve(row[0:3], row[9:18].reshape(3, 3), float(tick), q_near)
-            if q is None:
-                break
-            rows.append(row.copy())
-            joints.append(q)
-            q_near = q
-        if len(joints) < 3:
-            return None
-        out_q, out_s = [joints[0]], [float(first)]
-        for k in range(len(joints) - 1):
-            moved = float(np.abs(joints[k + 1] - joints[k]).max())
-            parts = min(LAW_SPLIT, math.ceil(moved / LAW_STEP)) if fine else 1
-            q_near = joints[k]
-            a, b = rows[k], rows[k + 1]
-            for part in range(1, parts):
-                f = part / parts
-                position, rotation = _between(a, b, f, dt)
-                q = solve(position, rotation, first + k + f, q_near)
-                if q is None:
-                    break
-                out_q.append(q)
-                out_s.append(first + k + f)
-                q_near = q
-            out_q.append(joints[k + 1])
-            out_s.append(float(first + k + 1))
-        return np.array(out_q), np.array(out_s)
+        return law_path(
+            self.playback.row,  # the references the runner has taken, not ``refs``
+            deviation,
+            lambda p, r, q: self.cycle.ik(p, r, q, branch, False),
+            held[0].output.command.q,
+            first,
+            end,
+            self.cycle.params.dt,
+            fine,
+        )
 
     def _replay_from(self, index: int) -> None:
         """Drop the held commands from ``index`` on and restore the plan's state there."""
@@ -416,20 +357,3 @@ class HybridRunner:
         self.state = snapshot.state
         self.playback.clock = snapshot.clock
         self.robot_tick = planned.robot_tick
-
-
-def _between(a: np.ndarray, b: np.ndarray, f: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """(position [m], ⁰R_tool) a share ``f`` of the way between two consecutive references.
-
-    ``a``, ``b`` are reference rows (p, v, a, R row-major, ω, α); as
-    :func:`sas_service.core.time_scaling.reference_at`: Hermite in position, geodesic in R.
-    """
-    f2, f3 = f * f, f * f * f
-    position = (
-        (2 * f3 - 3 * f2 + 1) * a[0:3]
-        + (f3 - 2 * f2 + f) * dt * a[3:6]
-        + (-2 * f3 + 3 * f2) * b[0:3]
-        + (f3 - f2) * dt * b[3:6]
-    )
-    ra, rb = a[9:18].reshape(3, 3), b[9:18].reshape(3, 3)
-    return position, ra @ pin.exp3(f * pin.log3(ra.T @ rb))
