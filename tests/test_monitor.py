@@ -700,3 +700,42 @@ def test_when_the_run_ends_every_plot_shows_all_of_it():
     axes = views(ended.root_container)
     assert len(axes) >= 12  # Figs. 3-6, all joints, the status
     assert all("None" in repr(v.properties["TimeAxis"]) for v in axes)  # unbounded both ways
+
+
+def test_telemetry_that_arrives_before_the_last_ready_state_is_not_dropped(model):
+    """The SAS's bundles and the robot's states come on two streams: the first motion's
+    telemetry may be held before the robot's last READY state arrives (a fresh-clone suite
+    run lost ticks 12-74 that way); only a READY after a motion forgets what was held."""
+    import rerun as rr
+
+    from monitor.recording.executed import ExecutedCommands
+    from monitor.recording.recorder import MonitorRecorder
+    from monitor.recording.robot_visual import RobotVisual
+    from sas_base.wire import RobotStatus
+
+    recorder = MonitorRecorder(
+        rr.RecordingStream("t"), RobotVisual(model), BOUNDS, 0.002, hold_telemetry=True
+    )
+    executed = ExecutedCommands(recorder, AlarmTracker(BOUNDS, model.lower, model.upper), 0.002)
+    rest = np.zeros((1, 6))
+
+    def telemetry(ticks):
+        n = len(ticks)
+        z3 = np.zeros((n, 3))
+        zeros = np.zeros(n)
+        recorder.add_telemetry_columns(
+            np.array(ticks), z3, z3, z3, z3, np.zeros((n, 12)), zeros, zeros, zeros, zeros, zeros
+        )
+
+    def states(ticks, status):
+        n = len(ticks)
+        executed.on_states(np.array(ticks), np.full(n, status), np.repeat(rest, n, axis=0))
+
+    states([0], RobotStatus.READY)
+    telemetry(range(0, 40))  # the SAS runs ahead of the robot's states
+    states([0], RobotStatus.READY)  # ... and READY repeats until the motion starts
+    states(range(1, 32), RobotStatus.RUNNING)  # the state of tick k: command k - 1 executed
+    assert sum(len(t) for t, _ in recorder._telemetry) == 31  # ticks 0 ... 30
+    states([0], RobotStatus.READY)  # the next motion: ticks 31 ... 39, never executed, go
+    states(range(1, 45), RobotStatus.RUNNING)
+    assert sum(len(t) for t, _ in recorder._telemetry) == 31

@@ -30,6 +30,7 @@ class ExecutedCommands:
         self._sas_flags: dict[int, bool] = {}  # tick → SAS alarm flag of the command sent
         self._executed_tail: list[tuple[int, np.ndarray]] = []  # the last executed commands
         self._ended = False  # the robot reported STOPPED or FINISHED in this motion
+        self._moved = False  # a state of this motion past READY came (a motion to forget)
 
     def keep_flags(self, ticks: np.ndarray, flagged: np.ndarray) -> None:
         """The SAS alarm flags of commands sent, until the robot reports them executed."""
@@ -53,7 +54,9 @@ class ExecutedCommands:
         for tick, status, q in zip(ticks.tolist(), statuses.tolist(), q_command, strict=True):
             if status == RobotStatus.READY:  # a new motion, from rest at the reset pose
                 self._ended = False
-                self.recorder.drop_held()
+                if self._moved:  # READY repeats until the motion starts: the telemetry of
+                    self.recorder.drop_held()  # the coming motion may already be held
+                    self._moved = False
                 rest = np.array(q, dtype=float)
                 tail[:] = [(-2, rest), (-1, rest)]
                 continue
@@ -64,6 +67,7 @@ class ExecutedCommands:
                 self._ended = True
             elif status != RobotStatus.RUNNING:
                 continue
+            self._moved = True
             k = tick - 1
             if k < 0 or (tail and k <= tail[-1][0]):
                 continue  # before the first command, or a state seen already (READY repeats)

@@ -53,7 +53,6 @@ SERIES_COLORS = {  # entity suffix -> the palette's colour of each series (sas_b
 PEAKS_KEPT = {"velocity", "acceleration", "rate", "acc"}  # series drawn with their extremes
 
 
-
 def framing(points: np.ndarray) -> rrb.archetypes.EyeControls3D:
     """A 3D eye that shows the robot and the path: ``points`` (n, 3) [m], the base included.
 
