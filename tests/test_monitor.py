@@ -234,9 +234,10 @@ def test_recording_holds_every_tick(tmp_path):
         "/sas/path_clock",  # the hybrid's ṡ and time lost (1 and 0 here)
         "/world/tool/nominal",
     ):
-        # from the SAS service's bundles: in 2 of 5 fresh-clone suite runs today one of the
-        # 1314 was missing (not reproduced alone, nor under two CPU hogs: 11 runs); kept to
-        # at most one until found (the closing note of this stop)
+        # from the SAS service's bundles: in 2 of 5 fresh-clone suite runs (stop 47) one of the
+        # 1314 was missing, in one of issue 40's 63: a READY state that came after the first
+        # bundles were held dropped them (fixed in monitor.recording.executed, tested below);
+        # kept to at most one missing until suite runs show that none ever is
         assert cycles - 1 <= rows[entity] <= cycles, (
             entity,
             rows[entity],
