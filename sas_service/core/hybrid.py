@@ -226,13 +226,7 @@ class HybridRunner:
         if self.rewinds >= self.params.max_rewinds or not self.pending:
             return False
         back = min(self.params.rewind_ticks, len(self.pending))
-        index = len(self.pending) - back
-        planned, snapshot = self.pending[index]
-        for _ in range(back):
-            self.pending.pop()
-        self.state = snapshot.state
-        self.playback.clock = snapshot.clock
-        self.robot_tick = planned.robot_tick
+        snapshot = self._replay_from(len(self.pending) - back)
         self.cap = self.params.cap_factor * min(snapshot.cap, clock.rate)
         self.cap_until = clock.s + self.params.release_ticks
         self.rewinds += 1
@@ -242,12 +236,12 @@ class HybridRunner:
     def _plan_law(self, clock: PathClock, last: int | None) -> bool:
         """Replay under a planned time law that brakes in time for the stop at ``clock``.
 
-        The joint path is the plan's own: the nominal references of every path tick from the
-        oldest command held to ``law_ticks`` past the stop, each turned by the deviation Φ
-        the plan had there (held at its last value past the plan), solved on the motion's
-        branch. :func:`~sas_service.core.time_law.backward` gives the fastest ṡ from which
-        the rest can still keep the bounds; the replay starts at the latest held command
-        below it, far enough back for the smoothing, and follows
+        The joint path is the plan's own (:mod:`sas_service.core.law_path`): the nominal
+        references from the oldest command held to ``law_ticks`` past the stop, each turned by
+        the deviation Φ the plan had there and, past the plan, by a Φ(s) going on to Φ̂.
+        :func:`~sas_service.core.time_law.backward` gives the fastest ṡ from which the rest
+        can still keep the bounds; the replay starts at the latest held command below it, far
+        enough back for the smoothing, and follows
         :func:`~sas_service.core.time_law.forward`'s law from its speed (the lower of it and
         any earlier law of the same pass). False if no law can be planned (``planned`` off,
         ``max_laws`` reached, nothing held, a pose without IK at the start): the caps then.
@@ -291,7 +285,6 @@ class HybridRunner:
         # is known and the law holds as planned, sampled finer where joint 4 turns fast; else
         # Φ(s) past the plan is a guess, and the law is planned tick by tick and smoothed
         exact = p.max_deviation_deg == 0.0 or not self.cycle.enabled
-        deviated = not exact
         path = self._deviated_joints(held, first, end, exact)
         if path is None:
             return None
@@ -299,7 +292,7 @@ class HybridRunner:
         dt = self.cycle.params.dt
         # the exact path (no deviation): the law as planned; while Φ moves: smoothed, so that
         # s̈ does not step under the NFS
-        window = p.law_window if deviated else 0
+        window = 0 if exact else p.law_window
         top = backward(q, bounds, dt, p.max_rate_change, ticks)
         index = None
         for k in range(len(held) - 1, -1, -1):
@@ -326,7 +319,7 @@ class HybridRunner:
             window,
             ticks[at:],
         )
-        return index, law, not deviated
+        return index, law, exact
 
     def _deviated_joints(
         self, held: list[Planned], first: int, end: int, fine: bool
@@ -349,11 +342,12 @@ class HybridRunner:
             fine,
         )
 
-    def _replay_from(self, index: int) -> None:
-        """Drop the held commands from ``index`` on and restore the plan's state there."""
+    def _replay_from(self, index: int) -> _Snapshot:
+        """Drop the held commands from ``index`` on, restore the state there; its snapshot."""
         planned, snapshot = self.pending[index]
         for _ in range(len(self.pending) - index):
             self.pending.pop()
         self.state = snapshot.state
         self.playback.clock = snapshot.clock
         self.robot_tick = planned.robot_tick
+        return snapshot

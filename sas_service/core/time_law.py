@@ -128,9 +128,9 @@ def _brakes(d1, d2, e1, e2, x, reach, qdd_lower, qdd_upper, dt, u_max):  # pragm
     return u_lo <= u_hi and x + 2.0 * dt * u_lo <= reach
 
 
-@kernel(F2, F1, F1, F1, F1, F1, F8, F1)
+@kernel(F2, F1, F1, F1, F1, F1, F8)
 def controllable_speeds(
-    q, tau, qd_lower, qd_upper, qdd_lower, qdd_upper, u_max, ceiling
+    q, tau, qd_lower, qd_upper, qdd_lower, qdd_upper, u_max
 ):  # pragma: no cover - compiled
     """X (n,): the largest ṡ² at each path tick from which the rest can keep the bounds.
 
@@ -142,12 +142,9 @@ def controllable_speeds(
         qdd_lower: Joint acceleration lower bounds [rad/s²], (6,).
         qdd_upper: Joint acceleration upper bounds [rad/s²], (6,).
         u_max: |s̈| at most [1/s].
-        ceiling: ṡ² at most at each point, (n,) (1 where only the bounds limit it).
     """
     d1, d2 = _derivatives(q, tau)
     limits = _speed_limits(d1, qd_lower, qd_upper, 1.0)
-    for i in range(limits.shape[0]):
-        limits[i] = min(limits[i], ceiling[i])
     n = q.shape[0]
     top = np.empty(n)
     top[n - 1] = limits[n - 1]
@@ -297,9 +294,8 @@ def backward(
     """
     qd_lo, qd_hi, qdd_lo, qdd_hi = (np.ascontiguousarray(b, dtype=float) for b in bounds)
     q = np.ascontiguousarray(q, dtype=float)
-    ceiling = np.ones(q.shape[0])
     tau = _times(q.shape[0], dt, ticks)
-    return controllable_speeds(q, tau, qd_lo, qd_hi, qdd_lo, qdd_hi, u_max, ceiling)
+    return controllable_speeds(q, tau, qd_lo, qd_hi, qdd_lo, qdd_hi, u_max)
 
 
 def forward(
@@ -339,8 +335,6 @@ def forward(
         rate_start * rate_start,
         rate_floor * rate_floor,
     )
-    rates = np.minimum(np.sqrt(np.maximum(x, 0.0)), 1.0)
-    if window > 0:
-        rates = smooth_below(rates, window)
+    rates = smooth_below(np.minimum(np.sqrt(np.maximum(x, 0.0)), 1.0), window)
     points = None if ticks is None else np.ascontiguousarray(ticks, dtype=float)
     return RateLaw(first, rates, points)

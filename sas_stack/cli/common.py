@@ -155,10 +155,11 @@ def check_max_deviation(value: float | None, hybrid: bool) -> None:
         )
 
 
-def stack_max_deviation(args: argparse.Namespace) -> float | None:
-    """``--max-deviation`` of a command that launches the stack, checked.
+def checked_max_deviation(args: argparse.Namespace) -> float | None:
+    """``--max-deviation`` of a command that runs a scenario by name, checked (None: not given).
 
-    Whether the hybrid is on: ``--time-scaling``, else the scenario's configuration.
+    Whether the hybrid is on: ``--time-scaling``, else the configuration of ``--scenario``
+    (or the positional scenario).
     """
     if args.max_deviation is None:
         return None

@@ -15,6 +15,7 @@ from sas_stack.cli.common import (
     EXIT_VIOLATION,
     UsageError,
     check_max_deviation,
+    checked_max_deviation,
     floats,
     link_arguments,
     link_options,
@@ -316,11 +317,9 @@ def _run_scan(args: argparse.Namespace) -> int:
     if args.time_scaling is not None:
         on = args.time_scaling == "on"
         cases = [dataclasses.replace(case, time_scaling=on) for case in cases]
-    if args.max_deviation is not None:
-        configured = load_scenario(args.scenario).params.time_scaling.enabled
-        hybrid = configured if args.time_scaling is None else args.time_scaling == "on"
-        check_max_deviation(args.max_deviation, hybrid)
-        cases = [dataclasses.replace(c, max_deviation_deg=args.max_deviation) for c in cases]
+    budget = checked_max_deviation(args)
+    if budget is not None:
+        cases = [dataclasses.replace(c, max_deviation_deg=budget) for c in cases]
     rows = scan.run_scan(
         cases, args.out, args.scenario, args.branch, args.jobs, progress=not args.no_progress
     )

@@ -12,9 +12,9 @@ from sas_stack.cli.common import (
     EXIT_STACK_FAILURE,
     EXIT_VIOLATION,
     UsageError,
+    checked_max_deviation,
     link_arguments,
     link_options,
-    stack_max_deviation,
     time_scaling_argument,
     writable,
 )
@@ -209,7 +209,7 @@ def _run_check_planner(args: argparse.Namespace) -> int:
         planner="none",
         planner_command=command,
         time_scaling=args.time_scaling,
-        max_deviation=stack_max_deviation(args),
+        max_deviation=checked_max_deviation(args),
         capture_bus=True,  # the references as the planner sent them: order, duplicates, time
         listen=[args.listen or f"{'tls' if args.keys else 'tcp'}/127.0.0.1:7447"],
         runs_dir=args.runs_dir,
