@@ -1,5 +1,7 @@
 """SAS modes (``sas_service.core.modes``): what ``--sas on|paper|off`` and the comparisons run."""
 
+import dataclasses
+
 import pytest
 from stack_helpers import cli
 
@@ -25,8 +27,20 @@ def test_on_is_the_configured_look_ahead_and_paper_is_the_papers_sas():
     old = mode_params(params, "preview").modifier  # issue 10's look-ahead
     assert old.preview == PREVIEW_TICKS and old.need == "speed" and not old.continuous
     assert old.q5_margin == 2.0
-    assert mode_params(params, "off") == params and not enabled("off")
+    off = mode_params(params, "off")
+    assert off.modifier == params.modifier and not enabled("off")
     assert all(enabled(m) for m in SAS_MODES if m != "off")
+
+
+def test_the_hybrid_is_the_project_sas_s_and_the_baselines_run_without_it():
+    params = load_scenario("paper-test1").params
+    assert params.time_scaling.enabled  # on by default (config/sas.toml)
+    assert mode_params(params, "on").time_scaling.enabled
+    assert mode_params(params, "preview").time_scaling.enabled
+    for baseline in ("paper", "off"):
+        assert not mode_params(params, baseline).time_scaling.enabled
+        rest = mode_params(params, baseline).time_scaling
+        assert dataclasses.replace(rest, enabled=True) == params.time_scaling
 
 
 def test_an_unknown_mode_names_the_allowed_ones():

@@ -207,11 +207,17 @@ def test_the_cli_takes_on_or_off_only():
 @pytest.mark.parametrize(
     ("args", "says"),
     [
-        (["simulate", "paper-test1", "--max-deviation", "3"], "add --time-scaling on"),
+        (["simulate", "paper-test1", "--time-scaling", "off", "--max-deviation", "3"], "add --"),
+        (["simulate", "paper-test1", "--sas", "paper", "--max-deviation", "3"], "add --"),
+        (["run", "paper-test1", "--sas", "off", "--max-deviation", "3"], "add --time-scaling"),
         (["simulate", "paper-test1", "--time-scaling", "on", "--max-deviation", "50"], "[0, 45]"),
         (["simulate", "paper-test1", "--time-scaling", "on", "--max-deviation", "nan"], "[0, 45]"),
         (["run", "paper-test1", "--max-deviation", "-1"], "[0, 45]"),
-        (["scan", "random", "--count", "1", "--out", "x.csv", "--max-deviation", "2"], "hybrid"),
+        (
+            ["scan", "random", "--count", "1", "--out", "x.csv", "--time-scaling", "off"]
+            + ["--max-deviation", "2"],
+            "hybrid",
+        ),
         (["paper", "fig7", "--max-deviation", "2"], "only table1 and fig9"),
         (["paper", "pareto", "--budgets", "0,50"], "--budgets"),
     ],

@@ -109,9 +109,7 @@ class CommandLink:
             count += 1
         return count
 
-    def wait(
-        self, deadline_ns: int | None
-    ) -> tuple[wire.CommandValues, int, bytes, int] | None:
+    def wait(self, deadline_ns: int | None) -> tuple[wire.CommandValues, int, bytes, int] | None:
         """The command of this tick, or None.
 
         Polled from the channel until ``deadline_ns`` (realtime), or until the lockstep

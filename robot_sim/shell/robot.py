@@ -45,7 +45,6 @@ MAX_MISSED_REPORTED = 100_000  # missed ticks listed in the report (the count is
 DEFAULT_QUEUE = 2048  # commands accepted ahead of the current tick [ticks]
 
 
-
 class RobotSimNode:
     """The emulator's Zenoh shell: state publisher, command link, control queryables."""
 

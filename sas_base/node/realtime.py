@@ -12,7 +12,6 @@ from sas_base.node.exits import NodeError
 log = logging.getLogger("sas_base.node")
 
 
-
 CONTROL_SWITCH_INTERVAL = 5e-4  # [s]: GIL hand-over of a control-path process (Python: 5 ms)
 
 

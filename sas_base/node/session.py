@@ -34,9 +34,6 @@ def valid_endpoint(endpoint: str) -> bool:
     return bool(match) and (match["port"] is None or int(match["port"]) <= 65535)
 
 
-
-
-
 def undeclare_all(entities: list[Any]) -> None:
     """Undeclare Zenoh entities at shutdown, tolerating one still in use by a callback thread.
 

@@ -15,7 +15,6 @@ from sas_base.node.session import undeclare_all
 log = logging.getLogger("sas_base.node")
 
 
-
 LAUNCHER = "launcher"  # the liveliness token of ``sas-stack run``: <prefix>/alive/launcher
 
 

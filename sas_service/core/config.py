@@ -91,7 +91,7 @@ def sas_params(file: ScenarioFile, joint_bounds: JointBounds) -> SasParams:
             margin=number(ebe, "margin", where_of["bounds_evaluator"], 0.02),
             objective=Objective(objective),
             time_scaling=TimeScalingParams(
-                enabled=_flag(ts, "enabled", ts_where, False),
+                enabled=_flag(ts, "enabled", ts_where, True),
                 max_deviation_deg=number(ts, "max_deviation_deg", ts_where, 10.0),
                 min_rate=number(ts, "min_rate", ts_where, 0.02),
                 max_rate_change=number(ts, "max_rate_change", ts_where, 4.0),

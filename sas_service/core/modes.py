@@ -7,6 +7,9 @@
 - ``preview``: issue 10's look-ahead (speed-based need, whole levels), kept for comparison
   in ``sas-stack paper`` and ``scan``.
 - ``off``: plain inverse kinematics of the nominal path.
+
+The hybrid's time scaling runs with ``on`` and ``preview`` as configured; ``paper`` and ``off``
+run without it unless it is asked for (``--time-scaling on``).
 """
 
 from __future__ import annotations
@@ -25,12 +28,22 @@ PREVIEW_TICKS = tuple(range(25, 251, 25))  # [ticks] issue 10's look-ahead horiz
 
 
 def mode_params(params: SasParams, mode: str) -> SasParams:
-    """``params`` as ``mode`` runs them (``on`` and ``off``: unchanged).
+    """``params`` as ``mode`` runs them (``on``: unchanged).
+
+    The hybrid's time scaling (``[time_scaling] enabled``, on by default) is the project's SAS's:
+    ``paper`` and ``off`` are the baselines it is compared with and run without it; a caller
+    that wants it there too switches it on after this (``--time-scaling on``).
 
     Raises:
         ParameterError: An unknown mode (the message lists the allowed ones).
     """
-    if mode in ("on", "off"):
+    if mode == "on":
+        return params
+    if mode in ("paper", "off"):
+        params = dataclasses.replace(
+            params, time_scaling=dataclasses.replace(params.time_scaling, enabled=False)
+        )
+    if mode == "off":
         return params
     if mode == "paper":
         modifier = dataclasses.replace(params.modifier, preview=())

@@ -72,7 +72,7 @@ class TimeScalingParams:
         law_ticks: The planned law covers the path this many ticks past the stop's point.
     """
 
-    enabled: bool = False
+    enabled: bool = True
     max_deviation_deg: float = 10.0
     min_rate: float = 0.02
     max_rate_change: float = 4.0

@@ -15,6 +15,7 @@ import logging
 import queue
 import threading
 import time
+from collections import deque
 
 import zenoh
 
@@ -40,6 +41,7 @@ DEFAULT_LEAD = wire.DEFAULT_LEAD  # lead link: ticks computed ahead of the robot
 REFERENCE_CHANNEL = 1 << 15  # references buffered before Zenoh applies back-pressure
 FIRST_COMMAND_GRACE = 1.0  # [s] a wait for the first command's references is due after it
 DRAIN_PER_TICK = 4  # references decoded per computed tick (all, when the one needed is missing)
+STARVED_QUEUE = 50  # [ticks] the robot's queue kept while the window ends inside the hybrid's plan
 
 
 class SasServiceNode:
@@ -80,6 +82,8 @@ class SasServiceNode:
         self._requested_at = 0.0  # [s] monotonic, when the latest robot tick was seen
         self.sent_telemetry: list[bytes] = []  # the record of this motion's telemetry
         self.runner: HybridRunner | None = None  # the motion under way's SAS state and plan
+        # released by the plan but beyond the link's room (the plan's end releases it whole)
+        self.unsent: deque[Planned] = deque()
         self._collecting = True  # the garbage collector is on (off during a motion)
         self.starved = False  # the cycle waits for a reference that has not come
         self.halt: dict | None = None  # why the current motion's controlled stop started
@@ -178,6 +182,11 @@ class SasServiceNode:
             if link.wait_for_room(next_tick) or not self.states.empty():
                 continue
             runner = self.runner
+            if self.unsent:  # within the link's room again: the next one goes out
+                self._compute(self.unsent.popleft())
+                link.after_cycle()
+                next_tick = self._next_tick(runner)
+                continue
             if runner.finished:
                 if not self._collecting and link.last_answered():
                     found = node.resume_collector()
@@ -195,16 +204,23 @@ class SasServiceNode:
             reason = None
             if fault is not None and not runner.stopping:
                 reason = stop_reason(fault, runner.robot_tick)
-            for planned in runner.step(refs, self.references.last_tick, reason):
-                self._compute(planned)
+            self.unsent.extend(runner.step(refs, self.references.last_tick, reason))
+            while self.unsent and self.unsent[0].robot_tick <= self.requested + link.ahead():
+                self._compute(self.unsent.popleft())
                 link.after_cycle()
-            next_tick = runner.released_until
+            next_tick = self._next_tick(runner)
+
+    def _next_tick(self, runner: HybridRunner) -> int:
+        """The robot tick of the next command to send: the oldest unsent, else the plan's."""
+        return self.unsent[0].robot_tick if self.unsent else runner.released_until
 
     def _new_motion(self, state: wire.RobotState) -> int:
         """A robot reset: the motion starts over from its pose at tick 0; the next tick."""
         self.runner = HybridRunner(self.cycle, SasState.initial(state.q_command), 0)
+        self.unsent.clear()
         self.halt = None
         self.robot_running = False
+        self.robot_ready = True  # the state that starts a motion is a READY one
         self.robot_realtime = self.peers.timing == "realtime"  # None yet: as lockstep
         self.references.new_motion()
         self.sent_telemetry = []
@@ -284,8 +300,11 @@ class SasServiceNode:
                 break
             if runner.pending and now >= release_at:
                 # the planner's window ends inside the hybrid's plan: release the oldest held
-                # command, so that the robot (and with it the window) moves on
-                for planned in runner.release(1):
+                # commands, so that the robot (and with it the window) moves on, on a queue of
+                # STARVED_QUEUE ticks (one a tick, a robot in realtime misses at the first
+                # jitter: 20 misses in a row, measured)
+                queue = self.requested + min(link.ahead(), STARVED_QUEUE) - runner.released_until
+                for planned in runner.release(max(1, queue)):
                     self._compute(planned)
                 link.released()
                 release_at = now + dt

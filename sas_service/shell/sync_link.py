@@ -176,12 +176,16 @@ class SyncLink:
             if last:
                 self._final = (tick, out.command.t, own, out.alarm)
             requested = s.requested >= tick and (s.robot_running or self._primed())
+            first = None
             if not requested:
                 s.ready[tick] = payload
+                first = self._first_due()
         if requested:
             payload = self.rejoin.rebased(tick, payload)
             s.command_pub.put(payload)  # the robot already asked: answer now
             s.bundle.add(payload)
+        if first is not None:
+            self.answer(*first)
         s.telemetry_pub.put(telemetry)
         s.bundle.add(telemetry)
         if last:
@@ -238,6 +242,20 @@ class SyncLink:
         if s.starved:  # a short planner window: the buffer cannot fill before the start
             return True
         return len(s.ready) >= self.ahead() or self._final is not None
+
+    def _first_due(self) -> tuple[int, bytes] | None:
+        """The first command, once the buffer is primed, if the robot asked for it (READY).
+
+        A robot in lockstep asks for its first command once and waits; the hybrid releases it
+        only after its plan is full, often after that state was seen and left unanswered.
+        Under the lock.
+        """
+        s = self.service
+        if s.robot_running or not s.robot_ready or s.requested not in s.ready:
+            return None
+        if not self._primed():
+            return None
+        return s.requested, s.ready.pop(s.requested)
 
     def _hold(self, tick: int) -> bytes | None:
         """The command for a tick past the motion's last one, or None.

@@ -46,7 +46,7 @@ def time_scaling_argument(parser: argparse.ArgumentParser) -> None:
         "--time-scaling",
         choices=["on", "off"],
         help="the hybrid: the SAS may also slow the path down where no deviation within the"
-        " budget holds it (default: [time_scaling] enabled of config/sas.toml, off)",
+        " budget holds it (default: [time_scaling] enabled of config/sas.toml, on)",
     )
     parser.add_argument(
         "--max-deviation",
@@ -159,7 +159,7 @@ def checked_max_deviation(args: argparse.Namespace) -> float | None:
     """``--max-deviation`` of a command that runs a scenario by name, checked (None: not given).
 
     Whether the hybrid is on: ``--time-scaling``, else the configuration of ``--scenario``
-    (or the positional scenario).
+    (or the positional scenario) with ``--sas on``.
     """
     if args.max_deviation is None:
         return None
@@ -169,6 +169,8 @@ def checked_max_deviation(args: argparse.Namespace) -> float | None:
         from sas_stack.config import load_scenario
 
         hybrid = load_scenario(args.scenario).params.time_scaling.enabled
+        # the baselines run without it unless asked (sas_service.core.modes.mode_params)
+        hybrid = hybrid and getattr(args, "sas", "on") not in ("paper", "off")
     check_max_deviation(args.max_deviation, hybrid)
     return args.max_deviation
 

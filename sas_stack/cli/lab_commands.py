@@ -14,6 +14,7 @@ from sas_stack.cli.common import (
     EXIT_OK,
     EXIT_VIOLATION,
     UsageError,
+    apply_time_scaling,
     check_max_deviation,
     checked_max_deviation,
     floats,
@@ -124,6 +125,7 @@ def add_bench(sub) -> None:
         help="--stack --link sync: skip the host's floor (a bare Zenoh ping-pong run after)",
     )
     link_arguments(bench)
+    time_scaling_argument(bench)
     bench.set_defaults(handler=_run_bench)
 
 
@@ -361,10 +363,13 @@ def _run_bench(args: argparse.Namespace) -> int:
             args.json,
             monitor=not args.no_monitor,
             floor=not args.no_floor,
+            time_scaling=args.time_scaling,
+            max_deviation=checked_max_deviation(args),
             **link_options(args),
         )
     writable(args.json, "--json")
-    report = bench(load_scenario(args.scenario), RobotModel(urdf_path()), repeat=args.repeat)
+    scenario = apply_time_scaling(load_scenario(args.scenario), args)
+    report = bench(scenario, RobotModel(urdf_path()), repeat=args.repeat)
     print(format_report(report))
     if args.json:
         args.json.write_text(json.dumps(report, indent=2) + "\n")

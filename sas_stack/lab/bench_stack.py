@@ -16,6 +16,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+from sas_stack.config import load_scenario
 from sas_stack.run.launcher import new_run_dir, run_stack
 from sas_stack.run.options import StackOptions
 from sas_stack.run.scheduling import pin_launcher
@@ -58,13 +59,16 @@ def bench_stack(
     json_path: Path | None,
     monitor: bool = True,
     floor: bool = True,
+    time_scaling: str | None = None,
+    max_deviation: float | None = None,
     **link: Any,
 ) -> int:
     """Run the benchmark and print (and optionally write) its figures; returns the exit code.
 
     ``link`` holds :class:`StackOptions`' link fields (``link``, ``lead``,
     ``deadline_policy``, ``planner_window``). ``floor``: with the sync link, also measure the
-    host's floor right after (:func:`_floor`).
+    host's floor right after (:func:`_floor`). ``time_scaling`` ("on", "off", None: the
+    configuration's) and ``max_deviation`` [deg] set the hybrid, as ``sas-stack run``'s flags.
     """
     folder = new_run_dir(Path("runs"))
     scenario = folder / "bench-scenario.toml"
@@ -76,11 +80,18 @@ def bench_stack(
         runs_dir=folder,
         quiet=False,
         monitor=monitor,
+        time_scaling=time_scaling,
+        max_deviation=max_deviation,
         **link,
     )
     pin_launcher(opts)
     result = run_stack(opts)
     report = _report(result, opts, rate, monitor)
+    report["time_scaling"] = (
+        time_scaling == "on"
+        if time_scaling is not None
+        else load_scenario(str(scenario)).params.time_scaling.enabled
+    )
     _print_report(report, opts, rate, monitor)
     if opts.link == "sync" and floor:
         report.update(_floor(opts, rate, report["seconds"], report["deadline_miss_fraction"]))
@@ -133,7 +144,8 @@ def _print_report(report: dict[str, Any], opts: StackOptions, rate: float, monit
         f"stack bench: {rate:g} Hz, {report['ticks']} ticks ({report['seconds']:.1f} s),"
         f" {opts.link} link"
         + (f" (lead {opts.lead})" if opts.link == "lead" else "")
-        + f", deadline policy {opts.deadline_policy}, monitor {'on' if monitor else 'off'}"
+        + f", deadline policy {opts.deadline_policy}, monitor {'on' if monitor else 'off'},"
+        f" time scaling {'on' if report['time_scaling'] else 'off'}"
     )
     for label, key in (
         ("command latency", "latency_us"),
