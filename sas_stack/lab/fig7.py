@@ -6,6 +6,8 @@ at 0.4 m/s the paper reports z in [1.065, 1.092] still precluded, and p̄ crosse
 
 from __future__ import annotations
 
+import dataclasses
+
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -46,6 +48,8 @@ def run_fig7(
     heights = [round(z_min + i * step, 9) for i in range(n)]
     out_dir.mkdir(parents=True, exist_ok=True)
     cases = scan.fig7_cases(heights, speeds, ["paper"], list(FIG7_MODES))
+    # the SAS alone, as the paper's (the hybrid, on by default, would hold every line)
+    cases = [dataclasses.replace(case, time_scaling=False) for case in cases]
     rows = scan.run_scan(
         cases, out_dir / "fig7_runs.csv", branch=BRANCH, jobs=jobs, progress=progress
     )

@@ -47,7 +47,10 @@ def fig9_line(slope: float, side: int, distance: float) -> tuple[np.ndarray, np.
 
 def _fig9_held(slope: float, side: int, mm: int, speed: float, sas: str) -> bool:
     start, end = fig9_line(slope, side, mm / 1e3)
-    case = scan.ScanCase(0, "fig9", tuple(start), tuple(end), speed, "paper", sas, mm / 1e3)
+    # the SAS alone, as the paper's (the hybrid, on by default, would hold every line)
+    case = scan.ScanCase(
+        0, "fig9", tuple(start), tuple(end), speed, "paper", sas, mm / 1e3, time_scaling=False
+    )
     row = scan.run_case(case)
     return row["verdict"] == "held" and bool(row["independent_ok"])
 

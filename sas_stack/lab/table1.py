@@ -103,6 +103,7 @@ def _case(index: int, line: str, speed: float, bounds: str, sas: str) -> scan.Sc
         bounds,
         sas,
         scan.distance_to_singular_point(start, end),
+        time_scaling=False,  # the SAS alone, as the paper's; the hybrid has its own columns
     )
 
 
