@@ -7,7 +7,6 @@ at 0.4 m/s the paper reports z in [1.065, 1.092] still precluded, and p̄ crosse
 from __future__ import annotations
 
 import dataclasses
-
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
