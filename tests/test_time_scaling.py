@@ -190,6 +190,10 @@ def test_the_configuration_section_is_validated_with_one_line(tmp_path):
     bad.write_text(text + "[sas.time_scaling]\nmin_rate = 0.0\n")
     with pytest.raises(ConfigError, match=r"time_scaling.min_rate: need \(0.0, 1.0\], got 0.0"):
         load_scenario(str(bad))
+    with pytest.raises(ConfigError) as refused:  # said where the value was set: the scenario
+        load_scenario(str(bad))
+    assert str(refused.value).startswith("[sas.time_scaling]: ")
+    assert "sas.toml" not in str(refused.value)
     unknown = tmp_path / "unknown.toml"
     unknown.write_text(text + "[sas.time_scaling]\nbudget = 3\n")
     with pytest.raises(ConfigError, match="budget"):

@@ -24,7 +24,6 @@ class HeldTelemetry:
         """Hold these rows; those of ticks executed already come back at once."""
         self._held.append((np.asarray(ticks), rows))
         released = self.release(self._executed_through)  # what came after its tick's state
-        self._held_rows += len(ticks)
         while self._held_rows > TELEMETRY_HELD and len(self._held) > 1:  # the oldest go
             self._held_rows -= len(self._held.pop(0)[0])
         return released
