@@ -52,7 +52,8 @@ def _parser():
     p.add_argument(
         "--time-scaling",
         choices=["on", "off"],
-        help="the hybrid (default: [time_scaling] enabled of the configuration)",
+        help="the hybrid (default: [time_scaling] enabled of the configuration, on, with"
+        " --sas on; --sas paper and off run without it unless asked)",
     )
     p.add_argument(
         "--max-deviation",
