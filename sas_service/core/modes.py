@@ -25,6 +25,7 @@ if TYPE_CHECKING:  # the CLI imports this module: no numba at its start
 SAS_MODES = ("on", "paper", "off")  # what the CLI and the node take
 COMPARISON_MODES = ("preview",)  # also taken by `scan` and `paper`, for comparison
 PREVIEW_TICKS = tuple(range(25, 251, 25))  # [ticks] issue 10's look-ahead horizon
+BASELINES = ("paper", "off")  # the modes the hybrid is compared with: without it unless asked
 
 
 def mode_params(params: SasParams, mode: str) -> SasParams:
@@ -39,7 +40,7 @@ def mode_params(params: SasParams, mode: str) -> SasParams:
     """
     if mode == "on":
         return params
-    if mode in ("paper", "off"):
+    if mode in BASELINES:
         params = dataclasses.replace(
             params, time_scaling=dataclasses.replace(params.time_scaling, enabled=False)
         )

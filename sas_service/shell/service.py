@@ -303,8 +303,8 @@ class SasServiceNode:
                 # commands, so that the robot (and with it the window) moves on, on a queue of
                 # STARVED_QUEUE ticks (one a tick, a robot in realtime misses at the first
                 # jitter: 20 misses in a row, measured)
-                queue = self.requested + min(link.ahead(), STARVED_QUEUE) - runner.released_until
-                for planned in runner.release(max(1, queue)):
+                short = self.requested + min(link.ahead(), STARVED_QUEUE) - runner.released_until
+                for planned in runner.release(max(1, short)):
                     self._compute(planned)
                 link.released()
                 release_at = now + dt

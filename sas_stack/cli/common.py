@@ -166,11 +166,11 @@ def checked_max_deviation(args: argparse.Namespace) -> float | None:
     if args.time_scaling is not None:
         hybrid = args.time_scaling == "on"
     else:
+        from sas_service.core.modes import BASELINES
         from sas_stack.config import load_scenario
 
         hybrid = load_scenario(args.scenario).params.time_scaling.enabled
-        # the baselines run without it unless asked (sas_service.core.modes.mode_params)
-        hybrid = hybrid and getattr(args, "sas", "on") not in ("paper", "off")
+        hybrid = hybrid and getattr(args, "sas", "on") not in BASELINES  # as mode_params
     check_max_deviation(args.max_deviation, hybrid)
     return args.max_deviation
 

@@ -16,7 +16,6 @@ import math
 from pathlib import Path
 from typing import Any
 
-from sas_stack.config import load_scenario
 from sas_stack.run.launcher import new_run_dir, run_stack
 from sas_stack.run.options import StackOptions
 from sas_stack.run.scheduling import pin_launcher
@@ -68,7 +67,8 @@ def bench_stack(
     ``link`` holds :class:`StackOptions`' link fields (``link``, ``lead``,
     ``deadline_policy``, ``planner_window``). ``floor``: with the sync link, also measure the
     host's floor right after (:func:`_floor`). ``time_scaling`` ("on", "off", None: the
-    configuration's) and ``max_deviation`` [deg] set the hybrid, as ``sas-stack run``'s flags.
+    configuration's) and ``max_deviation`` [deg] set the hybrid, as ``sas-stack run``'s flags;
+    the report says whether it ran (the run's summary).
     """
     folder = new_run_dir(Path("runs"))
     scenario = folder / "bench-scenario.toml"
@@ -87,11 +87,6 @@ def bench_stack(
     pin_launcher(opts)
     result = run_stack(opts)
     report = _report(result, opts, rate, monitor)
-    report["time_scaling"] = (
-        time_scaling == "on"
-        if time_scaling is not None
-        else load_scenario(str(scenario)).params.time_scaling.enabled
-    )
     _print_report(report, opts, rate, monitor)
     if opts.link == "sync" and floor:
         report.update(_floor(opts, rate, report["seconds"], report["deadline_miss_fraction"]))
@@ -113,6 +108,7 @@ def _report(result, opts: StackOptions, rate: float, monitor: bool) -> dict[str,
         "lead_ticks": opts.lead if opts.link == "lead" else 0,
         "deadline_policy": opts.deadline_policy,
         "monitor": monitor,
+        "time_scaling": bool((s.get("time_scaling") or {}).get("enabled")),  # what ran
         "ticks": ticks,
         "seconds": ticks / rate,
         "latency_us": s.get("latency_us") or {},
