@@ -50,6 +50,7 @@ from sas_stack.run.stack import Stack
 from sas_stack.run.summary import Outcome, exit_code, print_outcome, summarize, write_summary
 
 RUN_DIR_MODE = 0o700  # a run folder: its owner's only (logs, records, the nodes' Zenoh configs)
+LOST_EXIT_WAIT = 0.5  # [s] a node whose token went is given this long to be reaped (lockstep)
 
 
 RECORD_UMASK = 0o077  # while a run is under way: every file the stack writes is 0600, each
@@ -282,6 +283,19 @@ def _wait_first_reference(stack: Stack, stop: node.StopFlag):
     return decoded.reference
 
 
+def _exited(stack: Stack, names: set[str]) -> bool:
+    """Whether one of the nodes ``names`` (their tokens gone) exits within LOST_EXIT_WAIT.
+
+    A killed node's token may go before its process is reaped: its exit code says more.
+    """
+    deadline = time.monotonic() + LOST_EXIT_WAIT
+    while time.monotonic() < deadline:
+        if any(stack.processes[n].poll() is not None for n in names if n in stack.processes):
+            return True
+        time.sleep(0.01)
+    return False
+
+
 def _wait_end(stack: Stack, stop: node.StopFlag) -> None:
     last_progress = time.monotonic()
     while True:
@@ -317,6 +331,8 @@ def _wait_end(stack: Stack, stop: node.StopFlag) -> None:
             raise
         lost = stack.capture.lost & {"robot_sim", "sas_service"}
         if lost and stack.opts.timing == "lockstep":
+            if _exited(stack, lost):
+                continue  # a killed node: check_processes says so, with its exit code
             raise StackFailure(f"node lost: {', '.join(sorted(lost))}")
         if stack.capture.progress.wait(0.1):
             stack.capture.progress.clear()
